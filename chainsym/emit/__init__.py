@@ -1,0 +1,1 @@
+"""Emission: SymPy expressions -> CasADi SX functions (per agent, graph-independent)."""

@@ -1,0 +1,308 @@
+"""The CasADi functions chainsym emits, all per agent so that code size does not grow with
+the team or the graph. The graph coupling enters the runtime as data (neighbour sums).
+
+Stage functions (the hot loop calls these; every one takes (s, e, ed, t, c, g)):
+  pre   -> z                      transformed state z = x . f(beta)^{-1}
+  mid   -> s' (kinematic) | z'    after the first exchange (e)
+  post  -> s'                     dynamic laws, after the second exchange (e')
+  out   -> recorded outputs       [x, z, eta, (u_cmd, tau, v)]
+and leader(sd, t, g) -> (sd', x_d, x_d'). Named building blocks (transverse, law_core,
+eta_dot, matrices, regressor, plant) are emitted too, for inspection and tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import sympy as sp
+
+from ..spec.model import FormA, Spec, T_SYM, chained_symbols, sym
+from ..symbolic import group
+from ..symbolic.derive import Derivation
+from ..symbolic.transverse import M_z_inverse
+from .layout import LAWS_A, LAWS_B, Layout, make_layout
+from .translate import matrix_to_casadi, to_casadi
+
+
+@dataclass(frozen=True)
+class Emitted:
+    functions: dict[str, ca.Function]     # name (without prefix) -> Function
+    layouts: dict[str, Layout]            # law -> layout
+    stage_names: dict[str, dict[str, str]]  # law -> {pre, mid, post, out} -> function name
+
+
+def _vec(sx: ca.SX) -> ca.SX:
+    return ca.reshape(sx, sx.numel(), 1)
+
+
+class _Builder:
+    def __init__(self, d: Derivation):
+        self.d = d
+        self.spec = d.spec
+        self.n = d.n
+        self.tr = d.transverse
+        self.form_a = isinstance(self.spec.model, FormA)
+
+    # ---- the kinematic law core -------------------------------------------------------
+    def law_core(self) -> ca.Function:
+        """(x, beta, e, t, gamma_t, eps, delta, decay, floor) -> (eta, beta', z, chi, Lambda).
+        [eta, -beta'] = -chi^{-1} (e + Delta), chi^{-1} = G^{-1} M_z^{-1} (MATH.md 4-5)."""
+        n, tr = self.n, self.tr
+        x, beta, e = ca.SX.sym("x", n), ca.SX.sym("beta", n - 2), ca.SX.sym("e", n)
+        t, gam, eps = ca.SX.sym("t"), ca.SX.sym("gamma", n), ca.SX.sym("eps", n - 2)
+        delta, decay, floor = ca.SX.sym("delta", n), ca.SX.sym("decay"), ca.SX.sym("floor")
+        env = {s: x[i] for i, s in enumerate(chained_symbols(n))}
+        env.update({s: beta[i] for i, s in enumerate(tr.beta)})
+        env.update({s: eps[i] for i, s in enumerate(tr.eps)})
+        memo: dict = {}
+        f = ca.vertcat(*[to_casadi(c, env, memo) for c in tr.f])
+        z = ca.vertcat(*[to_casadi(c, env, memo) for c in self.d.z])
+        chi = matrix_to_casadi(sp.Matrix(self.d.chi), env)
+        zs = chained_symbols(n, "z")
+        envz = dict(env)
+        envz.update({s: z[i] for i, s in enumerate(zs)})
+        mz_inv = matrix_to_casadi(M_z_inverse(zs, tr.f), envz)
+        smooth = ca.exp(-decay * t) + floor
+        Delta = (gam + delta) * e / ca.sqrt(e * e + smooth)
+        w = -(e + Delta)
+        r = ca.mtimes(mz_inv, w)
+        if tr.G_inv is not None:
+            sol = ca.mtimes(matrix_to_casadi(sp.Matrix(tr.G_inv), env), r)
+        else:
+            sol = ca.solve(matrix_to_casadi(sp.Matrix(tr.G), env), r)
+        eta, betadot = sol[0:2], -sol[2:]
+        Lam = ca.mtimes(chi[:, 0:2].T, e)
+        del f
+        return ca.Function("law_core", [x, beta, e, t, gam, eps, delta, decay, floor],
+                           [eta, betadot, z, _vec(chi), Lam],
+                           ["x", "beta", "e", "t", "gamma", "eps", "delta", "decay", "floor"],
+                           ["eta", "beta_dot", "z", "chi", "Lambda"])
+
+    def transverse(self) -> ca.Function:
+        n, tr = self.n, self.tr
+        x, beta, eps = ca.SX.sym("x", n), ca.SX.sym("beta", n - 2), ca.SX.sym("eps", n - 2)
+        env = {s: x[i] for i, s in enumerate(chained_symbols(n))}
+        env.update({s: beta[i] for i, s in enumerate(tr.beta)})
+        env.update({s: eps[i] for i, s in enumerate(tr.eps)})
+        memo: dict = {}
+        f = ca.vertcat(*[to_casadi(c, env, memo) for c in tr.f])
+        z = ca.vertcat(*[to_casadi(c, env, memo) for c in self.d.z])
+        G = matrix_to_casadi(sp.Matrix(tr.G), env)
+        return ca.Function("transverse", [x, beta, eps], [f, z, _vec(G)], ["x", "beta", "eps"],
+                           ["f", "z", "G"])
+
+    def eta_dot(self, core: ca.Function) -> ca.Function:
+        """eta' = d eta/dx x' + d eta/dbeta beta' + d eta/de e' + d eta/dt (forward-mode AD);
+        gamma_t is held fixed here (the stage functions differentiate through it too)."""
+        n = self.n
+        x, beta, e, t = ca.SX.sym("x", n), ca.SX.sym("beta", n - 2), ca.SX.sym("e", n), ca.SX.sym("t")
+        dx, dbeta, de = ca.SX.sym("dx", n), ca.SX.sym("dbeta", n - 2), ca.SX.sym("de", n)
+        gam, eps, delta = ca.SX.sym("gamma", n), ca.SX.sym("eps", n - 2), ca.SX.sym("delta", n)
+        decay, floor = ca.SX.sym("decay"), ca.SX.sym("floor")
+        eta = core(x, beta, e, t, gam, eps, delta, decay, floor)[0]
+        etad = ca.jtimes(eta, ca.vertcat(x, beta, e, t), ca.vertcat(dx, dbeta, de, 1))
+        return ca.Function("eta_dot", [x, beta, e, t, dx, dbeta, de, gam, eps, delta, decay, floor],
+                           [etad], ["x", "beta", "e", "t", "dx", "dbeta", "de", "gamma", "eps",
+                                    "delta", "decay", "floor"], ["eta_dot"])
+
+
+def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
+    """The bound on |phi~| used in Delta: explicit controller.gamma (in x, t) or the derived
+    |blockdiag(1, e^{-f1 N})| gamma_raw (MATH.md section 4)."""
+    n = b.n
+    ctl = b.spec.controller
+    if ctl.gamma is not None:
+        return ca.vertcat(*[to_casadi(gm, env, memo) for gm in ctl.gamma])
+    raw = ca.vertcat(*[to_casadi(gm, env, memo) for gm in b.d.gamma_raw])
+    E = ca.SX.zeros(n, n)
+    E[0, 0] = 1
+    import math
+    for i in range(n - 1):
+        for j in range(i + 1):
+            E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
+    return ca.mtimes(ca.fabs(E), raw)
+
+
+def emit(d: Derivation) -> Emitted:
+    b = _Builder(d)
+    spec, n, tr = d.spec, d.n, d.transverse
+    core = b.law_core()
+    fns: dict[str, ca.Function] = {"law_core": core, "transverse": b.transverse(),
+                                   "eta_dot": b.eta_dot(core)}
+    laws = LAWS_A if b.form_a else LAWS_B
+    layouts, stages = {}, {}
+    for law in laws:
+        L = make_layout(spec, law)
+        layouts[law] = L
+        names = _stage_functions(b, L, core, fns)
+        stages[law] = names
+    fns["leader"] = _leader(b, layouts[laws[0]])
+    if b.form_a:
+        fns.update(_dynamics_blocks(b, layouts["adaptive"]))
+    return Emitted(fns, layouts, stages)
+
+
+def _agent_env(b: _Builder, L: Layout, s: ca.SX, c: ca.SX, t: ca.SX):
+    """Map every SymPy symbol of the spec to its slot in (s, c, t)."""
+    spec = b.spec
+    env: dict = {T_SYM: t}
+    memo: dict = {}
+    model = spec.model
+    for k, (pname, _) in enumerate(model.parameters):
+        env[sym(pname)] = c[k]
+    xs = chained_symbols(b.n)
+    if b.form_a:
+        ct = b.d.chained
+        for k, qs in enumerate(ct.q):
+            env[qs] = s[k]
+        for k, dd in enumerate(model.disturbances):
+            env[ct.d[k]] = to_casadi(dd.expr, env, memo)
+        x = ca.vertcat(*[to_casadi(e, env, memo) for e in ct.state_map])
+    else:
+        x = s[0:b.n]
+    for k, xsym in enumerate(xs):
+        env[xsym] = x[k]
+    return env, memo, x
+
+
+def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> dict[str, str]:
+    spec, n, d = b.spec, b.n, b.d
+    s, e, ed = ca.SX.sym("s", L.ns), ca.SX.sym("e", n), ca.SX.sym("ed", n)
+    t, c, g = ca.SX.sym("t"), ca.SX.sym("c", L.nc), ca.SX.sym("g", L.ng)
+    env, memo, x = _agent_env(b, L, s, c, t)
+    beta = s[L.off_beta:L.off_beta + n - 2]
+    eps = c[L.off_eps:L.off_eps + n - 2]
+    decay, floor, delta = g[0], g[1], g[2:2 + n]
+    # f1 for the gamma transform
+    envb = dict(env)
+    envb.update({bs: beta[i] for i, bs in enumerate(b.tr.beta)})
+    envb.update({es: eps[i] for i, es in enumerate(b.tr.eps)})
+    f1 = to_casadi(b.tr.f[0], envb, {})
+    gam = _gamma_expr(b, env, f1, memo)
+    eta, betadot, z, chi_v, Lam = core(x, beta, e, t, gam, eps, delta, decay, floor)
+    args = [s, e, ed, t, c, g]
+    argn = ["s", "e", "ed", "t", "c", "g"]
+    tag = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}[L.law]
+    if b.form_a:
+        ct = d.chained
+        envh = dict(env)
+        if L.dynamic:
+            u = s[L.off_u:L.off_u + 2]
+        else:
+            T = matrix_to_casadi(sp.Matrix(ct.T), env)
+            u = ca.mtimes(T, eta)
+        for k, us in enumerate(ct.u):
+            envh[us] = u[k]
+        qdot = ca.vertcat(*[to_casadi(e_, envh, {}) for e_ in ct.h])
+        T = matrix_to_casadi(sp.Matrix(ct.T), env)
+        u_cmd = ca.mtimes(T, eta)
+        if not L.dynamic:
+            sdot = ca.vertcat(qdot, betadot)
+            outv = ca.vertcat(x, z, eta, u_cmd, ca.SX.zeros(2), eta)
+        else:
+            dyn = d.dynamics
+            S = matrix_to_casadi(sp.Matrix(ct.S), envh)
+            v = ca.mtimes(S, u)
+            sdir = ca.vertcat(qdot, ca.SX.zeros(2), betadot,
+                              ca.SX.zeros(L.ns - L.off_ahat))
+            zdot = ca.jtimes(z, s, sdir)
+            etadot = ca.jtimes(eta, ca.vertcat(s, e, t), ca.vertcat(sdir, ed, 1))
+            envy = dict(envh)
+            envy.update({dqs: qdot[k] for k, dqs in enumerate(dyn.dq)})
+            envy.update({dyn.xi[0]: eta[0], dyn.xi[1]: eta[1],
+                         dyn.dxi[0]: etadot[0], dyn.dxi[1]: etadot[1]})
+            Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
+            Bt_inv = matrix_to_casadi(sp.simplify(sp.Matrix(dyn.B_tilde).inv()), envh)
+            rho = to_casadi(spec.model.disturbance_bound, envh, {})
+            K = c[L.off_K:L.off_K + 2]
+            vt = v - eta
+            if L.law == "adaptive":
+                a_hat = s[L.off_ahat:L.off_ahat + L.p]
+                Gam = c[L.off_Gamma:L.off_Gamma + L.p]
+                rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * ca.sign(vt) - Lam
+                ahat_dot = -Gam * ca.mtimes(Y.T, vt)
+            else:
+                a_bar = c[L.off_abar:L.off_abar + L.p]
+                gamma_a = c[L.off_gamma_a]
+                rhs = (-K * vt + ca.mtimes(Y, a_bar)
+                       - gamma_a * ca.mtimes(Y, ca.sign(ca.mtimes(Y.T, vt)))
+                       - rho * ca.sign(vt) - Lam)
+                ahat_dot = ca.SX.zeros(0)
+            tau = ca.mtimes(Bt_inv, rhs)
+            # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau with the agent's own parameters
+            Minv = matrix_to_casadi(sp.simplify(sp.Matrix(dyn.M).inv()), envh)
+            Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
+            Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
+            Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
+            udot = ca.mtimes(Minv, ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm)
+            sdot = ca.vertcat(qdot, udot, betadot, ahat_dot)
+            outv = ca.vertcat(x, z, eta, u_cmd, tau, v)
+            fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])
+    else:
+        phi = ca.vertcat(*[to_casadi(p_, env, memo) for p_ in d.phi])
+        xdot = ca.vertcat(eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]) + phi
+        sdot = ca.vertcat(xdot, betadot)
+        outv = ca.vertcat(x, z, eta)
+    fns[f"pre_{tag}"] = ca.Function(f"pre_{tag}", args, [z], argn, ["z"])
+    if L.dynamic:
+        fns[f"post_{tag}"] = ca.Function(f"post_{tag}", args, [sdot], argn, ["sdot"])
+        names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}", "post": f"post_{tag}"}
+    else:
+        fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [sdot], argn, ["sdot"])
+        names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}"}
+    fns[f"out_{tag}"] = ca.Function(f"out_{tag}", args, [outv], argn, ["out"])
+    names["out"] = f"out_{tag}"
+    return names
+
+
+def _leader(b: _Builder, L: Layout) -> ca.Function:
+    """(sd, t, g) -> (sd', x_d, x_d'): form A integrates q_d' = h(q_d, u_d(t), 0) with the
+    model's default parameters; form B x_d' = g1(x_d) v1d + g2 v2d."""
+    spec, n = b.spec, b.n
+    sd, t, g = ca.SX.sym("sd", L.nd), ca.SX.sym("t"), ca.SX.sym("g", L.ng)
+    env: dict = {T_SYM: t}
+    memo: dict = {}
+    model = spec.model
+    for pname, val in model.parameters:
+        env[sym(pname)] = ca.SX(float(val))
+    vel = [to_casadi(v, env, memo) for v in spec.leader.velocities]
+    if b.form_a:
+        ct = b.d.chained
+        env.update({qs: sd[k] for k, qs in enumerate(ct.q)})
+        env.update({us: vel[k] for k, us in enumerate(ct.u)})
+        env.update({ds: ca.SX(0.0) for ds in ct.d})
+        qdot = ca.vertcat(*[to_casadi(e_, env, memo) for e_ in ct.h])
+        xd = ca.vertcat(*[to_casadi(e_, env, memo) for e_ in ct.state_map])
+        J = matrix_to_casadi(sp.Matrix(ct.J), env)
+        xdd = ca.mtimes(J, qdot)
+        sdd = qdot
+    else:
+        xd = sd
+        xdd = ca.vertcat(vel[0], vel[1], *[vel[0] * sd[i - 1] for i in range(2, n)])
+        sdd = xdd
+    return ca.Function("leader", [sd, t, g], [sdd, xd, xdd], ["sd", "t", "g"],
+                       ["sd_dot", "xd", "xd_dot"])
+
+
+def _dynamics_blocks(b: _Builder, L: Layout) -> dict[str, ca.Function]:
+    """M~, C~, G~, B~ and Y as functions of (q, u, dq, xi, dxi, c), for inspection and tests."""
+    d = b.d
+    ct, dyn = d.chained, d.dynamics
+    nq = len(ct.q)
+    q, u, dq = ca.SX.sym("q", nq), ca.SX.sym("u", 2), ca.SX.sym("dq", nq)
+    xi, dxi, c = ca.SX.sym("xi", 2), ca.SX.sym("dxi", 2), ca.SX.sym("c", L.n_params)
+    env: dict = {}
+    for k, (pname, _) in enumerate(b.spec.model.parameters):
+        env[sym(pname)] = c[k]
+    env.update({qs: q[k] for k, qs in enumerate(ct.q)})
+    env.update({us: u[k] for k, us in enumerate(ct.u)})
+    env.update({s_: dq[k] for k, s_ in enumerate(dyn.dq)})
+    env.update({dyn.xi[0]: xi[0], dyn.xi[1]: xi[1], dyn.dxi[0]: dxi[0], dyn.dxi[1]: dxi[1]})
+    xs = chained_symbols(b.n)
+    env.update({xs[k]: to_casadi(e_, env, {}) for k, e_ in enumerate(ct.state_map)})
+    mats = [matrix_to_casadi(sp.Matrix(getattr(dyn, k)), env)
+            for k in ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y")]
+    return {"matrices": ca.Function("matrices", [q, u, dq, xi, dxi, c], [_vec(m) for m in mats],
+                                    ["q", "u", "dq", "xi", "dxi", "c"],
+                                    ["M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y"])}

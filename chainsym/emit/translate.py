@@ -1,0 +1,104 @@
+"""SymPy -> CasADi by walking the expression tree (no string round trip, no eval)."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import casadi as ca
+import sympy as sp
+
+_UNARY = {
+    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.tanh: ca.tanh,
+    sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan,
+    sp.Abs: ca.fabs, sp.sign: ca.sign,
+}
+
+
+class TranslationError(ValueError):
+    pass
+
+
+def to_casadi(expr: sp.Basic, env: Mapping[sp.Symbol, ca.SX], _memo: dict | None = None) -> ca.SX:
+    """Translate one SymPy expression; every free symbol must be in ``env``."""
+    memo = {} if _memo is None else _memo
+
+    def walk(e: sp.Basic):
+        if e in memo:
+            return memo[e]
+        out = _node(e, walk, env)
+        memo[e] = out
+        return out
+
+    return walk(sp.sympify(expr) if not isinstance(expr, sp.Basic) else expr)
+
+
+def _node(e: sp.Basic, walk, env):
+    if e.is_Symbol:
+        if e not in env:
+            raise TranslationError(f"symbol {e} has no value in the emitted function")
+        return env[e]
+    if e.is_Integer or e.is_Rational or e.is_Float:
+        return ca.SX(float(e))
+    if e is sp.pi:
+        return ca.SX(float(sp.pi))
+    if e is sp.E:
+        return ca.SX(float(sp.E))
+    if e.is_Add:
+        terms = [walk(a) for a in e.args]
+        out = terms[0]
+        for t in terms[1:]:
+            out = out + t
+        return out
+    if e.is_Mul:
+        num, den = [], []
+        for a in e.args:
+            if a.is_Pow and a.exp.is_Integer and a.exp < 0:
+                den.append(walk(a.base) if a.exp == -1 else walk(a.base) ** int(-a.exp))
+            else:
+                num.append(walk(a))
+        out = num[0] if num else ca.SX(1.0)
+        for t in num[1:]:
+            out = out * t
+        for t in den:
+            out = out / t
+        return out
+    if e.is_Pow:
+        b, p = e.args
+        if p == sp.Rational(1, 2):
+            return ca.sqrt(walk(b))
+        if p == -sp.Rational(1, 2):
+            return 1 / ca.sqrt(walk(b))
+        if p.is_Integer:
+            k = int(p)
+            base = walk(b)
+            if k == 2:
+                return base * base
+            if k == -1:
+                return 1 / base
+            return ca.constpow(base, k) if k > 0 else 1 / ca.constpow(base, -k)
+        return walk(b) ** walk(p)
+    if isinstance(e, sp.log):
+        if len(e.args) != 1:
+            return ca.log(walk(e.args[0])) / ca.log(walk(e.args[1]))
+        return ca.log(walk(e.args[0]))
+    if isinstance(e, sp.atan2):
+        return ca.atan2(walk(e.args[0]), walk(e.args[1]))
+    if isinstance(e, (sp.sec, sp.csc, sp.cot)):
+        base = {sp.sec: ca.cos, sp.csc: ca.sin, sp.cot: ca.tan}[type(e)]
+        return 1 / base(walk(e.args[0]))
+    if isinstance(e, (sp.Max, sp.Min)):
+        fn = ca.fmax if isinstance(e, sp.Max) else ca.fmin
+        out = walk(e.args[0])
+        for a in e.args[1:]:
+            out = fn(out, walk(a))
+        return out
+    for cls, fn in _UNARY.items():
+        if isinstance(e, cls):
+            return fn(walk(e.args[0]))
+    raise TranslationError(f"no CasADi translation for {type(e).__name__}")
+
+
+def matrix_to_casadi(m: sp.MatrixBase, env: Mapping[sp.Symbol, ca.SX]) -> ca.SX:
+    memo: dict = {}
+    rows = [[to_casadi(m[i, j], env, memo) for j in range(m.cols)] for i in range(m.rows)]
+    return ca.vertcat(*[ca.horzcat(*r) for r in rows]) if rows else ca.SX(0, 0)

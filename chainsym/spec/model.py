@@ -1,0 +1,219 @@
+"""The immutable spec object every later stage reads.
+
+The loader (``chainsym.spec.load``) builds one ``Spec`` from YAML after validating it; its
+expressions are SymPy trees built from a whitelisted parse (``chainsym.spec.expr``), never
+from raw text. ``Spec.canonical`` is a JSON-ready form with sorted keys and ``srepr``
+expressions; ``Spec.hash`` is the SHA-256 of that form and keys every cache entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Union
+
+import sympy as sp
+
+#: Symbol for time in every expression.
+T_SYM = sp.Symbol("t", real=True)
+
+
+def sym(name: str) -> sp.Symbol:
+    """The one way chainsym makes a symbol: real-valued, named as in the spec."""
+    return sp.Symbol(name, real=True)
+
+
+def chained_symbols(n: int, prefix: str = "x") -> tuple[sp.Symbol, ...]:
+    return tuple(sym(f"{prefix}{i}") for i in range(1, n + 1))
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A signal entering the kinematics (form A), with a known bound on its magnitude."""
+
+    name: str
+    expr: sp.Expr          # as a function of t (and possibly q, parameters)
+    bound: sp.Expr         # |signal| <= bound
+
+
+@dataclass(frozen=True)
+class FormA:
+    """A physical robot: kinematics q' = h(q, u, d), dynamics, and a map to chained form."""
+
+    parameters: tuple[tuple[str, float], ...]       # (name, default value), spec order
+    inertia_parameters: tuple[str, ...]             # the vector a of Property 2
+    configuration: tuple[str, ...]                  # q
+    velocities: tuple[str, ...]                     # u (length 2)
+    inputs: tuple[str, ...]                         # tau (length 2)
+    disturbances: tuple[Disturbance, ...]
+    kinematics: tuple[sp.Expr, ...]                 # q'_i, in configuration order
+    mass_matrix: sp.ImmutableMatrix                 # M(q), 2x2
+    input_matrix: sp.ImmutableMatrix                # B(q), 2x2
+    coriolis_matrix: sp.ImmutableMatrix             # C(q, u), 2x2
+    gravity: sp.ImmutableMatrix                     # G(q), 2x1
+    disturbance_bound: sp.Expr                      # rho >= ||D||
+    chained_state: tuple[sp.Expr, ...]              # x1..xn as functions of q
+    chained_input: tuple[sp.Expr, ...]              # v1, v2 as functions of q, u, x
+
+    form = "A"
+
+    @property
+    def n(self) -> int:
+        return len(self.chained_state)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p for p, _ in self.parameters)
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """phi_i of a form-B chained system and its bound gamma_i (both may use x and t)."""
+
+    index: int            # 0-based chained component
+    expr: sp.Expr
+    bound: sp.Expr
+
+
+@dataclass(frozen=True)
+class FormB:
+    """A system already in chained form (Section II): x' = g1 v1 + g2 v2 + phi."""
+
+    n: int
+    uncertainty: tuple[Uncertainty, ...]
+    parameters: tuple[tuple[str, float], ...] = ()
+
+    form = "B"
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p for p, _ in self.parameters)
+
+
+Model = Union[FormA, FormB]
+
+
+@dataclass(frozen=True)
+class Agent:
+    name: str
+    init: tuple[float, ...]              # q0 (form A) or x0 (form B)
+    beta0: tuple[float, ...]             # n - 2 values
+    parameters: tuple[float, ...]        # every model parameter, model order (defaults filled in)
+    eps: tuple[float, ...]               # n - 2 values, eps_1 < ... < eps_{n-2}
+    a_hat0: tuple[float, ...] | None     # adaptive law: initial estimate (form A)
+    a_bar: tuple[float, ...] | None      # robust law: nominal parameters (form A)
+
+
+@dataclass(frozen=True)
+class Graph:
+    directed: bool
+    edges: tuple[tuple[int, int, float], ...]   # (from, to, weight): a_{to,from} = weight
+    leader: tuple[tuple[int, float], ...]       # (agent, b_j)
+    kind: str | None = None                     # how the edges were made, if generated
+
+
+@dataclass(frozen=True)
+class Leader:
+    init: tuple[float, ...]              # q0 (form A) or x0 (form B)
+    velocities: tuple[sp.Expr, ...]      # u (form A, velocities order) or (v1, v2), f(t)
+
+
+@dataclass(frozen=True)
+class Controller:
+    law: str                                       # kinematic | adaptive | robust
+    gamma: tuple[sp.Expr, ...] | None              # None: auto
+    delta: tuple[float, ...] | None                # None: auto
+    decay: float
+    floor: float
+    K: tuple[float, ...]
+    Gamma: tuple[float, ...]
+    gamma_a: float
+
+
+@dataclass(frozen=True)
+class Simulation:
+    t_final: float
+    dt: float
+    method: str
+    record_every: int
+    initial_velocity: str                          # rest | matched
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.t_final / self.dt))
+
+
+@dataclass(frozen=True)
+class Spec:
+    format: str
+    name: str
+    description: str
+    model: Model
+    agents: tuple[Agent, ...]
+    graph: Graph
+    leader: Leader
+    controller: Controller
+    simulation: Simulation
+    source: str = field(default="", compare=False)   # file it came from, for messages
+
+    @property
+    def n(self) -> int:
+        return self.model.n
+
+    @property
+    def m(self) -> int:
+        return len(self.agents)
+
+    @property
+    def form(self) -> str:
+        return self.model.form
+
+    def canonical(self) -> dict[str, Any]:
+        """JSON-ready form with sorted keys; expressions as ``srepr``."""
+        return _canon(self)
+
+    def canonical_json(self) -> str:
+        return json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"))
+
+    @property
+    def hash(self) -> str:
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+    def model_hash(self) -> str:
+        """Hash of what the generated code depends on: the model, law and controller
+        structure, but not the team's size, initial states or the graph."""
+        payload = {
+            "model": _canon(self.model),
+            "law": self.controller.law,
+            "gamma": _canon(self.controller.gamma),
+            "leader_velocities": _canon(self.leader.velocities),
+        }
+        text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def with_law(self, law: str) -> "Spec":
+        from dataclasses import replace
+        return replace(self, controller=replace(self.controller, law=law))
+
+    def with_simulation(self, **changes: Any) -> "Spec":
+        from dataclasses import replace
+        return replace(self, simulation=replace(self.simulation, **changes))
+
+
+def _canon(obj: Any) -> Any:
+    if is_dataclass(obj):
+        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare}
+        form = getattr(type(obj), "form", None)
+        if isinstance(form, str):          # FormA/FormB tag, not Spec.form (a property)
+            out["form"] = form
+        return out
+    if isinstance(obj, sp.MatrixBase):
+        return [[sp.srepr(e) for e in obj.row(i)] for i in range(obj.rows)]
+    if isinstance(obj, sp.Basic):
+        return sp.srepr(obj)
+    if isinstance(obj, (list, tuple)):
+        return [_canon(o) for o in obj]
+    if isinstance(obj, float):
+        return repr(obj)
+    return obj

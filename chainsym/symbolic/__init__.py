@@ -1,0 +1,1 @@
+"""Symbolic derivation (SymPy) of every ingredient of the distributed tracking laws."""

@@ -1,0 +1,161 @@
+"""Form A: the map of a physical robot to chained form (MATH.md sections 1, 6, 8).
+
+Given q' = h(q, u, d), a chained state map x = c(q) and a chained input map v = S(q, x) u,
+verify that x' = g1(x) v1 + g2 v2 + phi(q, d) holds identically, extract phi, and form the
+input map S and T = S^{-1}. A spec whose maps are not of chained form is an input error that
+prints the residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from ..errors import SpecError
+from ..spec.model import FormA, T_SYM, chained_symbols, sym
+from . import group
+from .numeric import is_zero, max_abs_at_random, simplify_matrix, simplify_quick
+
+
+@dataclass(frozen=True)
+class ChainedTransform:
+    n: int
+    q: tuple[sp.Symbol, ...]
+    u: tuple[sp.Symbol, ...]
+    d: tuple[sp.Symbol, ...]                 # disturbance symbols
+    params: tuple[sp.Symbol, ...]
+    x: tuple[sp.Symbol, ...]
+    v: tuple[sp.Symbol, ...]
+    h: sp.ImmutableMatrix                    # q' = h(q, u, d)
+    state_map: sp.ImmutableMatrix            # x = c(q)
+    J: sp.ImmutableMatrix                    # dc/dq
+    S: sp.ImmutableMatrix                    # v = S u, in q (x substituted by c(q))
+    T: sp.ImmutableMatrix                    # u = T v, T = S^{-1}, in q
+    phi: sp.ImmutableMatrix                  # uncertainty, in q and d
+    inverse_map: sp.ImmutableMatrix | None   # q = c^{-1}(x), when found
+    residual: float                          # max |x' - g1 v1 - g2 v2 - phi| at random points
+
+    def to_chained(self, expr):
+        """Rewrite an expression of q in chained coordinates x, where the inverse map allows."""
+        if self.inverse_map is None:
+            return expr
+        sub = dict(zip(self.q, self.inverse_map))
+        if isinstance(expr, sp.MatrixBase):
+            return simplify_matrix(expr.subs(sub))
+        return simplify_quick(expr.subs(sub))
+
+
+def _fixed_params(model: FormA) -> dict:
+    return {sym(p): float(v) for p, v in model.parameters}
+
+
+def derive_chained(model: FormA) -> ChainedTransform:
+    n = model.n
+    q = tuple(sym(s) for s in model.configuration)
+    u = tuple(sym(s) for s in model.velocities)
+    d = tuple(sym(dd.name) for dd in model.disturbances)
+    params = tuple(sym(p) for p in model.parameter_names)
+    x = chained_symbols(n)
+    v = (sym("v1"), sym("v2"))
+    fixed = _fixed_params(model)
+
+    h = sp.Matrix(model.kinematics)
+    c = sp.Matrix(model.chained_state)
+    J = c.jacobian(q)
+    vin = sp.Matrix(model.chained_input).subs(dict(zip(x, c)))
+    S = vin.jacobian(u)
+    lin = max_abs_at_random(vin - S * sp.Matrix(u), q + u, fixed)
+    if lin > 1e-9:
+        raise SpecError("model.chained.input", f"the chained input map is not linear in the "
+                        f"velocities {list(model.velocities)} (residual {lin:.3g})",
+                        "write v1, v2 as linear combinations of the velocities")
+    detS = sp.simplify(S.det())
+    if is_zero(detS, q, fixed):
+        raise SpecError("model.chained.input", f"the chained input map S = dv/du is singular "
+                        f"(det S = {detS})", "choose v1, v2 that determine the velocities")
+    T = S.inv()
+    xdot = J * h.subs(dict(zip(u, T * sp.Matrix(v))))
+    target = group.g1(list(c)) * v[0] + group.g2(n) * v[1]
+    r = xdot - target
+    # the residual must not depend on v: chained form up to an additive uncertainty phi
+    dr = r.jacobian(v)
+    residual = max_abs_at_random(dr, q + d + v, fixed)
+    if residual > 1e-9:
+        shown = simplify_matrix(dr)
+        bad = [i + 1 for i in range(n) if not is_zero(dr[i, :], q + d, fixed)]
+        raise SpecError("model.chained.state", f"the transform is not of chained form: "
+                        f"x{bad[0]}' - (g1 v1 + g2 v2)_{bad[0]} depends on the inputs, "
+                        f"d/dv of the residual = {sp.sstr(shown[bad[0] - 1, :].tolist())} "
+                        f"(max {residual:.3g})",
+                        "check model.chained.state and model.chained.input against the "
+                        "kinematics; x1' = v1, x2' = v2, xi' = v1 x(i-1)")
+    phi = simplify_matrix(r.subs({vv: 0 for vv in v}))
+    drift = max_abs_at_random(phi.subs({dd: 0 for dd in d}), q, fixed)
+    if drift > 1e-9:
+        raise SpecError("model.chained.state", "the transform leaves a drift not explained by "
+                        f"the disturbances: phi(d = 0) = {sp.sstr(list(phi.subs({dd: 0 for dd in d})))}",
+                        "the chained form must hold exactly when the disturbances vanish")
+    inv = _inverse_map(c, q, x, fixed)
+    S_q = simplify_matrix(S)
+    T_q = simplify_matrix(T)
+    return ChainedTransform(n, q, u, d, params, x, v, sp.ImmutableMatrix(h),
+                            sp.ImmutableMatrix(c), sp.ImmutableMatrix(J), S_q, T_q, phi, inv,
+                            residual)
+
+
+def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
+    """q = c^{-1}(x) by solving one-unknown equations, then a linear remainder. None when
+    that does not determine q uniquely (the chained quantities then stay in q)."""
+    if len(q) != len(x):
+        return None
+    eqs = [c[i] - x[i] for i in range(len(x))]
+    sol: dict = {}
+    try:
+        progress = True
+        while progress and len(sol) < len(q):
+            progress = False
+            for eq in eqs:
+                e = eq.subs(sol)
+                free = [s for s in q if s in e.free_symbols and s not in sol]
+                if len(free) == 1:
+                    roots = sp.solve(e, free[0])
+                    if len(roots) == 1:
+                        sol[free[0]] = roots[0]
+                        progress = True
+        rest = [s for s in q if s not in sol]
+        if rest:
+            sub_eqs = [sp.expand(eq.subs(sol)) for eq in eqs]
+            sub_eqs = [e for e in sub_eqs if e.free_symbols & set(rest)]
+            A, b = sp.linear_eq_to_matrix(sub_eqs, rest)
+            if any(s in A.free_symbols for s in rest) or A.rows < len(rest):
+                return None
+            vals = A.solve_least_squares(b) if A.rows > len(rest) else A.LUsolve(b)
+            sol.update({s: val for s, val in zip(rest, vals)})
+        inv = sp.Matrix([simplify_quick(sp.sympify(sol[s]).subs(sol)) for s in q])
+    except (NotImplementedError, ValueError, TypeError, sp.SympifyError, ZeroDivisionError):
+        return None
+    # confirm c(q(x)) = x
+    back = c.subs(dict(zip(q, inv))) - sp.Matrix(x)
+    if max_abs_at_random(back, x, fixed, box=1.0) > 1e-9:
+        return None
+    return sp.ImmutableMatrix(inv)
+
+
+def uncertainty_bounds(model: FormA, ct: ChainedTransform) -> sp.ImmutableMatrix:
+    """gamma_raw_i >= |phi_i|: sum over disturbances of |d phi_i / d d_k| * bound_k
+    (exact for phi linear in the disturbances, which chainsym requires for auto gamma)."""
+    n = ct.n
+    bounds = sp.zeros(n, 1)
+    for k, dd in enumerate(model.disturbances):
+        dk = ct.d[k]
+        coef = ct.phi.diff(dk)
+        for i in range(n):
+            if coef[i] != 0:
+                bounds[i] += sp.Abs(simplify_quick(coef[i])) * dd.bound
+    nonlin = max_abs_at_random(ct.phi - ct.phi.jacobian(ct.d) * sp.Matrix(ct.d),
+                               ct.q + ct.d, _fixed_params(model)) if ct.d else 0.0
+    if nonlin > 1e-9:
+        raise SpecError("controller.gamma", "gamma: auto needs the uncertainty phi to be linear "
+                        "in the disturbances", "give controller.gamma explicitly (n bounds)")
+    return sp.ImmutableMatrix(bounds)

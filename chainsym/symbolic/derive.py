@@ -1,0 +1,198 @@
+"""One derivation of everything the laws need, and the checks that go with it.
+
+``derive(spec)`` returns a frozen ``Derivation``; ``Derivation.quantities()`` maps the names
+of ``chainsym show`` to SymPy objects written in chained coordinates where the spec allows.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from ..errors import SpecError
+from ..spec.model import FormA, Spec, T_SYM, chained_symbols, sym
+from . import group
+from .chained import ChainedTransform, derive_chained, uncertainty_bounds
+from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained
+from .numeric import max_abs_at_random, simplify_matrix
+from .transversality import TransversalityResult, check_transversality
+from .transverse import M_z, Transverse, derive_transverse, z_map
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    passed: bool
+    figure: str
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Derivation:
+    spec: Spec
+    n: int
+    x: tuple[sp.Symbol, ...]
+    transverse: Transverse
+    z: sp.ImmutableMatrix                  # z(x, beta) = x . f^{-1}
+    M_z: sp.ImmutableMatrix                # in z and beta
+    chi: sp.ImmutableMatrix                # M_z G, in x and beta
+    phi: sp.ImmutableMatrix                # form A: in q, d; form B: in x, t
+    gamma_raw: sp.ImmutableMatrix          # bound on |phi| (form A in q, form B in x, t)
+    chained: ChainedTransform | None = None
+    dynamics: ChainedDynamics | None = None
+    transversality: tuple[TransversalityResult, ...] = ()
+    checks: tuple[Check, ...] = ()
+    seconds: float = 0.0
+    errata: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    def quantities(self) -> dict[str, object]:
+        """Every quantity of ``chainsym show``, keyed by its name (form B has no dynamics)."""
+        n, x = self.n, self.x
+        y = chained_symbols(n, "y")
+        tr = self.transverse
+        q: dict[str, object] = {}
+        ct, dyn = self.chained, self.dynamics
+        if ct is not None:
+            q["chained_state"] = ct.state_map
+            q["input_map"] = ct.to_chained(ct.S)
+            q["T"] = ct.to_chained(ct.T)
+            q["phi"] = ct.to_chained(self.phi)
+        else:
+            q["phi"] = self.phi
+        q["group_product"] = sp.ImmutableMatrix(group.product(x, y))
+        q["group_inverse"] = sp.ImmutableMatrix(group.inverse(x))
+        q["dl"] = sp.ImmutableMatrix(group.dl(x, y))
+        q["dr"] = sp.ImmutableMatrix(group.dr(y))
+        q["f"] = tr.f
+        q["df_dbeta"] = tr.df_dbeta
+        q["G"] = tr.G
+        if tr.G_inv is not None:
+            q["G_inv"] = tr.G_inv
+        q["M_z"] = simplify_matrix(self.M_z.subs(dict(zip(chained_symbols(n, "z"), self.z))))
+        q["chi"] = self.chi
+        if dyn is not None and ct is not None:
+            sub = velocity_to_chained(ct, dyn)
+            for name in ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y"):
+                expr = getattr(dyn, name)
+                q[name] = simplify_matrix(expr.subs(sub)) if sub else expr
+            q["inertia_parameters"] = sp.ImmutableMatrix(list(dyn.a))
+        return q
+
+
+ERRATA_ALL = (
+    "eq. (13) prints '- Delta'; the proof (16) and eq. (44) need '+ Delta' (used here).",
+    "delta_k must bound |d x_dk/dt|; the report writes |x_dk|.",
+    "eq. (44) drops the pinning term b_j (z_j - x_d); it is kept here.",
+    "Property 1 is that dM~/dt - 2 C~ is skew-symmetric; the report writes M~ - 2 C~.",
+)
+ERRATA_UNICYCLE = (
+    "B~ = (1/R)[[x3 - L, x3 + L], [1, 1]]; the report prints [[x3 + L, x3 - L], [1, 1]].",
+    "v2d = v_d - x3d v1d; the report prints v1d - x3d v1d.",
+)
+
+
+def derive(spec: Spec, transversality: bool = True) -> Derivation:
+    t0 = time.perf_counter()
+    n = spec.n
+    x = chained_symbols(n)
+    tr = derive_transverse(n)
+    z = sp.ImmutableMatrix(z_map(x, tr.f))
+    zs = chained_symbols(n, "z")
+    Mz = sp.ImmutableMatrix(M_z(zs, tr.f))
+    chi = simplify_matrix(Mz.subs(dict(zip(zs, z))) * tr.G)
+    checks: list[Check] = []
+    ct = dyn = None
+    errata = list(ERRATA_ALL)
+    model = spec.model
+    if isinstance(model, FormA):
+        ct = derive_chained(model)
+        checks.append(Check("chained form", True, f"residual {ct.residual:.1e}",
+                            "x' - g1 v1 - g2 v2 does not depend on v"))
+        checks.append(Check("inverse transform", ct.inverse_map is not None,
+                            "found" if ct.inverse_map is not None else "not found",
+                            "q = c^-1(x), to write chained quantities in x"))
+        phi = ct.phi
+        gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
+            else sp.ImmutableMatrix.zeros(n, 1)
+        dyn = derive_dynamics(model, ct)
+        checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual < 1e-8,
+                            f"max |N + N^T| = {dyn.property1_residual:.1e}"))
+        checks.append(Check("Property 2 (linear in a)", dyn.property2_residual < 1e-8,
+                            f"max |M~xi' + C~xi + G~ - Y a| = {dyn.property2_residual:.1e}"))
+        checks.append(_invertibility(spec, ct, dyn))
+        if _is_unicycle_like(dyn):
+            errata += ERRATA_UNICYCLE
+    else:
+        phi_l = [sp.S(0)] * n
+        bounds = [sp.S(0)] * n
+        for unc in model.uncertainty:
+            phi_l[unc.index] = unc.expr
+            bounds[unc.index] = unc.bound
+        phi = sp.ImmutableMatrix(phi_l)
+        gamma_raw = sp.ImmutableMatrix(bounds)
+    checks.append(_z_identity_check(n, tr, z, chi))
+    results: list[TransversalityResult] = []
+    if transversality:
+        for eps in sorted({a.eps for a in spec.agents}):
+            r = check_transversality(tr, eps)
+            results.append(r)
+            checks.append(Check(f"transversality eps={list(eps)}", bool(r.transverse),
+                                f"min |det G| = {r.min_abs_det:.3e}",
+                                f"{r.grid_points} grid points + local refinement"
+                                + ("; det G changes sign" if r.sign_change else "")))
+    return Derivation(spec, n, x, tr, z, Mz, chi, sp.ImmutableMatrix(phi), gamma_raw, ct, dyn,
+                      tuple(results), tuple(checks), time.perf_counter() - t0, tuple(errata))
+
+
+def require_transverse(d: Derivation) -> None:
+    """A non-transverse f is an input error (raised by ``load_and_derive``)."""
+    for r in d.transversality:
+        if not r.transverse:
+            agents = [a.name for a in d.spec.agents if a.eps == r.eps]
+            path = "controller.eps"
+            hint = "for n = 4 take eps2 > 4 eps1 / 3; in general spread eps_k further apart"
+            raise SpecError(path, f"the transverse function is not transverse for eps = "
+                            f"{list(r.eps)} (agents {', '.join(agents[:5])}): min |det G| = "
+                            f"{r.min_abs_det:.3g} at beta = {[round(b, 4) for b in r.argmin]}"
+                            + (", det G changes sign" if r.sign_change else ""), hint)
+
+
+def _is_unicycle_like(dyn: ChainedDynamics) -> bool:
+    return dyn.B.shape == (2, 2) and dyn.B[0, 0] == dyn.B[0, 1] and dyn.B[1, 0] == -dyn.B[1, 1]
+
+
+def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Check:
+    """min |det B~| and |det M~| over random states, for every distinct agent parameter set."""
+    import numpy as np
+    worst_b, worst_m = float("inf"), float("inf")
+    names = [sym(p) for p in spec.model.parameter_names]
+    fB = sp.lambdify(list(ct.q) + names, dyn.det_B_tilde, "numpy")
+    fM = sp.lambdify(list(ct.q) + names, dyn.det_M_tilde, "numpy")
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-2, 2, (len(ct.q), 256))
+    for params in sorted({a.parameters for a in spec.agents}):
+        with np.errstate(all="ignore"):
+            worst_b = min(worst_b, float(np.min(np.abs(fB(*Q, *params) * np.ones(256)))))
+            worst_m = min(worst_m, float(np.min(np.abs(fM(*Q, *params) * np.ones(256)))))
+    ok = worst_b > 1e-12 and worst_m > 1e-12 and np.isfinite(worst_b) and np.isfinite(worst_m)
+    return Check("B~, M~ invertible", bool(ok), f"min |det B~| = {worst_b:.3g}, "
+                 f"min |det M~| = {worst_m:.3g}", f"det B~ = {dyn.det_B_tilde}")
+
+
+def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:
+    """z' = chi [v1, v2, -beta'] along the unperturbed chained system (MATH.md section 4)."""
+    x = chained_symbols(n)
+    v = (sym("v1"), sym("v2"))
+    db = [sym(f"dbeta{k}") for k in range(1, n - 1)]
+    xdot = group.g1(list(x)) * v[0] + group.g2(n) * v[1]
+    zdot = sp.Matrix(z).jacobian(x) * xdot + sp.Matrix(z).jacobian(tr.beta) * sp.Matrix(db)
+    rhs = sp.Matrix(chi) * sp.Matrix([v[0], v[1]] + [-b for b in db])
+    eps_vals = {e: 0.3 * (k + 1) for k, e in enumerate(tr.eps)}
+    res = max_abs_at_random(zdot - rhs, list(x) + list(v) + db + list(tr.beta), eps_vals)
+    return Check("z' = chi [v, -beta']", res < 1e-9, f"residual {res:.1e}")
