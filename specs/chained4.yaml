@@ -3,7 +3,9 @@ name: chained4
 description: >
   A four-dimensional chained system (form B, Section II) with an uncertain third channel
   phi3 = 0.1 sin(t) x2, bounded by 0.1 |x2|. Four agents on a directed ring, the leader heard
-  by c1. eps = (0.15, 0.3) satisfies the n = 4 transversality condition eps2 > 4 eps1 / 3.
+  by c1 and c3, the leader's inputs v1d = 0.3 cos(t/2), v2d = 0.3 cos(t) (incommensurate
+  enough that x_d stays small). eps = (0.15, 0.3) satisfies the n = 4 transversality
+  condition eps2 > 4 eps1 / 3; smoothing floor 1e-4.
 
 model:
   chained_form:
@@ -21,18 +23,18 @@ team:
 graph:
   directed: true
   edges: [[c1, c2], [c2, c3], [c3, c4], [c4, c1]]
-  leader: {c1: 1.0}
+  leader: {c1: 1.0, c3: 1.0}
 
 leader:
   x0: [0.0, 0.0, 0.0, 0.0]
-  velocities: {v1: "0.3*cos(0.5*t)", v2: "0.3*sin(0.5*t)"}
+  velocities: {v1: "0.3*cos(0.5*t)", v2: "0.3*cos(t)"}
 
 controller:
   law: kinematic
   eps: [0.15, 0.3]
   gamma: auto
   delta: auto
-  smoothing: {decay: 1.0, floor: 1.0e-2}
+  smoothing: {decay: 1.0, floor: 1.0e-4}
 
 simulation:
   t_final: 20.0

@@ -252,7 +252,9 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
         fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [sdot], argn, ["sdot"])
         names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}"}
     fns[f"out_{tag}"] = ca.Function(f"out_{tag}", args, [outv], argn, ["out"])
+    fns[f"gam_{tag}"] = ca.Function(f"gam_{tag}", args, [gam], argn, ["gamma"])
     names["out"] = f"out_{tag}"
+    names["gam"] = f"gam_{tag}"
     return names
 
 

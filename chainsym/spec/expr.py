@@ -8,8 +8,11 @@ construct. Raw text never reaches ``eval``, ``exec``, ``sympify``, ``parse_expr`
 ``lambdify``.
 
 Blow-up guards: text over 4000 characters, an AST deeper than 100, numeric literals or
-intermediate exact constants over 1024 bits, and powers of numeric constants whose exponent
-is not rational, exceeds 64 in magnitude or would make a constant over 1024 bits.
+intermediate exact constants over 256 bits, powers of numeric constants whose exponent is not
+rational, exceeds 64 in magnitude or would make a constant over 256 bits, and numeric
+(constant) subexpressions whose algebraic degree (the product of the root orders it contains)
+exceeds 16 -- SymPy decides the sign of such constants with minimal polynomials, whose cost
+explodes with the degree.
 """
 
 from __future__ import annotations
@@ -27,9 +30,11 @@ from ..errors import SpecError
 MAX_TEXT = 4000
 MAX_DEPTH = 100
 MAX_POW_EXPONENT = 64
-MAX_BITS = 1024
-#: Decimal exponent range of float literals (beyond float range is refused anyway).
-MAX_DECIMAL_EXPONENT = 330
+MAX_BITS = 256
+#: Decimal exponent range of float literals (checked before the exact value is built).
+MAX_DECIMAL_EXPONENT = 80
+#: Largest algebraic degree of a numeric subexpression (product of its root orders).
+MAX_ROOT_DEGREE = 16
 
 #: name -> (SymPy function, number of arguments)
 FUNCTIONS: dict[str, tuple[Callable[..., sp.Expr], int]] = {
@@ -197,24 +202,26 @@ class _Parser:
             return self._name(node.id)
         if isinstance(node, ast.BinOp):
             left, right = self.build(node.left), self.build(node.right)
-            return self._bits(self._binop(node.op, left, right))
+            return self._guard(self._binop(node.op, left, right))
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.USub):
-                return self._bits(-self.build(node.operand))
+                return self._guard(-self.build(node.operand))
             if isinstance(node.op, ast.UAdd):
                 return self.build(node.operand)
             op = "boolean operator (not)" if isinstance(node.op, ast.Not) else "bitwise not (~)"
             raise self.error(f"{op} is not allowed")
         if isinstance(node, ast.Call):
-            return self._bits(self._call(node))
+            return self._guard(self._call(node))
         what = _CONSTRUCTS.get(type(node), type(node).__name__)
         if isinstance(node, ast.Attribute):
             what = f"attribute access (.{node.attr})"
         raise self.error(f"{what} is not allowed in expressions")
 
-    def _bits(self, value: sp.Expr) -> sp.Expr:
+    def _guard(self, value: sp.Expr) -> sp.Expr:
+        """Check an intermediate result: constant sizes and algebraic degree."""
         for atom in value.atoms(sp.Rational):
             _check_bits(atom, self.path, self.line)
+        self._check_degree(_root_degree(value))
         return value
 
     def _constant(self, node: ast.Constant) -> sp.Expr:
@@ -290,7 +297,14 @@ class _Parser:
             if bits * abs(exponent) > MAX_BITS:
                 raise self.error(f"numeric power exceeds {MAX_BITS} bits",
                                  "use numbers of ordinary size")
+        self._check_degree(_root_degree(base) * exponent.q)
         return sp.Pow(base, exponent)
+
+    def _check_degree(self, degree: int) -> None:
+        if degree > MAX_ROOT_DEGREE:
+            raise self.error(f"numeric constant combines roots of total order {degree} "
+                             f"(more than {MAX_ROOT_DEGREE})",
+                             "use fewer roots of constants, or decimal values")
 
     def _call(self, node: ast.Call) -> sp.Expr:
         if not isinstance(node.func, ast.Name):
@@ -316,7 +330,23 @@ class _Parser:
             plural = "argument" if arity == 1 else "arguments"
             raise self.error(f"{name} takes {arity} {plural}, got {len(node.args)}",
                              f"write {name}(x)" if arity == 1 else f"write {name}(y, x)")
-        return func(*(self.build(arg) for arg in node.args))
+        args = [self.build(arg) for arg in node.args]
+        degree = 1
+        for arg in args:
+            degree *= _root_degree(arg)
+        self._check_degree(degree)
+        return func(*args)
+
+
+def _root_degree(value: sp.Expr) -> int:
+    """Upper bound on the algebraic degree of a numeric expression (1 if not numeric)."""
+    if not value.is_number:
+        return 1
+    degree = 1
+    for power in value.atoms(sp.Pow):
+        if power.exp.is_Rational and not power.exp.is_Integer:
+            degree *= power.exp.q
+    return degree
 
 
 def _show(text: str) -> str:

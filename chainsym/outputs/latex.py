@@ -1,0 +1,241 @@
+"""A standalone LaTeX report of one derivation: inputs, derived quantities, checks, errata.
+
+The document uses only packages of Debian's ``texlive-latex-base`` (amsmath, graphicx and
+geometry are all in it; checked on Debian 12) and matrices as ``array`` inside ``\\left(
+\\right)``, which has no column limit. It has no date, so the output is stable for golden
+tests. ``compile_pdf`` runs pdflatex in a temporary folder and renames the PDF into place.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import unicodedata
+from pathlib import Path
+from typing import Iterable
+
+import sympy as sp
+
+from ..errors import OutputError
+from .show import LATEX_SYMBOLS, QUANTITIES, as_sympy
+
+PDFLATEX_TIMEOUT = 180.0   # seconds
+
+# Rough widths in "characters" of math; a line of the 17 cm text block holds about 95.
+_DISPLAY_WIDTH = 90       # up to this: plain display math
+_SCALED_WIDTH = 180       # up to this: display math scaled down to the line width
+_ENTRY_MAX_CHARS = 6000   # longer entries are not printed (TeX would choke or be unreadable)
+
+_TEXT_ESCAPES = {
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+    "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}",
+    # brackets in braces: a cell or item starting with "[" would be read as an optional argument
+    "[": "{[}", "]": "{]}", '"': "{''}",
+}
+_TEXT_RE = re.compile("|".join(re.escape(k) for k in _TEXT_ESCAPES))
+
+
+def escape_text(value: object) -> str:
+    """``value`` as LaTeX text: special characters escaped, non-ASCII reduced to ASCII."""
+    s = unicodedata.normalize("NFKD", str(value))
+    s = "".join(ch if ord(ch) < 128 else ("" if unicodedata.combining(ch) else "?") for ch in s)
+    s = "".join(ch if ch >= " " or ch == "\n" else " " for ch in s)
+    return _TEXT_RE.sub(lambda mo: _TEXT_ESCAPES[mo.group(0)], s)
+
+
+def _latex(expr) -> str:
+    return " ".join(sp.latex(expr, mat_delim="(", mat_str="array", long_frac_ratio=2).split())
+
+
+def _visible_width(tex: str) -> int:
+    """A crude width estimate: characters left after dropping commands and braces."""
+    s = re.sub(r"\\(left|right|begin\{array\}\{[a-z]*\}|end\{array\})", "", tex)
+    s = re.sub(r"\\[a-zA-Z]+", "x", s)
+    return len(re.sub(r"[{}^_\s]", "", s))
+
+
+def _breakable(tex: str) -> str:
+    """Inline math TeX can break at + and -: drop \\left/\\right, which would make groups."""
+    return re.sub(r"\\(?:left|right)(?=[()\[\]|])", "", tex)
+
+
+def _quantity_block(name: str, obj: object) -> str:
+    expr = as_sympy(obj)
+    lhs = LATEX_SYMBOLS.get(name, r"\mathrm{" + escape_text(name) + "}")
+    head = (r"\subsection*{\texttt{" + escape_text(name) + "}}\n"
+            + (escape_text(QUANTITIES[name]) + ".\n" if name in QUANTITIES else ""))
+    tex = _latex(expr)
+    if isinstance(expr, sp.MatrixBase):
+        rows = [max(1, sum(_visible_width(_latex(e)) + 2 for e in expr.row(i)))
+                for i in range(expr.rows)] or [1]
+        width = max(rows) + _visible_width(lhs)
+    else:
+        width = _visible_width(tex) + _visible_width(lhs)
+    if len(tex) <= _ENTRY_MAX_CHARS and width <= _DISPLAY_WIDTH:
+        return head + r"\[ " + lhs + " = " + tex + r" \]" + "\n"
+    if len(tex) <= _ENTRY_MAX_CHARS and width <= _SCALED_WIDTH:
+        return (head + r"\[ \resizebox{\linewidth}{!}{$\displaystyle " + lhs + " = " + tex
+                + r"$} \]" + "\n")
+    # too wide for one display: one breakable inline formula per entry
+    parts = [head]
+    if isinstance(expr, sp.MatrixBase):
+        vector = 1 in expr.shape
+        parts.append(f"A {expr.rows} by {expr.cols} matrix, shown entry by entry; "
+                     "entries not listed are zero.\n")
+        entries = [((i, j), expr[i, j]) for i in range(expr.rows) for j in range(expr.cols)]
+    else:
+        vector = True
+        entries = [(None, expr)]
+    parts.append("{\\raggedright\n")
+    for ij, e in entries:
+        if ij is not None and e == 0:
+            continue
+        if ij is None:
+            sub = lhs
+        else:
+            index = str(max(ij) + 1) if vector else f"{ij[0] + 1},{ij[1] + 1}"
+            sub = "{" + lhs + "}_{" + index + "}"
+        body = _breakable(_latex(e))
+        if len(body) > _ENTRY_MAX_CHARS:
+            parts.append(f"${sub}$: an expression of {len(body)} characters, too long to "
+                         f"print here (see \\texttt{{chainsym show {escape_text(name)}}}).\\par\n")
+        else:
+            parts.append(f"${sub} = {body}$\\par\\smallskip\n")
+    parts.append("}\n")
+    return "".join(parts)
+
+
+def _tabular(spec: str, header: list[str], rows: Iterable[list[str]], per_table: int = 40) -> str:
+    rows = list(rows)
+    out = []
+    for s in range(0, max(len(rows), 1), per_table):
+        out.append("\\begin{tabular}{" + spec + "}\n\\hline\n" + " & ".join(header)
+                   + " \\\\\n\\hline\n")
+        for r in rows[s:s + per_table]:
+            out.append(" & ".join(r) + " \\\\\n")
+        out.append("\\hline\n\\end{tabular}\n\n")
+    return "".join(out)
+
+
+def _summary_value(value: object, limit: int = 400) -> str:
+    if isinstance(value, (list, tuple)):
+        text = ", ".join(str(v) for v in value)
+        text = f"[{text}]"
+    elif isinstance(value, dict):
+        text = ", ".join(f"{k}: {v}" for k, v in value.items())
+    else:
+        text = str(value)
+    if len(text) > limit:
+        text = text[:limit] + f" ... ({len(text)} characters)"
+    return escape_text(text)
+
+
+def latex_document(title: str, spec_summary: dict, quantities: dict[str, object],
+                   checks: list[tuple[str, bool, str, str]], errata: list[str]) -> str:
+    """The report as LaTeX source. ``checks`` rows are (name, passed, figure, detail)."""
+    out = [
+        "% autogenerated by chainsym; do not edit\n",
+        "\\documentclass[a4paper,10pt]{article}\n",
+        "\\usepackage[margin=2cm]{geometry}\n",
+        "\\usepackage{amsmath}\n",
+        "\\usepackage{graphicx}\n",
+        "\\setlength{\\parindent}{0pt}\n",
+        "\\setlength{\\parskip}{4pt}\n",
+        "\\sloppy\n",
+        "\\title{" + escape_text(title) + "}\n",
+        "\\author{generated by chainsym}\n",
+        "\\date{}\n",
+        "\\begin{document}\n",
+        "\\maketitle\n\n",
+        "\\section{Inputs}\n",
+    ]
+    rows = [[escape_text(k), _summary_value(v)] for k, v in spec_summary.items()]
+    out.append(_tabular("|l|p{12cm}|", ["\\textbf{field}", "\\textbf{value}"], rows)
+               if rows else "No inputs given.\n\n")
+
+    out.append("\\section{Derived quantities}\n")
+    known = [n for n in QUANTITIES if n in quantities]
+    for name in known + [n for n in quantities if n not in QUANTITIES]:
+        out.append(_quantity_block(name, quantities[name]))
+    if not quantities:
+        out.append("None.\n")
+
+    out.append("\n\\section{Checks}\n")
+    n_fail = sum(1 for c in checks if not c[1])
+    out.append(f"{len(checks)} checks, {n_fail} failed.\n\n" if checks else "No checks ran.\n\n")
+    rows = [[escape_text(name), "pass" if ok else "\\textbf{FAIL}", escape_text(fig),
+             escape_text(detail)] for name, ok, fig, detail in checks]
+    if rows:
+        out.append(_tabular("|p{4.2cm}|l|p{2.6cm}|p{7.2cm}|",
+                            ["\\textbf{check}", "\\textbf{result}", "\\textbf{figure}",
+                             "\\textbf{detail}"], rows))
+
+    out.append("\\section{Report errata that apply}\n")
+    if errata:
+        out.append("\\begin{itemize}\n")
+        out.extend("\\item{} " + escape_text(e) + "\n" for e in errata)
+        out.append("\\end{itemize}\n")
+    else:
+        out.append("None apply to this spec.\n")
+    out.append("\n\\end{document}\n")
+    return "".join(out)
+
+
+def _log_tail(log: str, lines: int = 15) -> str:
+    text = [ln for ln in log.splitlines() if ln.strip()]
+    first_error = next((i for i, ln in enumerate(text) if ln.startswith("!")), None)
+    if first_error is not None:
+        return "\n".join(text[first_error:first_error + lines])
+    return "\n".join(text[-lines:])
+
+
+def compile_pdf(tex_path: Path) -> Path | None:
+    """Compile ``tex_path`` with pdflatex; the PDF goes next to it. None without pdflatex."""
+    exe = shutil.which("pdflatex")
+    if exe is None:
+        return None
+    tex_path = Path(tex_path)
+    pdf_path = tex_path.with_suffix(".pdf")
+    with tempfile.TemporaryDirectory(prefix="chainsym-latex-") as tmp:
+        work = Path(tmp)
+        try:
+            shutil.copyfile(tex_path, work / "report.tex")
+        except OSError as exc:
+            raise OutputError(f"cannot read {tex_path}: {exc.strerror or exc}") from exc
+        cmd = [exe, "-interaction=nonstopmode", "-halt-on-error", "-no-shell-escape",
+               "report.tex"]
+        try:
+            proc = subprocess.run(cmd, cwd=work, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  timeout=PDFLATEX_TIMEOUT)
+        except subprocess.TimeoutExpired as exc:
+            raise OutputError(f"pdflatex did not finish within {PDFLATEX_TIMEOUT:.0f} s on "
+                              f"{tex_path}", hint="compile the .tex by hand") from exc
+        log_file = work / "report.log"
+        log = (log_file.read_text(errors="replace") if log_file.exists()
+               else proc.stdout.decode(errors="replace"))
+        built = work / "report.pdf"
+        if proc.returncode != 0 or not built.exists():
+            err = OutputError(f"pdflatex failed on {tex_path} (exit {proc.returncode}): "
+                              + _log_tail(log),
+                              hint="the .tex is kept; compile it by hand to see the full log")
+            err.log_tail = _log_tail(log)
+            raise err
+        try:
+            fd, tmp_pdf = tempfile.mkstemp(dir=pdf_path.parent, prefix=f".{pdf_path.stem}.",
+                                           suffix=".tmp")
+            os.close(fd)
+            try:
+                shutil.copyfile(built, tmp_pdf)
+                os.replace(tmp_pdf, pdf_path)
+            except BaseException:
+                if os.path.exists(tmp_pdf):
+                    os.unlink(tmp_pdf)
+                raise
+        except OSError as exc:
+            raise OutputError(f"cannot write {pdf_path}: {exc.strerror or exc}") from exc
+    return pdf_path

@@ -1,0 +1,277 @@
+"""PNG plots of a results folder: chained states (the report's Figs. 3-11), paths, errors,
+inputs and parameter estimates.
+
+Figures are built with ``matplotlib.figure.Figure`` and drawn by ``FigureCanvasAgg``; pyplot
+is never imported, so no global figure state is created or leaked. Each PNG is written to a
+temporary name in the output folder and renamed into place.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator, Mapping
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..errors import OutputError
+
+MAX_AGENTS = 50          # agents drawn per figure; larger teams are sampled evenly
+DPI = 110
+_LEADER = dict(color="black", linestyle="--", linewidth=2.2, zorder=5)
+_NORM_CHUNK = 4_000_000  # elements per chunk when reducing over every agent
+
+
+def select_agents(m: int, limit: int = MAX_AGENTS) -> np.ndarray:
+    """Indices of at most ``limit`` agents, evenly spread over 0..m-1 (first and last kept)."""
+    if m <= limit:
+        return np.arange(m)
+    return np.unique(np.linspace(0, m - 1, limit).round().astype(int))
+
+
+def _form(form: str) -> str:
+    f = str(form).strip().upper()
+    f = f[4:].strip(" _-") if f.startswith("FORM") else f
+    if f not in ("A", "B"):
+        raise OutputError(f"unknown model form '{form}' for plots", hint="use 'A' or 'B'")
+    return f
+
+
+def _require(data: Mapping[str, np.ndarray], key: str, ndim: int) -> np.ndarray:
+    if key not in data:
+        raise OutputError(f"results data has no array '{key}'",
+                          hint="re-run `chainsym simulate`; the trajectory file is incomplete")
+    arr = np.asarray(data[key])
+    if arr.ndim != ndim:
+        raise OutputError(f"results array '{key}' has shape {arr.shape}, expected {ndim} axes")
+    return arr
+
+
+def _label(name: str) -> str:
+    # matplotlib hides labels starting with "_" and parses "$" as mathtext
+    name = str(name).replace("$", r"\$")
+    return " " + name if name.startswith("_") else name
+
+
+class _Team:
+    """The agents drawn in every figure and the wording that goes with them."""
+
+    def __init__(self, m: int, agent_names: list[str], law: str):
+        if len(agent_names) != m:
+            raise OutputError(f"{len(agent_names)} agent names for {m} agents in the results",
+                              hint="pass the spec's agent names in the spec's order")
+        self.m = m
+        self.idx = select_agents(m)
+        self.names = [agent_names[i] for i in self.idx]
+        self.sampled = len(self.idx) < m
+        self.law = law
+
+    @property
+    def who(self) -> str:
+        if self.sampled:
+            return f"{len(self.idx)} of {self.m} agents (evenly chosen)"
+        return "every agent"
+
+    def suffix(self) -> str:
+        return f"({self.law} law)"
+
+    def colors(self):
+        import matplotlib
+        cmap = matplotlib.colormaps["tab10" if len(self.idx) <= 10 else "viridis"]
+        k = len(self.idx)
+        if k <= 10:
+            return [cmap(i) for i in range(k)]
+        return [cmap(i / max(k - 1, 1)) for i in range(k)]
+
+    def legend(self, ax, leader: bool = True) -> None:
+        if len(self.idx) <= 10:
+            ax.legend(fontsize=7, loc="best")
+        elif leader:
+            ax.legend(handles=[h for h, lab in zip(*ax.get_legend_handles_labels())
+                               if lab == "leader"], fontsize=7, loc="best")
+
+
+def _agent_lines(ax, team: _Team, t: np.ndarray, ys: np.ndarray) -> None:
+    """ys: (N, k) for the selected agents."""
+    for j, (c, name) in enumerate(zip(team.colors(), team.names)):
+        ax.plot(t, ys[:, j], color=c, linewidth=0.8, alpha=0.85, label=_label(name))
+
+
+def _norm_max_all(a: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """max_j ||a[:, j] - ref|| over every agent, in chunks (a may be huge or memory-mapped)."""
+    N, m, n = a.shape
+    step = max(1, _NORM_CHUNK // max(N * n, 1))
+    out = np.full(N, -np.inf)
+    for s in range(0, m, step):
+        d = np.linalg.norm(np.asarray(a[:, s:s + step, :]) - ref[:, None, :], axis=2)
+        out = np.fmax(out, np.max(d, axis=1))
+    return out
+
+
+def _log_safe(e: np.ndarray) -> np.ndarray:
+    e = np.array(e, dtype=float)
+    e[~(e > 0)] = np.nan   # zeros and negatives are not drawn on the log axis
+    return e
+
+
+def _new_figure(size=(8.0, 4.5), rows: int = 1):
+    fig = Figure(figsize=size, dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
+                 law: str, form: str) -> Iterator[tuple[str, Figure]]:
+    """Yield (file name, figure) one at a time, so only one figure is alive while saving."""
+    form = _form(form)
+    t = _require(data, "t", 1)
+    x = _require(data, "x", 3)
+    xd = _require(data, "xd", 2)
+    z = _require(data, "z", 3)
+    N, m, n = x.shape
+    if N == 0:
+        raise OutputError("results hold no recorded samples", hint="check simulation.t_final")
+    if t.shape[0] != N or xd.shape != (N, n) or z.shape != x.shape:
+        raise OutputError(f"inconsistent results arrays: t {t.shape}, x {x.shape}, "
+                          f"xd {xd.shape}, z {z.shape}")
+    team = _Team(m, list(agent_names), law)
+    idx = team.idx
+    sub = lambda a: np.asarray(a[:, idx, ...])  # noqa: E731  (works for memory maps too)
+
+    # chained states against time, one file per component
+    xs = sub(x)
+    for i in range(n):
+        fig, (ax,) = _new_figure()
+        _agent_lines(ax, team, t, xs[:, :, i])
+        ax.plot(t, xd[:, i], label="leader", **_LEADER)
+        ax.set_title(f"x_{i + 1} of {team.who} and the leader {team.suffix()}")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"x_{i + 1}")
+        ax.grid(True, alpha=0.3)
+        team.legend(ax)
+        yield f"chained_x{i + 1}.png", fig
+
+    # paths in the plane (form A) or in (x1, x2) (form B)
+    fig, (ax,) = _new_figure((6.5, 6.0))
+    if form == "A":
+        q = _require(data, "q", 3)
+        qd = _require(data, "qd", 2)
+        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, 0], sub(q)[:, :, 1], qd[:, 0], qd[:, 1],
+                                        "plane paths", "q_1", "q_2")
+    else:
+        px, py, lx, ly, what, xl, yl = (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1],
+                                        "paths in (x_1, x_2)", "x_1", "x_2")
+    for j, (c, name) in enumerate(zip(team.colors(), team.names)):
+        ax.plot(px[:, j], py[:, j], color=c, linewidth=0.8, alpha=0.85, label=_label(name))
+        ax.plot(px[0, j], py[0, j], "o", color=c, markersize=4)
+    ax.plot(lx, ly, label="leader", **_LEADER)
+    ax.plot(lx[0], ly[0], "s", color="black", markersize=5, zorder=6)
+    ax.set_title(f"{what} of {team.who} and the leader {team.suffix()}\n"
+                 "(circles: start of each agent; square: leader start)", fontsize=10)
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    team.legend(ax)
+    yield "paths.png", fig
+    del px, py
+
+    # tracking errors ||x_j - x_d||, ||z_j - x_d|| on log axes
+    fig, axes = _new_figure((8.0, 7.0), rows=2)
+    for ax, arr, sym in ((axes[0], xs, "x"), (axes[1], sub(z), "z")):
+        err = np.linalg.norm(arr - xd[:, None, :], axis=2)
+        _agent_lines(ax, team, t, _log_safe(err))
+        if team.sampled:
+            ax.plot(t, _log_safe(_norm_max_all(x if sym == "x" else z, xd)), color="0.3",
+                    linewidth=1.6, label=f"max over all {m} agents")
+            ax.legend(handles=[h for h, lab in zip(*ax.get_legend_handles_labels())
+                               if lab.startswith("max over")], fontsize=7, loc="best")
+        else:
+            team.legend(ax, leader=False)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"||{sym}_j - x_d||")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_title(f"tracking errors of {team.who} {team.suffix()}")
+    axes[1].set_xlabel("t [s]")
+    yield "errors.png", fig
+    del xs
+
+    # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
+    key, what = ("eta", "chained velocity command eta") if law == "kinematic" else \
+        ("tau", "actuator inputs tau")
+    inp = sub(_require(data, key, 3))
+    fig, axes = _new_figure((8.0, 6.0), rows=inp.shape[2])
+    for k, ax in enumerate(axes):
+        _agent_lines(ax, team, t, inp[:, :, k])
+        ax.set_ylabel(f"{key}_{k + 1}")
+        ax.grid(True, alpha=0.3)
+    team.legend(axes[0], leader=False)
+    axes[0].set_title(f"{what} of {team.who} {team.suffix()}")
+    axes[-1].set_xlabel("t [s]")
+    yield "inputs.png", fig
+
+    # parameter estimates (adaptive law)
+    if "a_hat" in data:
+        a_hat = sub(_require(data, "a_hat", 3))
+        p = a_hat.shape[2]
+        pnames = (summary or {}).get("inertia_parameters")
+        if not (isinstance(pnames, (list, tuple)) and len(pnames) == p):
+            pnames = [f"a_{k + 1}" for k in range(p)]
+        fig, axes = _new_figure((8.0, max(3.0, 2.2 * p + 1.0)), rows=p)
+        for k, ax in enumerate(axes):
+            _agent_lines(ax, team, t, a_hat[:, :, k])
+            ax.set_ylabel(f"estimate of {pnames[k]}")
+            ax.grid(True, alpha=0.3)
+        team.legend(axes[0], leader=False)
+        axes[0].set_title(f"parameter estimates a_hat of {team.who} {team.suffix()}")
+        axes[-1].set_xlabel("t [s]")
+        yield "parameters.png", fig
+
+
+def make_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
+                 law: str, form: str) -> dict[str, Figure]:
+    """All figures at once, by file name (for tests and notebooks; write_plots streams)."""
+    return dict(iter_figures(data, summary, agent_names, law, form))
+
+
+def _save_atomic(fig: Figure, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=DPI, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_plots(data: dict[str, np.ndarray], summary: dict, out_dir: Path,
+                agent_names: list[str], law: str, form: str) -> list[Path]:
+    """Write the PNG plots of one results folder and return their paths, in order.
+
+    ``data`` holds the arrays of ``trajectory.npz``; at most ``MAX_AGENTS`` agents are drawn
+    (evenly chosen, said in each title). ``summary`` may give ``inertia_parameters`` names.
+    """
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the plot folder {out_dir}: {exc.strerror}") from exc
+    written: list[Path] = []
+    for name, fig in iter_figures(data, summary, agent_names, law, form):
+        path = out_dir / name
+        try:
+            _save_atomic(fig, path)
+        except OSError as exc:
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        finally:
+            fig.clear()
+        written.append(path)
+    return written

@@ -1,0 +1,151 @@
+"""``chainsym show``: print derived quantities as text, LaTeX or JSON (SymPy ``srepr``).
+
+``render`` takes the mapping of ``Derivation.quantities()`` and never re-derives anything, so
+what is shown is exactly what the emitted code was built from.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+from typing import Iterable, Mapping
+
+import sympy as sp
+
+from ..errors import SpecError
+
+# Every name ``chainsym show`` knows, in the pipeline's order, with a one-line meaning.
+QUANTITIES: dict[str, str] = {
+    "chained_state": "chained state x(q) (form A)",
+    "input_map": "chained input map S, v = S u (form A)",
+    "T": "inverse input map T = S^-1, u = T v (form A)",
+    "phi": "uncertainty phi in the chained equations",
+    "group_product": "Lie group product x . y",
+    "group_inverse": "Lie group inverse x^-1",
+    "dl": "left differential dl_x(y) = d(x . y)/dy",
+    "dr": "right differential dr_y(x) = d(x . y)/dx",
+    "f": "transverse function f(beta)",
+    "df_dbeta": "Jacobian df/dbeta",
+    "G": "G(beta) = [g1(f), g2(f), df/dbeta]",
+    "G_inv": "closed-form inverse of G(beta) (n = 3 only)",
+    "M_z": "M_z, with z' = M_z G [v1, v2, -beta']^T + phi~",
+    "chi": "chi = M_z G",
+    "M_tilde": "inertia matrix in chained velocities, T^T M T",
+    "C_tilde": "Coriolis matrix in chained velocities, T^T (M T' + C T)",
+    "G_tilde": "gravity vector in chained velocities, T^T G",
+    "B_tilde": "input matrix in chained velocities, T^T B",
+    "Y": "regressor Y of Property 2 (linear in the inertia parameters)",
+    "inertia_parameters": "inertia parameters a of Property 2",
+}
+
+# Left-hand sides for LaTeX output (math mode).
+LATEX_SYMBOLS: dict[str, str] = {
+    "chained_state": "x(q)",
+    "input_map": "S",
+    "T": "T",
+    "phi": r"\phi",
+    "group_product": r"x \cdot y",
+    "group_inverse": "x^{-1}",
+    "dl": r"\mathrm{dl}_x(y)",
+    "dr": r"\mathrm{dr}_y(x)",
+    "f": r"f(\beta)",
+    "df_dbeta": r"\partial f / \partial \beta",
+    "G": r"G(\beta)",
+    "G_inv": r"G(\beta)^{-1}",
+    "M_z": "M_z",
+    "chi": r"\chi",
+    "M_tilde": r"\tilde{M}",
+    "C_tilde": r"\tilde{C}",
+    "G_tilde": r"\tilde{G}",
+    "B_tilde": r"\tilde{B}",
+    "Y": "Y",
+    "inertia_parameters": "a",
+}
+
+_FORM_A_ONLY = ("chained_state", "input_map", "T")
+_DYNAMICS = ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y", "inertia_parameters")
+FORMATS = ("text", "latex", "json")
+
+# Above this many operations (or this width) the text format uses sstr, not pretty.
+_PRETTY_MAX_OPS = 400
+_PRETTY_MAX_WIDTH = 160
+
+
+def as_sympy(obj: object) -> sp.Basic | sp.MatrixBase:
+    """A SymPy object for ``obj``; lists and tuples become matrices. Strings are refused."""
+    if isinstance(obj, (sp.Basic, sp.MatrixBase)):
+        return obj
+    if isinstance(obj, (list, tuple)):
+        return sp.ImmutableMatrix(obj)
+    # strict: never parse raw text (SPEC-FORMAT: expressions are not sympified)
+    return sp.sympify(obj, strict=True)
+
+
+def _absent_reason(name: str, quantities: Mapping[str, object]) -> str:
+    form_b = "chained_state" not in quantities and "T" not in quantities
+    if name in _FORM_A_ONLY:
+        return ("this spec is already in chained form (form B): there is no physical "
+                "configuration, so no chained transform or input map")
+    if name in _DYNAMICS:
+        if form_b:
+            return ("this spec is in chained form (form B), which has no dynamics; "
+                    "dynamic quantities exist only for form A models")
+        return "this spec's model has no dynamics section"
+    if name == "G_inv":
+        return ("G^-1 has a closed form only for n = 3; for n > 3 the emitted code solves "
+                "G w = r numerically at run time; show G instead")
+    return "it is not derived for this spec"
+
+
+def select(quantities: Mapping[str, object], names: Iterable[str] | None) -> list[str]:
+    """The names to show, in order, after checking each; None or empty means all present."""
+    if not names:
+        known = [n for n in QUANTITIES if n in quantities]
+        return known + [n for n in quantities if n not in QUANTITIES]
+    out: list[str] = []
+    for name in names:
+        if name not in QUANTITIES and name not in quantities:
+            by_case = [k for k in QUANTITIES if k.lower() == name.lower()]
+            close = by_case or difflib.get_close_matches(name, list(QUANTITIES), n=3, cutoff=0.5)
+            if close:
+                hint = "did you mean " + " or ".join(f"'{c}'" for c in close) + "?"
+            else:
+                hint = "known quantities: " + ", ".join(QUANTITIES)
+            raise SpecError("show.quantity", f"unknown quantity '{name}'", hint=hint)
+        if name not in quantities:
+            raise SpecError("show.quantity", f"quantity '{name}' is not available for this spec",
+                            hint=_absent_reason(name, quantities))
+        if name not in out:
+            out.append(name)
+    return out
+
+
+def _text_block(name: str, expr) -> str:
+    head = f"{name}: {QUANTITIES[name]}" if name in QUANTITIES else f"{name}:"
+    body = None
+    if sp.count_ops(expr) <= _PRETTY_MAX_OPS:
+        pretty = sp.pretty(expr, wrap_line=False)
+        if max(len(line) for line in pretty.splitlines() or [""]) <= _PRETTY_MAX_WIDTH:
+            body = pretty
+    if body is None:
+        body = sp.sstr(expr)
+    return head + "\n" + "\n".join("  " + line for line in body.splitlines())
+
+
+def render(quantities: dict[str, object], names: list[str] | None, fmt: str) -> str:
+    """Render the named quantities (all when ``names`` is None) as text, latex or json."""
+    if fmt not in FORMATS:
+        close = difflib.get_close_matches(str(fmt), FORMATS, n=1)
+        hint = f"did you mean '{close[0]}'?" if close else "use one of: " + ", ".join(FORMATS)
+        raise SpecError("show.format", f"unknown format '{fmt}'", hint=hint)
+    chosen = select(quantities, names)
+    exprs = {name: as_sympy(quantities[name]) for name in chosen}
+    if fmt == "json":
+        return json.dumps({name: sp.srepr(e) for name, e in exprs.items()}, indent=2) + "\n"
+    if fmt == "latex":
+        lines = []
+        for name, e in exprs.items():
+            body = " ".join(sp.latex(e, mat_delim="(", mat_str="array").split())
+            lines.append(f"{name} = \\[ {body} \\]")
+        return "\n".join(lines) + "\n"
+    return "\n\n".join(_text_block(name, e) for name, e in exprs.items()) + "\n"

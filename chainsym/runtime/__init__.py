@@ -1,0 +1,1 @@
+"""Runtime: the communication graph, the engines that run the hot loop, the simulation."""

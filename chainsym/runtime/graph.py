@@ -1,0 +1,62 @@
+"""The communication graph as sparse data (never a dense m x m matrix).
+
+Rows are receivers: row j lists the agents i that j hears, with a_ji. An undirected edge
+contributes to both rows. b_j are the leader weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..spec.model import Graph
+
+
+@dataclass(frozen=True)
+class CSRGraph:
+    m: int
+    rowptr: np.ndarray     # int64, m + 1
+    col: np.ndarray        # int64
+    w: np.ndarray          # float64
+    b: np.ndarray          # float64, m
+
+    @property
+    def n_edges(self) -> int:
+        return int(self.col.size)
+
+    def degree(self) -> np.ndarray:
+        return np.add.reduceat(self.w, self.rowptr[:-1]) * (np.diff(self.rowptr) > 0) \
+            if self.col.size else np.zeros(self.m)
+
+    def gershgorin_bound(self) -> float:
+        """An upper bound on |lambda| of L + diag(b): max_j (2 d_j + b_j)."""
+        d = np.zeros(self.m)
+        if self.col.size:
+            rows = np.repeat(np.arange(self.m), np.diff(self.rowptr))
+            np.add.at(d, rows, self.w)
+        return float(np.max(2 * d + self.b)) if self.m else 0.0
+
+    def scipy(self):
+        import scipy.sparse as sps
+        return sps.csr_matrix((self.w, self.col, self.rowptr), shape=(self.m, self.m))
+
+
+def build_csr(graph: Graph, m: int) -> CSRGraph:
+    recv, send, wts = [], [], []
+    for frm, to, w in graph.edges:
+        recv.append(to); send.append(frm); wts.append(w)
+        if not graph.directed:
+            recv.append(frm); send.append(to); wts.append(w)
+    recv_a = np.asarray(recv, dtype=np.int64)
+    send_a = np.asarray(send, dtype=np.int64)
+    w_a = np.asarray(wts, dtype=np.float64)
+    order = np.lexsort((send_a, recv_a))
+    recv_a, send_a, w_a = recv_a[order], send_a[order], w_a[order]
+    counts = np.bincount(recv_a, minlength=m) if recv_a.size else np.zeros(m, dtype=np.int64)
+    rowptr = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(counts, out=rowptr[1:])
+    b = np.zeros(m)
+    for j, w in graph.leader:
+        b[j] += w
+    return CSRGraph(m, rowptr, send_a, w_a, b)

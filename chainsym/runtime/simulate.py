@@ -1,0 +1,312 @@
+"""The multi-agent simulation: set-up, the recorded loop over the engine, partial results.
+
+The plant is the spec's own physical model (form A: kinematics and dynamics with each agent's
+true parameters and the disturbance signals) or the chained system with phi (form B); the
+controller sees the plant's true chained velocity. The leader is integrated in the same RK4.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..build.cache import Artifact, generate
+from ..emit.layout import Layout
+from ..errors import SimulationError, SpecError
+from ..spec.model import FormA, Spec
+from .engine import NONFINITE, OK, load_functions, make_engine
+from .graph import CSRGraph, build_csr
+
+
+class Interrupted(Exception):
+    def __init__(self, signame: str):
+        super().__init__(signame)
+        self.signame = signame
+
+
+@dataclass
+class Stiffness:
+    rate: float                 # estimated fastest closed-loop rate (1/s)
+    dt_rate: float              # dt * rate; RK4's real-axis limit is about 2.785
+    suggested_dt: float
+    suggested_floor: float | None
+    ok: bool
+
+    def message(self, dt: float) -> str:
+        text = (f"stiffness: dt * rate = {self.dt_rate:.2f} (rate {self.rate:.3g}/s) is beyond "
+                f"RK4's stable range (~2.5); try --dt {self.suggested_dt:.2g}")
+        if self.suggested_floor is not None:
+            text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
+        return text
+
+
+@dataclass
+class SimulationResult:
+    data: dict[str, np.ndarray]
+    summary: dict
+    complete: bool
+    reason: str | None = None
+    stiffness: Stiffness | None = None
+    artifact: Artifact | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+def initial_state(spec: Spec, L: Layout) -> np.ndarray:
+    m, n = spec.m, spec.n
+    S = np.zeros((m, L.ns))
+    for j, a in enumerate(spec.agents):
+        S[j, :L.nq] = a.init
+        S[j, L.off_beta:L.off_beta + n - 2] = a.beta0
+        if L.law == "adaptive":
+            S[j, L.off_ahat:L.off_ahat + L.p] = a.a_hat0
+    return S
+
+
+def constants(spec: Spec, L: Layout) -> np.ndarray:
+    m, n = spec.m, spec.n
+    C = np.zeros((m, L.nc))
+    ctl = spec.controller
+    for j, a in enumerate(spec.agents):
+        C[j, :L.n_params] = a.parameters
+        C[j, L.off_eps:L.off_eps + n - 2] = a.eps
+        C[j, L.off_K:L.off_K + 2] = ctl.K[:2] if ctl.K else 0.0
+        if L.p:
+            C[j, L.off_Gamma:L.off_Gamma + L.p] = ctl.Gamma
+            C[j, L.off_abar:L.off_abar + L.p] = a.a_bar
+        C[j, L.off_gamma_a] = ctl.gamma_a
+    return C
+
+
+def _empty_graph() -> CSRGraph:
+    z = np.zeros(0, dtype=np.int64)
+    return CSRGraph(0, np.zeros(1, dtype=np.int64), z, np.zeros(0), np.zeros(0))
+
+
+def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, steps: int,
+                          dt: float, glob: np.ndarray) -> np.ndarray:
+    """delta: auto = max over the grid times t_i = i dt (i = 0..steps) of |x_d'(t_i)|."""
+    eng = make_engine(artifact, law, L, _empty_graph(), np.zeros((0, L.nc)), glob, dt)
+    sd = np.array(spec.leader.init, dtype=float)
+    mx = np.zeros(L.n)
+    res = eng.run(0, steps, np.zeros((0, L.ns)), sd, np.zeros((0, L.nout)),
+                  np.zeros(2 * L.n), mx)
+    if res.status != OK or not np.all(np.isfinite(mx)):
+        raise SimulationError("the leader trajectory is not finite over the run",
+                              "check leader.velocities and simulation.t_final")
+    return mx
+
+
+def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, decay: float,
+                       floor: float, t_final: float, dt: float) -> Stiffness:
+    """MATH.md section 9: in z the kinematic closed loop is z_j' = -(e_j + Delta_j) + phi~_j,
+    whose slope at e = 0 is (gamma + delta) / sqrt(exp(-decay t) + floor), largest at t_final;
+    times the coupling bound max_j (2 d_j + b_j)."""
+    lam = max(graph.gershgorin_bound(), 1e-12)
+    smooth = math.exp(-decay * t_final) + floor
+    slope = float(np.max(gamma + delta)) / math.sqrt(smooth) if smooth > 0 else math.inf
+    rate = lam * (1.0 + slope)
+    dt_rate = dt * rate
+    suggested_dt = 2.0 / rate if rate > 0 else dt
+    denom = 2.0 / (dt * lam) - 1.0
+    floor_needed = (float(np.max(gamma + delta)) / denom) ** 2 if denom > 0 else None
+    return Stiffness(rate, dt_rate, suggested_dt, floor_needed, dt_rate <= 2.5)
+
+
+def _summary(spec: Spec, law: str, data: dict, steps_done: int, wall: float, complete: bool,
+             reason: str | None, artifact: Artifact, delta: np.ndarray, extra: dict) -> dict:
+    ex = np.linalg.norm(data["x"] - data["xd"][:, None, :], axis=2)      # N x m
+    ez = np.linalg.norm(data["z"] - data["xd"][:, None, :], axis=2)
+    inputs = data["tau"] if "tau" in data else data["eta"]
+    peak_in = np.max(np.abs(inputs), axis=(0, 2)) if inputs.shape[0] else np.zeros(spec.m)
+    agents = []
+    for j, a in enumerate(spec.agents):
+        agents.append({
+            "name": a.name,
+            "final_x_error": float(ex[-1, j]) if ex.shape[0] else None,
+            "peak_x_error": float(np.max(ex[:, j])) if ex.shape[0] else None,
+            "final_z_error": float(ez[-1, j]) if ez.shape[0] else None,
+            "peak_z_error": float(np.max(ez[:, j])) if ez.shape[0] else None,
+            "peak_input": float(peak_in[j]),
+        })
+    out = {
+        "spec_name": spec.name,
+        "spec_hash": spec.hash,
+        "law": law,
+        "form": spec.form,
+        "n": spec.n,
+        "m": spec.m,
+        "dt": spec.simulation.dt,
+        "t_final": spec.simulation.t_final,
+        "t_reached": float(data["t"][-1]) if data["t"].size else 0.0,
+        "steps": steps_done,
+        "record_every": spec.simulation.record_every,
+        "wall_time_s": wall,
+        "complete": complete,
+        "reason": reason,
+        "backend": artifact.backend,
+        "artifact": str(artifact.path),
+        "delta": [float(v) for v in delta],
+        "max_final_x_error": float(np.max(ex[-1])) if ex.shape[0] and spec.m else None,
+        "max_final_z_error": float(np.max(ez[-1])) if ez.shape[0] and spec.m else None,
+        "agents": agents,
+    }
+    out.update(extra)
+    return out
+
+
+def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
+             artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
+             progress_stream=None) -> SimulationResult:
+    """Run the spec's scenario; returns the recorded data whether or not it completed
+    (``complete`` is False after a non-finite state or an interruption)."""
+    law = law or spec.controller.law
+    if spec.form == "B" and law != "kinematic":
+        raise SpecError("controller.law", f"the {law} law needs a physical model (form A)",
+                        "use law: kinematic for a system already in chained form")
+    sim = spec.simulation
+    dt, steps, rec = sim.dt, sim.steps, sim.record_every
+    artifact = artifact or generate(spec, backend=backend)
+    L = Layout(**artifact.manifest["layouts"][law])
+    n, m = spec.n, spec.m
+    graph = build_csr(spec.graph, m)
+    C = constants(spec, L)
+    glob = np.zeros(L.ng)
+    glob[0], glob[1] = spec.controller.decay, spec.controller.floor
+    if spec.controller.delta is not None:
+        delta = np.array(spec.controller.delta, dtype=float)
+    else:
+        delta = leader_velocity_bound(artifact, law, L, spec, steps, dt, glob)
+    glob[2:2 + n] = delta
+    S = initial_state(spec, L)
+    sd = np.array(spec.leader.init, dtype=float)
+    eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads)
+    out = np.zeros((m, L.nout))
+    xd_out = np.zeros(2 * n)
+    xd_max = np.zeros(n)
+    warnings: list[str] = []
+
+    # gamma at the initial state, for the stiffness estimate
+    fns = load_functions(artifact)
+    gam_f = fns[artifact.manifest["stages"][law]["gam"]]
+    zeros = np.zeros((n, m))
+    gam0 = np.asarray(gam_f.map(m)(S.T, zeros, zeros, np.zeros((1, m)), C.T,
+                                   np.tile(glob[:, None], (1, m)))) if m else np.zeros((n, 1))
+    stiff = stiffness_estimate(graph, np.max(gam0, axis=1), delta, spec.controller.decay,
+                               spec.controller.floor, sim.t_final, dt)
+    if not stiff.ok:
+        warnings.append(stiff.message(dt))
+
+    res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
+    if spec.simulation.initial_velocity == "matched" and L.dynamic:
+        S[:, L.off_u:L.off_u + 2] = out[:, 2 * n + 2:2 * n + 4]
+        res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
+    samples = list(range(0, steps + 1, rec))
+    if samples[-1] != steps:
+        samples.append(steps)
+    N = len(samples)
+    form_a = isinstance(spec.model, FormA)
+    data = {
+        "t": np.zeros(N), "x": np.zeros((N, m, n)), "xd": np.zeros((N, n)),
+        "z": np.zeros((N, m, n)), "beta": np.zeros((N, m, n - 2)), "eta": np.zeros((N, m, 2)),
+        "xd_dot": np.zeros((N, n)),
+    }
+    if form_a:
+        data["q"] = np.zeros((N, m, L.nq))
+        data["qd"] = np.zeros((N, L.nq))
+    if L.dynamic:
+        data["u"] = np.zeros((N, m, 2))
+        data["tau"] = np.zeros((N, m, 2))
+        data["a_hat"] = np.zeros((N, m, L.p))
+
+    def record(k: int, step: int) -> None:
+        data["t"][k] = step * dt
+        data["x"][k] = out[:, :n]
+        data["z"][k] = out[:, n:2 * n]
+        data["eta"][k] = out[:, 2 * n:2 * n + 2]
+        data["xd"][k] = xd_out[:n]
+        data["xd_dot"][k] = xd_out[n:]
+        data["beta"][k] = S[:, L.off_beta:L.off_beta + n - 2]
+        if form_a:
+            data["q"][k] = S[:, :L.nq]
+            data["qd"][k] = sd
+        if L.dynamic:
+            data["u"][k] = S[:, L.off_u:L.off_u + 2]
+            data["tau"][k] = out[:, 2 * n + 4:2 * n + 6]
+            if L.law == "adaptive":
+                data["a_hat"][k] = S[:, L.off_ahat:L.off_ahat + L.p]
+            else:
+                data["a_hat"][k] = C[:, L.off_abar:L.off_abar + L.p]
+
+    if res.status != OK:
+        raise SimulationError("the initial state gives a non-finite control",
+                              "check the initial states and eps")
+    record(0, 0)
+    done_k, reason = 0, None
+    complete = True
+    bar = _progress(steps, quiet, progress_stream)
+    old_term = _install_sigterm()
+    t0 = time.perf_counter()
+    # Python is entered once per recorded sample; a very long gap between samples is cut
+    # into pieces of ~5e7 agent-steps so that Ctrl-C stays responsive.
+    piece = max(1, int(5e7 // max(1, m)))
+    try:
+        for k in range(1, N):
+            step0, target = samples[k - 1], samples[k]
+            while step0 < target:
+                nst = min(piece, target - step0)
+                res = eng.run(step0, nst, S, sd, out, xd_out, xd_max)
+                if res.status != OK:
+                    break
+                step0 += nst
+            if res.status != OK:
+                who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
+                tbad = (res.bad_step if res.bad_step >= 0 else step0) * dt
+                what = "non-finite state" if res.status == NONFINITE else "evaluation failure"
+                reason = f"{what} at t = {tbad:.6g} s in agent {who}"
+                complete = False
+                break
+            record(k, target)
+            done_k = k
+            if bar is not None:
+                bar.update(target - samples[k - 1])
+    except (KeyboardInterrupt, Interrupted) as exc:
+        signame = exc.signame if isinstance(exc, Interrupted) else "SIGINT"
+        reason = f"interrupted by {signame} at t = {samples[done_k] * dt:.6g} s"
+        complete = False
+    finally:
+        wall = time.perf_counter() - t0
+        signal.signal(signal.SIGTERM, old_term)
+        if bar is not None:
+            bar.close()
+    if not complete:
+        data = {k: v[:done_k + 1] for k, v in data.items()}
+    summary = _summary(spec, law, data, samples[done_k], wall, complete, reason, artifact, delta,
+                       {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
+                                      "ok": stiff.ok}, "warnings": warnings})
+    return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
+
+
+def _install_sigterm():
+    def handler(signum, frame):
+        raise Interrupted("SIGTERM")
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:          # not the main thread
+        return signal.getsignal(signal.SIGTERM)
+
+
+def _progress(total: int, quiet: bool, stream):
+    stream = stream or sys.stderr
+    if quiet or not getattr(stream, "isatty", lambda: False)():
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="step", file=stream, dynamic_ncols=True, leave=False)
