@@ -214,10 +214,10 @@ def report_quantities() -> dict[str, object]:
     x3, th, ph, ps = sp.symbols("x3 theta phi psi", real=True)
     c, s = sp.cos, sp.sin
     q["T"] = sp.ImmutableMatrix([[x3, 1], [-1, 0]])
-    q["chi"] = sp.ImmutableMatrix([   # a 3x3 rotation (ZYX Euler angles)
-        [c(th) * c(ps), s(ph) * s(th) * c(ps) - c(ph) * s(ps), c(ph) * s(th) * c(ps) + s(ph) * s(ps)],
-        [c(th) * s(ps), s(ph) * s(th) * s(ps) + c(ph) * c(ps), c(ph) * s(th) * s(ps) - s(ph) * c(ps)],
-        [-s(th), s(ph) * c(th), c(ph) * c(th)]])
+    rx = sp.Matrix([[1, 0, 0], [0, c(ph), -s(ph)], [0, s(ph), c(ph)]])
+    ry = sp.Matrix([[c(th), 0, s(th)], [0, 1, 0], [-s(th), 0, c(th)]])
+    rz = sp.Matrix([[c(ps), -s(ps), 0], [s(ps), c(ps), 0], [0, 0, 1]])
+    q["chi"] = sp.ImmutableMatrix(rz * ry * rx)      # a 3x3 trigonometric (rotation) matrix
     # a long entry, forcing the entry-by-entry layout
     q["Y"] = sp.ImmutableMatrix([[sum(sp.Symbol(f"x{i}") ** i * c(th * i) for i in range(1, 25)),
                                   0]])
@@ -231,7 +231,8 @@ def report(q: dict[str, object]) -> str:
                "description": "50% of #1 & r_2's {test} ~ $x^2$ \\ <a> | [opt] caf\u00e9 \u03b2"}
     checks = [("Property 1: dM~/dt - 2 C~ skew", True, "eq. (22)", "max |.| = 1e-15"),
               ("transversality_min_det", False, "Lemma 1", "[min] |det G| = 0 < 1e-9 & 50%")]
-    errata = ["B~ = (1/R)[[x3 - L, x3 + L], [1, 1]]; the report prints [[x3 + L, x3 - L], [1, 1]].",
+    errata = ["B~ = (1/R)[[x3 - L, x3 + L], [1, 1]]; the report prints "
+              "[[x3 + L, x3 - L], [1, 1]].",
               "eq. (13) prints '- Delta'; the proof (16) and eq. (44) need '+ Delta' (used here)."]
     return latex_document("Derivation of paper_unicycle #1", summary, q, checks, errata)
 

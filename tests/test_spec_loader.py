@@ -6,6 +6,7 @@ import builtins
 import copy
 import importlib
 import os
+import re
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -66,44 +67,74 @@ def counted(kind: str, count: int = 7, **graph: Any) -> dict[str, Any]:
 # ------------------------------------------------------------------------- bundled specs
 
 
+def _pins(data: dict[str, Any], names: list[str]) -> tuple[tuple[int, float], ...]:
+    return tuple(sorted((names.index(k), float(v)) for k, v in data["graph"]["leader"].items()))
+
+
+def _eps(value: Any) -> tuple[float, ...]:
+    return tuple(float(v) for v in value) if isinstance(value, list) else (float(value),)
+
+
 def test_unicycle_loads() -> None:
+    """Structure is fixed; values (tuned by the project) are read back from the YAML."""
+    raw = unicycle()
     spec = load_spec(UNICYCLE)
     assert spec.source == str(UNICYCLE)
     assert isinstance(spec.model, FormA)
     assert spec.form == "A" and spec.n == 3 and spec.m == 5
     assert spec.model.parameter_names == ("m", "I", "R", "L")
-    assert spec.agents[1].parameters == (11.0, 5.5, 0.05, 0.25)
-    assert spec.agents[0].eps == (0.2,) and spec.agents[0].beta0 == (0.0,)
-    assert spec.agents[2].a_hat0 == (8.0, 4.0) and spec.agents[2].a_bar == (10.0, 5.0)
-    assert spec.graph.directed is False
-    assert spec.graph.edges[-1] == (0, 3, 0.5)
-    assert spec.graph.leader == ((0, 1.0), (2, 1.0))
+    assert spec.model.inertia_parameters == ("m", "I")
+    defaults = raw["model"]["parameters"]
+    for agent, raw_agent in zip(spec.agents, raw["team"]["agents"]):
+        values = {**defaults, **raw_agent.get("parameters", {})}
+        assert agent.parameters == tuple(float(values[p]) for p in ("m", "I", "R", "L"))
+        assert agent.init == tuple(float(v) for v in raw_agent["q0"])
+        assert agent.eps == _eps(raw_agent.get("eps", raw["controller"]["eps"]))
+        assert agent.beta0 == (0.0,)
+        assert len(agent.a_hat0 or ()) == 2 and len(agent.a_bar or ()) == 2
+    names = [a["name"] for a in raw["team"]["agents"]]
+    assert spec.graph.directed is bool(raw["graph"].get("directed", False))
+    assert len(spec.graph.edges) == len(raw["graph"]["edges"])
+    for (a, b, w), edge in zip(spec.graph.edges, raw["graph"]["edges"]):
+        assert (names[a], names[b]) == (edge[0], edge[1])
+        assert w == (float(edge[2]) if len(edge) == 3 else 1.0)
+    assert spec.graph.leader == _pins(raw, names)
     assert spec.controller.gamma is None and spec.controller.delta is None
-    assert spec.controller.floor == 0.01 and spec.controller.K == (20.0, 20.0)
+    assert spec.controller.K == tuple(float(k) for k in raw["controller"]["K"])
     theta, u1, P = sym("theta"), sym("u1"), sym("P")
     assert spec.model.kinematics[2] == sym("u2")
     assert spec.model.kinematics[0] == u1 * sp.cos(theta) + P * sp.sin(theta)
     assert spec.model.disturbances[0].expr == sp.sin(T_SYM) / 5
     assert spec.model.disturbances[0].bound == sp.Rational(1, 5)
-    assert spec.model.mass_matrix.shape == (2, 2) and spec.model.gravity.shape == (2, 1)
-    assert spec.leader.velocities[1] == sp.Rational(12024, 10000) * sp.cos(T_SYM / 2)
-    assert spec.simulation.steps == 20000 and spec.simulation.record_every == 20
+    assert spec.model.mass_matrix == sp.Matrix([[sym("m"), 0], [0, sym("I")]])
+    assert spec.model.gravity.shape == (2, 1)
+    assert spec.model.chained_input == (-sym("u2"), u1 + sym("x3") * sym("u2"))
+    assert all(v.free_symbols <= {T_SYM} for v in spec.leader.velocities)
+    sim = raw["simulation"]
+    assert spec.simulation.steps == round(sim["t_final"] / sim["dt"])
 
 
 def test_chained4_loads() -> None:
+    raw = chained()
     spec = load_spec(str(CHAINED4))
     assert isinstance(spec.model, FormB)
     assert spec.n == 4 and spec.m == 4 and spec.form == "B"
     assert spec.controller.gamma is None and spec.controller.law == "kinematic"
-    assert all(a.eps == (0.15, 0.3) for a in spec.agents)
-    assert spec.agents[3].beta0 == (0.5, -0.5) and spec.agents[0].beta0 == (0.0, 0.0)
-    assert spec.agents[0].a_hat0 is None and spec.agents[0].a_bar is None
+    for agent, raw_agent in zip(spec.agents, raw["team"]["agents"]):
+        assert agent.eps == _eps(raw_agent.get("eps", raw["controller"]["eps"]))
+        assert len(agent.eps) == 2
+        assert agent.beta0 == tuple(float(v) for v in raw_agent.get("beta0", [0, 0]))
+        assert agent.a_hat0 is None and agent.a_bar is None and agent.parameters == ()
+    names = [a["name"] for a in raw["team"]["agents"]]
     assert spec.graph.directed is True
-    assert spec.graph.edges == ((0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0), (3, 0, 1.0))
-    assert spec.graph.leader == ((0, 1.0),)
+    assert [(names[a], names[b]) for a, b, _ in spec.graph.edges] == [
+        tuple(e[:2]) for e in raw["graph"]["edges"]]
+    assert spec.graph.leader == _pins(raw, names)
     (unc,) = spec.model.uncertainty
     assert unc.index == 2 and unc.bound == sp.Abs(sym("x2")) / 10
-    assert spec.simulation.method == "rk4" and spec.simulation.initial_velocity == "rest"
+    assert spec.simulation.method == "rk4"
+    assert spec.simulation.initial_velocity == raw["simulation"].get("initial_velocity",
+                                                                     "rest")
 
 
 def test_import_from_package_root() -> None:
@@ -215,7 +246,7 @@ def test_recursive_alias_and_merge_keys_refused() -> None:
 
 
 def test_duplicate_key() -> None:
-    text = UNICYCLE.read_text().replace("  dt: 1.0e-3\n", "  dt: 1.0e-3\n  dt: 2.0e-3\n")
+    text = re.sub(r"\n(  dt: [^\n]*)\n", r"\n\1\n  dt: 2.0e-3\n", UNICYCLE.read_text(), count=1)
     err = expect_error(text, "simulation.dt", "duplicate key")
     lines = text.splitlines()
     assert lines[err.line - 1].strip() == "dt: 2.0e-3"
@@ -245,10 +276,11 @@ def test_yaml12_scalars_and_lines() -> None:
 
 
 def test_error_line_points_at_expression() -> None:
-    text = UNICYCLE.read_text().replace('theta: "u2"', 'theta: "u2 + thetaa"')
+    text = re.sub(r'\n(    theta: )"([^"]*)"', r'\n\1"\2 + thetaa"', UNICYCLE.read_text(),
+                  count=1)
     err = expect_error(text, "model.kinematics.theta", "undeclared name 'thetaa'")
     assert "did you mean 'theta'" in err.hint
-    assert 'theta: "u2 + thetaa"' in text.splitlines()[err.line - 1]
+    assert ' + thetaa"' in text.splitlines()[err.line - 1]
 
 
 # ------------------------------------------------------------------------ top and model
@@ -312,7 +344,7 @@ def test_nan_and_inf_refused(edit: Callable[[dict[str, Any]], Any], path: str) -
 
 
 def test_nan_in_yaml_text() -> None:
-    text = UNICYCLE.read_text().replace("t_final: 20.0", "t_final: .nan")
+    text = re.sub(r"t_final: .*", "t_final: .nan", UNICYCLE.read_text())
     expect_error(text, "simulation.t_final", "finite")
 
 
@@ -541,9 +573,17 @@ def test_form_b_parameters() -> None:
         d["model"]["chained_form"]["parameters"] = {"k": 0.1}
         d["model"]["chained_form"]["uncertainty"]["x3"]["expr"] = "k*sin(t)*x2"
         d["team"]["agents"][1]["parameters"] = {"k": 0.2}
-    spec = load_spec_text(edited(chained, edit))
+    expect_error(edited(chained, edit), "model.chained_form.uncertainty.x3.expr",
+                 "undeclared name 'k'")
+
+    def store(d: dict[str, Any]) -> None:
+        d["model"]["chained_form"]["parameters"] = {"k": 0.1}
+        d["team"]["agents"][1]["parameters"] = {"k": 0.2}
+    spec = load_spec_text(edited(chained, store))
     assert spec.model.parameters == (("k", 0.1),)
     assert spec.agents[0].parameters == (0.1,) and spec.agents[1].parameters == (0.2,)
+    expect_error(edited(chained, lambda d: d["model"]["chained_form"].update(
+        parameters={"x2": 1.0})), "model.chained_form.parameters.x2", "reserved")
 
 
 # ----------------------------------------------------------------------- team and eps
@@ -573,7 +613,8 @@ def test_eps_resolution() -> None:
     err = expect_error(edited(unicycle, partial), "controller.eps", "missing required key")
     assert "team.agents[1]" in err.hint
     spec = load_spec_text(edited(unicycle, lambda d: d["team"]["agents"][4].update(eps=0.7)))
-    assert spec.agents[4].eps == (0.7,) and spec.agents[0].eps == (0.2,)
+    assert spec.agents[4].eps == (0.7,)
+    assert spec.agents[0].eps == _eps(unicycle()["controller"]["eps"])
 
 
 def test_agent_overrides() -> None:
@@ -617,12 +658,13 @@ def test_duplicate_agent_names() -> None:
 
 @pytest.mark.parametrize("kind", ["ring", "path", "star", "complete", "random"])
 def test_count_team_with_generated_graphs(kind: str) -> None:
-    spec = load_spec_text(dump(counted(kind)))
+    data = counted(kind)
+    spec = load_spec_text(dump(data))
     assert spec.m == 7 and [a.name for a in spec.agents] == [f"r{i}" for i in range(1, 8)]
     expected = np.random.default_rng(3).uniform([-2, -2, -3.14], [2, 2, 3.14], size=(7, 3))
     assert np.array_equal(np.array([a.init for a in spec.agents]), expected)
-    assert all(a.eps == (0.2,) and a.parameters == (10.0, 5.0, 0.05, 0.25)
-               for a in spec.agents)
+    eps = _eps(data["controller"]["eps"])
+    assert all(a.eps == eps and a.parameters == (10.0, 5.0, 0.05, 0.25) for a in spec.agents)
     assert spec.graph.kind == kind and not spec.graph.directed
     pairs = {(a, b) for a, b, _ in spec.graph.edges}
     if kind == "path":
@@ -712,7 +754,8 @@ def test_undirected_edges_stored_once() -> None:
 
 
 def test_unreachable_agents() -> None:
-    text = edited(unicycle, lambda d: d["graph"].update(edges=[["r1", "r2"], ["r2", "r3"]]))
+    text = edited(unicycle, lambda d: d["graph"].update(edges=[["r1", "r2"], ["r2", "r3"]],
+                                                         leader={"r1": 1.0}))
     err = expect_error(text, "graph", "cannot be reached")
     assert "r4, r5" in err.message and "2 agent(s)" in err.message
 

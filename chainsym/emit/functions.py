@@ -20,6 +20,7 @@ import sympy as sp
 from ..spec.model import FormA, Spec, T_SYM, chained_symbols, sym
 from ..symbolic import group
 from ..symbolic.derive import Derivation
+from ..symbolic.numeric import simplify_matrix
 from ..symbolic.transverse import M_z_inverse
 from .layout import LAWS_A, LAWS_B, Layout, make_layout
 from .translate import matrix_to_casadi, to_casadi
@@ -213,7 +214,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             envy.update({dyn.xi[0]: eta[0], dyn.xi[1]: eta[1],
                          dyn.dxi[0]: etadot[0], dyn.dxi[1]: etadot[1]})
             Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
-            Bt_inv = matrix_to_casadi(sp.simplify(sp.Matrix(dyn.B_tilde).inv()), envh)
+            Bt_inv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.B_tilde).inv()), envh)
             rho = to_casadi(spec.model.disturbance_bound, envh, {})
             K = c[L.off_K:L.off_K + 2]
             vt = v - eta
@@ -231,7 +232,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
                 ahat_dot = ca.SX.zeros(0)
             tau = ca.mtimes(Bt_inv, rhs)
             # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau with the agent's own parameters
-            Minv = matrix_to_casadi(sp.simplify(sp.Matrix(dyn.M).inv()), envh)
+            Minv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.M).inv()), envh)
             Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
             Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
             Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)

@@ -139,6 +139,16 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
         raise OutputError(f"inconsistent results arrays: t {t.shape}, x {x.shape}, "
                           f"xd {xd.shape}, z {z.shape}")
     team = _Team(m, list(agent_names), law)
+    # check every array before drawing anything, so a bad file writes no plot at all
+    key, in_what = ("eta", "chained velocity command eta") if law == "kinematic" else \
+        ("tau", "actuator inputs tau")
+    more = [(key, 3)] + ([("q", 3), ("qd", 2)] if form == "A" else [])
+    more += [("a_hat", 3)] if "a_hat" in data else []
+    for k, nd in more:
+        arr = _require(data, k, nd)
+        if arr.shape[0] != N or (nd == 3 and arr.shape[1] != m):
+            raise OutputError(f"results array '{k}' has shape {arr.shape}; expected "
+                              f"{N} samples" + (f" of {m} agents" if nd == 3 else ""))
     idx = team.idx
     sub = lambda a: np.asarray(a[:, idx, ...])  # noqa: E731  (works for memory maps too)
 
@@ -195,14 +205,12 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
         ax.set_yscale("log")
         ax.set_ylabel(f"||{sym}_j - x_d||")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_title(f"tracking errors of {team.who} {team.suffix()}")
+    axes[0].set_title(f"tracking errors of {team.who}, {law} law")
     axes[1].set_xlabel("t [s]")
     yield "errors.png", fig
     del xs
 
     # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
-    key, what = ("eta", "chained velocity command eta") if law == "kinematic" else \
-        ("tau", "actuator inputs tau")
     inp = sub(_require(data, key, 3))
     fig, axes = _new_figure((8.0, 6.0), rows=inp.shape[2])
     for k, ax in enumerate(axes):
@@ -210,7 +218,7 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
         ax.set_ylabel(f"{key}_{k + 1}")
         ax.grid(True, alpha=0.3)
     team.legend(axes[0], leader=False)
-    axes[0].set_title(f"{what} of {team.who} {team.suffix()}")
+    axes[0].set_title(f"{in_what} of {team.who}, {law} law")
     axes[-1].set_xlabel("t [s]")
     yield "inputs.png", fig
 
@@ -227,7 +235,7 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
             ax.set_ylabel(f"estimate of {pnames[k]}")
             ax.grid(True, alpha=0.3)
         team.legend(axes[0], leader=False)
-        axes[0].set_title(f"parameter estimates a_hat of {team.who} {team.suffix()}")
+        axes[0].set_title(f"parameter estimates a_hat of {team.who}, {law} law")
         axes[-1].set_xlabel("t [s]")
         yield "parameters.png", fig
 

@@ -7,12 +7,17 @@ node from a whitelist: numeric literals (exact ``Rational``s from their literal 
 construct. Raw text never reaches ``eval``, ``exec``, ``sympify``, ``parse_expr`` or
 ``lambdify``.
 
-Blow-up guards: text over 4000 characters, an AST deeper than 100, numeric literals or
-intermediate exact constants over 256 bits, powers of numeric constants whose exponent is not
-rational, exceeds 64 in magnitude or would make a constant over 256 bits, and numeric
-(constant) subexpressions whose algebraic degree (the product of the root orders it contains)
-exceeds 16 -- SymPy decides the sign of such constants with minimal polynomials, whose cost
-explodes with the degree.
+Blow-up guards (SymPy evaluates eagerly, and some evaluations never finish):
+* text over 4000 characters or an AST deeper than 100;
+* exact constants (literals or intermediate results) over 256 bits, or float literals with a
+  decimal exponent beyond +-80;
+* numeric exponents that are not fractions p/q with |p/q| <= 64 and q <= 64 (for a numeric
+  base the exponent must be rational), and powers whose base constants raised to the
+  exponent's constants could make a constant over 256 bits;
+* numeric subexpressions of algebraic degree (product of the root orders they contain) over
+  16, whose sign SymPy decides with minimal polynomials of that degree;
+* numeric subexpressions over 1e80 in magnitude, estimated in floating point without SymPy
+  (e.g. trigonometric functions of exp(1e30) would need pi to astronomic precision).
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ MAX_BITS = 256
 MAX_DECIMAL_EXPONENT = 80
 #: Largest algebraic degree of a numeric subexpression (product of its root orders).
 MAX_ROOT_DEGREE = 16
+#: Largest magnitude of a numeric subexpression.
+MAX_MAGNITUDE = 1e80
 
 #: name -> (SymPy function, number of arguments)
 FUNCTIONS: dict[str, tuple[Callable[..., sp.Expr], int]] = {
@@ -108,7 +115,7 @@ def parse_expr_safe(text_or_number: Any, allowed: Mapping[str, sp.Symbol], path:
         if not math.isfinite(value):
             raise SpecError(path, f"expected a finite number, got {value}",
                             "write a finite number", line)
-        return sp.Rational(repr(value))
+        return _check_bits(sp.Rational(repr(value)), path, line)
     if not isinstance(value, str):
         raise SpecError(path, f"expected an expression (string or number), got "
                         f"{_type_name(value)}", "write a number or a quoted expression", line)
@@ -126,8 +133,7 @@ def _type_name(value: Any) -> str:
 
 
 def _check_bits(value: sp.Expr, path: str, line: int | None) -> sp.Expr:
-    if isinstance(value, sp.Rational) and max(abs(value.p).bit_length(),
-                                              value.q.bit_length()) > MAX_BITS:
+    if isinstance(value, sp.Rational) and _bit_size(value) > MAX_BITS:
         raise SpecError(path, f"numeric constant exceeds {MAX_BITS} bits",
                         "use numbers of ordinary size", line)
     return value
@@ -218,10 +224,15 @@ class _Parser:
         raise self.error(f"{what} is not allowed in expressions")
 
     def _guard(self, value: sp.Expr) -> sp.Expr:
-        """Check an intermediate result: constant sizes and algebraic degree."""
+        """Check an intermediate result: constant sizes, algebraic degree, magnitude."""
         for atom in value.atoms(sp.Rational):
             _check_bits(atom, self.path, self.line)
         self._check_degree(_root_degree(value))
+        if value.is_number:
+            approx = _approx(value)
+            if math.isinf(approx) or abs(approx) > MAX_MAGNITUDE:
+                raise self.error(f"a constant in {_show(self.text)} exceeds {MAX_MAGNITUDE:g} "
+                                 "in magnitude", "use numbers of ordinary size")
         return value
 
     def _constant(self, node: ast.Constant) -> sp.Expr:
@@ -284,20 +295,31 @@ class _Parser:
         raise self.error(f"{what} is not allowed", hint)
 
     def _pow(self, base: sp.Expr, exponent: sp.Expr) -> sp.Expr:
-        if not (base.is_number and exponent.is_number):
-            return sp.Pow(base, exponent)
-        if not exponent.is_Rational:
-            raise self.error("a power of numeric constants needs a rational exponent",
-                             "use exp(...) or a rational exponent")
-        if abs(exponent) > MAX_POW_EXPONENT:
-            raise self.error(f"exponent {exponent} of a numeric power exceeds "
-                             f"{MAX_POW_EXPONENT} in magnitude", "use smaller exponents")
-        if base.is_Rational:
-            bits = max(abs(base.p).bit_length(), base.q.bit_length())
-            if bits * abs(exponent) > MAX_BITS:
-                raise self.error(f"numeric power exceeds {MAX_BITS} bits",
-                                 "use numbers of ordinary size")
-        self._check_degree(_root_degree(base) * exponent.q)
+        """base**exponent, refusing powers that SymPy would blow up on (now or later).
+
+        A numeric exponent must be a fraction p/q with |p/q| <= 64 and q <= 64. SymPy also
+        raises the numeric content of a base to the rational parts of an exponent (in
+        ``Pow``, ``as_content_primitive``, ``expand``: ``(1e30*x)**N`` and ``1e30**(N + t)``
+        both compute 1e30**N), so bits(base constants) * |exponent constants| <= 256.
+        """
+        if exponent.is_number:
+            if not exponent.is_Rational:
+                if base.is_number:
+                    raise self.error("a power of numeric constants needs a rational "
+                                     "exponent", "use exp(...) or a rational exponent")
+            elif abs(exponent) > MAX_POW_EXPONENT or exponent.q > MAX_POW_EXPONENT:
+                raise self.error(f"exponent {_show(str(exponent))} exceeds "
+                                 f"{MAX_POW_EXPONENT} in magnitude or has a denominator "
+                                 f"over {MAX_POW_EXPONENT}", "use smaller exponents")
+        base_bits = max((_bit_size(r) for r in _plain_rationals(base) if abs(r) != 1),
+                        default=0)
+        if base_bits:
+            reach = max((abs(r) for r in _plain_rationals(exponent)), default=0)
+            if base_bits * reach > MAX_BITS:
+                raise self.error(f"power would build a constant over {MAX_BITS} bits",
+                                 "use smaller constants in the base or exponent")
+        if base.is_number and exponent.is_Rational:
+            self._check_degree(_root_degree(base) * exponent.q)
         return sp.Pow(base, exponent)
 
     def _check_degree(self, degree: int) -> None:
@@ -336,6 +358,57 @@ class _Parser:
             degree *= _root_degree(arg)
         self._check_degree(degree)
         return func(*args)
+
+
+_FLOAT_FUNCS: dict[type, Callable[..., float]] = {
+    sp.sin: math.sin, sp.cos: math.cos, sp.tan: math.tan, sp.exp: math.exp,
+    sp.log: math.log, sp.Abs: abs, sp.tanh: math.tanh, sp.atan: math.atan,
+    sp.atan2: math.atan2, sp.sign: lambda v: float((v > 0) - (v < 0)),
+}
+
+
+def _approx(value: sp.Basic) -> float:
+    """Floating-point estimate of a numeric SymPy tree without SymPy's evaluator.
+
+    ``inf`` when it overflows; ``nan`` when undefined, complex or not understood.
+    """
+    try:
+        if value.is_Rational:
+            return value.p / value.q
+        if value is sp.pi:
+            return math.pi
+        if value is sp.E:
+            return math.e
+        args = [_approx(arg) for arg in value.args]
+        if value.is_Add:
+            return math.fsum(args)
+        if value.is_Mul:
+            return math.prod(args)
+        if value.is_Pow:
+            out = args[0] ** args[1]
+            return out if isinstance(out, float) else math.nan
+        func = _FLOAT_FUNCS.get(type(value))
+        return math.nan if func is None else float(func(*args))
+    except OverflowError:
+        return math.inf
+    except (ValueError, ZeroDivisionError, TypeError):
+        return math.nan
+
+
+def _bit_size(value: sp.Rational) -> int:
+    return max(abs(value.p).bit_length(), value.q.bit_length())
+
+
+def _plain_rationals(value: sp.Basic) -> list[sp.Rational]:
+    """Rational constants reachable through Add, Mul and Pow nodes (not inside functions)."""
+    out, stack = [], [value]
+    while stack:
+        node = stack.pop()
+        if node.is_Rational:
+            out.append(node)
+        elif node.is_Add or node.is_Mul or node.is_Pow:
+            stack.extend(node.args)
+    return out
 
 
 def _root_degree(value: sp.Expr) -> int:

@@ -9,7 +9,8 @@ path, the line it sits on, a one-line message and a hint. Conventions:
   pins are sorted by agent index, so reordering mapping keys elsewhere never changes the hash.
 * Undirected graphs store every edge once as ``(from, to, w)`` with ``Graph.directed`` False,
   meaning ``a_{to,from} = a_{from,to} = w``.
-* Form-B uncertainty expressions may use x1..xn, t and the form-B parameters.
+* Form-B uncertainty expressions use x1..xn and t only; form-B parameters are stored (and
+  overridable per agent) but not usable in expressions.
 """
 
 from __future__ import annotations
@@ -446,8 +447,7 @@ class _Builder:
             parameters = self.parameter_values(data["parameters"],
                                                child_path(path, "parameters"), declared)
         x_names = [f"x{i}" for i in range(1, n + 1)]
-        allowed = {**{str(s): s for s in chained_symbols(n)}, "t": T_SYM,
-                   **{p: sym(p) for p, _ in parameters}}
+        allowed = {**{str(s): s for s in chained_symbols(n)}, "t": T_SYM}
         upath = child_path(path, "uncertainty")
         uncertainty = []
         if data.get("uncertainty") is not None:

@@ -119,9 +119,12 @@ def read_yaml_text(text: str) -> Located:
         raise SpecError("<file>", f"spec text is larger than {MAX_BYTES} bytes",
                         "a spec is a short YAML file; use team.count and graph.kind for "
                         "large teams")
-    loader = _SpecLoader(text)
     try:
-        root = loader.get_single_node()
+        loader = _SpecLoader(text)
+        try:
+            root = loader.get_single_node()
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or exc.context or "invalid YAML"
@@ -130,13 +133,14 @@ def read_yaml_text(text: str) -> Located:
         raise SpecError("<yaml>", f"YAML syntax error: {problem}",
                         "check indentation, colons, brackets and quoting on this line",
                         None if mark is None else mark.line + 1) from None
+    except yaml.reader.ReaderError as exc:
+        raise SpecError("<yaml>", f"YAML error: {exc.reason} (character #x{exc.character:04x})",
+                        "remove control characters from the file",
+                        text.count("\n", 0, exc.position) + 1) from None
     except yaml.YAMLError as exc:
         raise SpecError("<yaml>", f"YAML error: {exc}", "check the file is plain YAML") from None
     except RecursionError:
-        raise SpecError("<yaml>", "YAML nesting is too deep",
-                        "flatten the document") from None
-    finally:
-        loader.dispose()
+        raise SpecError("<yaml>", "YAML nesting is too deep", "flatten the document") from None
     if root is None:
         return Located(None, {"": 1})
     converter = _Converter()

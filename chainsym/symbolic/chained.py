@@ -70,7 +70,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
         raise SpecError("model.chained.input", f"the chained input map is not linear in the "
                         f"velocities {list(model.velocities)} (residual {lin:.3g})",
                         "write v1, v2 as linear combinations of the velocities")
-    detS = sp.simplify(S.det())
+    detS = simplify_quick(S.det())
     if is_zero(detS, q, fixed):
         raise SpecError("model.chained.input", f"the chained input map S = dv/du is singular "
                         f"(det S = {detS})", "choose v1, v2 that determine the velocities")

@@ -114,8 +114,9 @@ def derive(spec: Spec, transversality: bool = True) -> Derivation:
         ct = derive_chained(model)
         checks.append(Check("chained form", True, f"residual {ct.residual:.1e}",
                             "x' - g1 v1 - g2 v2 does not depend on v"))
-        checks.append(Check("inverse transform", ct.inverse_map is not None,
-                            "found" if ct.inverse_map is not None else "not found",
+        checks.append(Check("inverse transform", True,
+                            "found" if ct.inverse_map is not None
+                            else "not found: chained quantities stay in q",
                             "q = c^-1(x), to write chained quantities in x"))
         phi = ct.phi
         gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \

@@ -16,7 +16,7 @@ import sympy as sp
 from ..errors import SpecError
 from ..spec.model import FormA, sym
 from .chained import ChainedTransform, _fixed_params
-from .numeric import max_abs_at_random, simplify_matrix
+from .numeric import max_abs_at_random, simplify_matrix, simplify_quick
 
 
 @dataclass(frozen=True)
@@ -57,11 +57,11 @@ def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     Gt = simplify_matrix(T.T * Gv)
     Bt = simplify_matrix(T.T * B)
 
-    detM = sp.simplify(M.det())
+    detM = simplify_quick(M.det())
     if max_abs_at_random(1 / detM if detM != 0 else sp.oo, ct.q, fixed) == float("inf") or detM == 0:
         raise SpecError("model.dynamics.mass_matrix", f"the mass matrix is singular "
                         f"(det M = {detM})", "give a positive definite mass matrix")
-    detB = sp.simplify(B.det())
+    detB = simplify_quick(B.det())
     if detB == 0 or max_abs_at_random(1 / detB, ct.q, fixed) == float("inf"):
         raise SpecError("model.dynamics.input_matrix", f"the input matrix is singular "
                         f"(det B = {detB})", "the two inputs must act independently")
@@ -84,7 +84,7 @@ def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     p1 = max_abs_at_random(N + N.T, ct.q + ct.u + ct.d, fixed)
     return ChainedDynamics(dq, xi, dxi, a, sp.ImmutableMatrix(M), sp.ImmutableMatrix(B),
                            sp.ImmutableMatrix(C), sp.ImmutableMatrix(Gv), Mt, Ct, Gt, Bt, Y,
-                           sp.factor(sp.simplify(Bt.det())), sp.factor(sp.simplify(Mt.det())),
+                           simplify_quick(Bt.det()), simplify_quick(Mt.det()),
                            p1, p2)
 
 

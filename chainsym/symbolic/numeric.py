@@ -35,14 +35,38 @@ def is_zero(expr, symbols: Iterable[sp.Symbol] = (), fixed=None, tol: float = 1e
 
 
 def simplify_quick(e: sp.Expr) -> sp.Expr:
-    """A cheap simplification good for display: trigsimp on small expressions only."""
-    e = sp.expand(e)
-    if sp.count_ops(e) <= 200:
-        try:
-            return sp.trigsimp(sp.factor_terms(e))
-        except Exception:  # trigsimp can fail on exotic trees; the expanded form is exact
+    """A deterministic, bounded simplification for display and emission.
+
+    Trigonometric terms are expanded (sin 2b -> 2 sin b cos b), each sin(a), cos(a) pair is
+    replaced by polynomial variables, and numerator and denominator are reduced modulo
+    s^2 + c^2 - 1 (one relation per argument: a Groebner basis, so the remainder is
+    canonical). SymPy's trigsimp is avoided here: its running time depends on hash order
+    and can explode on innocent inputs."""
+    e = sp.sympify(e)
+    if not isinstance(e, sp.Expr) or e.is_number:
+        return e
+    try:
+        e = sp.expand(sp.expand_trig(e))
+        if sp.count_ops(e) > 4000:
             return e
-    return e
+        trig = sorted({a.args[0] for a in e.atoms(sp.sin, sp.cos)}, key=sp.default_sort_key)
+        if not trig:
+            return sp.factor_terms(sp.cancel(e)) if sp.count_ops(e) <= 400 else e
+        fwd, back, rel, gens = {}, {}, [], []
+        for k, a in enumerate(trig):
+            S, C = sp.Dummy(f"s{k}"), sp.Dummy(f"c{k}")
+            fwd[sp.sin(a)], fwd[sp.cos(a)] = S, C
+            back[S], back[C] = sp.sin(a), sp.cos(a)
+            rel.append(S ** 2 + C ** 2 - 1)
+            gens += [S, C]
+        num, den = sp.fraction(sp.together(e.xreplace(fwd)))
+        num = sp.reduced(sp.expand(num), rel, *gens)[1] if num.free_symbols & set(gens) else num
+        den = sp.reduced(sp.expand(den), rel, *gens)[1] if den.free_symbols & set(gens) else den
+        out = (num / den).xreplace(back)
+        return sp.factor_terms(out)
+    except (sp.PolynomialError, sp.GeneratorsNeeded, NotImplementedError, ValueError,
+            TypeError, ZeroDivisionError):
+        return e
 
 
 def simplify_matrix(m: sp.MatrixBase) -> sp.ImmutableMatrix:

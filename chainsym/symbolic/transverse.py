@@ -13,6 +13,7 @@ import sympy as sp
 
 from ..spec.model import sym
 from . import group
+from .numeric import simplify_quick
 
 #: Largest n for which G^{-1} is formed symbolically; above it the emitted code solves.
 CLOSED_FORM_INVERSE_MAX_N = 3
@@ -69,11 +70,11 @@ def derive_transverse(n: int) -> Transverse:
     df = f.jacobian(beta)
     G = group.g1(list(f)).row_join(group.g2(n)).row_join(df)
     # det G in closed form is cheap up to n = 4; beyond, it is evaluated numerically
-    det = sp.factor(sp.trigsimp(sp.expand(G.det(method="berkowitz")))) if n <= 4 else None
+    det = simplify_quick(G.det(method="berkowitz")) if n <= 4 else None
     G_inv = None
     if n <= CLOSED_FORM_INVERSE_MAX_N:
         adj = G.adjugate()
-        G_inv = (adj / det).applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
+        G_inv = (adj / det).applyfunc(simplify_quick)
     return Transverse(n, beta, eps, sp.ImmutableMatrix(f), sp.ImmutableMatrix(df),
                       sp.ImmutableMatrix(G), det,
                       None if G_inv is None else sp.ImmutableMatrix(G_inv))

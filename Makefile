@@ -1,0 +1,39 @@
+# chainsym: `make demo` and `make test` work on a fresh machine with Python 3.10+ and a C compiler.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.chainsym-installed
+JOBS   ?= 2
+
+.PHONY: setup demo test test-slow fuzz bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/chainsym check specs/paper-unicycle.yaml
+	$(BIN)/chainsym generate specs/paper-unicycle.yaml
+	for law in kinematic adaptive robust; do \
+	  $(BIN)/chainsym simulate specs/paper-unicycle.yaml --law $$law || exit $$?; \
+	done
+	@echo "results and plots under results/paper-unicycle/"
+
+test: setup
+	$(BIN)/python -m pytest -q -n $(JOBS)
+
+test-slow: setup
+	$(BIN)/python -m pytest -q -n $(JOBS) -m slow
+
+fuzz: setup
+	CHAINSYM_FUZZ_EXAMPLES=10000 $(BIN)/python -m pytest -q -m slow tests -k fuzz
+
+bench: setup
+	$(BIN)/python benchmarks/run.py
+
+clean:
+	rm -rf generated/*/ results/ .pytest_cache

@@ -1,0 +1,1 @@
+"""Compiled artifacts: C generation, compilation, the hash-keyed cache under generated/."""

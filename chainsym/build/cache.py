@@ -1,0 +1,241 @@
+"""Hash-keyed artifacts: ``generated/<spec-name>/<hash12>/``.
+
+The key hashes what the generated code depends on (the model and controller structure, not
+the team, graph or initial states), the versions of chainsym, SymPy and CasADi, the compiler,
+its resolved target and flags, and the backend. A build happens in a temporary folder that is
+renamed into place; a file lock serialises concurrent builds of one key; an entry whose
+manifest or checksums do not match is rebuilt, never loaded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import sympy
+
+from .. import __version__
+from ..errors import BuildError
+from ..spec.model import Spec
+from .compiler import FAST_FLAGS, STRICT_FLAGS, Compiler, compile_shared, find_compiler
+
+MANIFEST_FORMAT = "chainsym-manifest/1"
+DRIVER = Path(__file__).with_name("driver.c")
+GEN_C = "chainsym_gen.c"
+LIB = "libchainsym.so"
+VM_FILE = "functions.casadi"
+
+
+@dataclass(frozen=True)
+class Artifact:
+    path: Path
+    manifest: dict
+    hit: bool
+
+    @property
+    def backend(self) -> str:
+        return self.manifest["backend"]
+
+    @property
+    def library(self) -> Path:
+        return self.path / LIB
+
+
+def default_root() -> Path:
+    return Path(os.environ.get("CHAINSYM_GENERATED", "generated"))
+
+
+def _sha(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def code_fingerprint() -> str:
+    """Hash of chainsym's own code that shapes an artifact (derivation, emission, driver)."""
+    pkg = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for sub in ("symbolic", "emit", "build"):
+        for f in sorted((pkg / sub).glob("*.[pc]*")):
+            if f.suffix in (".py", ".c"):
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
+    payload = {
+        "model": spec.model_hash(),
+        "backend": backend,
+        "chainsym": __version__,
+        "sympy": sympy.__version__,
+        "casadi": ca.__version__,
+        "code": code_fingerprint(),
+    }
+    if backend == "compiled" and comp is not None:
+        payload.update(compiler=comp.version, target=comp.target, flags=list(flags),
+                       openmp=comp.openmp)
+    text = json.dumps(payload, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _manifest_digest(manifest: dict) -> str:
+    """SHA-256 of the manifest's canonical JSON without its own digest field."""
+    body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def validate(path: Path, key: str) -> dict | None:
+    """The manifest when the entry at ``path`` is complete and untampered, else None."""
+    try:
+        manifest = json.loads((path / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("manifest_sha256") != _manifest_digest(manifest):
+        return None                       # edited, or not a manifest at all
+    if manifest.get("format") != MANIFEST_FORMAT or manifest.get("key") != key:
+        return None
+    for name, digest in manifest.get("artifacts", {}).items():
+        f = path / name
+        if not f.is_file() or _sha(f) != digest:
+            return None
+    return manifest
+
+
+@contextlib.contextmanager
+def _locked(lock_path: Path):
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def generate(spec: Spec, backend: str = "compiled", force: bool = False,
+             root: Path | None = None, fast_math: bool = False) -> Artifact:
+    """Return the artifact for ``spec``, building it when missing, stale or ``force``."""
+    if backend not in ("compiled", "vm"):
+        raise BuildError(f"unknown backend '{backend}'", "use --backend compiled or vm")
+    root = default_root() if root is None else Path(root)
+    comp = find_compiler() if backend == "compiled" else None
+    flags = (FAST_FLAGS if fast_math else STRICT_FLAGS) if backend == "compiled" else ()
+    key = cache_key(spec, backend, comp, flags)
+    final = root / spec.name / key[:12]
+    if not force:
+        manifest = validate(final, key)
+        if manifest is not None:
+            return Artifact(final, manifest, True)
+    with _locked(root / spec.name / f".lock-{key[:12]}"):
+        if not force:
+            manifest = validate(final, key)   # another process may have built it meanwhile
+            if manifest is not None:
+                return Artifact(final, manifest, True)
+        tmp = root / spec.name / f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        tmp.mkdir(parents=True)
+        try:
+            manifest = _build(spec, backend, comp, flags, key, tmp)
+            if final.exists():
+                trash = final.with_name(f".old-{key[:12]}-{uuid.uuid4().hex[:6]}")
+                os.rename(final, trash)
+                shutil.rmtree(trash, ignore_errors=True)
+            os.rename(tmp, final)
+        except BaseException:
+            if not isinstance(_exc(), BuildError) or not tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return Artifact(final, manifest, False)
+
+
+def _exc():
+    import sys
+    return sys.exc_info()[1]
+
+
+def _rename(f: ca.Function, name: str) -> ca.Function:
+    ins = f.sx_in()
+    return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
+
+
+def _describe(f: ca.Function) -> dict:
+    return {
+        "inputs": [{"name": f.name_in(i), "size": int(f.numel_in(i))} for i in range(f.n_in())],
+        "outputs": [{"name": f.name_out(i), "size": int(f.numel_out(i))}
+                    for i in range(f.n_out())],
+        "ops": int(f.n_instructions()),
+    }
+
+
+def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp: Path) -> dict:
+    from ..emit.functions import emit
+    from ..symbolic.derive import derive, require_transverse
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+    d = derive(spec)
+    require_transverse(d)
+    times["derive_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    em = emit(d)
+    times["emit_s"] = time.perf_counter() - t0
+    prefix = f"cs{key[:10]}_"
+    fns = {name: _rename(f, prefix + name) for name, f in em.functions.items()}
+    artifacts: list[str] = []
+    t0 = time.perf_counter()
+    if backend == "compiled":
+        cg = ca.CodeGenerator(GEN_C, {"with_header": True})
+        for f in fns.values():
+            cg.add(f)
+        cg.generate(str(tmp) + os.sep)
+        shutil.copyfile(DRIVER, tmp / "driver.c")
+        times["codegen_s"] = time.perf_counter() - t0
+        times["compile_s"] = compile_shared(comp, [GEN_C, "driver.c"], LIB, flags, cwd=str(tmp))
+        artifacts += [GEN_C, GEN_C.replace(".c", ".h"), "driver.c", LIB]
+    else:
+        ser = ca.FileSerializer(str(tmp / VM_FILE))
+        for name in sorted(fns):
+            ser.pack(fns[name])
+        del ser
+        times["codegen_s"] = time.perf_counter() - t0
+        times["compile_s"] = 0.0
+        artifacts.append(VM_FILE)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "key": key,
+        "spec_name": spec.name,
+        "spec_hash": spec.hash,
+        "model_hash": spec.model_hash(),
+        "backend": backend,
+        "versions": {"chainsym": __version__, "sympy": sympy.__version__,
+                     "casadi": ca.__version__,
+                     "compiler": comp.version if comp else None},
+        "compiler": ({"path": comp.path, "target": comp.target, "openmp": comp.openmp}
+                     if comp else None),
+        "flags": list(flags),
+        "prefix": prefix,
+        "function_order": sorted(fns),
+        "functions": {name: {"symbol": prefix + name, **_describe(f)}
+                      for name, f in sorted(em.functions.items())},
+        "layouts": {law: L.as_dict() for law, L in em.layouts.items()},
+        "stages": em.stage_names,
+        "times": times,
+        "checks": [{"name": c.name, "passed": bool(c.passed), "figure": c.figure}
+                   for c in d.checks],
+        "artifacts": {name: _sha(tmp / name) for name in artifacts},
+    }
+    manifest["manifest_sha256"] = _manifest_digest(manifest)
+    text = json.dumps(manifest, indent=2, sort_keys=True)
+    (tmp / "manifest.json.part").write_text(text)
+    os.rename(tmp / "manifest.json.part", tmp / "manifest.json")
+    return manifest

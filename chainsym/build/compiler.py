@@ -1,0 +1,101 @@
+"""The system C compiler: discovery, flags, a captured compile."""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+
+from ..errors import BuildError
+
+STRICT_FLAGS = ("-O3", "-march=native", "-fno-semantic-interposition", "-fPIC")
+FAST_FLAGS = STRICT_FLAGS + ("-ffast-math",)
+WARN_FLAGS = ("-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
+
+
+@dataclass(frozen=True)
+class Compiler:
+    path: str
+    version: str
+    target: str        # what -march=native resolves to: part of the cache key
+    openmp: bool
+
+
+def compiler_command() -> str:
+    return os.environ.get("CC", "cc")
+
+
+@functools.lru_cache(maxsize=4)
+def find_compiler(cc: str | None = None) -> Compiler:
+    cc = cc or compiler_command()
+    path = shutil.which(cc)
+    if path is None:
+        raise BuildError(f"no C compiler found (looked for '{cc}')",
+                         "install gcc (apt-get install gcc) or set CC; or use --backend vm")
+    try:
+        res = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise BuildError(f"the C compiler '{path}' does not run: {exc}",
+                         "check the compiler installation, or use --backend vm") from exc
+    if res.returncode != 0:
+        raise BuildError(f"'{path} --version' failed", "check CC, or use --backend vm",
+                         command=f"{path} --version", log_tail=_tail(res.stderr))
+    version = (res.stdout.strip().splitlines() or ["unknown"])[0]
+    target = _native_target(path)
+    return Compiler(path, version, target, _has_openmp(path))
+
+
+def _native_target(path: str) -> str:
+    try:
+        res = subprocess.run([path, "-march=native", "-E", "-v", "-x", "c", os.devnull],
+                             capture_output=True, text=True, timeout=30)
+        # gcc echoes the option as given ('-march=native') before the resolved one on the
+        # cc1 line (-march=cooperlake); clang gives the resolved CPU as -target-cpu
+        names = [m for m in re.findall(r"-march=([\w.+-]+)", res.stderr) if m != "native"]
+        names += re.findall(r'"?-target-cpu"? "?([\w.+-]+)', res.stderr)
+        return names[0] if names else "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+
+
+def _has_openmp(path: str) -> bool:
+    with tempfile.TemporaryDirectory() as tmp:
+        src = os.path.join(tmp, "omp.c")
+        with open(src, "w") as fh:
+            fh.write("#include <omp.h>\nint f(void){return omp_get_max_threads();}\n")
+        try:
+            res = subprocess.run([path, "-fopenmp", "-fPIC", "-shared", src, "-o",
+                                  os.path.join(tmp, "omp.so")], capture_output=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
+            return False
+        return res.returncode == 0
+
+
+def _tail(text: str, lines: int = 20) -> str:
+    return "\n".join(text.strip().splitlines()[-lines:])
+
+
+def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple[str, ...],
+                   extra: tuple[str, ...] = (), cwd: str | None = None) -> float:
+    """Compile ``sources`` into the shared library ``output``; returns seconds. A failure
+    raises BuildError with the command, the log tail and the kept source folder."""
+    import time
+    omp = ("-fopenmp",) if comp.openmp else ()
+    cmd = [comp.path, *flags, *omp, *extra, "-shared", *sources, "-o", output, "-lm"]
+    t0 = time.perf_counter()
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise BuildError(f"the C compiler did not finish: {exc}", "check the compiler",
+                         command=shlex.join(cmd), source_dir=cwd) from exc
+    if res.returncode != 0:
+        raise BuildError(f"compiling the generated C failed (exit {res.returncode})",
+                         "see the compiler output; report it with the kept source",
+                         command=shlex.join(cmd), log_tail=_tail(res.stderr + res.stdout),
+                         source_dir=cwd)
+    return time.perf_counter() - t0

@@ -1,0 +1,322 @@
+"""The chainsym command line: a thin layer over the library.
+
+Every error a user can cause is printed as one line naming the field and a fix, with a
+distinct exit status (2 spec, 3 simulation, 4 build, 5 output; 130/143 on SIGINT/SIGTERM);
+``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .errors import BuildError, ChainsymError, SimulationError, SpecError
+
+
+def _spec(path: str):
+    from .spec import load_spec
+    if not os.path.exists(path):
+        raise SpecError("SPEC", f"no such file: {path}", "give the path of a chainsym YAML spec")
+    return load_spec(path)
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[i])) for r in rows + [header]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt.format(*header), fmt.format(*["-" * w for w in widths])]
+    lines += [fmt.format(*[str(c) for c in r]) for r in rows]
+    return "\n".join(lines)
+
+
+# ---- check ------------------------------------------------------------------------------
+def cmd_check(args) -> int:
+    from .runtime.graph import build_csr
+    from .symbolic.derive import derive
+    spec = _spec(args.spec)
+    d = derive(spec)
+    rows = [[c.name, "pass" if c.passed else "FAIL", c.figure] for c in d.checks]
+    g = build_csr(spec.graph, spec.m)
+    pinned = int((g.b > 0).sum())
+    rows.append(["graph: every agent reachable from the leader", "pass",
+                 f"{spec.m} agents, {g.n_edges} directed links, {pinned} hear the leader"])
+    print(f"{spec.name}: form {spec.form}, n = {spec.n}, {spec.m} agents "
+          f"(derivation {d.seconds:.2f} s)")
+    print(_table(rows, ["check", "result", "figure"]))
+    ok = d.passed
+    print("all checks pass" if ok else "some checks FAIL")
+    return 0 if ok else 2
+
+
+# ---- show / latex -----------------------------------------------------------------------
+def cmd_show(args) -> int:
+    from .outputs.show import render
+    from .symbolic.derive import derive
+    spec = _spec(args.spec)
+    d = derive(spec, transversality=False)
+    print(render(d.quantities(), args.quantity or None, args.format))
+    return 0
+
+
+def _spec_summary(spec) -> dict:
+    return {
+        "name": spec.name, "source": spec.source, "form": spec.form, "n": spec.n,
+        "agents": spec.m, "law": spec.controller.law,
+        "eps": sorted({tuple(a.eps) for a in spec.agents})[:4],
+        "graph": f"{'directed' if spec.graph.directed else 'undirected'}, "
+                 f"{len(spec.graph.edges)} edges, leader heard by {len(spec.graph.leader)}",
+        "smoothing": f"decay {spec.controller.decay}, floor {spec.controller.floor}",
+        "simulation": f"t_final {spec.simulation.t_final}, dt {spec.simulation.dt}",
+        "hash": spec.hash[:16],
+    }
+
+
+def cmd_latex(args) -> int:
+    from .outputs.latex import compile_pdf, latex_document
+    from .symbolic.derive import derive
+    spec = _spec(args.spec)
+    d = derive(spec)
+    checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
+    text = latex_document(f"chainsym derivation: {spec.name}", _spec_summary(spec),
+                          d.quantities(), checks, list(d.errata))
+    out = Path(args.output)
+    _atomic_write(out, text)
+    print(f"wrote {out}")
+    if args.pdf:
+        pdf = compile_pdf(out)
+        if pdf is None:
+            print("pdflatex not found: no PDF made (install texlive-latex-base)")
+        else:
+            print(f"wrote {pdf}")
+    return 0
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    from .errors import OutputError
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}",
+                          "choose a writable location with -o") from exc
+
+
+# ---- generate / doctor ------------------------------------------------------------------
+def _generate(spec, backend: str, force: bool = False):
+    from .build.cache import generate
+    try:
+        return generate(spec, backend=backend, force=force)
+    except BuildError as exc:
+        if backend == "compiled" and "no C compiler" in exc.message:
+            raise BuildError(exc.message, "install a C compiler, or pass --backend vm to use "
+                             "CasADi's interpreter (much slower)") from exc
+        raise
+
+
+def cmd_generate(args) -> int:
+    spec = _spec(args.spec)
+    t0 = time.perf_counter()
+    art = _generate(spec, args.backend, args.force)
+    wall = time.perf_counter() - t0
+    man = art.manifest
+    print(f"{spec.name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
+          f"backend {man['backend']}")
+    print(f"hash      {man['key'][:12]}  (model {man['model_hash'][:12]})")
+    print(f"artifact  {art.path}")
+    rows = []
+    for name, info in man["functions"].items():
+        ins = ", ".join(f"{i['name']}[{i['size']}]" for i in info["inputs"])
+        outs = ", ".join(f"{o['name']}[{o['size']}]" for o in info["outputs"])
+        rows.append([name, info["ops"], ins, outs])
+    print(_table(rows, ["function", "ops", "inputs", "outputs"]))
+    t = man["times"]
+    print(f"times     derive {t['derive_s']:.2f} s, emit {t['emit_s']:.2f} s, codegen "
+          f"{t['codegen_s']:.2f} s, compile {t['compile_s']:.2f} s (at build)")
+    return 0
+
+
+def cmd_doctor(args) -> int:
+    import platform
+    import casadi
+    import matplotlib
+    import numpy
+    import scipy
+    import sympy
+    from .build.compiler import STRICT_FLAGS, compile_shared, find_compiler
+    print(f"chainsym {__version__}, Python {platform.python_version()} on {platform.machine()}")
+    print(f"sympy {sympy.__version__}, casadi {casadi.__version__}, numpy {numpy.__version__}, "
+          f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}")
+    try:
+        comp = find_compiler()
+    except BuildError as exc:
+        print(f"compiler: MISSING: {exc}")
+        return 4
+    print(f"compiler: {comp.path}: {comp.version}")
+    print(f"target:   -march=native resolves to {comp.target}; OpenMP "
+          f"{'available' if comp.openmp else 'not available'}")
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "probe.c"
+        src.write_text("#include <math.h>\ndouble chainsym_probe(double x){return sin(x);}\n")
+        secs = compile_shared(comp, [str(src)], str(Path(tmp) / "probe.so"), STRICT_FLAGS)
+    print(f"test compile: ok ({secs:.2f} s, flags {' '.join(STRICT_FLAGS)})")
+    return 0
+
+
+# ---- simulate ---------------------------------------------------------------------------
+def _overrides(spec, args):
+    changes = {}
+    for flag, key in (("t_final", "t_final"), ("dt", "dt")):
+        val = getattr(args, flag)
+        if val is not None:
+            if not math.isfinite(val) or val <= 0:
+                raise SpecError(f"--{flag.replace('_', '-')}", f"must be a positive number, got {val}",
+                                "give e.g. --dt 1e-3")
+            changes[key] = val
+    if args.record_every is not None:
+        if args.record_every < 1:
+            raise SpecError("--record-every", "must be a whole number >= 1", "give e.g. 10")
+        changes["record_every"] = args.record_every
+    if changes:
+        spec = spec.with_simulation(**changes)
+        if spec.simulation.dt > spec.simulation.t_final:
+            raise SpecError("--dt", "the step is longer than the run", "give a smaller --dt")
+    return spec
+
+
+def cmd_simulate(args) -> int:
+    from .outputs.results import write_results
+    from .runtime.simulate import simulate
+    spec = _spec(args.spec)
+    law = args.law or spec.controller.law
+    if spec.form == "B" and law != "kinematic":
+        raise SpecError("--law", f"the {law} law needs a physical model (form A)",
+                        "use --law kinematic for a system already in chained form")
+    spec = _overrides(spec, args)
+    art = _generate(spec, args.backend)
+    if not args.quiet:
+        print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
+              f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
+              f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
+    res = simulate(spec, law, artifact=art, threads=args.threads, quiet=args.quiet)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
+    plots = None
+    if not args.no_plots and res.data["t"].size > 1:
+        from .outputs.plots import write_plots
+        names = [a.name for a in spec.agents]
+        plots = lambda d: write_plots(res.data, res.summary, d, names, law, spec.form)  # noqa: E731
+    write_results(out_dir, res.data, res.summary, plots)
+    s = res.summary
+    if not args.quiet:
+        rows = [[a["name"], f"{a['final_x_error']:.3e}", f"{a['final_z_error']:.3e}",
+                 f"{a['peak_input']:.3g}"] for a in s["agents"][:20]]
+        if rows:
+            print(_table(rows, ["agent", "final |x - x_d|", "final |z - x_d|", "peak |input|"]))
+        if len(s["agents"]) > 20:
+            print(f"... {len(s['agents']) - 20} more agents in summary.json")
+    print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s['t_reached']:g} s, "
+          f"{s['steps']} steps in {s['wall_time_s']:.2f} s; results in {out_dir}")
+    if not res.complete:
+        status = 3
+        if res.reason and "SIGINT" in res.reason:
+            status = 130
+        elif res.reason and "SIGTERM" in res.reason:
+            status = 143
+        raise _Stop(status, f"simulation stopped: {res.reason}; partial results saved in "
+                    f"{out_dir} (summary.json says complete: false)")
+    return 0
+
+
+class _Stop(ChainsymError):
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.exit_status = status
+        self.kind = "simulation error" if status == 3 else "interrupted"
+
+
+# ---- entry point ------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="chainsym", description="Distributed tracking controllers "
+                                "for fleets of nonholonomic robots: spec -> SymPy -> CasADi -> C.")
+    p.add_argument("--version", action="version", version=f"chainsym {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("check", help="validate a spec and run every derivation check")
+    c.add_argument("spec")
+    c.set_defaults(func=cmd_check)
+
+    s = sub.add_parser("show", help="print derived quantities (text, LaTeX or JSON)")
+    s.add_argument("spec")
+    s.add_argument("quantity", nargs="*", help="names (default: all)")
+    s.add_argument("--format", choices=["text", "latex", "json"], default="text")
+    s.set_defaults(func=cmd_show)
+
+    la = sub.add_parser("latex", help="write a standalone LaTeX document of the derivation")
+    la.add_argument("spec")
+    la.add_argument("-o", "--output", required=True, help="FILE.tex")
+    la.add_argument("--pdf", action="store_true", help="also run pdflatex when present")
+    la.set_defaults(func=cmd_latex)
+
+    g = sub.add_parser("generate", help="emit, compile and cache the controller code")
+    g.add_argument("spec")
+    g.add_argument("--force", action="store_true", help="rebuild even on a cache hit")
+    g.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
+    g.set_defaults(func=cmd_generate)
+
+    d = sub.add_parser("doctor", help="report the compiler and library versions")
+    d.set_defaults(func=cmd_doctor)
+
+    sm = sub.add_parser("simulate", help="simulate the team under one law")
+    sm.add_argument("spec")
+    sm.add_argument("--law", choices=["kinematic", "adaptive", "robust"])
+    sm.add_argument("--t-final", type=float, dest="t_final")
+    sm.add_argument("--dt", type=float)
+    sm.add_argument("--record-every", type=int, dest="record_every")
+    sm.add_argument("--out", help="results folder (default results/<name>/<law>)")
+    sm.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
+    sm.add_argument("--threads", type=int, default=1, help="OpenMP threads over agents")
+    sm.add_argument("--no-plots", action="store_true")
+    sm.add_argument("--quiet", action="store_true")
+    sm.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ChainsymError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"chainsym: {exc.kind}: {exc}", file=sys.stderr)
+        if args.debug and isinstance(exc, BuildError) and exc.details():
+            print(exc.details(), file=sys.stderr)
+        elif isinstance(exc, BuildError) and exc.source_dir:
+            print(f"chainsym: source kept in {exc.source_dir} (run with --debug for the "
+                  "compiler output)", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("chainsym: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal error: short message, traceback with --debug
+        if args.debug:
+            traceback.print_exc()
+        print(f"chainsym: internal error: {type(exc).__name__}: {exc} (run with --debug for "
+              "the traceback and report it)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

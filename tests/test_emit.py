@@ -1,0 +1,427 @@
+"""Emitted CasADi functions against an independent SymPy route.
+
+Every function is loaded back from a generated artifact (compiled: casadi.external on the
+.so; vm: deserialised), for both backends and for n = 3 (paper-unicycle, form A) and n = 4
+(chained4, form B), and compared at >= 100 random points with the SymPy expressions of the
+Derivation, lambdified and assembled in NumPy (the law core is solved with
+numpy.linalg.solve on chi, where the emitted code uses the closed-form M_z^{-1} and G^{-1}
+or a CasADi solve). Agreement: max|a - b| <= 1e-12 * max(1, max|b|).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import math
+import os
+import pickle
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from chainsym.spec.model import T_SYM, sym
+
+REPO = Path(__file__).resolve().parent.parent
+SPEC_FILES = {"paper-unicycle": REPO / "specs" / "paper-unicycle.yaml",
+              "chained4": REPO / "specs" / "chained4.yaml"}
+NPTS = 128
+RTOL = 1e-12
+BACKENDS = ("compiled", "vm")
+SPECS = ("paper-unicycle", "chained4")
+
+
+# ---- fixtures: one derivation and one artifact per spec/backend per run ---------------
+# Everything expensive is shared through the run-wide temporary folder, so that the two
+# xdist workers split the work instead of repeating it: artifacts go to one cache root
+# (chainsym's lock serialises builds of one key; the second worker gets a hit) and each
+# derivation is made once and pickled. Under xdist a worker warms everything in its own
+# order (gw0 from the front, gw1 from the back), so the two meet in the middle.
+ARTIFACTS = [(s, b) for s in SPECS for b in BACKENDS]
+
+
+class _Memo:
+    def __init__(self, fn, warm=()):
+        self.fn, self.values, self.warm = fn, {}, list(warm)
+
+    def __call__(self, *key):
+        if self.warm and os.environ.get("PYTEST_XDIST_WORKER"):
+            warm, self.warm = _worker_order(self.warm), []
+            for k in warm:
+                self(*k)
+        if key not in self.values:
+            self.values[key] = self.fn(*key)
+        return self.values[key]
+
+
+def _worker_order(items: list) -> list:
+    w = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return items[::-1] if w[2:].isdigit() and int(w[2:]) % 2 else items
+
+
+def _run_dir(tmp_path_factory) -> Path:
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextlib.contextmanager
+def _flock(path: Path):
+    with open(path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session")
+def cache_root(tmp_path_factory) -> Path:
+    """The run-wide temporary cache root (the same folder in every xdist worker)."""
+    root = _run_dir(tmp_path_factory) / "chainsym-generated"
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+@pytest.fixture(scope="session")
+def specs():
+    from chainsym.spec import load_spec
+    return _Memo(lambda name: load_spec(SPEC_FILES[name]))
+
+
+@pytest.fixture(scope="session")
+def derivation(specs, tmp_path_factory):
+    from chainsym.symbolic.derive import derive
+    folder = _run_dir(tmp_path_factory) / "chainsym-derivations"
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def make(name):
+        target = folder / f"{name}.pickle"
+        with _flock(folder / f".{name}.lock"):
+            if target.exists():
+                return pickle.loads(target.read_bytes())
+            d = derive(specs(name), transversality=False)
+            part = folder / f".{name}.part"
+            part.write_bytes(pickle.dumps(d))
+            os.replace(part, target)
+            return d
+    return _Memo(make, warm=[(s,) for s in SPECS])
+
+
+@pytest.fixture(scope="session")
+def artifact(specs, cache_root):
+    from chainsym.build.cache import generate
+    return _Memo(lambda name, backend: generate(specs(name), backend=backend, root=cache_root),
+                 warm=ARTIFACTS)
+
+
+@pytest.fixture(scope="session")
+def functions(artifact):
+    from chainsym.runtime.engine import load_functions
+    return _Memo(lambda name, backend: load_functions(artifact(name, backend)))
+
+
+@pytest.fixture(scope="session")
+def ref(derivation):
+    return _Memo(lambda name: SympyRoute(derivation(name)))
+
+
+# ---- the independent route ------------------------------------------------------------
+def _lam(args, expr):
+    f = sp.lambdify(list(args), expr, modules="numpy")
+    shape = expr.shape if isinstance(expr, sp.MatrixBase) else None
+
+    def call(*vals):
+        out = np.asarray(f(*vals), dtype=float)
+        return out.reshape(shape) if shape is not None else float(out)
+    return call
+
+
+class SympyRoute:
+    """Lambdified Derivation expressions and a NumPy law core."""
+
+    def __init__(self, d):
+        self.d, self.n, self.spec = d, d.n, d.spec
+        tr = d.transverse
+        self.tr = tr
+        xb = list(d.x) + list(tr.beta) + list(tr.eps)
+        self.f = _lam(xb, tr.f)
+        self.z = _lam(xb, d.z)
+        self.G = _lam(xb, tr.G)
+        self.chi = _lam(xb, d.chi)
+        self.f1 = _lam(list(tr.beta) + list(tr.eps), sp.Matrix([tr.f[0]]))
+        self.params = [sym(p) for p in self.spec.model.parameter_names]
+        ct = d.chained
+        if ct is not None:
+            q, u, dd = list(ct.q), list(ct.u), list(ct.d)
+            self.h = _lam(q + u + dd + self.params + [T_SYM], ct.h)
+            self.state_map = _lam(q, ct.state_map)
+            self.J = _lam(q, ct.J)
+            self.T = _lam(q + self.params, ct.T)
+            self.dist = [_lam(q + self.params + [T_SYM], sp.Matrix([dist.expr]))
+                         for dist in self.spec.model.disturbances]
+            self.gamma_raw = _lam(q + self.params + [T_SYM], d.gamma_raw)
+            dyn = d.dynamics
+            margs = q + u + list(dyn.dq) + list(dyn.xi) + list(dyn.dxi) + self.params
+            self.mats = {k: _lam(margs, getattr(dyn, k))
+                         for k in ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y")}
+        else:
+            self.phi = _lam(list(d.x) + [T_SYM], d.phi)
+            self.gamma_raw = _lam(list(d.x) + [T_SYM], d.gamma_raw)
+        vel = sp.Matrix(list(self.spec.leader.velocities))
+        self.leader_vel = _lam([T_SYM], vel)
+
+    def law_core(self, x, beta, e, t, gamma, eps, delta, decay, floor):
+        chi = self.chi(*x, *beta, *eps)
+        Delta = (gamma + delta) * e / np.sqrt(e * e + math.exp(-decay * t) + floor)
+        sol = np.linalg.solve(chi, -(e + Delta))
+        eta, beta_dot = sol[:2], -sol[2:]
+        z = self.z(*x, *beta, *eps).ravel()
+        Lam = chi[:, :2].T @ e
+        return eta, beta_dot, z, chi, Lam
+
+    def gamma(self, raw, beta, eps):
+        """|blockdiag(1, e^{-f1 N})| @ gamma_raw."""
+        n = self.n
+        f1 = float(self.f1(*beta, *eps)[0, 0])
+        E = np.zeros((n, n))
+        E[0, 0] = 1.0
+        for i in range(n - 1):
+            for j in range(i + 1):
+                E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j)
+        return np.abs(E) @ raw
+
+
+# ---- helpers ------------------------------------------------------------------------------
+def _np(v) -> np.ndarray:
+    return np.asarray(v.full() if hasattr(v, "full") else v, dtype=float)
+
+
+def _close(a, b, rtol=RTOL, what=""):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, (what, a.shape, b.shape)
+    err = float(np.max(np.abs(a - b))) if a.size else 0.0
+    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    assert err <= rtol * scale, f"{what}: max|a-b| = {err:.3e}, scale {scale:.3g}"
+
+
+def _eps(rng, n):
+    base = np.array([0.3]) if n == 3 else np.array([0.15, 0.3])
+    return base * rng.uniform(0.8, 1.2)
+
+
+def _law_point(rng, n):
+    return dict(x=rng.uniform(-1, 1, n), beta=rng.uniform(-np.pi, np.pi, n - 2),
+                e=rng.uniform(-1, 1, n), t=rng.uniform(0, 5), gamma=rng.uniform(0, 1, n),
+                eps=_eps(rng, n), delta=rng.uniform(0, 1, n), decay=rng.uniform(0.5, 2),
+                floor=rng.uniform(0, 0.1))
+
+
+LAW_ORDER = ("x", "beta", "e", "t", "gamma", "eps", "delta", "decay", "floor")
+
+both = pytest.mark.parametrize("backend", BACKENDS)
+each_spec = pytest.mark.parametrize("name", SPECS)
+
+
+# ---- tests --------------------------------------------------------------------------------
+@both
+@each_spec
+def test_transverse(functions, ref, name, backend):
+    fn, r = functions(name, backend)["transverse"], ref(name)
+    n = r.n
+    rng = np.random.default_rng(1)
+    for _ in range(NPTS):
+        x, beta, eps = rng.uniform(-1, 1, n), rng.uniform(-np.pi, np.pi, n - 2), _eps(rng, n)
+        f, z, G = (_np(o) for o in fn(x, beta, eps))
+        _close(f.ravel(), r.f(*x, *beta, *eps).ravel(), what="f")
+        _close(z.ravel(), r.z(*x, *beta, *eps).ravel(), what="z")
+        _close(G.reshape(n, n, order="F"), r.G(*x, *beta, *eps), what="G")
+
+
+@both
+@each_spec
+def test_law_core(functions, ref, name, backend):
+    fn, r = functions(name, backend)["law_core"], ref(name)
+    n = r.n
+    rng = np.random.default_rng(2)
+    for _ in range(NPTS):
+        p = _law_point(rng, n)
+        eta, bd, z, chi, lam = (_np(o).ravel() for o in fn(*[p[k] for k in LAW_ORDER]))
+        eta_r, bd_r, z_r, chi_r, lam_r = r.law_core(*[p[k] for k in LAW_ORDER])
+        _close(eta, eta_r, what="eta")
+        _close(bd, bd_r, what="beta_dot")
+        _close(z, z_r, what="z")
+        _close(chi.reshape(n, n, order="F"), chi_r, what="chi")
+        _close(lam, lam_r, what="Lambda")
+
+
+@both
+@each_spec
+def test_eta_dot_is_the_derivative_of_eta(functions, ref, name, backend):
+    fns = functions(name, backend)
+    core, etad = fns["law_core"], fns["eta_dot"]
+    n = ref(name).n
+    rng = np.random.default_rng(3)
+    h = 1e-6
+    for _ in range(NPTS):
+        p = _law_point(rng, n)
+        dx, dbeta, de = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n - 2), rng.uniform(-1, 1, n)
+
+        def eta(s):
+            q = dict(p, x=p["x"] + s * dx, beta=p["beta"] + s * dbeta, e=p["e"] + s * de,
+                     t=p["t"] + s)
+            return _np(core(*[q[k] for k in LAW_ORDER])[0]).ravel()
+        fd = (eta(h) - eta(-h)) / (2 * h)
+        got = _np(etad(p["x"], p["beta"], p["e"], p["t"], dx, dbeta, de, p["gamma"],
+                       p["eps"], p["delta"], p["decay"], p["floor"])).ravel()
+        _close(got, fd, rtol=1e-6, what="eta_dot vs central difference")
+
+
+def _params(rng, spec):
+    return np.array([v * rng.uniform(0.8, 1.2) for _, v in spec.model.parameters])
+
+
+def _state_a(rng, nq):
+    return np.concatenate([rng.uniform(-1, 1, nq - 1), rng.uniform(-np.pi, np.pi, 1)])
+
+
+@both
+def test_matrices(functions, ref, specs, backend):
+    name = "paper-unicycle"
+    fn, r, spec = functions(name, backend)["matrices"], ref(name), specs(name)
+    rng = np.random.default_rng(4)
+    nq = len(r.d.chained.q)
+    for _ in range(NPTS):
+        q, u, dq = _state_a(rng, nq), rng.uniform(-1, 1, 2), rng.uniform(-1, 1, nq)
+        xi, dxi, c = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2), _params(rng, spec)
+        outs = [_np(o) for o in fn(q, u, dq, xi, dxi, c)]
+        args = [*q, *u, *dq, *xi, *dxi, *c]
+        for k, got in zip(("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y"), outs):
+            want = r.mats[k](*args)
+            _close(got.reshape(want.shape, order="F"), want, what=k)
+
+
+@both
+def test_B_tilde_in_chained_coordinates(functions, ref, specs, backend):
+    """B~ = (1/R)[[x3 - L, x3 + L], [1, 1]], not the report's [[x3 + L, x3 - L], [1, 1]]."""
+    name = "paper-unicycle"
+    fn, r, spec = functions(name, backend)["matrices"], ref(name), specs(name)
+    names = list(spec.model.parameter_names)
+    iR, iL = names.index("R"), names.index("L")
+    rng = np.random.default_rng(5)
+    for _ in range(NPTS):
+        q = _state_a(rng, 3)
+        c = _params(rng, spec)
+        Bt = _np(fn(q, rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 3), np.zeros(2), np.zeros(2),
+                    c)[3]).reshape(2, 2, order="F")
+        x3 = float(r.state_map(*q)[2, 0])
+        R, L = c[iR], c[iL]
+        _close(Bt, np.array([[x3 - L, x3 + L], [1.0, 1.0]]) / R, what="B~")
+        report = np.array([[x3 + L, x3 - L], [1.0, 1.0]]) / R
+        assert np.max(np.abs(Bt - report)) > 1.0      # the entries differ by 2 L / R ~ 10
+
+
+@both
+@each_spec
+def test_leader(functions, ref, artifact, name, backend):
+    fn, r = functions(name, backend)["leader"], ref(name)
+    n = r.n
+    ng = artifact(name, backend).manifest["layouts"]["kinematic"]["ng"]
+    rng = np.random.default_rng(6)
+    for _ in range(NPTS):
+        t, g = rng.uniform(0, 20), rng.uniform(0, 1, ng)
+        vel = r.leader_vel(t).ravel()
+        if r.d.chained is not None:
+            ct = r.d.chained
+            qd = _state_a(rng, len(ct.q))
+            defaults = [v for _, v in r.spec.model.parameters]
+            sd_dot = r.h(*qd, *vel, *np.zeros(len(ct.d)), *defaults, t).ravel()
+            xd = r.state_map(*qd).ravel()
+            xd_dot = r.J(*qd) @ sd_dot
+            sd = qd
+        else:
+            sd = rng.uniform(-1, 1, n)
+            xd = sd
+            xd_dot = np.array([vel[0], vel[1], *[vel[0] * sd[i - 1] for i in range(2, n)]])
+            sd_dot = xd_dot
+        got = [_np(o).ravel() for o in fn(sd, t, g)]
+        _close(got[0], sd_dot, what="sd_dot")
+        _close(got[1], xd, what="xd")
+        _close(got[2], xd_dot, what="xd_dot")
+
+
+@both
+@each_spec
+def test_kinematic_stage_functions(functions, ref, artifact, name, backend):
+    """pre_kin, gam_kin, mid_kin and out_kin at random agent states, against the SymPy
+    route: gamma = |blockdiag(1, e^{-f1 N})| gamma_raw, the law core in NumPy, and the plant
+    h(q, T(q) eta, d(t)) (form A) or g1(x) eta1 + g2 eta2 + phi(x, t) (form B)."""
+    fns, r = functions(name, backend), ref(name)
+    L = artifact(name, backend).manifest["layouts"]["kinematic"]
+    n, nq, npar = r.n, L["nq"], L["n_params"]
+    rng = np.random.default_rng(7)
+    if r.d.chained is not None:
+        # the paper robot: gamma_raw = (0, 0, 0.2), the bound of the slip P = 0.2 sin t
+        raw = r.gamma_raw(0.1, 0.2, 0.3, *[v for _, v in r.spec.model.parameters], 1.0)
+        np.testing.assert_allclose(raw.ravel(), [0.0, 0.0, 0.2], rtol=0, atol=1e-15)
+    for _ in range(NPTS):
+        q = _state_a(rng, nq) if r.d.chained is not None else rng.uniform(-1, 1, n)
+        beta = rng.uniform(-np.pi, np.pi, n - 2)
+        s = np.concatenate([q, beta])
+        assert s.size == L["ns"] and L["off_beta"] == nq
+        eps = _eps(rng, n)
+        c = rng.uniform(0.1, 2.0, L["nc"])                 # K, Gamma, a_bar, gamma_a unused
+        c[:npar] = _params(rng, r.spec)
+        c[L["off_eps"]:L["off_eps"] + n - 2] = eps
+        decay, floor = rng.uniform(0.5, 2), rng.uniform(0, 0.1)
+        delta = rng.uniform(0, 1, n)
+        g = np.concatenate([[decay, floor], delta])
+        assert g.size == L["ng"]
+        e, ed, t = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(0, 5)
+        par = c[:npar]
+        if r.d.chained is not None:
+            x = r.state_map(*q).ravel()
+            raw = r.gamma_raw(*q, *par, t).ravel()
+        else:
+            x = q
+            raw = r.gamma_raw(*x, t).ravel()
+        gamma = r.gamma(raw, beta, eps)
+        eta, bd, z, _, _ = r.law_core(x, beta, e, t, gamma, eps, delta, decay, floor)
+        if r.d.chained is not None:
+            u = r.T(*q, *par) @ eta
+            dist = [float(dd(*q, *par, t)[0, 0]) for dd in r.dist]
+            qdot = r.h(*q, *u, *dist, *par, t).ravel()
+            sdot = np.concatenate([qdot, bd])
+            out = np.concatenate([x, z, eta, u, np.zeros(2), eta])
+        else:
+            xdot = np.array([eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]])
+            sdot = np.concatenate([xdot + r.phi(*x, t).ravel(), bd])
+            out = np.concatenate([x, z, eta])
+        args = (s, e, ed, t, c, g)
+        _close(_np(fns["pre_kin"](*args)).ravel(), z, what="pre_kin")
+        _close(_np(fns["gam_kin"](*args)).ravel(), gamma, what="gam_kin")
+        _close(_np(fns["mid_kin"](*args)).ravel(), sdot, what="mid_kin")
+        _close(_np(fns["out_kin"](*args)).ravel(), out, what="out_kin")
+
+
+@each_spec
+def test_generated_c_compiles_cleanly(artifact, name, tmp_path):
+    """The artifact's C compiles with -Wall -Wextra -Werror. -Wno-unused-parameter is the
+    one warning switched off: CasADi's generated functions all take (arg, res, iw, w, mem)
+    and most leave iw, w and mem unused (as do its *_release(int mem) stubs)."""
+    from chainsym.build.compiler import compiler_command
+    cc = shutil.which(compiler_command())
+    if cc is None:
+        pytest.skip("no C compiler")
+    art = artifact(name, "compiled")
+    for f in ("chainsym_gen.c", "chainsym_gen.h", "driver.c"):
+        shutil.copyfile(art.path / f, tmp_path / f)
+    cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+           "-Wno-unused-parameter", "-fopenmp", "chainsym_gen.c", "driver.c", "-o",
+           "libcheck.so", "-lm"]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-4000:]
+    assert "warning" not in res.stderr, res.stderr[-4000:]
+    assert (tmp_path / "libcheck.so").stat().st_size > 0
