@@ -438,6 +438,29 @@ def test_parse_expr_values() -> None:
             parse_expr_safe(bad, allowed, "p")
 
 
+@pytest.mark.parametrize("text", [
+    "(1e30*x)**9",
+    "1e30**(t + 123456789012345678901234567890)",
+    "x**(123456789012345678901234567890)",
+    "exp(123456789012345678901234567890*(log(2) + 2))",
+    "exp(100*log(2*x) + t)",
+    "cos(exp(1e30) + sqrt(10))",
+    "tan(sin(sqrt(1 - 1e30)))",
+    "Abs(sqrt(2) + sqrt(3) + sqrt(5) + sqrt(7) + sqrt(11))",
+    "((1 - 123456789012345678901234567890**1e-300)/3)**0.5",
+    "1e-400 + x",
+    "9" * 400,
+    "2**(t/2 + 64)**64",
+])
+def test_expression_blowups_refused_quickly(text: str) -> None:
+    """Constants SymPy would evaluate without end are refused before SymPy sees them."""
+    allowed = {"x": sym("x"), "t": T_SYM}
+    start = time.monotonic()
+    with pytest.raises(SpecError):
+        parse_expr_safe(text, allowed, "p")
+    assert time.monotonic() - start < 5
+
+
 VALID_EXPRESSIONS = [
     "x*cos(y) + 0.5*sin(t)", "-x**2/3 + y**(1/2)", "atan2(y, x) - pi", "exp(-t)*Abs(x)",
     "sqrt(x**2 + y**2)", "tanh(sign(x)) + log(2)", "((x))", "1.5e2", "x - -y", "tan(t)/4",

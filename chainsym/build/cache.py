@@ -102,7 +102,8 @@ def validate(path: Path, key: str) -> dict | None:
         manifest = json.loads((path / "manifest.json").read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(manifest, dict) or manifest.get("manifest_sha256") != _manifest_digest(manifest):
+    if not isinstance(manifest, dict) \
+            or manifest.get("manifest_sha256") != _manifest_digest(manifest):
         return None                       # edited, or not a manifest at all
     if manifest.get("format") != MANIFEST_FORMAT or manifest.get("key") != key:
         return None

@@ -174,7 +174,7 @@ class _Parser:
         self._check_depth(tree)
         try:
             result = self.build(tree.body)
-            self._check_result(result)
+            self._check_real(result)
         except SpecError:
             raise
         except Exception as exc:  # SymPy evaluation failures (overflow etc.)
@@ -191,7 +191,8 @@ class _Parser:
                                  "simplify or split the expression")
             stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
 
-    def _check_result(self, result: sp.Expr) -> None:
+    def _check_real(self, result: sp.Expr) -> None:
+        """Refuse undefined, infinite or complex values (checked on every intermediate)."""
         if result.has(sp.zoo, sp.nan, sp.oo, sp.S.NegativeInfinity):
             raise self.error(f"expression {_show(self.text)} is undefined or infinite",
                              "look for a division by zero or log(0)")
@@ -228,11 +229,14 @@ class _Parser:
         for atom in value.atoms(sp.Rational):
             _check_bits(atom, self.path, self.line)
         self._check_degree(_root_degree(value))
+        self._check_real(value)
         if value.is_number:
             approx = _approx(value)
-            if math.isinf(approx) or abs(approx) > MAX_MAGNITUDE:
-                raise self.error(f"a constant in {_show(self.text)} exceeds {MAX_MAGNITUDE:g} "
-                                 "in magnitude", "use numbers of ordinary size")
+            if math.isnan(approx):
+                raise self.error(f"expression {_show(self.text)} has a constant part that is "
+                                 "not a real number", "avoid roots and logarithms of "
+                                 "negative numbers")
+            self._check_magnitude(approx)
         return value
 
     def _constant(self, node: ast.Constant) -> sp.Expr:
@@ -357,14 +361,53 @@ class _Parser:
         for arg in args:
             degree *= _root_degree(arg)
         self._check_degree(degree)
+        if all(arg.is_number for arg in args):
+            self._check_magnitude(_apply_float(name, [_approx(arg) for arg in args]))
+        if name == "exp":
+            self._check_exp_arg(args[0])
         return func(*args)
 
+    def _check_exp_arg(self, arg: sp.Expr) -> None:
+        """SymPy rewrites exp(c*log(b)) as b**c: apply the power guard to such terms."""
+        for term in sp.Add.make_args(arg):
+            factors = sp.Mul.make_args(term)
+            logs = [f for f in factors if isinstance(f, sp.log)]
+            others = [f for f in factors if not isinstance(f, sp.log)]
+            if len(logs) != 1 or not all(f.is_number for f in others):
+                continue
+            reach = abs(_approx(sp.Mul(*others))) if others else 1.0
+            bits = max((_bit_size(r) for r in _plain_rationals(logs[0].args[0])
+                        if abs(r) != 1), default=0)
+            if reach > MAX_POW_EXPONENT or bits * reach > MAX_BITS or math.isnan(reach):
+                raise self.error(f"exp(c*log(b)) in {_show(self.text)} would build a power "
+                                 f"b**c beyond the limits", "use smaller constants")
 
-_FLOAT_FUNCS: dict[type, Callable[..., float]] = {
-    sp.sin: math.sin, sp.cos: math.cos, sp.tan: math.tan, sp.exp: math.exp,
-    sp.log: math.log, sp.Abs: abs, sp.tanh: math.tanh, sp.atan: math.atan,
-    sp.atan2: math.atan2, sp.sign: lambda v: float((v > 0) - (v < 0)),
+    def _check_magnitude(self, approx: float) -> None:
+        if math.isinf(approx) or abs(approx) > MAX_MAGNITUDE:
+            raise self.error(f"a constant in {_show(self.text)} exceeds {MAX_MAGNITUDE:g} in "
+                             "magnitude", "use numbers of ordinary size")
+
+
+_FLOAT_BY_NAME: dict[str, Callable[..., float]] = {
+    "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "log": math.log,
+    "sqrt": math.sqrt, "Abs": abs, "tanh": math.tanh, "atan": math.atan,
+    "atan2": math.atan2, "sign": lambda v: float((v > 0) - (v < 0)),
 }
+_FLOAT_FUNCS: dict[type, Callable[..., float]] = {
+    cls: _FLOAT_BY_NAME[cls.__name__]
+    for cls in (sp.sin, sp.cos, sp.tan, sp.exp, sp.log, sp.Abs, sp.tanh, sp.atan, sp.atan2,
+                sp.sign)
+}
+
+
+def _apply_float(name: str, args: list[float]) -> float:
+    """``name(*args)`` in floating point: ``inf`` on overflow, ``nan`` when undefined."""
+    try:
+        return float(_FLOAT_BY_NAME[name](*args))
+    except OverflowError:
+        return math.inf
+    except (ValueError, ZeroDivisionError, TypeError):
+        return math.nan
 
 
 def _approx(value: sp.Basic) -> float:
