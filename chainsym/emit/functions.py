@@ -33,6 +33,12 @@ class Emitted:
     stage_names: dict[str, dict[str, str]]  # law -> {pre, mid, post, out} -> function name
 
 
+def _trig_expanded(m) -> sp.Matrix:
+    """sin 2b -> 2 sin b cos b etc.: CasADi shares sin b, cos b but not sin 2b (fewer libm
+    calls in the hot loop; PERF-NOTES)."""
+    return sp.Matrix(m).applyfunc(sp.expand_trig)
+
+
 def _vec(sx: ca.SX) -> ca.SX:
     return ca.reshape(sx, sx.numel(), 1)
 
@@ -57,24 +63,22 @@ class _Builder:
         env.update({s: beta[i] for i, s in enumerate(tr.beta)})
         env.update({s: eps[i] for i, s in enumerate(tr.eps)})
         memo: dict = {}
-        f = ca.vertcat(*[to_casadi(c, env, memo) for c in tr.f])
-        z = ca.vertcat(*[to_casadi(c, env, memo) for c in self.d.z])
-        chi = matrix_to_casadi(sp.Matrix(self.d.chi), env)
+        z = ca.vertcat(*[to_casadi(c, env, memo) for c in _trig_expanded(self.d.z)])
+        chi = matrix_to_casadi(_trig_expanded(self.d.chi), env)
         zs = chained_symbols(n, "z")
         envz = dict(env)
         envz.update({s: z[i] for i, s in enumerate(zs)})
-        mz_inv = matrix_to_casadi(M_z_inverse(zs, tr.f), envz)
+        mz_inv = matrix_to_casadi(_trig_expanded(M_z_inverse(zs, tr.f)), envz)
         smooth = ca.exp(-decay * t) + floor
         Delta = (gam + delta) * e / ca.sqrt(e * e + smooth)
         w = -(e + Delta)
         r = ca.mtimes(mz_inv, w)
         if tr.G_inv is not None:
-            sol = ca.mtimes(matrix_to_casadi(sp.Matrix(tr.G_inv), env), r)
+            sol = ca.mtimes(matrix_to_casadi(_trig_expanded(tr.G_inv), env), r)
         else:
-            sol = ca.solve(matrix_to_casadi(sp.Matrix(tr.G), env), r)
+            sol = ca.solve(matrix_to_casadi(_trig_expanded(tr.G), env), r)
         eta, betadot = sol[0:2], -sol[2:]
         Lam = ca.mtimes(chi[:, 0:2].T, e)
-        del f
         return ca.Function("law_core", [x, beta, e, t, gam, eps, delta, decay, floor],
                            [eta, betadot, z, _vec(chi), Lam],
                            ["x", "beta", "e", "t", "gamma", "eps", "delta", "decay", "floor"],
@@ -179,7 +183,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
     envb = dict(env)
     envb.update({bs: beta[i] for i, bs in enumerate(b.tr.beta)})
     envb.update({es: eps[i] for i, es in enumerate(b.tr.eps)})
-    f1 = to_casadi(b.tr.f[0], envb, {})
+    f1 = to_casadi(sp.expand_trig(b.tr.f[0]), envb, {})
     gam = _gamma_expr(b, env, f1, memo)
     eta, betadot, z, chi_v, Lam = core(x, beta, e, t, gam, eps, delta, decay, floor)
     args = [s, e, ed, t, c, g]

@@ -231,6 +231,7 @@ def compile_pdf(tex_path: Path) -> Path | None:
             os.close(fd)
             try:
                 shutil.copyfile(built, tmp_pdf)
+                os.chmod(tmp_pdf, 0o644)
                 os.replace(tmp_pdf, pdf_path)
             except BaseException:
                 if os.path.exists(tmp_pdf):
