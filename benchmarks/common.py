@@ -89,6 +89,31 @@ def case_from_spec(spec, delta) -> Case:
                 spec.controller.floor, np.asarray(delta, dtype=float))
 
 
+def ring_case(m: int, delta, eps: float = 0.3, seed: int = 1) -> Case:
+    """The ring scenario of team_dict(m) built with NumPy alone (no chainsym, no spec): the same
+    initial states (same generator draw) and the same CSR graph as chainsym builds."""
+    d = paper_dict()
+    lo, hi = np.array([[-2, -2, -1], [2, 2, 1]], dtype=float)
+    q0 = np.random.default_rng(seed).uniform(lo, hi, size=(m, 3))
+    S0 = np.concatenate([q0, np.zeros((m, 1))], axis=1)
+    j = np.arange(m)
+    if m >= 3:
+        nb = np.stack([(j - 1) % m, (j + 1) % m], axis=1)
+        nb.sort(axis=1)
+        col = nb.ravel().astype(np.int64)
+        rowptr = np.arange(0, 2 * m + 1, 2, dtype=np.int64)
+    elif m == 2:
+        col, rowptr = np.array([1, 0], dtype=np.int64), np.array([0, 1, 2], dtype=np.int64)
+    else:
+        col, rowptr = np.zeros(0, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    w = np.ones(col.size)
+    b = np.zeros(m)
+    b[0] = 1.0
+    sm = d["controller"]["smoothing"]
+    return Case(m, rowptr, col, w, b, np.full(m, eps), S0, np.array(d["leader"]["q0"], float),
+                float(sm["decay"]), float(sm["floor"]), np.asarray(delta, dtype=float))
+
+
 def leader_delta(artifact, t_final: float = 20.0, dt: float = 1e-3) -> np.ndarray:
     """delta: auto of the paper scenario (max |x_d'| over the grid), computed once by chainsym
     and then given explicitly so that every implementation and every dt solves one ODE."""

@@ -166,8 +166,10 @@ def _exc():
 
 
 def _rename(f: ca.Function, name: str) -> ca.Function:
+    """The exported, prefixed function, with common subexpressions merged: the emitted
+    expressions are built piecewise, so the same sin(theta) can appear as separate nodes."""
     ins = f.sx_in()
-    return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
+    return ca.Function(name, ins, ca.cse(f.call(ins)), f.name_in(), f.name_out())
 
 
 def _describe(f: ca.Function) -> dict:
