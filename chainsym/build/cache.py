@@ -139,6 +139,9 @@ def generate(spec: Spec, backend: str = "compiled", force: bool = False,
         manifest = validate(final, key)
         if manifest is not None:
             return Artifact(final, manifest, True)
+    # Derive (and so find every spec error the derivation detects) before anything is
+    # created under the cache root: a spec error leaves no lock, folder or temporary behind.
+    derived = _derive(spec)
     with _locked(root / spec.name / f".lock-{key[:12]}"):
         if not force:
             manifest = validate(final, key)   # another process may have built it meanwhile
@@ -147,7 +150,7 @@ def generate(spec: Spec, backend: str = "compiled", force: bool = False,
         tmp = root / spec.name / f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         tmp.mkdir(parents=True)
         try:
-            manifest = _build(spec, backend, comp, flags, key, tmp)
+            manifest = _build(spec, backend, comp, flags, key, tmp, derived)
             if final.exists():
                 trash = final.with_name(f".old-{key[:12]}-{uuid.uuid4().hex[:6]}")
                 os.rename(final, trash)
@@ -181,14 +184,20 @@ def _describe(f: ca.Function) -> dict:
     }
 
 
-def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp: Path) -> dict:
-    from ..emit.functions import emit
+def _derive(spec: Spec):
+    """The derivation, refusing a non-transverse f; returns (derivation, seconds)."""
     from ..symbolic.derive import derive, require_transverse
-    times: dict[str, float] = {}
     t0 = time.perf_counter()
     d = derive(spec)
     require_transverse(d)
-    times["derive_s"] = time.perf_counter() - t0
+    return d, time.perf_counter() - t0
+
+
+def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp: Path,
+           derived=None) -> dict:
+    from ..emit.functions import emit
+    d, seconds = derived if derived is not None else _derive(spec)
+    times: dict[str, float] = {"derive_s": seconds}
     t0 = time.perf_counter()
     em = emit(d)
     times["emit_s"] = time.perf_counter() - t0
@@ -228,8 +237,8 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "flags": list(flags),
         "prefix": prefix,
         "function_order": sorted(fns),
-        "functions": {name: {"symbol": prefix + name, **_describe(f)}
-                      for name, f in sorted(em.functions.items())},
+        "functions": {name: {"symbol": prefix + name, **_describe(fns[name])}
+                      for name in sorted(fns)},
         "layouts": {law: L.as_dict() for law, L in em.layouts.items()},
         "stages": em.stage_names,
         "times": times,

@@ -251,6 +251,8 @@ class _Builder:
         model = self.model(top["model"], "model")
         controller, defaults = self.controller(top["controller"], "controller", model)
         agents = self.team(top["team"], "team", model, defaults)
+        if isinstance(model, FormA):
+            self.check_physical(model, agents, top["team"])
         graph = self.graph(top["graph"], "graph", agents)
         leader = self.leader(top["leader"], "leader", model)
         simulation = self.simulation(top["simulation"], "simulation", model, len(agents))
@@ -675,6 +677,24 @@ class _Builder:
                            beta0=beta0, parameters=params, eps=eps, a_hat0=a_hat0,
                            a_bar=a_bar)
                      for i in range(count))
+
+    def check_physical(self, model: FormA, agents: Sequence[Agent], team: Any) -> None:
+        """M symmetric positive definite and B regular at the model's and every agent's
+        parameter values (a zero or negative mass, a zero wheel radius)."""
+        from ..symbolic.dynamics import check_mass_and_input
+        defaults = tuple(v for _, v in model.parameters)
+        sets = [("model.dynamics.mass_matrix", defaults, "the model's parameter values")]
+        seen = {defaults}
+        listed = isinstance(team, dict) and "agents" in team
+        for i, a in enumerate(agents):
+            if a.parameters not in seen:
+                seen.add(a.parameters)
+                path = f"team.agents[{i}].parameters" if listed else "team"
+                sets.append((path, a.parameters, f"agent {a.name}'s parameters"))
+        try:
+            check_mass_and_input(model, sets)
+        except SpecError as exc:
+            raise self.error(exc.path, exc.message, exc.hint) from None
 
     # ----------------------------------------------------------------------------- graph
 

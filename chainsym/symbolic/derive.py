@@ -169,21 +169,41 @@ def _is_unicycle_like(dyn: ChainedDynamics) -> bool:
 
 
 def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Check:
-    """min |det B~| and |det M~| over random states, for every distinct agent parameter set."""
+    """min |det B~| and |det M~| over random states, for every distinct agent parameter set.
+
+    A determinant that changes sign between the sampled states vanishes (or has a pole)
+    somewhere in between: the laws would divide by zero there, so the check fails."""
     import numpy as np
     worst_b, worst_m = float("inf"), float("inf")
+    flips: list[str] = []
     names = [sym(p) for p in spec.model.parameter_names]
     fB = sp.lambdify(list(ct.q) + names, dyn.det_B_tilde, "numpy")
     fM = sp.lambdify(list(ct.q) + names, dyn.det_M_tilde, "numpy")
     rng = np.random.default_rng(0)
     Q = rng.uniform(-2, 2, (len(ct.q), 256))
     for params in sorted({a.parameters for a in spec.agents}):
-        with np.errstate(all="ignore"):
-            worst_b = min(worst_b, float(np.min(np.abs(fB(*Q, *params) * np.ones(256)))))
-            worst_m = min(worst_m, float(np.min(np.abs(fM(*Q, *params) * np.ones(256)))))
-    ok = worst_b > 1e-12 and worst_m > 1e-12 and np.isfinite(worst_b) and np.isfinite(worst_m)
-    return Check("B~, M~ invertible", bool(ok), f"min |det B~| = {worst_b:.3g}, "
-                 f"min |det M~| = {worst_m:.3g}", f"det B~ = {dyn.det_B_tilde}")
+        args = [np.float64(v) for v in params]
+        for label, fn in (("B~", fB), ("M~", fM)):
+            try:
+                with np.errstate(all="ignore"):
+                    det = np.asarray(fn(*Q, *args) * np.ones(256), dtype=float)
+            except (ZeroDivisionError, OverflowError, ValueError):
+                det = np.full(256, np.nan)
+            worst = float(np.min(np.abs(det))) if np.all(np.isfinite(det)) else float("nan")
+            if label == "B~":
+                worst_b = worst if np.isnan(worst) else min(worst_b, worst)
+            else:
+                worst_m = worst if np.isnan(worst) else min(worst_m, worst)
+            if np.any(det > 0) and np.any(det < 0) and label not in flips:
+                flips.append(label)
+    ok = worst_b > 1e-12 and worst_m > 1e-12 and np.isfinite(worst_b) and np.isfinite(worst_m) \
+        and not flips
+    detail = f"det B~ = {dyn.det_B_tilde}"
+    figure = f"min |det B~| = {worst_b:.3g}, min |det M~| = {worst_m:.3g}"
+    if flips:
+        figure += "; det " + " and det ".join(flips) + " change sign over the sampled " \
+            "states (singular in between)"
+    return Check("B~, M~ invertible", bool(ok), figure, detail)
 
 
 def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:

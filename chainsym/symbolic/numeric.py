@@ -20,9 +20,13 @@ def max_abs_at_random(expr: sp.Expr | sp.MatrixBase, symbols: Sequence[sp.Symbol
     rng = np.random.default_rng(seed)
     worst = 0.0
     for _ in range(samples):
-        vals = list(rng.uniform(-box, box, len(free))) + list(fixed.values())
-        with np.errstate(all="ignore"):
-            out = np.asarray(fn(*vals), dtype=float)
+        # NumPy scalars throughout: a division by a zero parameter gives inf, not an exception
+        vals = list(rng.uniform(-box, box, len(free))) + [np.float64(v) for v in fixed.values()]
+        try:
+            with np.errstate(all="ignore"):
+                out = np.asarray(fn(*vals), dtype=float)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            return float("inf")
         if not np.all(np.isfinite(out)):
             return float("inf")
         worst = max(worst, float(np.max(np.abs(out))) if out.size else 0.0)
