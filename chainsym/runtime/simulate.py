@@ -206,6 +206,12 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     if spec.simulation.initial_velocity == "matched" and L.dynamic:
         S[:, L.off_u:L.off_u + 2] = out[:, 2 * n + 2:2 * n + 4]
         res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
+    if res.status == OK and m:
+        turn = _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out)
+        if turn * dt > 0.5:
+            warnings.append(f"stiffness: beta' reaches {turn:.3g} rad/s at t = 0, "
+                            f"{turn * dt:.2g} rad per step; try --dt {0.2 / turn:.2g} or a "
+                            "larger eps (G^-1 grows like 1/eps^2)")
     samples = list(range(0, steps + 1, rec))
     if samples[-1] != steps:
         samples.append(steps)
@@ -290,6 +296,27 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
                        {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
                                       "ok": stiff.ok}, "warnings": warnings})
     return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
+
+
+def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
+    """max |beta'| over the agents at t = 0, from the kinematic law (MATH.md section 9: G^-1
+    scales like 1/eps^2, so small eps or large initial errors make beta spin fast)."""
+    n, m = spec.n, spec.m
+    Lk = Layout(**artifact.manifest["layouts"]["kinematic"])
+    Sk = np.zeros((m, Lk.ns))
+    Sk[:, :L.nq] = S[:, :L.nq]
+    Sk[:, Lk.off_beta:Lk.off_beta + n - 2] = S[:, L.off_beta:L.off_beta + n - 2]
+    Z = out[:, n:2 * n]
+    A = graph.scipy()
+    E = Z * (np.asarray(A.sum(axis=1)).ravel() + graph.b)[:, None] - A @ Z \
+        - np.outer(graph.b, xd_out[:n])
+    Ck = np.zeros((m, Lk.nc))
+    Ck[:, :min(Lk.nc, L.nc)] = C[:, :min(Lk.nc, L.nc)]
+    mid = fns[artifact.manifest["stages"]["kinematic"]["mid"]].map(m)
+    sdot = np.asarray(mid(Sk.T, E.T, np.zeros((n, m)), np.zeros((1, m)), Ck.T,
+                          np.tile(glob[:, None], (1, m))))
+    rate = np.abs(sdot[Lk.off_beta:Lk.off_beta + n - 2])
+    return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
 
 
 def _install_sigterm():

@@ -211,7 +211,9 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
                             f"M12 = {m12[k, s]:.4g}, M21 = {m21[k, s]:.4g}", hint_m)
         if not definite[k].all():
             s = int(np.argmin(definite[k]))
-            raise SpecError(path, f"the mass matrix is not positive definite with {who}"
+            what = ("is singular" if abs(det_m[k, s]) <= 1e-12 * scale_m[k, s] ** 2
+                    else "is not positive definite")
+            raise SpecError(path, f"the mass matrix {what} with {who}"
                             f"{shown(k, m_syms)}{at(k, s)}: M = [[{m11[k, s]:.4g}, "
                             f"{m12[k, s]:.4g}], [{m21[k, s]:.4g}, {m22[k, s]:.4g}]]", hint_m)
         if not finite_b[k].all():
