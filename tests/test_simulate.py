@@ -133,7 +133,9 @@ def test_divergence_saves_partial_results(tmp_path, gen_root, paper_spec, build)
     assert r.returncode == 3, r.stderr
     assert "non-finite state at t =" in r.stderr and "agent r" in r.stderr
     assert "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) <= 2        # the stiffness warning + the error
+    lines = r.stderr.strip().splitlines()       # stiffness warnings, then the one-line error
+    assert all(x.startswith("warning: stiffness") for x in lines[:-1]) and len(lines) <= 3
+    assert lines[-1].startswith("chainsym: simulation error:")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and "non-finite" in summary["reason"]
     with np.load(out / "trajectory.npz") as data:

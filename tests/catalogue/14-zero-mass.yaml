@@ -1,4 +1,4 @@
-# expect: model.dynamics.mass_matrix | the mass matrix is singular
+# expect: model.dynamics.mass_matrix | the mass matrix is singular with the model's parameter values (m = 0, I = 5)
 format: chainsym/1
 name: paper-unicycle
 description: >

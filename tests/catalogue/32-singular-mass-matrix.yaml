@@ -1,4 +1,4 @@
-# expect: model.dynamics.mass_matrix | the mass matrix is singular
+# expect: model.dynamics.mass_matrix | the mass matrix is singular with the model's parameter values (m = 10) at
 format: chainsym/1
 name: paper-unicycle
 description: >
