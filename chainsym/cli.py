@@ -234,13 +234,29 @@ def cmd_simulate(args) -> int:
         elif res.reason and "SIGTERM" in res.reason:
             status = 143
         raise _Stop(status, f"simulation stopped: {res.reason}; partial results saved in "
-                    f"{out_dir} (summary.json says complete: false)")
+                    f"{out_dir} (summary.json says complete: false)",
+                    _divergence_hint(res, law, spec.simulation.dt) if status == 3 else None)
     return 0
 
 
+def _divergence_hint(res, law: str, dt: float) -> str:
+    """What to try after a non-finite state: a smaller step, more smoothing, and for the
+    dynamic laws an invertible B~ and M~."""
+    st = res.stiffness
+    if st is not None and not st.ok and st.suggested_dt < dt:
+        text = f"try --dt {st.suggested_dt:.2g} (the stiffness estimate)"
+    else:
+        text = f"try a smaller --dt (e.g. {dt / 4:.2g})"
+    text += " or a larger controller.smoothing.floor"
+    if law != "kinematic":
+        text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "
+                 "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
+    return text
+
+
 class _Stop(ChainsymError):
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
+    def __init__(self, status: int, message: str, hint: str | None = None):
+        super().__init__(message, hint)
         self.exit_status = status
         self.kind = "simulation error" if status == 3 else "interrupted"
 
@@ -301,16 +317,27 @@ def main(argv: list[str] | None = None) -> int:
     except ChainsymError as exc:
         if args.debug:
             traceback.print_exc()
-        print(f"chainsym: {exc.kind}: {exc}", file=sys.stderr)
+        shown: ChainsymError = exc
+        if isinstance(exc, BuildError) and exc.source_dir:
+            # one line: the failure, where the source is kept, and what to do
+            hint = exc.hint or ""
+            if not args.debug:
+                hint = "run with --debug for the command and the compiler output" + \
+                    ("; " + hint if hint else "")
+            shown = BuildError(f"{exc.message}; source kept in {exc.source_dir}", hint)
+        print(f"chainsym: {exc.kind}: {shown}", file=sys.stderr)
         if args.debug and isinstance(exc, BuildError) and exc.details():
             print(exc.details(), file=sys.stderr)
-        elif isinstance(exc, BuildError) and exc.source_dir:
-            print(f"chainsym: source kept in {exc.source_dir} (run with --debug for the "
-                  "compiler output)", file=sys.stderr)
         return exc.exit_status
     except KeyboardInterrupt:
         print("chainsym: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:                 # e.g. `chainsym show ... | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # an internal error: short message, traceback with --debug
         if args.debug:
             traceback.print_exc()

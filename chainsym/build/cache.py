@@ -20,8 +20,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-import casadi as ca
-import sympy
+from importlib.metadata import version as _dist_version
 
 from .. import __version__
 from ..errors import BuildError
@@ -79,8 +78,8 @@ def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str,
         "model": spec.model_hash(),
         "backend": backend,
         "chainsym": __version__,
-        "sympy": sympy.__version__,
-        "casadi": ca.__version__,
+        "sympy": _dist_version("sympy"),
+        "casadi": _dist_version("casadi"),
         "code": code_fingerprint(),
     }
     if backend == "compiled" and comp is not None:
@@ -168,14 +167,15 @@ def _exc():
     return sys.exc_info()[1]
 
 
-def _rename(f: ca.Function, name: str) -> ca.Function:
+def _rename(f, name: str):
     """The exported, prefixed function, with common subexpressions merged: the emitted
     expressions are built piecewise, so the same sin(theta) can appear as separate nodes."""
+    import casadi as ca
     ins = f.sx_in()
     return ca.Function(name, ins, ca.cse(f.call(ins)), f.name_in(), f.name_out())
 
 
-def _describe(f: ca.Function) -> dict:
+def _describe(f) -> dict:
     return {
         "inputs": [{"name": f.name_in(i), "size": int(f.numel_in(i))} for i in range(f.n_in())],
         "outputs": [{"name": f.name_out(i), "size": int(f.numel_out(i))}
@@ -195,6 +195,7 @@ def _derive(spec: Spec):
 
 def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp: Path,
            derived=None) -> dict:
+    import casadi as ca
     from ..emit.functions import emit
     d, seconds = derived if derived is not None else _derive(spec)
     times: dict[str, float] = {"derive_s": seconds}
@@ -229,8 +230,8 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "spec_hash": spec.hash,
         "model_hash": spec.model_hash(),
         "backend": backend,
-        "versions": {"chainsym": __version__, "sympy": sympy.__version__,
-                     "casadi": ca.__version__,
+        "versions": {"chainsym": __version__, "sympy": _dist_version("sympy"),
+                     "casadi": _dist_version("casadi"),
                      "compiler": comp.version if comp else None},
         "compiler": ({"path": comp.path, "target": comp.target, "openmp": comp.openmp}
                      if comp else None),
