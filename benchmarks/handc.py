@@ -2,8 +2,10 @@
 
 Variants (all from the same source):
   scalar  cc -O3 -march=native                                  strict IEEE, one thread
-  simd    cc -O3 -march=native -ffast-math -fopenmp-simd -DHANDC_SIMD   libmvec sin/cos
+  simd    cc -O3 -march=native -ffast-math -fno-builtin-cos -fopenmp-simd -DHANDC_SIMD
+          (libmvec sin/cos; see the comment at the top of kinematic.c)
   omp     the simd flags + -fopenmp                               threads over agents
+  scalar-recompute  scalar, recomputing sin/cos in the law loop (diagnostic)
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ VARIANTS = {
     "scalar": BASE,
     "simd": BASE + ("-ffast-math", "-fno-builtin-cos", "-fopenmp-simd", "-DHANDC_SIMD"),
     "omp": BASE + ("-ffast-math", "-fno-builtin-cos", "-fopenmp", "-DHANDC_SIMD"),
+    "scalar-recompute": BASE + ("-DHANDC_RECOMPUTE",),     # diagnostic only
 }
 
 _idx = C.c_longlong

@@ -49,7 +49,27 @@ def log(msg: str) -> None:
 
 
 def rss_mb() -> float:
+    """Peak resident set of this process image in MB: VmHWM from /proc/self/status (reset at
+    exec, unlike ru_maxrss, which Linux carries over from the parent across fork + exec)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def load_snapshot() -> dict:
+    """1-minute load average and runnable tasks: the machine is shared, so say how busy."""
+    snap = {"loadavg1": os.getloadavg()[0]}
+    try:
+        for line in Path("/proc/stat").read_text().splitlines():
+            if line.startswith("procs_running"):
+                snap["procs_running"] = int(line.split()[1])
+    except OSError:
+        pass
+    return snap
 
 
 def stats(xs):
@@ -177,13 +197,14 @@ def part_correctness(ctx: Ctx, res: dict) -> None:
         impls = {
             "a": ctx.engine(spec),
             "a-fast": ctx.engine(spec, fast=True),
-            "a-2thr": ctx.engine(spec, threads=2),
             "b": ctx.engine(spec, backend="vm"),
             "c": ctx.numpy(case),
             "e-scalar": ctx.hand(case, "scalar"),
             "e-simd": ctx.hand(case, "simd"),
-            "e-omp2": ctx.hand(case, "omp", threads=2),
         }
+        if graph == "ring":     # threaded runs once (slow when another process holds a core)
+            impls["a-2thr"] = ctx.engine(spec, threads=2)
+            impls["e-omp2"] = ctx.hand(case, "omp", threads=2)
         states = {}
         for k, im in impls.items():
             im.run(steps)
@@ -194,6 +215,8 @@ def part_correctness(ctx: Ctx, res: dict) -> None:
                "a-fast": 1e-6, "e-simd": 1e-6, "e-omp2": 1e-6}
         row = {"moved_rel": moved}
         for k in tol:
+            if k not in states:
+                continue
             err = common.rel_err(states[k], ref)
             row[k] = err
             if not err <= tol[k]:
@@ -214,7 +237,15 @@ def part_correctness(ctx: Ctx, res: dict) -> None:
 
 # ============================================================================ 2. per agent-step
 
+SLOW = ("b", "c")         # Python-driven implementations: fewer steps of their own
+
+
+def _is_slow(key: str) -> bool:
+    return key.split("-")[0] in SLOW
+
+
 def calibrate(im, target_s: float, nmax: int) -> int:
+    """Steps per call so that one call takes about target_s (at most nmax)."""
     n = 1
     while True:
         im.reset()
@@ -227,16 +258,56 @@ def calibrate(im, target_s: float, nmax: int) -> int:
     return max(1, min(nmax, int(target_s * n / max(t, 1e-9))))
 
 
-def measure_round_robin(impls: dict, m: int, repeats: int, target_s: float, nmax: int):
-    steps = {k: calibrate(im, target_s, nmax) for k, im in impls.items()}
-    samples = {k: [] for k in impls}
-    for _ in range(repeats):
-        for k, im in impls.items():
+def measure_round_robin(impls: dict, m: int, repeats: int, target_s: float,
+                        ref: str = "a", horizon_max: int = 5000):
+    """ns per agent-step, interleaved: every round times each implementation once, so the
+    host's drift hits all alike and per-round ratios are meaningful. The compiled ones all
+    advance the same N steps from the same initial state (N calibrated on `ref`, at most
+    horizon_max), repeated `inner` times per sample to fill about target_s; the Python-driven
+    ones (b, c) take fewer steps of their own."""
+    N = calibrate(impls[ref], target_s, horizon_max)
+    plan = {}
+    for k, im in impls.items():
+        if _is_slow(k):
+            plan[k] = (calibrate(im, target_s, N), 1)
+        else:
             im.reset()
             t0 = time.perf_counter()
-            im.run(steps[k])
-            samples[k].append((time.perf_counter() - t0) / (m * steps[k]) * 1e9)
-    return steps, samples
+            im.run(N)
+            t = time.perf_counter() - t0
+            plan[k] = (N, max(1, int(round(target_s / max(t, 1e-9)))))
+    samples = {k: [] for k in impls}
+    dropped = set()
+    for _ in range(repeats):
+        for k, im in impls.items():
+            if k in dropped:
+                continue
+            n, inner = plan[k]
+            tot = 0.0
+            for _ in range(inner):
+                im.reset()
+                t0 = time.perf_counter()
+                im.run(n)
+                tot += time.perf_counter() - t0
+            samples[k].append(tot / (inner * n * m) * 1e9)
+            if tot > 10 * target_s:
+                # a pathological sample (seen: OpenMP barriers while another process holds
+                # the second core); stop repeating it to protect the time budget
+                dropped.add(k)
+                log(f"  {k}: one sample took {tot:.1f}s (> 10x the target); not repeated")
+    return plan, samples
+
+
+def summarise(samples: dict, plan: dict, base="e-scalar") -> dict:
+    row = {}
+    for k, xs in samples.items():
+        ratios = [x / b for x, b in zip(xs, samples[base])]       # same-round pairs
+        d = {"steps_per_call": plan[k][0], "calls_per_sample": plan[k][1],
+             "ns_per_agent_step": stats(xs), "samples": xs, "ratio_vs_e_scalar": stats(ratios)}
+        if "e-simd" in samples:
+            d["ratio_vs_e_simd"] = stats([x / b for x, b in zip(xs, samples["e-simd"])])
+        row[k] = d
+    return row
 
 
 def part_per_step(ctx: Ctx, res: dict) -> None:
@@ -257,7 +328,7 @@ def part_per_step(ctx: Ctx, res: dict) -> None:
             impls["c"] = ctx.numpy(case)
             if m <= (1000 if a.quick else 10000):
                 impls["b"] = ctx.engine(spec, backend="vm")
-        if m >= 10000 or (a.quick and m >= 1000):
+        if m >= 10000:
             impls["a-2thr"] = ctx.engine(spec, threads=2)
             impls["e-omp2"] = ctx.hand(case, "omp", threads=2)
         for law in ("adaptive", "robust"):
@@ -267,21 +338,50 @@ def part_per_step(ctx: Ctx, res: dict) -> None:
             impls[f"a-{law}"] = ctx.engine(sl, law=law)
             if m <= 100:
                 impls[f"b-{law}"] = ctx.engine(sl, law=law, backend="vm")
-        steps, samples = measure_round_robin(impls, m, repeats, target, nmax=200000)
-        base = samples["e-scalar"]
-        row = {}
-        for k, xs in samples.items():
-            ratios = [x / b for x, b in zip(xs, base)]
-            vs_simd = [x / b for x, b in zip(xs, samples["e-simd"])]
-            row[k] = {"steps_per_call": steps[k], "ns_per_agent_step": stats(xs),
-                      "samples": xs, "ratio_vs_e_scalar": stats(ratios),
-                      "ratio_vs_e_simd": stats(vs_simd)}
+        plan, samples = measure_round_robin(impls, m, repeats, target)
+        row = summarise(samples, plan)
         out[str(m)] = {"spec_build_s": spec_s, "impls": row,
                        "wall_s": time.perf_counter() - t_m}
         log(f"m={m:>6}: " + ", ".join(f"{k} {row[k]['ns_per_agent_step']['median']:.0f}"
                                       for k in row) + " ns/agent-step")
     res["per_agent_step"] = {"repeats": repeats, "target_s_per_sample": target,
                              "dt": 1e-3, "graph": a.graph, "by_m": out}
+
+
+# ============================================================================ 2b. diagnose
+
+def part_diagnose(ctx: Ctx, res: dict) -> None:
+    """chainsym's driver with hand-written agent functions swapped in (benchmarks/diagnose.py)."""
+    import diagnose
+    a = ctx.args
+    man = ctx.art.manifest
+    calls = {k: diagnose.libm_calls(ctx.art.library, man["functions"][k]["symbol"])
+             for k in ("pre_kin", "mid_kin", "out_kin")}
+    log("libm calls (PLT) in the generated functions: " + "; ".join(
+        f"{k}: {v}" for k, v in calls.items()))
+    out = {}
+    for m in ([1000] if a.quick else [1000, 10000]):
+        spec = ctx.spec(m)
+        case = common.case_from_spec(spec, ctx.delta)
+        impls = {"e-scalar": ctx.hand(case, "scalar"),
+                 "e-scalar-recompute": ctx.hand(case, "scalar-recompute")}
+        for k in diagnose.SWAPS:
+            impls[k] = diagnose.swapped_engine(ctx, spec, k)
+        refst = None
+        for k, im in impls.items():          # same law: all agree after 100 steps
+            im.reset()
+            im.run(100)
+            st = im.state()
+            refst = st if refst is None else refst
+            e = common.rel_err(st, refst)
+            if not e <= 1e-9:
+                raise SystemExit(f"diagnose: {k} differs by {e:.3g} after 100 steps")
+        plan, samples = measure_round_robin(impls, m, 3 if a.quick else 5,
+                                            0.03 if a.quick else 0.12, ref="a-gen")
+        out[str(m)] = summarise(samples, plan)
+        log(f"diagnose m={m}: " + ", ".join(
+            f"{k} {v['ns_per_agent_step']['median']:.0f}" for k, v in out[str(m)].items()))
+    res["diagnose"] = {"libm_calls": calls, "by_m": out}
 
 
 # ============================================================================ 3. time to solution
@@ -295,7 +395,7 @@ def part_tts(ctx: Ctx, res: dict) -> None:
     import npkin
     a = ctx.args
     target = 1e-4 if a.quick else 1e-6
-    repeats = 2 if a.quick else 5
+    repeats = 1 if a.quick else 5
     T, rec_dt = 20.0, 0.02
     nsamp = int(round(T / rec_dt))
     tk = np.linspace(0.0, T, nsamp + 1)
@@ -370,24 +470,8 @@ def part_tts(ctx: Ctx, res: dict) -> None:
             break
     if chosen_dt is None:
         raise SystemExit("no dt on the ladder reached the accuracy target")
-    eng_s, sim_s, hand_s, hand_simd_s = [], [], [], []
-    sim_err = hand_err = None
-    for _ in range(repeats):
-        tr, w = engine_traj(chosen_dt)
-        eng_s.append(w)
-        tr, w = simulate_traj(chosen_dt)
-        sim_s.append(w)
-        sim_err = err(tr)
-        tr, w = hand_traj(chosen_dt)
-        hand_s.append(w)
-        hand_err = err(tr)
-        tr, w = hand_traj(chosen_dt, "simd")
-        hand_simd_s.append(w)
-    log(f"tts (a): dt={chosen_dt:g} error {ladder_a[-1]['max_error']:.2g}: engine "
-        f"{statistics.median(eng_s):.3f}s, simulate() {statistics.median(sim_s):.3f}s; "
-        f"hand C scalar {statistics.median(hand_s):.3f}s (error {hand_err:.2g})")
-
-    # (d): solve_ivp, rtol = atol on a decade ladder, then one half-decade refinement
+    # (d): solve_ivp, rtol = atol: a decade ladder until the target is met, then two
+    # bisections (in log rtol) between the last failing and the first passing rtol
     sp = spec_dt(1e-3)
     nk = npkin.NumpyKinematic(common.case_from_spec(sp, ctx.delta))
     m = sp.m
@@ -404,53 +488,91 @@ def part_tts(ctx: Ctx, res: dict) -> None:
 
     ivp_out = {}
     for method in ("RK45", "DOP853"):
-        tried = []
-        chosen = None
-        prev = None
-        for k in range(3 if a.quick else 4, 13):
-            rt = 10.0 ** -k
+        tried, chosen, prev = [], None, None
+
+        def attempt(rt):
             e, w, nfev = ivp(method, rt)
             tried.append({"rtol": rt, "atol": rt, "max_error": e, "s": w, "nfev": nfev})
-            if e is not None and e <= target:
+            return e is not None and e <= target
+
+        for k in range(6 if a.quick else 4, 13):
+            rt = 10.0 ** -k
+            if attempt(rt):
                 chosen = tried[-1]
-                if prev is not None:
-                    mid = (prev * rt) ** 0.5
-                    e2, w2, nfev2 = ivp(method, mid)
-                    tried.append({"rtol": mid, "atol": mid, "max_error": e2, "s": w2,
-                                  "nfev": nfev2})
-                    if e2 is not None and e2 <= target:
-                        chosen = tried[-1]
                 break
             prev = rt
-            if elapsed() > BUDGET_S * 0.7:
+            if elapsed() > BUDGET_S * 0.6:
                 break
-        times = [chosen["s"]] if chosen else []
+        if chosen is not None and prev is not None and not a.quick:
+            lo, hi = chosen["rtol"], prev            # lo passes, hi fails
+            for _ in range(2):
+                mid = (lo * hi) ** 0.5
+                if attempt(mid):
+                    lo, chosen = mid, tried[-1]
+                else:
+                    hi = mid
+        ivp_out[method] = {"ladder": tried, "chosen": chosen}
         if chosen:
-            for _ in range(repeats - 1):
-                _, w, _ = ivp(method, chosen["rtol"])
-                times.append(w)
-        ivp_out[method] = {"ladder": tried, "chosen": chosen,
-                           "s": stats(times) if times else None, "samples": times}
-        if chosen:
-            log(f"tts (d) {method}: rtol=atol={chosen['rtol']:.2g} error "
-                f"{chosen['max_error']:.2g}, nfev {chosen['nfev']}: "
-                f"{statistics.median(times):.3f}s")
+            log(f"tts (d) {method}: loosest rtol=atol reaching {target:g}: {chosen['rtol']:.2g} "
+                f"(error {chosen['max_error']:.2g}, nfev {chosen['nfev']}, {chosen['s']:.2f}s); "
+                f"{len(tried)} tried")
         else:
             log(f"tts (d) {method}: no rtol reached the target")
+
+    # timing: interleaved rounds over every chosen configuration
+    errs = {}
+
+    def keep(name, tr_w):
+        tr, w = tr_w
+        errs[name] = err(tr)
+        return w
+
+    runs = {"a-engine": lambda: keep("a-engine", engine_traj(chosen_dt)),
+            "a-simulate": lambda: keep("a-simulate", simulate_traj(chosen_dt)),
+            "e-scalar": lambda: keep("e-scalar", hand_traj(chosen_dt)),
+            "e-simd": lambda: keep("e-simd", hand_traj(chosen_dt, "simd"))}
+    for method, d in ivp_out.items():
+        if d["chosen"]:
+            runs[method] = (lambda mt=method, rt=d["chosen"]["rtol"]: ivp(mt, rt)[1])
+    times = {k: [] for k in runs}
+    for _ in range(repeats):
+        for k, f in runs.items():
+            times[k].append(f())
+    for method, d in ivp_out.items():
+        if d["chosen"]:
+            d["s"], d["samples"] = stats(times[method]), times[method]
+        else:
+            d["s"], d["samples"] = None, []
+    dm = [k for k in ivp_out if ivp_out[k]["chosen"]]
+    best = min(dm, key=lambda k: statistics.median(times[k])) if dm else None
+    speedup = {}
+    if best:
+        for k in ("a-engine", "a-simulate"):
+            speedup[k] = stats([x / y for x, y in zip(times[best], times[k])])
+    log(f"tts (a): dt={chosen_dt:g} (error {ladder_a[-1]['max_error']:.2g}): engine "
+        f"{statistics.median(times['a-engine']):.3f}s, simulate() "
+        f"{statistics.median(times['a-simulate']):.3f}s; hand C scalar "
+        f"{statistics.median(times['e-scalar']):.3f}s (error {errs['e-scalar']:.2g})"
+        + (f"; best (d) {best} {statistics.median(times[best]):.3f}s: speed-up "
+           f"{speedup['a-engine']['median']:.1f}x (engine), "
+           f"{speedup['a-simulate']['median']:.1f}x (simulate)" if best else ""))
     res["time_to_solution"] = {
         "scenario": "specs/paper-unicycle.yaml (5 robots, kinematic law), t = 0..20 s, "
                     "delta fixed to chainsym's auto value",
         "error": "max |state - reference| over X, Y, theta, beta, agents and t = 0, 0.02, ..., 20",
-        "target": target, "reference": {"method": "RK4 (chainsym compiled)", "dt": dt_ref,
-                                        "richardson_error_estimate": ref_err_est},
+        "target": target, "repeats": repeats, "timing": "interleaved rounds",
+        "reference": {"method": "RK4 (chainsym compiled)", "dt": dt_ref,
+                      "richardson_error_estimate": ref_err_est},
         "a": {"ladder": ladder_a, "dt": chosen_dt, "steps": int(round(T / chosen_dt)),
-              "max_error": ladder_a[-1]["max_error"], "engine_s": stats(eng_s),
-              "engine_samples": eng_s, "simulate_s": stats(sim_s), "simulate_samples": sim_s,
-              "simulate_max_error": sim_err},
-        "e-scalar": {"dt": chosen_dt, "s": stats(hand_s), "samples": hand_s,
-                     "max_error": hand_err},
-        "e-simd": {"dt": chosen_dt, "s": stats(hand_simd_s), "samples": hand_simd_s},
-        "d": ivp_out,
+              "max_error": ladder_a[-1]["max_error"], "engine_s": stats(times["a-engine"]),
+              "engine_samples": times["a-engine"], "simulate_s": stats(times["a-simulate"]),
+              "simulate_samples": times["a-simulate"],
+              "simulate_max_error": errs["a-simulate"]},
+        "e-scalar": {"dt": chosen_dt, "s": stats(times["e-scalar"]),
+                     "samples": times["e-scalar"], "max_error": errs["e-scalar"]},
+        "e-simd": {"dt": chosen_dt, "s": stats(times["e-simd"]), "samples": times["e-simd"],
+                   "max_error": errs["e-simd"]},
+        "d": ivp_out, "best_d": best, "speedup_best_d_over_a": speedup,
     }
 
 
@@ -504,8 +626,12 @@ def part_codegen(ctx: Ctx, res: dict) -> None:
     # warm: cache hits in this process, every m, repeats
     warm = {}
     paths = set()
+    rebuilt = []
     for m in ([10, 1000] if a.quick else [10, 100, 1000, 10000, 100000]):
         spec = ctx.spec(m)
+        art = generate(spec, root=ctx.root)       # prime: a miss only if chainsym's code
+        if not art.hit:                           # changed since set-up (shared checkout)
+            rebuilt.append(m)
         xs = []
         for _ in range(5):
             t0 = time.perf_counter()
@@ -515,6 +641,8 @@ def part_codegen(ctx: Ctx, res: dict) -> None:
                 raise SystemExit("warm generate was not a cache hit")
         paths.add(str(art.path))
         warm[str(m)] = stats(xs)
+    if rebuilt:
+        log(f"codegen warm: chainsym's code changed during the run; rebuilt once at m={rebuilt}")
     # hand C cold compile (scalar), same run, for the ratio column
     with tempfile.TemporaryDirectory(prefix="handc-") as tmp:
         hc = [handc.build("scalar", Path(tmp) / str(i))[1] for i in range(3)]
@@ -522,6 +650,7 @@ def part_codegen(ctx: Ctx, res: dict) -> None:
         "cold": cold, "cold_s": stats([r["generate_cold_s"] for r in cold]),
         "one_key_for_all_m": len(keys) == 1, "keys": sorted(keys),
         "warm_s": warm, "warm_one_artifact_for_all_m": len(paths) == 1,
+        "warm_rebuilt_at_m": rebuilt,
         "warm_paths": sorted(paths), "handc_compile_s": stats(hc),
     }
     log(f"codegen: one artifact for every m: cold keys {len(keys)}, warm paths {len(paths)}")
@@ -575,9 +704,10 @@ def part_memory(ctx: Ctx, res: dict) -> None:
         log(f"memory m={m}: " + ", ".join(
             f"{r['impl']} peak {r['peak_mb']:.0f} MB (+{r['delta_mb']:.1f})"
             for r in out if r["m"] == m))
-    res["memory"] = {"method": "one subprocess per (implementation, m): ru_maxrss at the end "
-                               "minus ru_maxrss after imports (for (a) after building the "
-                               "spec), set-up + 2 RK4 steps", "runs": out}
+    res["memory"] = {"method": "one subprocess per (implementation, m): peak RSS (VmHWM) after "
+                               "set-up + 2 RK4 steps, and its increase over the peak after the "
+                               "imports; (a) includes building the Spec (YAML, schema, agents)",
+                     "runs": out}
 
 
 # ============================================================================ 6. 100k x 1000
@@ -588,24 +718,45 @@ def part_big(ctx: Ctx, res: dict) -> None:
     m = 100000
     steps = 20 if a.quick else 1000
     est = res.get("per_agent_step", {}).get("by_m", {}).get(str(m), {}).get("impls", {})
-    per = est.get("a-2thr", {}).get("ns_per_agent_step", {}).get("median", 400.0)
-    need = per * 1e-9 * m * steps + 10
+    med = {k: est[k]["ns_per_agent_step"]["median"] for k in ("a", "a-2thr") if k in est}
+    # both cores where it pays: 2 threads when this run measured them faster at this m
+    threads = 2 if ("a-2thr" not in med or med["a-2thr"] < med.get("a", 1e300)) else 1
+    per = med.get("a-2thr" if threads == 2 else "a", 400.0)
+    need = per * 1e-9 * m * steps + 15
     if elapsed() + need > BUDGET_S:
         steps_run = max(10, int((BUDGET_S - elapsed() - 10) / (per * 1e-9 * m)))
         log(f"100k: time budget allows {steps_run} steps, not {steps}")
         steps = min(steps, steps_run)
     spec = ctx.spec(m).with_simulation(t_final=steps * 1e-3,
                                        record_every=max(1, steps // 4))
-    t0 = time.perf_counter()
-    r = simulate(spec, "kinematic", artifact=ctx.art, threads=2)
-    wall = time.perf_counter() - t0
-    res["big"] = {"m": m, "steps": steps, "threads": 2, "wall_s": wall,
-                  "engine_wall_s": r.summary["wall_time_s"], "complete": r.complete,
-                  "finite": bool(np.all(np.isfinite(r.data["x"]))),
-                  "ns_per_agent_step": r.summary["wall_time_s"] / (m * steps) * 1e9,
-                  "max_final_x_error": r.summary["max_final_x_error"]}
-    log(f"100k x {steps}: simulate(threads=2) {wall:.1f}s (loop {r.summary['wall_time_s']:.1f}s,"
-        f" {res['big']['ns_per_agent_step']:.0f} ns/agent-step), complete={r.complete}")
+    if a.quick:
+        # smoke only: the engine directly (simulate()'s O(m) Python set-up and summary
+        # cost ~10 s at this m; the full run includes them)
+        t0 = time.perf_counter()
+        im = ctx.engine(spec, threads=threads)
+        t1 = time.perf_counter()
+        im.run(steps)
+        loop = time.perf_counter() - t1
+        wall = time.perf_counter() - t0
+        st = im.state()
+        res["big"] = {"m": m, "steps": steps, "threads": threads, "via": "CompiledEngine.run",
+                      "wall_s": wall, "engine_wall_s": loop, "complete": True,
+                      "finite": bool(np.all(np.isfinite(st))),
+                      "ns_per_agent_step": loop / (m * steps) * 1e9}
+    else:
+        t0 = time.perf_counter()
+        r = simulate(spec, "kinematic", artifact=ctx.art, threads=threads)
+        wall = time.perf_counter() - t0
+        res["big"] = {"m": m, "steps": steps, "threads": threads, "via": "simulate()",
+                      "wall_s": wall,
+                      "engine_wall_s": r.summary["wall_time_s"], "complete": r.complete,
+                      "finite": bool(np.all(np.isfinite(r.data["x"]))),
+                      "ns_per_agent_step": r.summary["wall_time_s"] / (m * steps) * 1e9,
+                      "max_final_x_error": r.summary["max_final_x_error"]}
+    b = res["big"]
+    log(f"100k x {steps} via {b['via']} (threads={threads}): {wall:.1f}s (loop {b['engine_wall_s']:.1f}s,"
+        f" {b['ns_per_agent_step']:.0f} ns/agent-step), complete={b['complete']}, "
+        f"finite={b['finite']}")
 
 
 # ============================================================================ the table
@@ -640,7 +791,8 @@ def build_table(res: dict) -> list[dict]:
                 target = "<= 1.3x e-scalar"
                 met = d["ratio_vs_e_scalar"]["median"] <= 1.3
             add(labels[k], int(m), d["ns_per_agent_step"], "ns/agent-step",
-                d["ratio_vs_e_scalar"], target, met, f"{d['steps_per_call']} steps/call")
+                d["ratio_vs_e_scalar"], target, met,
+                f"{d['steps_per_call']} steps/call x {d['calls_per_sample']}")
     for m, blk in ps.items():
         d = blk["impls"]["a"]
         st = d["ratio_vs_e_simd"]
@@ -655,36 +807,45 @@ def build_table(res: dict) -> list[dict]:
                 "> 1.3x (both cores pay)", statistics.median(sp) > 1.3)
             sp = [x / y for x, y in zip(im["e-simd"]["samples"], im["e-omp2"]["samples"])]
             add("(e) simd speed-up 2 threads / 1", int(m), stats(sp), "x")
+    dg = res.get("diagnose")
+    if dg:
+        dl = {"e-scalar-recompute": "diag (e) scalar, recompute sin/cos in law loop",
+              "a-gen": "diag (a) driver + generated pre/mid",
+              "a-premin-midmin": "diag (a) driver + hand pre/mid, min libm",
+              "a-premin-midhoist": "diag (a) driver + hand pre/mid, hoisted exp/sin t"}
+        for k, lab in dl.items():
+            for m, blk in dg["by_m"].items():
+                d = blk[k]
+                add(lab, int(m), d["ns_per_agent_step"], "ns/agent-step",
+                    d["ratio_vs_e_scalar"], note=f"{d['steps_per_call']} steps/call")
     tts = res.get("time_to_solution")
     if tts:
         ta = tts["a"]
-        base = tts["e-scalar"]["s"]["median"]
-        r = lambda st: {"median": st["median"] / base, "min": st["min"] / base,
-                        "max": st["max"] / base}
+        base = tts["e-scalar"]["samples"]
+
+        def r(xs):          # per-round ratios against the hand C run in the same round
+            return stats([x / b for x, b in zip(xs, base)])
+
         add(f"tts (a) engine loop, dt={ta['dt']:g}, err {ta['max_error']:.1e}", 5,
-            ta["engine_s"], "s", r(ta["engine_s"]))
-        add(f"tts (a) simulate(), dt={ta['dt']:g}", 5, ta["simulate_s"], "s",
-            r(ta["simulate_s"]))
+            ta["engine_s"], "s", r(ta["engine_samples"]))
+        add(f"tts (a) simulate(), dt={ta['dt']:g}, err {ta['simulate_max_error']:.1e}", 5,
+            ta["simulate_s"], "s", r(ta["simulate_samples"]))
         add(f"tts (e) hand C scalar, dt={ta['dt']:g}, err {tts['e-scalar']['max_error']:.1e}",
-            5, tts["e-scalar"]["s"], "s", r(tts["e-scalar"]["s"]))
-        add(f"tts (e) hand C simd, dt={ta['dt']:g}", 5, tts["e-simd"]["s"], "s",
-            r(tts["e-simd"]["s"]))
-        best = None
+            5, tts["e-scalar"]["s"], "s", r(base))
+        add(f"tts (e) hand C simd, dt={ta['dt']:g}, err {tts['e-simd']['max_error']:.1e}", 5,
+            tts["e-simd"]["s"], "s", r(tts["e-simd"]["samples"]))
         for meth, d in tts["d"].items():
             if d["chosen"] is None:
                 add(f"tts (d) {meth}: target not reached", 5, None, "s")
                 continue
             c = d["chosen"]
             add(f"tts (d) {meth}, rtol=atol={c['rtol']:.1e}, err {c['max_error']:.1e}, "
-                f"nfev {c['nfev']}", 5, d["s"], "s", r(d["s"]))
-            if best is None or d["s"]["median"] < best:
-                best = d["s"]["median"]
-        if best is not None:
-            for what, st in (("engine loop", ta["engine_s"]), ("simulate()", ta["simulate_s"])):
-                sp = best / st["median"]
-                add(f"tts speed-up best (d) / (a) {what}", 5,
-                    {"median": sp, "min": best / st["max"], "max": best / st["min"]}, "x",
-                    None, ">= 10x", sp >= 10)
+                f"nfev {c['nfev']}", 5, d["s"], "s", r(d["samples"]))
+        for what, key in (("engine loop", "a-engine"), ("simulate()", "a-simulate")):
+            st = tts.get("speedup_best_d_over_a", {}).get(key)
+            if st:
+                add(f"tts speed-up best (d) [{tts['best_d']}] / (a) {what}", 5, st, "x",
+                    None, ">= 10x", st["median"] >= 10, "per-round ratios")
     cg = res.get("codegen")
     if cg:
         hc = cg["handc_compile_s"]["median"]
@@ -713,15 +874,17 @@ def build_table(res: dict) -> list[dict]:
                 r0 = d[impl]
                 eb = max(d["e"]["delta_mb"], 1e-3)
                 st = {"median": r0["peak_mb"], "min": r0["peak_mb"], "max": r0["peak_mb"]}
-                add(f"peak RSS {lab}", m, st, "MB",
-                    None, "", None, f"+{r0['delta_mb']:.1f} MB over baseline "
-                                    f"({r0['delta_mb'] / eb:.1f}x e's increment)")
+                q = r0["delta_mb"] / eb
+                add(f"peak RSS {lab}", m, st, "MB", {"median": q, "min": q, "max": q}, "", None,
+                    f"+{r0['delta_mb']:.1f} MB over the process after imports "
+                    f"({r0['baseline_mb']:.0f} MB); ratio = increments")
     big = res.get("big")
     if big:
         st = {"median": big["wall_s"], "min": big["wall_s"], "max": big["wall_s"]}
-        add(f"100,000 agents x {big['steps']} steps, simulate(threads=2)", big["m"], st, "s",
-            None, "runs", big["complete"] and big["finite"] and big["steps"] >= 1000,
-            f"{big['ns_per_agent_step']:.0f} ns/agent-step in the loop")
+        add(f"100,000 agents x {big['steps']} steps, {big['via']}, {big['threads']} thr",
+            big["m"], st,
+            "s", None, "runs", big["complete"] and big["finite"] and big["steps"] >= 1000,
+            f"loop {big['engine_wall_s']:.1f} s = {big['ns_per_agent_step']:.0f} ns/agent-step")
     return rows
 
 
@@ -765,9 +928,12 @@ def main() -> int:
     ap.add_argument("--graph", choices=("ring", "random"), default="ring",
                     help="graph for the per-agent-step figures (random: degree 4)")
     ap.add_argument("--root", default=None, help="artifact cache root (default: generated/)")
-    ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument("--out", default=None,
+                    help="results file (default benchmarks/results.json; --quick: "
+                         "benchmarks/results-quick.json)")
     ap.add_argument("--only", default=None,
-                    help="comma list of parts: correctness,per_step,tts,codegen,memory,big")
+                    help="comma list of parts: correctness,per_step,diagnose,tts,codegen,"
+                         "memory,big (correctness always runs)")
     ap.add_argument("--child", choices=("cold", "mem"), help=argparse.SUPPRESS)
     ap.add_argument("--m", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--impl", help=argparse.SUPPRESS)
@@ -799,14 +965,17 @@ def main() -> int:
     log(f"setup: artifacts {ctx.art.path.name} (strict), {ctx.art_fast.path.name} (fast), "
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
-             ("tts", part_tts), ("codegen", part_codegen), ("memory", part_memory),
+             ("diagnose", part_diagnose), ("tts", part_tts), ("codegen", part_codegen), ("memory", part_memory),
              ("big", part_big)]
     only = set(args.only.split(",")) if args.only else None
     for name, fn in parts:
         if only and name not in only and name != "correctness":
             continue
         t0 = time.perf_counter()
-        log(f"--- {name}")
+        snap = load_snapshot()
+        res.setdefault("load", {})[name] = snap
+        log(f"--- {name} (load average {snap['loadavg1']:.2f}, "
+            f"{snap.get('procs_running', '?')} runnable)")
         fn(ctx, res)
         res["parts_s"][name] = time.perf_counter() - t0
         log(f"--- {name} took {res['parts_s'][name]:.1f}s")
@@ -820,7 +989,8 @@ def main() -> int:
     print("time per part: " + ", ".join(f"{k} {v:.1f}s" for k, v in res["parts_s"].items())
           + f"; total {res['total_s']:.1f}s (load average {res['machine']['loadavg_start'][0]:.2f}"
           f" -> {res['machine']['loadavg_end'][0]:.2f})")
-    out = Path(args.out)
+    out = Path(args.out) if args.out else HERE / ("results-quick.json" if args.quick
+                                                 else "results.json")
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(res, indent=1, default=float))
     os.replace(tmp, out)

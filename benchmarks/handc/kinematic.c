@@ -15,13 +15,18 @@
  *   X' = u1 cos th + P sin th, Y' = u1 sin th - P cos th, th' = u2,  P = Pamp sin t
  * Leader: q_d' = (v_d cos th_d, v_d sin th_d, w_amp cos(w_freq t)), x_d the same transform.
  *
- * Per stage: one agent loop computes z (and caches the trigonometric values), one loop does
- * the neighbour sum, one agent loop computes the law and the plant and folds the RK4
- * combination in. Global quantities of a stage (exp(-c t), sin t, the leader) are computed
- * once per stage, not per agent. Built three ways by benchmarks/handc.py:
- *   scalar:  -O3 -march=native                         (strict IEEE, no OpenMP)
- *   simd:    -O3 -march=native -ffast-math -fopenmp-simd (loops marked SIMD -> libmvec sin/cos)
- *   omp:     simd + -fopenmp                            (threads over agents)
+ * Per stage: one agent loop computes z and caches sin/cos of theta and beta, one loop does
+ * the neighbour sum, one agent loop computes the law and the plant (reusing the cached
+ * trigonometry) and folds the RK4 combination in. Global quantities of a stage (exp(-c t),
+ * sin t, the leader) are computed once per stage, not per agent. Built by benchmarks/handc.py:
+ *   scalar:  -O3 -march=native                          (strict IEEE, no OpenMP)
+ *   simd:    -O3 -march=native -ffast-math -fno-builtin-cos -fopenmp-simd -DHANDC_SIMD
+ *            (agent loops marked `omp simd`; glibc's libmvec provides vector sin/cos;
+ *            -fno-builtin-cos stops gcc from merging sin and cos into sincos, which has no
+ *            vector variant and would block the vectorisation of the z loop)
+ *   omp:     the simd flags + -fopenmp                   (one parallel region per call)
+ *   scalar-recompute: scalar + -DHANDC_RECOMPUTE (diagnostic: the law loop recomputes the
+ *            trigonometry instead of reusing it, as chainsym's separate pre/mid functions must)
  */
 #include <math.h>
 #include <stdlib.h>
@@ -146,7 +151,12 @@ int kin_run(const kin_problem *P, idx_t step0, idx_t nsteps, double *restrict S,
         OMP_FOR_SIMD
         for (idx_t j = 0; j < m; ++j) {
           const double X = St[j], Y = St[m + j];
+#ifdef HANDC_RECOMPUTE   /* diagnostic variant: recompute the trigonometry as chainsym's mid does */
+          const double sth = sin(St[2 * m + j]), cth = cos(St[2 * m + j]);
+          const double sb = sin(St[3 * m + j]), cb = cos(St[3 * m + j]);
+#else
           const double sth = Tc[j], cth = Tc[m + j], sb = Tc[2 * m + j], cb = Tc[3 * m + j];
+#endif
           const double ep = eps[j];
           const double x3 = -X * sth + Y * cth;
           const double f1 = ep * sb, f2 = ep * cb;

@@ -8,6 +8,7 @@ expressions; ``Spec.hash`` is the SHA-256 of that form and keys every cache entr
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field, fields, is_dataclass
@@ -176,16 +177,21 @@ class Spec:
     def canonical_json(self) -> str:
         return json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"))
 
-    @property
+    @functools.cached_property
     def hash(self) -> str:
+        """SHA-256 of the canonical form (computed once: it walks every agent)."""
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()
 
     def model_hash(self) -> str:
-        """Hash of what the generated code depends on: the model, law and controller
-        structure, but not the team's size, initial states or the graph."""
+        """Hash of what the generated code depends on: the model and the controller's
+        expressions, but not the law (an artifact holds all three), the team's size, initial
+        states or the graph."""
+        return self._model_hash
+
+    @functools.cached_property
+    def _model_hash(self) -> str:
         payload = {
             "model": _canon(self.model),
-            "law": self.controller.law,
             "gamma": _canon(self.controller.gamma),
             "leader_velocities": _canon(self.leader.velocities),
         }
