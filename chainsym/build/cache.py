@@ -20,6 +20,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+import sys
 from importlib.metadata import version as _dist_version
 
 from .. import __version__
@@ -61,6 +62,12 @@ def _sha(path: Path) -> str:
     return h.hexdigest()
 
 
+def _lib_version(name: str) -> str:
+    """A library's version without importing it (a cache hit need not load CasADi)."""
+    mod = sys.modules.get(name)
+    return getattr(mod, "__version__", None) or _dist_version(name)
+
+
 def code_fingerprint() -> str:
     """Hash of chainsym's own code that shapes an artifact (derivation, emission, driver)."""
     pkg = Path(__file__).resolve().parent.parent
@@ -78,8 +85,8 @@ def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str,
         "model": spec.model_hash(),
         "backend": backend,
         "chainsym": __version__,
-        "sympy": _dist_version("sympy"),
-        "casadi": _dist_version("casadi"),
+        "sympy": _lib_version("sympy"),
+        "casadi": _lib_version("casadi"),
         "code": code_fingerprint(),
     }
     if backend == "compiled" and comp is not None:
@@ -230,8 +237,8 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "spec_hash": spec.hash,
         "model_hash": spec.model_hash(),
         "backend": backend,
-        "versions": {"chainsym": __version__, "sympy": _dist_version("sympy"),
-                     "casadi": _dist_version("casadi"),
+        "versions": {"chainsym": __version__, "sympy": _lib_version("sympy"),
+                     "casadi": _lib_version("casadi"),
                      "compiler": comp.version if comp else None},
         "compiler": ({"path": comp.path, "target": comp.target, "openmp": comp.openmp}
                      if comp else None),
