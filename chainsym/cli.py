@@ -242,9 +242,15 @@ def cmd_simulate(args) -> int:
 def _divergence_hint(res, law: str, dt: float) -> str:
     """What to try after a non-finite state: a smaller step, more smoothing, and for the
     dynamic laws an invertible B~ and M~."""
+    import re
     st = res.stiffness
-    if st is not None and not st.ok and st.suggested_dt < dt:
-        text = f"try --dt {st.suggested_dt:.2g} (the stiffness estimate)"
+    suggested = [st.suggested_dt] if st is not None and not st.ok else []
+    for w in res.warnings:          # every warning's own "try --dt X"
+        suggested += [float(v) for v in re.findall(r"try --dt ([0-9][0-9.e+-]*)", w)
+                      if _is_float(v)]
+    suggested = [v for v in suggested if 0 < v < dt]
+    if suggested:
+        text = f"try --dt {min(suggested):.2g} (the stiffness estimate)"
     else:
         text = f"try a smaller --dt (e.g. {dt / 4:.2g})"
     text += " or a larger controller.smoothing.floor"
@@ -252,6 +258,13 @@ def _divergence_hint(res, law: str, dt: float) -> str:
         text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "
                  "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
     return text
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 class _Stop(ChainsymError):

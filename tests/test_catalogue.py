@@ -36,7 +36,8 @@ DERIVATION = {"34-not-chained-form", "35-chained-input-singular", "36-nonlinear-
               "37-non-transverse-eps"}
 #: Cases run through a real `python -m chainsym generate` subprocess.
 SUBPROCESS = DERIVATION | {"01-yaml-syntax", "03-unsafe-python-tag", "04-alias-bomb",
-                           "14-zero-mass", "24-expr-import-call", "09-unsafe-name"}
+                           "14-zero-mass", "24-expr-import-call", "09-unsafe-name",
+                           "45-expr-conditional"}   # "1if" made Python warn on stderr
 #: Cases also run through `python -m chainsym simulate --out`.
 SIMULATE = {"03-unsafe-python-tag", "14-zero-mass", "24-expr-import-call",
             "34-not-chained-form", "37-non-transverse-eps"}

@@ -76,6 +76,15 @@ def _has_openmp(path: str) -> bool:
         return res.returncode == 0
 
 
+def _first_error(text: str) -> str:
+    """': <the first line that mentions an error>' (or the last line) of compiler output."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    if not lines:
+        return ""
+    line = next((ln for ln in lines if "error" in ln.lower()), lines[-1])
+    return ": " + (line if len(line) <= 200 else line[:197] + "...")
+
+
 def _tail(text: str, lines: int = 20) -> str:
     return "\n".join(text.strip().splitlines()[-lines:])
 
@@ -94,8 +103,10 @@ def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple
         raise BuildError(f"the C compiler did not finish: {exc}", "check the compiler",
                          command=shlex.join(cmd), source_dir=cwd) from exc
     if res.returncode != 0:
-        raise BuildError(f"compiling the generated C failed (exit {res.returncode})",
-                         "see the compiler output; report it with the kept source",
+        raise BuildError(f"compiling the generated C failed (exit {res.returncode})"
+                         + _first_error(res.stderr + res.stdout),
+                         "check CC and the compiler installation, or use --backend vm; "
+                         "report it with the kept source",
                          command=shlex.join(cmd), log_tail=_tail(res.stderr + res.stdout),
                          source_dir=cwd)
     return time.perf_counter() - t0

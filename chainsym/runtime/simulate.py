@@ -102,6 +102,64 @@ def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, s
     return mx
 
 
+#: configurations sampled per parameter set by ``check_invertible`` (q in [-2, 2], seed 0)
+INVERTIBILITY_SAMPLES = 256
+
+
+def check_invertible(artifact: Artifact, spec: Spec, L: Layout, C: np.ndarray,
+                     fns: dict) -> None:
+    """The dynamic laws solve with M~(q) and B~(q): refuse a team for which either is singular
+    somewhere in the sampled configurations (q in [-2, 2] and the agents' initial states,
+    with every agent's own parameters). A determinant that changes sign between samples
+    vanishes in between, where the law would divide by zero (e.g. a B(q) with a cos(theta)
+    row is singular at theta = pi/2)."""
+    f = fns.get("matrices")
+    if not L.dynamic or f is None or spec.m == 0:
+        return
+    P = C[:, :L.n_params]
+    if np.all(P == P[0]):
+        params, first = P[:1], np.array([0])
+    else:
+        params, first = np.unique(P, axis=0, return_index=True)
+    K = INVERTIBILITY_SAMPLES
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-2.0, 2.0, (L.nq, K))
+    Q[:, 0] = spec.agents[0].init[:L.nq]
+    names = spec.model.configuration
+    for k, j in sorted(enumerate(first), key=lambda kj: kj[1]):
+        Qj = Q.copy()
+        Qj[:, 0] = spec.agents[j].init[:L.nq]
+        z2, zq = np.zeros((2, K)), np.zeros((L.nq, K))
+        out = f.map(K)(Qj, z2, zq, z2, z2, np.tile(params[k][:, None], (1, K)))
+        for label, idx, path in (("B~", 3, "model.dynamics.input_matrix"),
+                                 ("M~", 0, "model.dynamics.mass_matrix")):
+            A = np.asarray(out[idx])
+            with np.errstate(all="ignore"):
+                # det / (|row 1| |row 2|), without products that could overflow
+                r1, r2 = np.hypot(A[0], A[2]), np.hypot(A[1], A[3])
+                sine = (A[0] / r1) * (A[3] / r2) - (A[2] / r1) * (A[1] / r2)
+            who = f"agent {spec.agents[j].name}'s parameters"
+            where = lambda i: ", ".join(f"{n} = {Qj[a, i]:.3g}"          # noqa: E731
+                                        for a, n in enumerate(names))
+            hint = ("give dynamics whose M and B are invertible for every configuration "
+                    "(`chainsym check` shows min |det B~| and |det M~|), or simulate with "
+                    "--law kinematic, which does not use them")
+            finite = np.all(np.isfinite(A), axis=0)
+            if not finite.all():
+                i = int(np.argmin(finite))
+                raise SpecError(path, f"{label} is not finite at {where(i)} with {who}; the "
+                                f"{L.law} law needs its inverse", hint)
+            tiny = ~(np.abs(sine) > 1e-12)
+            flip = np.flatnonzero(np.sign(sine) != np.sign(sine[0]))
+            if tiny.any() or flip.size:
+                i = int(np.argmax(tiny)) if tiny.any() else int(flip[0])
+                what = (f"is singular at {where(i)}" if tiny.any() else
+                        f"is singular somewhere in the state space: det {label} changes sign "
+                        f"between {where(0)} and {where(i)}")
+                raise SpecError(path, f"{label} {what} (with {who}); the {L.law} law "
+                                f"divides by it", hint)
+
+
 def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, decay: float,
                        floor: float, t_final: float, dt: float) -> Stiffness:
     """MATH.md section 9: in z the kinematic closed loop is z_j' = -(e_j + Delta_j) + phi~_j,
@@ -176,6 +234,8 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     n, m = spec.n, spec.m
     graph = build_csr(spec.graph, m)
     C = constants(spec, L)
+    fns = load_functions(artifact)
+    check_invertible(artifact, spec, L, C, fns)
     glob = np.zeros(L.ng)
     glob[0], glob[1] = spec.controller.decay, spec.controller.floor
     if spec.controller.delta is not None:
@@ -192,7 +252,6 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     warnings: list[str] = []
 
     # gamma at the initial state, for the stiffness estimate
-    fns = load_functions(artifact)
     gam_f = fns[artifact.manifest["stages"][law]["gam"]]
     zeros = np.zeros((n, m))
     gam0 = np.asarray(gam_f.map(m)(S.T, zeros, zeros, np.zeros((1, m)), C.T,

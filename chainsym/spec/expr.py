@@ -25,6 +25,7 @@ from __future__ import annotations
 import ast
 import difflib
 import math
+import warnings
 from decimal import Decimal, InvalidOperation
 from typing import Any, Callable, Mapping
 
@@ -163,7 +164,11 @@ class _Parser:
             raise self.error("empty expression", "write a number or an expression")
         self.text = text
         try:
-            tree = ast.parse(text, mode="eval")
+            with warnings.catch_warnings():
+                # e.g. "1if x else 0" warns "invalid decimal literal" on stderr: the error
+                # below (or the refused construct) is the one message the user gets
+                warnings.simplefilter("ignore")
+                tree = ast.parse(text, mode="eval")
         except SyntaxError as exc:
             where = f" at column {exc.offset}" if exc.offset else ""
             raise self.error(f"syntax error in expression {_show(text)}{where}: "

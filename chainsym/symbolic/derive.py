@@ -201,8 +201,9 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
     detail = f"det B~ = {dyn.det_B_tilde}"
     figure = f"min |det B~| = {worst_b:.3g}, min |det M~| = {worst_m:.3g}"
     if flips:
-        figure += "; det " + " and det ".join(flips) + " change sign over the sampled " \
-            "states (singular in between)"
+        figure += "; det " + " and det ".join(flips) + (" changes" if len(flips) == 1 else
+                                                          " change") + \
+            " sign over the sampled states (singular in between)"
     return Check("B~, M~ invertible", bool(ok), figure, detail)
 
 

@@ -176,15 +176,23 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
     m11, m12, m21, m22 = M[0][0], M[0][1], M[1][0], M[1][1]
     b11, b12, b21, b22 = B[0][0], B[0][1], B[1][0], B[1][1]
     with np.errstate(all="ignore"):
-        scale_m = np.abs(m11) + np.abs(m12) + np.abs(m21) + np.abs(m22)
+        # scale-free tests (no products of entries, which could overflow for huge values)
+        scale_m = np.maximum(np.maximum(np.abs(m11), np.abs(m12)),
+                             np.maximum(np.abs(m21), np.abs(m22)))
         finite_m = np.isfinite(m11) & np.isfinite(m12) & np.isfinite(m21) & np.isfinite(m22)
         symmetric = np.abs(m12 - m21) <= 1e-9 * scale_m
         det_m = m11 * m22 - m12 * m21
-        definite = (m11 > 0) & (m22 > 0) & (det_m > 1e-12 * scale_m ** 2)
+        # M = D C D with D = diag(sqrt(m11), sqrt(m22)): positive definite iff m11, m22 > 0
+        # and the correlation c = m12 / sqrt(m11 m22) has |c| < 1
+        corr = m12 / (np.sqrt(np.abs(m11)) * np.sqrt(np.abs(m22)))
+        near_singular = (m11 > 0) & (m22 > 0) & (np.abs(1.0 - corr * corr) <= 1e-12)
+        definite = (m11 > 0) & (m22 > 0) & (1.0 - corr * corr > 1e-12)
         finite_b = np.isfinite(b11) & np.isfinite(b12) & np.isfinite(b21) & np.isfinite(b22)
         det_b = b11 * b22 - b12 * b21
-        scale_b = np.abs(b11) + np.abs(b12) + np.abs(b21) + np.abs(b22)
-        regular_b = np.abs(det_b) > 1e-12 * scale_b ** 2
+        # |det B| / (|row 1| |row 2|): the sine of the angle between the rows
+        r1, r2 = np.hypot(b11, b12), np.hypot(b21, b22)
+        sine = (b11 / r1) * (b22 / r2) - (b12 / r1) * (b21 / r2)
+        regular_b = np.abs(sine) > 1e-12
     m_syms = model.mass_matrix.free_symbols
     b_syms = model.input_matrix.free_symbols
 
@@ -211,7 +219,7 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
                             f"M12 = {m12[k, s]:.4g}, M21 = {m21[k, s]:.4g}", hint_m)
         if not definite[k].all():
             s = int(np.argmin(definite[k]))
-            what = ("is singular" if abs(det_m[k, s]) <= 1e-12 * scale_m[k, s] ** 2
+            what = ("is singular" if near_singular[k, s] or det_m[k, s] == 0
                     else "is not positive definite")
             raise SpecError(path, f"the mass matrix {what} with {who}"
                             f"{shown(k, m_syms)}{at(k, s)}: M = [[{m11[k, s]:.4g}, "
