@@ -124,6 +124,19 @@ def _new_figure(size=(8.0, 4.5), rows: int = 1):
     return fig, axes
 
 
+def _panels(team, t, arr, ylabels, title, size) -> Figure:
+    """One panel per component of ``arr`` (N x m x k): every shown agent against time."""
+    fig, axes = _new_figure(size, rows=arr.shape[2])
+    for k, ax in enumerate(axes):
+        _agent_lines(ax, team, t, arr[:, :, k])
+        ax.set_ylabel(ylabels[k])
+        ax.grid(True, alpha=0.3)
+    team.legend(axes[0], leader=False)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t [s]")
+    return fig
+
+
 def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
                  law: str, form: str) -> Iterator[tuple[str, Figure]]:
     """Yield (file name, figure) one at a time, so only one figure is alive while saving."""
@@ -212,15 +225,8 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
 
     # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
     inp = sub(_require(data, key, 3))
-    fig, axes = _new_figure((8.0, 6.0), rows=inp.shape[2])
-    for k, ax in enumerate(axes):
-        _agent_lines(ax, team, t, inp[:, :, k])
-        ax.set_ylabel(f"{key}_{k + 1}")
-        ax.grid(True, alpha=0.3)
-    team.legend(axes[0], leader=False)
-    axes[0].set_title(f"{in_what} of {team.who}, {law} law")
-    axes[-1].set_xlabel("t [s]")
-    yield "inputs.png", fig
+    yield "inputs.png", _panels(team, t, inp, [f"{key}_{k + 1}" for k in range(inp.shape[2])],
+                                f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
 
     # parameter estimates (adaptive law)
     if "a_hat" in data:
@@ -229,15 +235,9 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
         pnames = (summary or {}).get("inertia_parameters")
         if not (isinstance(pnames, (list, tuple)) and len(pnames) == p):
             pnames = [f"a_{k + 1}" for k in range(p)]
-        fig, axes = _new_figure((8.0, max(3.0, 2.2 * p + 1.0)), rows=p)
-        for k, ax in enumerate(axes):
-            _agent_lines(ax, team, t, a_hat[:, :, k])
-            ax.set_ylabel(f"estimate of {pnames[k]}")
-            ax.grid(True, alpha=0.3)
-        team.legend(axes[0], leader=False)
-        axes[0].set_title(f"parameter estimates a_hat of {team.who}, {law} law")
-        axes[-1].set_xlabel("t [s]")
-        yield "parameters.png", fig
+        yield "parameters.png", _panels(
+            team, t, a_hat, [f"estimate of {name}" for name in pnames],
+            f"parameter estimates a_hat of {team.who}, {law} law", (8.0, max(3.0, 2.2 * p + 1.0)))
 
 
 def make_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
