@@ -1,0 +1,66 @@
+"""The issue-level commands on the bundled specs: check, show, latex, generate."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+import sympy as sp
+
+from conftest import CHAINED4, PAPER, ROOT
+
+
+def _cli(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
+                          text=True, cwd=ROOT, env=env, timeout=300)
+
+
+@pytest.mark.parametrize("spec, expect", [(PAPER, ["chained form", "Property 1",
+                                                   "Property 2", "B~, M~ invertible",
+                                                   "transversality eps=[0.3]"]),
+                                          (CHAINED4, ["transversality eps=[0.15, 0.3]"])])
+def test_check_passes_and_prints_figures(spec, expect):
+    r = _cli("check", str(spec))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "all checks pass" in r.stdout
+    for name in expect + ["z' = chi [v, -beta']", "every agent reachable"]:
+        assert name in r.stdout
+    assert "min |det G| =" in r.stdout
+
+
+def test_show_json_gives_the_corrected_B_tilde():
+    r = _cli("show", str(PAPER), "B_tilde", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert list(data) == ["B_tilde"]
+    B = sp.sympify(data["B_tilde"])
+    x3, L, R = (sp.Symbol(s, real=True) for s in ("x3", "L", "R"))
+    assert sp.simplify(sp.Matrix(B) - sp.Matrix([[x3 - L, x3 + L], [1, 1]]) / R) == sp.zeros(2, 2)
+
+
+def test_show_all_quantities_roundtrip():
+    r = _cli("show", str(PAPER), "--format", "json")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    for name in ("chained_state", "input_map", "T", "phi", "group_product", "group_inverse",
+                 "dl", "dr", "f", "df_dbeta", "G", "G_inv", "M_z", "chi", "M_tilde",
+                 "C_tilde", "G_tilde", "B_tilde", "Y", "inertia_parameters"):
+        assert name in data
+        sp.sympify(data[name])
+    # chained quantities are written in chained coordinates, not in q
+    for name in ("T", "M_tilde", "C_tilde", "B_tilde", "Y", "chi"):
+        free = {str(s) for s in sp.sympify(data[name]).free_symbols}
+        assert not free & {"X", "Y", "theta"}, (name, free)
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+def test_latex_pdf(tmp_path):
+    tex = tmp_path / "paper.tex"
+    r = _cli("latex", str(PAPER), "-o", str(tex), "--pdf")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert tex.is_file() and (tmp_path / "paper.pdf").stat().st_size > 10_000
+    text = tex.read_text()
+    assert "\\begin{document}" in text and "errat" in text.lower()
