@@ -17,7 +17,7 @@ import traceback
 from pathlib import Path
 
 from . import __version__
-from .errors import BuildError, ChainsymError, SimulationError, SpecError
+from .errors import BuildError, ChainsymError, SpecError
 
 
 def _spec(path: str):

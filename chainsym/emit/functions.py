@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..spec.model import FormA, Spec, T_SYM, chained_symbols, sym
-from ..symbolic import group
+from ..spec.model import FormA, T_SYM, chained_symbols, sym
 from ..symbolic.derive import Derivation
 from ..symbolic.numeric import simplify_matrix
 from ..symbolic.transverse import M_z_inverse
@@ -131,7 +130,7 @@ def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
 
 def emit(d: Derivation) -> Emitted:
     b = _Builder(d)
-    spec, n, tr = d.spec, d.n, d.transverse
+    spec = d.spec
     core = b.law_core()
     fns: dict[str, ca.Function] = {"law_core": core, "transverse": b.transverse(),
                                    "eta_dot": b.eta_dot(core)}

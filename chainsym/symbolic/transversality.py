@@ -7,7 +7,6 @@ refined locally. A spec whose f is not transverse for its eps is an input error.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
