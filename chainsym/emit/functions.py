@@ -12,6 +12,7 @@ eta_dot, matrices, regressor, plant) are emitted too, for inspection and tests.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -121,7 +122,6 @@ def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
     raw = ca.vertcat(*[to_casadi(gm, env, memo) for gm in b.d.gamma_raw])
     E = ca.SX.zeros(n, n)
     E[0, 0] = 1
-    import math
     for i in range(n - 1):
         for j in range(i + 1):
             E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
@@ -147,7 +147,7 @@ def emit(d: Derivation) -> Emitted:
     return Emitted(fns, layouts, stages)
 
 
-def _agent_env(b: _Builder, L: Layout, s: ca.SX, c: ca.SX, t: ca.SX):
+def _agent_env(b: _Builder, s: ca.SX, c: ca.SX, t: ca.SX):
     """Map every SymPy symbol of the spec to its slot in (s, c, t)."""
     spec = b.spec
     env: dict = {T_SYM: t}
@@ -174,7 +174,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
     spec, n, d = b.spec, b.n, b.d
     s, e, ed = ca.SX.sym("s", L.ns), ca.SX.sym("e", n), ca.SX.sym("ed", n)
     t, c, g = ca.SX.sym("t"), ca.SX.sym("c", L.nc), ca.SX.sym("g", L.ng)
-    env, memo, x = _agent_env(b, L, s, c, t)
+    env, memo, x = _agent_env(b, s, c, t)
     beta = s[L.off_beta:L.off_beta + n - 2]
     eps = c[L.off_eps:L.off_eps + n - 2]
     decay, floor, delta = g[0], g[1], g[2:2 + n]
