@@ -10,8 +10,6 @@ or a CasADi solve). Agreement: max|a - b| <= 1e-12 * max(1, max|b|).
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import math
 import os
 import pickle
@@ -23,6 +21,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
+from chainsym.build.cache import _locked
 from chainsym.spec.model import T_SYM, sym
 
 REPO = Path(__file__).resolve().parent.parent
@@ -67,16 +66,6 @@ def _run_dir(tmp_path_factory) -> Path:
     return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
 
 
-@contextlib.contextmanager
-def _flock(path: Path):
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 @pytest.fixture(scope="session")
 def cache_root(tmp_path_factory) -> Path:
     """The run-wide temporary cache root (the same folder in every xdist worker)."""
@@ -99,7 +88,7 @@ def derivation(specs, tmp_path_factory):
 
     def make(name):
         target = folder / f"{name}.pickle"
-        with _flock(folder / f".{name}.lock"):
+        with _locked(folder / f".{name}.lock"):
             if target.exists():
                 return pickle.loads(target.read_bytes())
             d = derive(specs(name), transversality=False)

@@ -162,16 +162,12 @@ def generate(spec: Spec, backend: str = "compiled", force: bool = False,
                 os.rename(final, trash)
                 shutil.rmtree(trash, ignore_errors=True)
             os.rename(tmp, final)
+        except BuildError:
+            raise                   # the temporary folder is kept: it holds the failing source
         except BaseException:
-            if not isinstance(_exc(), BuildError) or not tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+            shutil.rmtree(tmp, ignore_errors=True)
             raise
     return Artifact(final, manifest, False)
-
-
-def _exc():
-    import sys
-    return sys.exc_info()[1]
 
 
 def _rename(f, name: str):

@@ -51,17 +51,21 @@ def _ptr(a: np.ndarray, kind=_dp):
     return a.ctypes.data_as(kind)
 
 
-def load_functions(artifact: Artifact) -> dict[str, ca.Function]:
-    """Every emitted function as a CasADi Function: from the compiled library through
-    casadi.external, or deserialised for the interpreter."""
+def load_functions(artifact: Artifact, names=None) -> dict[str, ca.Function]:
+    """The emitted functions (all, or those in ``names``) as CasADi Functions: from the
+    compiled library through casadi.external, or deserialised for the interpreter."""
     man = artifact.manifest
+    wanted = set(man["functions"] if names is None else names)
     if artifact.backend == "compiled":
         lib = str(artifact.path / LIB)
-        return {name: ca.external(info["symbol"], lib) for name, info in man["functions"].items()}
+        return {name: ca.external(info["symbol"], lib)
+                for name, info in man["functions"].items() if name in wanted}
     de = ca.FileDeserializer(str(artifact.path / VM_FILE))
     fns = {}
-    for name in man["function_order"]:
-        fns[name] = de.unpack()
+    for name in man["function_order"]:      # the file holds them in this order
+        f = de.unpack()
+        if name in wanted:
+            fns[name] = f
     return fns
 
 
@@ -130,21 +134,19 @@ class VMEngine:
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
-        fns = load_functions(artifact)
         stages = artifact.manifest["stages"][law]
+        fns = load_functions(artifact, ["leader", *stages.values()])
         m = graph.m
         self.layout, self.m, self.dt = layout, m, dt
         self.leader = fns["leader"]
         self.f = {k: fns[v].map(m) for k, v in stages.items() if k != "gam"} if m else {}
-        self.A = graph.scipy()
-        self.rowsum = np.asarray(self.A.sum(axis=1)).ravel()
-        self.b = graph.b
+        self.graph = graph
         self.C = np.asarray(consts, dtype=float).T.copy()       # nc x m
         self.g = np.asarray(glob, dtype=float)
 
     def _exchange(self, Z: np.ndarray, xd: np.ndarray) -> np.ndarray:
-        # Z is n x m; e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - x_d)
-        return Z * (self.rowsum + self.b) - (self.A @ Z.T).T - np.outer(xd, self.b)
+        # the interpreter works on n x m arrays
+        return self.graph.exchange(Z.T, xd).T
 
     def _leader(self, sd, t):
         r = self.leader(sd, t, self.g)

@@ -25,9 +25,12 @@ class CSRGraph:
     def n_edges(self) -> int:
         return int(self.col.size)
 
-    def degree(self) -> np.ndarray:
-        return np.add.reduceat(self.w, self.rowptr[:-1]) * (np.diff(self.rowptr) > 0) \
-            if self.col.size else np.zeros(self.m)
+    def exchange(self, Z: np.ndarray, xd: np.ndarray) -> np.ndarray:
+        """e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - x_d) for Z of shape m x n (the driver's
+        exchange, for the Python-side engines and checks)."""
+        A = self.scipy()
+        rowsum = np.asarray(A.sum(axis=1)).ravel()
+        return Z * (rowsum + self.b)[:, None] - A @ Z - np.outer(self.b, xd)
 
     def gershgorin_bound(self) -> float:
         """An upper bound on |lambda| of L + diag(b): max_j (2 d_j + b_j)."""

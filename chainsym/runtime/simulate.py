@@ -233,7 +233,8 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     n, m = spec.n, spec.m
     graph = build_csr(spec.graph, m)
     C = constants(spec, L)
-    fns = load_functions(artifact)
+    stages = artifact.manifest["stages"]
+    fns = load_functions(artifact, ["matrices", stages[law]["gam"], stages["kinematic"]["mid"]])
     check_invertible(artifact, spec, L, C, fns)
     glob = np.zeros(L.ng)
     glob[0], glob[1] = spec.controller.decay, spec.controller.floor
@@ -364,10 +365,7 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     Sk = np.zeros((m, Lk.ns))
     Sk[:, :L.nq] = S[:, :L.nq]
     Sk[:, Lk.off_beta:Lk.off_beta + n - 2] = S[:, L.off_beta:L.off_beta + n - 2]
-    Z = out[:, n:2 * n]
-    A = graph.scipy()
-    E = Z * (np.asarray(A.sum(axis=1)).ravel() + graph.b)[:, None] - A @ Z \
-        - np.outer(graph.b, xd_out[:n])
+    E = graph.exchange(out[:, n:2 * n], xd_out[:n])
     Ck = np.zeros((m, Lk.nc))
     Ck[:, :min(Lk.nc, L.nc)] = C[:, :min(Lk.nc, L.nc)]
     mid = fns[artifact.manifest["stages"]["kinematic"]["mid"]].map(m)
