@@ -31,8 +31,15 @@ from chainsym.spec import load_spec_text
 # the run-wide fixtures (specs, artifacts in the shared temporary cache root)
 from test_emit import SPEC_FILES, artifact, cache_root, specs  # noqa: F401
 
-EXPECTED_FILES = {"compiled": {"chainsym_gen.c", "chainsym_gen.h", "driver.c", "libchainsym.so"},
+EXPECTED_FILES = {"compiled": {"chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h",
+                               "libchainsym.so"},
                   "vm": {"functions.casadi"}}
+
+
+def expected_files(man: dict) -> set[str]:
+    """The files of an artifact: for a compiled one also one kernel source per law."""
+    extra = {k["source"] for k in man.get("kernels", {}).values()}
+    return EXPECTED_FILES[man["backend"]] | extra
 
 
 def _clone(art, root: Path) -> Path:
@@ -194,7 +201,11 @@ def test_manifest_contents(specs, artifact, name, backend):
     assert all(isinstance(x, float) and x >= 0 for x in t.values())
     assert (t["compile_s"] > 0) == (backend == "compiled")
     # artifact checksums
-    assert set(man["artifacts"]) == EXPECTED_FILES[backend]
+    assert set(man["artifacts"]) == expected_files(man)
+    if backend == "compiled":
+        tags = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}
+        assert {k["source"] for k in man["kernels"].values()} == \
+            {f"kernel_{tags[law]}.c" for law in man["stages"]}
     for fname, digest in man["artifacts"].items():
         assert hashlib.sha256((art.path / fname).read_bytes()).hexdigest() == digest
 

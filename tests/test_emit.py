@@ -405,12 +405,14 @@ def test_generated_c_compiles_cleanly(artifact, name, tmp_path):
     if cc is None:
         pytest.skip("no C compiler")
     art = artifact(name, "compiled")
-    for f in ("chainsym_gen.c", "chainsym_gen.h", "driver.c"):
+    kernels = [k["source"] for k in art.manifest["kernels"].values()]
+    for f in ("chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h", *kernels):
         shutil.copyfile(art.path / f, tmp_path / f)
-    cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
-           "-Wno-unused-parameter", "-fopenmp", "chainsym_gen.c", "driver.c", "-o",
-           "libcheck.so", "-lm"]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-4000:]
-    assert "warning" not in res.stderr, res.stderr[-4000:]
+    for omp in (["-fopenmp"], ["-Wno-unknown-pragmas"]):     # with and without OpenMP
+        cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
+               "-Wno-unused-parameter", *omp, "chainsym_gen.c", *kernels, "-o",
+               "libcheck.so", "-lm"]
+        res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr[-4000:]
+        assert "warning" not in res.stderr, res.stderr[-4000:]
     assert (tmp_path / "libcheck.so").stat().st_size > 0

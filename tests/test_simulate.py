@@ -146,11 +146,17 @@ def test_divergence_saves_partial_results(tmp_path, gen_root, paper_spec, build)
 def test_interruption_saves_partial_results(tmp_path, gen_root, paper_spec, build, sig, status):
     build(paper_spec)
     out = tmp_path / "res"
-    proc = subprocess.Popen([sys.executable, "-m", "chainsym", "simulate", str(PAPER),
-                             "--t-final", "5000", "--record-every", "500", "--no-plots",
+    # explicit delta (no leader pre-pass over the long horizon): the signal lands in the loop
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["controller"]["delta"] = [1.0, 1.5, 1.5]
+    spec_file = tmp_path / "paper.yaml"
+    spec_file.write_text(yaml.safe_dump(doc))
+    proc = subprocess.Popen([sys.executable, "-m", "chainsym", "simulate", str(spec_file),
+                             "--t-final", "100000", "--record-every", "500", "--no-plots",
                              "--quiet", "--out", str(out)], cwd=ROOT, env=_env(gen_root),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(10.0)   # past start-up and the leader pre-pass (delta: auto), inside the loop
+    assert proc.poll() is None, "the run ended before the signal: raise --t-final"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == status, err
@@ -161,3 +167,4 @@ def test_interruption_saves_partial_results(tmp_path, gen_root, paper_spec, buil
         assert data["t"].size >= 2
         assert data["t"][-1] == pytest.approx(summary["t_reached"])
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert summary["t_reached"] < 100000

@@ -30,6 +30,8 @@ from .compiler import FAST_FLAGS, STRICT_FLAGS, Compiler, compile_shared, find_c
 
 MANIFEST_FORMAT = "chainsym-manifest/1"
 DRIVER = Path(__file__).with_name("driver.c")
+KERNEL_COMMON = Path(__file__).with_name("kernel_common.h")
+LAW_TAGS = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}
 GEN_C = "chainsym_gen.c"
 LIB = "libchainsym.so"
 VM_FILE = "functions.casadi"
@@ -208,8 +210,10 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
     prefix = f"cs{key[:10]}_"
     fns = {name: _rename(f, prefix + name) for name, f in em.functions.items()}
     artifacts: list[str] = []
+    kernels: dict[str, dict] = {}
     t0 = time.perf_counter()
     if backend == "compiled":
+        from ..emit.kernel import kernel_source, plan
         cg = ca.CodeGenerator(GEN_C, {"with_header": True})
         for f in fns.values():
             cg.add(f)
@@ -219,10 +223,24 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         for name in (GEN_C, GEN_C.replace(".c", ".h")):
             f = tmp / name
             f.write_text(header + f.read_text())
+        sources = [GEN_C]
+        for law, names in em.stage_names.items():
+            L = em.layouts[law]
+            p = plan({k: em.functions[v] for k, v in names.items() if k != "gam"}, law)
+            tag = LAW_TAGS[law]
+            src = f"kernel_{tag}.c"
+            dims = {"ns": L.ns, "n": L.n, "nc": L.nc, "ng": L.ng, "nd": L.nd, "nout": L.nout}
+            (tmp / src).write_text(kernel_source(p, em.functions["leader"], dims,
+                                                 f"{prefix}{tag}", header))
+            kernels[law] = {"source": src, "run": f"{prefix}{tag}_run",
+                            "work": f"{prefix}{tag}_work_size", "info": f"{prefix}{tag}_info",
+                            "nh": p.nh, "nk1": p.nk1, "nk2": p.nk2}
+            sources.append(src)
         shutil.copyfile(DRIVER, tmp / "driver.c")
+        shutil.copyfile(KERNEL_COMMON, tmp / KERNEL_COMMON.name)
         times["codegen_s"] = time.perf_counter() - t0
-        times["compile_s"] = compile_shared(comp, [GEN_C, "driver.c"], LIB, flags, cwd=str(tmp))
-        artifacts += [GEN_C, GEN_C.replace(".c", ".h"), "driver.c", LIB]
+        times["compile_s"] = compile_shared(comp, sources, LIB, flags, cwd=str(tmp))
+        artifacts += [*sources, GEN_C.replace(".c", ".h"), "driver.c", KERNEL_COMMON.name, LIB]
     else:
         ser = ca.FileSerializer(str(tmp / VM_FILE))
         for name in sorted(fns):
@@ -250,6 +268,7 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
                       for name in sorted(fns)},
         "layouts": {law: L.as_dict() for law, L in em.layouts.items()},
         "stages": em.stage_names,
+        "kernels": kernels,
         "times": times,
         "checks": [{"name": c.name, "passed": bool(c.passed), "figure": c.figure}
                    for c in d.checks],

@@ -1,30 +1,29 @@
 /* chainsym fixed-step RK4 driver for m agents over a sparse communication graph.
  *
- * Part of chainsym; compiled together with the CasADi-generated per-agent functions.
- * The agent functions are reached through pointers in cs_problem, so this file does not
- * depend on the spec: the graph (CSR rows = receivers) and every per-agent constant are
- * data. One call advances nsteps steps and evaluates the recorded outputs at the end, so
- * the caller is entered once per recorded sample.
+ * Part of chainsym. This file is included at the end of each generated per-law kernel file
+ * (kernel_<law>.c), which defines the sizes CS_NS, CS_N, CS_NC, CS_NG, CS_ND, CS_NOUT,
+ * CS_NH, CS_NK1, CS_NK2, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO, and the
+ * kernels
+ *   cs_glob   leader derivative, x_d, x_d' and the time-only terms h, once per stage
+ *   cs_pre    z and the cache k1, per agent
+ *   cs_mid    s' (kinematic) or z' and the cache k2 (dynamic laws), per agent
+ *   cs_post   s' (dynamic laws), per agent
+ *   cs_out    the recorded outputs, per agent
+ * so sizes are compile-time constants and every kernel is a static function the compiler
+ * can inline. Inside, per-agent arrays are structures of arrays (element k of agent j at
+ * [k * m + j]); the caller's arrays (states m x ns, constants m x nc, outputs m x nout) are
+ * transposed once per call. The graph (CSR, rows = receivers) and the constants are data.
+ * One call advances nsteps steps and evaluates the recorded outputs at the end.
+ *
+ * Threads: one OpenMP parallel region per call; each thread owns a contiguous block of
+ * agents for the whole call. Per stage: the leader in a `single` (its barrier also ends the
+ * previous stage's neighbour reads), pre on own agents, a barrier, the neighbour sum and
+ * mid on own agents (dynamic laws: a barrier, the second sum and post), the RK4
+ * combination on own agents.
  */
-#include <math.h>
-#include <stdlib.h>
-#include <string.h>
-
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
-typedef long long cs_int;
-typedef int (*cs_fun)(const double **arg, double **res, cs_int *iw, double *w, int mem);
 
 typedef struct {
-  cs_fun f;
-  cs_int sz_arg, sz_res, sz_iw, sz_w;
-} cs_fn;
-
-typedef struct {
-  cs_int m, ns, nd, n, nc, ng, nout;
-  int two_exchange;        /* dynamic laws need e' too */
+  cs_int m;
   double dt;
   const cs_int *rowptr;    /* m + 1 */
   const cs_int *col;       /* neighbours i of receiver j */
@@ -32,154 +31,166 @@ typedef struct {
   const double *b;         /* pinning weights b_j (m) */
   const double *c;         /* per-agent constants, m x nc */
   const double *g;         /* globals, ng */
-  cs_fn leader, pre, mid, post, out;
   int threads;
 } cs_problem;
 
-/* status codes */
 #define CS_OK 0
 #define CS_NONFINITE 1
 #define CS_FAIL 2
 #define CS_NOMEM 3
 
-typedef struct {
-  const double **arg;
-  double **res;
-  cs_int *iw;
-  double *w;
-} cs_mem;
-
-static int mem_alloc(cs_mem *mm, const cs_problem *P) {
-  cs_int a = 8, r = 4, iw = 0, w = 0;
-  const cs_fn *fs[5] = {&P->leader, &P->pre, &P->mid, &P->post, &P->out};
-  for (int k = 0; k < 5; ++k) {
-    if (!fs[k]->f) continue;
-    if (fs[k]->sz_arg > a) a = fs[k]->sz_arg;
-    if (fs[k]->sz_res > r) r = fs[k]->sz_res;
-    if (fs[k]->sz_iw > iw) iw = fs[k]->sz_iw;
-    if (fs[k]->sz_w > w) w = fs[k]->sz_w;
-  }
-  mm->arg = (const double **)calloc((size_t)a, sizeof(double *));
-  mm->res = (double **)calloc((size_t)r, sizeof(double *));
-  mm->iw = (cs_int *)calloc((size_t)(iw + 1), sizeof(cs_int));
-  mm->w = (double *)calloc((size_t)(w + 1), sizeof(double));
-  return (mm->arg && mm->res && mm->iw && mm->w) ? 0 : -1;
-}
-
-static void mem_free(cs_mem *mm) {
-  free((void *)mm->arg);
-  free(mm->res);
-  free(mm->iw);
-  free(mm->w);
-}
-
-/* one agent function call: (s, e, ed, t, c, g) -> res0 */
-static inline int call_agent(const cs_fn *fn, cs_mem *mm, const double *s, const double *e,
-                             const double *ed, const double *t, const double *c,
-                             const double *g, double *res0) {
-  mm->arg[0] = s; mm->arg[1] = e; mm->arg[2] = ed; mm->arg[3] = t; mm->arg[4] = c;
-  mm->arg[5] = g;
-  mm->res[0] = res0;
-  return fn->f(mm->arg, mm->res, mm->iw, mm->w, 0);
-}
-
-/* e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - xd), rows j0..j1-1 */
-static void exchange_rows(const cs_problem *P, const double *Z, const double *xd, double *E,
-                          cs_int j0, cs_int j1) {
-  const cs_int n = P->n;
-  for (cs_int j = j0; j < j1; ++j) {
-    const double *zj = Z + j * n;
-    double *ej = E + j * n;
-    const double bj = P->b[j];
-    for (cs_int k = 0; k < n; ++k) ej[k] = bj * (zj[k] - xd[k]);
-    for (cs_int p = P->rowptr[j]; p < P->rowptr[j + 1]; ++p) {
-      const double a = P->w[p];
-      const double *zi = Z + P->col[p] * n;
-      for (cs_int k = 0; k < n; ++k) ej[k] += a * (zj[k] - zi[k]);
-    }
-  }
-}
-
-static void exchange(const cs_problem *P, const double *Z, const double *xd, double *E) {
-#ifdef _OPENMP
-  if (P->threads > 1 && P->m > 256) {
-#pragma omp parallel num_threads(P->threads)
-    {
-      const cs_int nt = omp_get_num_threads(), id = omp_get_thread_num();
-      const cs_int chunk = (P->m + nt - 1) / nt;
-      const cs_int j0 = id * chunk, j1 = j0 + chunk < P->m ? j0 + chunk : P->m;
-      if (j0 < j1) exchange_rows(P, Z, xd, E, j0, j1);
-    }
-    return;
-  }
+/* agents at which more than one thread is used (below, the barriers cost more) */
+#ifndef CS_OMP_MIN_AGENTS
+#define CS_OMP_MIN_AGENTS 256
 #endif
-  exchange_rows(P, Z, xd, E, 0, P->m);
-}
 
-/* Evaluate one agent function over agents j0..j1-1; returns a failing agent or -1. */
-static cs_int sweep_rows(const cs_problem *P, const cs_fn *fn, cs_mem *mm, const double *S,
-                         const double *E, const double *ED, double t, double *R,
-                         cs_int rstride, cs_int j0, cs_int j1) {
-  cs_int bad = -1;
-  for (cs_int j = j0; j < j1; ++j)
-    if (call_agent(fn, mm, S + j * P->ns, E + j * P->n, ED + j * P->n, &t, P->c + j * P->nc,
-                   P->g, R + j * rstride))
-      bad = j;
-  return bad;
-}
+#define CS_AT_LEAST_1(x) ((x) > 0 ? (x) : 1)
 
-static cs_int sweep(const cs_problem *P, const cs_fn *fn, cs_mem *mems, const double *S,
-                    const double *E, const double *ED, double t, double *R, cs_int rstride) {
-#ifdef _OPENMP
-  if (P->threads > 1 && P->m > 256) {
-    cs_int bad = -1;
-#pragma omp parallel num_threads(P->threads)
-    {
-      const cs_int nt = omp_get_num_threads(), id = omp_get_thread_num();
-      const cs_int chunk = (P->m + nt - 1) / nt;
-      const cs_int j0 = id * chunk, j1 = j0 + chunk < P->m ? j0 + chunk : P->m;
-      cs_int b = j0 < j1 ? sweep_rows(P, fn, mems + id, S, E, ED, t, R, rstride, j0, j1) : -1;
-      if (b >= 0) {
-#pragma omp critical
-        bad = b;
-      }
+/* e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - xd), rows j0..j1-1 (SoA) */
+static void cs_exchange(const cs_problem *P, cs_int j0, cs_int j1, const double *restrict Z,
+                        const double *restrict xd, double *restrict E) {
+  const cs_int m = P->m;
+  const cs_int *restrict rowptr = P->rowptr, *restrict col = P->col;
+  const double *restrict w = P->w, *restrict b = P->b;
+  for (cs_int k = 0; k < CS_N; ++k) {
+    const double *restrict zk = Z + k * m;
+    double *restrict ek = E + k * m;
+    const double x = xd[k];
+    for (cs_int j = j0; j < j1; ++j) {
+      const double zj = zk[j];
+      double acc = b[j] * (zj - x);
+      for (cs_int p = rowptr[j]; p < rowptr[j + 1]; ++p) acc += w[p] * (zj - zk[col[p]]);
+      ek[j] = acc;
     }
-    return bad;
   }
-#endif
-  return sweep_rows(P, fn, mems, S, E, ED, t, R, rstride, 0, P->m);
 }
 
-static int finite_all(const double *v, cs_int len) {
-  for (cs_int k = 0; k < len; ++k)
-    if (!isfinite(v[k])) return 0;
-  return 1;
+/* Sizes of this law's arrays, for the caller to check against its layout. */
+void CS_INFO(cs_int *dims) {
+  dims[0] = CS_NS; dims[1] = CS_N; dims[2] = CS_NC; dims[3] = CS_NG; dims[4] = CS_ND;
+  dims[5] = CS_NOUT; dims[6] = CS_NH; dims[7] = CS_NK1; dims[8] = CS_NK2; dims[9] = CS_DYNAMIC;
 }
 
 /* Work array length the caller must provide (doubles). */
-cs_int chainsym_work_size(const cs_problem *P) {
-  return 6 * P->m * P->ns + 4 * P->m * P->n + 6 * P->nd + 4 * P->n;
+cs_int CS_WORK(const cs_problem *P) {
+  return P->m * (4 * CS_NS + CS_NC + 4 * CS_N + CS_NK1 + CS_NK2 + CS_NOUT) + 1;
 }
 
-/* stage derivative: Kd (leader) and K (agents) at state (S, sd, t) */
-static int stage(const cs_problem *P, cs_mem *mems, const double *S, const double *sd, double t,
-                 double *K, double *Kd, double *Z, double *E, double *ZD, double *ED,
-                 double *xd, double *xdd, cs_int *bad) {
-  cs_mem *m0 = mems;
-  m0->arg[0] = sd; m0->arg[1] = &t; m0->arg[2] = P->g;
-  m0->res[0] = Kd; m0->res[1] = xd; m0->res[2] = xdd;
-  if (P->leader.f(m0->arg, m0->res, m0->iw, m0->w, 0)) { *bad = -1; return CS_FAIL; }
-  cs_int j;
-  if ((j = sweep(P, &P->pre, mems, S, E, ED, t, Z, P->n)) >= 0) { *bad = j; return CS_FAIL; }
-  exchange(P, Z, xd, E);
-  if (!P->two_exchange) {
-    if ((j = sweep(P, &P->mid, mems, S, E, ED, t, K, P->ns)) >= 0) { *bad = j; return CS_FAIL; }
-    return CS_OK;
+/* transpose a (rows x cols, row-major) into b (cols x rows) */
+static void cs_transpose(const double *restrict a, double *restrict b, cs_int rows,
+                         cs_int cols) {
+  for (cs_int i = 0; i < rows; ++i)
+    for (cs_int k = 0; k < cols; ++k) b[k * rows + i] = a[i * cols + k];
+}
+
+/* Everything one run() call shares between its threads. */
+typedef struct {
+  const cs_problem *P;
+  cs_int m, step0, nsteps;
+  double *S0, *Acc, *St, *Kx, *Cs, *Z, *E, *ZD, *ED, *K1, *K2;
+  double *sd, *xd_dot_max;
+  double sdt[CS_AT_LEAST_1(CS_ND)], kd[CS_AT_LEAST_1(CS_ND)], kacc[CS_AT_LEAST_1(CS_ND)];
+  /* what the leader's single writes, double-buffered by stage parity: a thread may still be
+     reading the previous stage's values while the single runs (its barrier is at its end) */
+  double xdb[2][CS_N], xddb[2][CS_N], Hb[2][CS_AT_LEAST_1(CS_NH)];
+  int nonfinite;
+  cs_int bad_it;
+} cs_ctx;
+
+/* the leader's part of stage st at time ts: derivative, x_d, x_d', h; the RK4 sums */
+static inline void cs_leader_stage(cs_ctx *X, int st, double ts) {
+  const double dt = X->P->dt;
+  double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
+  cs_glob(st == 0 ? X->sd : X->sdt, ts, X->P->g, X->kd, xd, xdd, H);
+  if (st == 0)
+    for (int k = 0; k < CS_N; ++k)
+      if (fabs(xdd[k]) > X->xd_dot_max[k]) X->xd_dot_max[k] = fabs(xdd[k]);
+  const double a = st < 2 ? 0.5 * dt : dt;
+  for (int k = 0; k < CS_ND; ++k) {
+    X->kacc[k] = st == 0 ? X->kd[k] : X->kacc[k] + (st == 3 ? 1.0 : 2.0) * X->kd[k];
+    if (st < 3) X->sdt[k] = X->sd[k] + a * X->kd[k];
   }
-  if ((j = sweep(P, &P->mid, mems, S, E, ED, t, ZD, P->n)) >= 0) { *bad = j; return CS_FAIL; }
-  exchange(P, ZD, xdd, ED);
-  if ((j = sweep(P, &P->post, mems, S, E, ED, t, K, P->ns)) >= 0) { *bad = j; return CS_FAIL; }
-  return CS_OK;
+  if (st == 3)
+    for (int k = 0; k < CS_ND; ++k) X->sd[k] += dt / 6.0 * X->kacc[k];
+}
+
+/* The step loop over agents j0..j1-1. par: called by every thread of a parallel region
+   (the leader in a single, barriers between the phases); else serially, with no OpenMP
+   construct at all (each costs ~0.1 us even in a team of one). */
+static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
+  const cs_problem *P = X->P;
+  const cs_int m = X->m;
+  const double dt = P->dt, *restrict G = P->g;
+  double *restrict S0 = X->S0, *restrict Acc = X->Acc, *restrict St = X->St;
+  double *restrict Kx = X->Kx;
+  for (cs_int it = 0; it < X->nsteps; ++it) {
+    const double t0 = (double)(X->step0 + it) * dt;
+    const double th = t0 + 0.5 * dt, t1 = (double)(X->step0 + it + 1) * dt;
+    int stop = 0;
+    for (int st = 0; st < 4; ++st) {
+      const double ts = st == 0 ? t0 : (st == 3 ? t1 : th);
+      const double *Xs = st == 0 ? S0 : St;
+      const double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
+      if (par) {
+#pragma omp single
+        cs_leader_stage(X, st, ts);
+      } else {
+        cs_leader_stage(X, st, ts);
+      }
+      /* the flag was raised in the previous step's last stage, before the barrier of the
+         single above: every thread reads the same value here */
+      if (st == 0 && X->nonfinite) { stop = 1; break; }
+      cs_pre(j0, j1, m, Xs, NULL, NULL, ts, X->Cs, G, H, NULL, NULL, X->Z, X->K1);
+      if (par) {
+#pragma omp barrier
+      }
+      cs_exchange(P, j0, j1, X->Z, xd, X->E);
+#if CS_DYNAMIC
+      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, X->ZD, X->K2);
+      if (par) {
+#pragma omp barrier
+      }
+      cs_exchange(P, j0, j1, X->ZD, xdd, X->ED);
+      cs_post(j0, j1, m, Xs, X->E, X->ED, ts, X->Cs, G, H, X->K1, X->K2, Kx);
+#else
+      (void)xdd;
+      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, Kx);
+#endif
+      /* the RK4 combination on own agents (the operations of S + h/6 (K1 + 2 K2 + ...)) */
+      const double a = st < 2 ? 0.5 * dt : dt, h6 = dt / 6.0;
+      int bad = 0;
+      for (cs_int k = 0; k < CS_NS; ++k) {
+        double *restrict s0 = S0 + k * m, *restrict acc = Acc + k * m;
+        double *restrict stt = St + k * m;
+        const double *restrict kx = Kx + k * m;
+        if (st == 0) {
+          for (cs_int j = j0; j < j1; ++j) { acc[j] = kx[j]; stt[j] = s0[j] + a * kx[j]; }
+        } else if (st < 3) {
+          for (cs_int j = j0; j < j1; ++j) {
+            acc[j] = acc[j] + 2.0 * kx[j];
+            stt[j] = s0[j] + a * kx[j];
+          }
+        } else {
+          for (cs_int j = j0; j < j1; ++j) {
+            const double v = s0[j] + h6 * (acc[j] + kx[j]);
+            s0[j] = v;
+            bad |= cs_nonfinite(v);
+          }
+        }
+      }
+      if (bad) {
+        if (par) {
+#pragma omp critical(cs_flag)
+          { X->nonfinite = 1; X->bad_it = it; }
+        } else {
+          X->nonfinite = 1;
+          X->bad_it = it;
+        }
+      }
+    }
+    if (stop) break;        /* the same decision in every thread (see above) */
+    if (!par && X->nonfinite) break;
+  }
 }
 
 /* Advance nsteps RK4 steps from step index step0 (t = step * dt), then evaluate the outputs.
@@ -187,77 +198,78 @@ static int stage(const cs_problem *P, cs_mem *mems, const double *S, const doubl
  *   receive the recorded outputs at the final time; xd_dot_max (n) accumulates max |x_d'|
  *   over the grid times visited. On a non-finite state *bad_step and *bad_agent say where.
  */
-int chainsym_run(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *sd,
-                 double *work, double *out, double *xd_out, double *xd_dot_max,
-                 cs_int *bad_step, cs_int *bad_agent) {
-  const cs_int m = P->m, ns = P->ns, n = P->n, nd = P->nd, len = m * ns;
-  double *K1 = work, *K2 = K1 + len, *K3 = K2 + len, *K4 = K3 + len, *St = K4 + len;
-  double *Z = St + len + len, *E = Z + m * n, *ZD = E + m * n, *ED = ZD + m * n;
-  double *Kd1 = ED + m * n, *Kd2 = Kd1 + nd, *Kd3 = Kd2 + nd, *Kd4 = Kd3 + nd, *sdt = Kd4 + nd;
-  double *xd = sdt + 2 * nd, *xdd = xd + n, *xd2 = xdd + n, *xdd2 = xd2 + n;
+int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *sd,
+           double *work, double *out, double *xd_out, double *xd_dot_max, cs_int *bad_step,
+           cs_int *bad_agent) {
+  const cs_int m = P->m;
   const double dt = P->dt;
-  int nthreads = P->threads > 0 ? P->threads : 1;
-  cs_mem *mems = (cs_mem *)calloc((size_t)nthreads, sizeof(cs_mem));
-  if (!mems) return CS_NOMEM;
-  int status = CS_OK;
-  for (int k = 0; k < nthreads; ++k)
-    if (mem_alloc(mems + k, P)) status = CS_NOMEM;
-  memset(ED, 0, sizeof(double) * (size_t)(m * n));
+  cs_ctx ctx;
+  cs_ctx *X = &ctx;
+  memset(X, 0, sizeof ctx);
+  X->P = P;
+  X->m = m;
+  X->step0 = step0;
+  X->nsteps = nsteps;
+  X->S0 = work;
+  X->Acc = X->S0 + CS_NS * m;
+  X->St = X->Acc + CS_NS * m;
+  X->Kx = X->St + CS_NS * m;
+  X->Cs = X->Kx + CS_NS * m;
+  X->Z = X->Cs + CS_NC * m;
+  X->E = X->Z + CS_N * m;
+  X->ZD = X->E + CS_N * m;
+  X->ED = X->ZD + CS_N * m;
+  X->K1 = X->ED + CS_N * m;
+  X->K2 = X->K1 + CS_NK1 * m;
+  double *O = X->K2 + CS_NK2 * m;
+  X->sd = sd;
+  X->xd_dot_max = xd_dot_max;
+  X->bad_it = -1;
+  cs_transpose(S, X->S0, m, CS_NS);
+  cs_transpose(P->c, X->Cs, m, CS_NC);
+  memset(X->ED, 0, sizeof(double) * (size_t)(CS_N * m));
   *bad_step = -1;
   *bad_agent = -1;
-  for (cs_int it = 0; it < nsteps && status == CS_OK; ++it) {
-    const double t = (double)(step0 + it) * dt;
-    const double th = t + 0.5 * dt, t1 = (double)(step0 + it + 1) * dt;
-    cs_int bad = -1;
-    if ((status = stage(P, mems, S, sd, t, K1, Kd1, Z, E, ZD, ED, xd, xdd, &bad))) break;
-    for (cs_int k = 0; k < n; ++k)
-      if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
-    for (cs_int k = 0; k < len; ++k) St[k] = S[k] + 0.5 * dt * K1[k];
-    for (cs_int k = 0; k < nd; ++k) sdt[k] = sd[k] + 0.5 * dt * Kd1[k];
-    if ((status = stage(P, mems, St, sdt, th, K2, Kd2, Z, E, ZD, ED, xd2, xdd2, &bad))) break;
-    for (cs_int k = 0; k < len; ++k) St[k] = S[k] + 0.5 * dt * K2[k];
-    for (cs_int k = 0; k < nd; ++k) sdt[k] = sd[k] + 0.5 * dt * Kd2[k];
-    if ((status = stage(P, mems, St, sdt, th, K3, Kd3, Z, E, ZD, ED, xd2, xdd2, &bad))) break;
-    for (cs_int k = 0; k < len; ++k) St[k] = S[k] + dt * K3[k];
-    for (cs_int k = 0; k < nd; ++k) sdt[k] = sd[k] + dt * Kd3[k];
-    if ((status = stage(P, mems, St, sdt, t1, K4, Kd4, Z, E, ZD, ED, xd2, xdd2, &bad))) break;
-    const double h6 = dt / 6.0;
-    for (cs_int k = 0; k < len; ++k) S[k] += h6 * (K1[k] + 2.0 * K2[k] + 2.0 * K3[k] + K4[k]);
-    for (cs_int k = 0; k < nd; ++k) sd[k] += h6 * (Kd1[k] + 2.0 * Kd2[k] + 2.0 * Kd3[k] + Kd4[k]);
-    if (!finite_all(S, len)) {
-      status = CS_NONFINITE;
-      *bad_step = step0 + it + 1;
-      for (cs_int j = 0; j < m; ++j)
-        if (!finite_all(S + j * ns, ns)) { *bad_agent = j; break; }
+  const int nth = (P->threads > 1 && m >= CS_OMP_MIN_AGENTS) ? P->threads : 1;
+  if (nth > 1) {
+#pragma omp parallel num_threads(nth)
+    {
+      int id = 0, nt = 1;
+#ifdef _OPENMP
+      id = omp_get_thread_num();
+      nt = omp_get_num_threads();
+#endif
+      const cs_int chunk = (m + nt - 1) / nt;
+      const cs_int j0 = (cs_int)id * chunk < m ? (cs_int)id * chunk : m;
+      const cs_int j1 = j0 + chunk < m ? j0 + chunk : m;
+      cs_steps(X, 1, j0, j1);
     }
-    (void)bad;
+  } else {
+    cs_steps(X, 0, 0, m);
   }
-  if (status == CS_OK) {
+  int status = X->nonfinite ? CS_NONFINITE : CS_OK;
+  if (status == CS_NONFINITE) {
+    *bad_step = step0 + X->bad_it + 1;
+    for (cs_int j = 0; j < m && *bad_agent < 0; ++j)
+      for (cs_int k = 0; k < CS_NS; ++k)
+        if (cs_nonfinite(X->S0[k * m + j])) { *bad_agent = j; break; }
+  } else {
     /* outputs at the final time */
-    const double t = (double)(step0 + nsteps) * dt;
-    cs_int bad = -1;
-    mems->arg[0] = sd; mems->arg[1] = &t; mems->arg[2] = P->g;
-    mems->res[0] = Kd1; mems->res[1] = xd; mems->res[2] = xdd;
-    if (P->leader.f(mems->arg, mems->res, mems->iw, mems->w, 0)) status = CS_FAIL;
-    if (status == CS_OK) {
-      for (cs_int k = 0; k < n; ++k)
-        if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
-      if (sweep(P, &P->pre, mems, S, E, ED, t, Z, n) >= 0) status = CS_FAIL;
-    }
-    if (status == CS_OK) {
-      exchange(P, Z, xd, E);
-      if (P->two_exchange) {
-        if (sweep(P, &P->mid, mems, S, E, ED, t, ZD, n) >= 0) status = CS_FAIL;
-        else exchange(P, ZD, xdd, ED);
-      }
-    }
-    if (status == CS_OK && (bad = sweep(P, &P->out, mems, S, E, ED, t, out, P->nout)) >= 0) {
-      status = CS_FAIL;
-      *bad_agent = bad;
-    }
-    for (cs_int k = 0; k < n; ++k) { xd_out[k] = xd[k]; xd_out[n + k] = xdd[k]; }
+    double *xd = X->xdb[0], *xdd = X->xddb[0], *H = X->Hb[0];
+    const double t = (double)(step0 + nsteps) * dt, *G = P->g;
+    cs_glob(sd, t, G, X->kd, xd, xdd, H);
+    for (int k = 0; k < CS_N; ++k)
+      if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
+    cs_pre(0, m, m, X->S0, NULL, NULL, t, X->Cs, G, H, NULL, NULL, X->Z, X->K1);
+    cs_exchange(P, 0, m, X->Z, xd, X->E);
+#if CS_DYNAMIC
+    cs_mid(0, m, m, X->S0, X->E, NULL, t, X->Cs, G, H, X->K1, NULL, X->ZD, X->K2);
+    cs_exchange(P, 0, m, X->ZD, xdd, X->ED);
+#endif
+    cs_out(0, m, m, X->S0, X->E, X->ED, t, X->Cs, G, H, X->K1, X->K2, O);
+    cs_transpose(O, out, CS_NOUT, m);
+    for (int k = 0; k < CS_N; ++k) { xd_out[k] = xd[k]; xd_out[CS_N + k] = xdd[k]; }
   }
-  for (int k = 0; k < nthreads; ++k) mem_free(mems + k);
-  free(mems);
+  cs_transpose(X->S0, S, CS_NS, m);
   return status;
 }

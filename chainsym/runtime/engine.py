@@ -24,20 +24,12 @@ OK, NONFINITE, FAIL, NOMEM = 0, 1, 2, 3
 _int = C.c_longlong
 _dp = C.POINTER(C.c_double)
 _ip = C.POINTER(_int)
-_FUN = C.CFUNCTYPE(C.c_int, C.POINTER(_dp), C.POINTER(_dp), _ip, _dp, C.c_int)
-
-
-class _Fn(C.Structure):
-    _fields_ = [("f", C.c_void_p), ("sz_arg", _int), ("sz_res", _int), ("sz_iw", _int),
-                ("sz_w", _int)]
 
 
 class _Problem(C.Structure):
-    _fields_ = [("m", _int), ("ns", _int), ("nd", _int), ("n", _int), ("nc", _int),
-                ("ng", _int), ("nout", _int), ("two_exchange", C.c_int), ("dt", C.c_double),
-                ("rowptr", _ip), ("col", _ip), ("w", _dp), ("b", _dp), ("c", _dp),
-                ("g", _dp), ("leader", _Fn), ("pre", _Fn), ("mid", _Fn), ("post", _Fn),
-                ("out", _Fn), ("threads", C.c_int)]
+    """cs_problem of build/driver.c"""
+    _fields_ = [("m", _int), ("dt", C.c_double), ("rowptr", _ip), ("col", _ip), ("w", _dp),
+                ("b", _dp), ("c", _dp), ("g", _dp), ("threads", C.c_int)]
 
 
 @dataclass
@@ -70,62 +62,57 @@ def load_functions(artifact: Artifact, names=None) -> dict[str, ca.Function]:
 
 
 class CompiledEngine:
+    """The law's compiled run function (build/driver.c with the law's kernels)."""
+
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
         self.lib = C.CDLL(os.fspath(artifact.path / LIB))
-        man = artifact.manifest
+        kern = artifact.manifest["kernels"][law]
         self.layout = layout
-        stages = man["stages"][law]
-        # keep every array alive for the lifetime of the engine
-        self._keep = [graph.rowptr, graph.col, graph.w, graph.b, consts, glob]
-        self.consts = np.ascontiguousarray(consts, dtype=np.float64)
+        info = getattr(self.lib, kern["info"])
+        info.restype = None
+        info.argtypes = [_ip]
+        dims = np.zeros(10, dtype=np.int64)
+        info(_ptr(dims, _ip))
+        want = [layout.ns, layout.n, layout.nc, layout.ng, layout.nd, layout.nout]
+        if list(dims[:6]) != want:
+            raise RuntimeError(f"compiled kernels of '{law}' have sizes {list(dims[:6])}, "
+                               f"the layout says {want}")
+        m = graph.m
+        self.consts = np.ascontiguousarray(consts, dtype=np.float64).reshape(m, layout.nc)
         self.glob = np.ascontiguousarray(glob, dtype=np.float64)
         rowptr = np.ascontiguousarray(graph.rowptr, dtype=np.int64)
-        col = np.ascontiguousarray(graph.col if graph.col.size else np.zeros(1, np.int64), dtype=np.int64)
+        col = np.ascontiguousarray(graph.col if graph.col.size else np.zeros(1, np.int64),
+                                   dtype=np.int64)
         w = np.ascontiguousarray(graph.w if graph.w.size else np.zeros(1), dtype=np.float64)
         b = np.ascontiguousarray(graph.b if graph.b.size else np.zeros(1), dtype=np.float64)
-        if not self.consts.size:
-            self.consts = np.zeros(1)
-        self._keep += [rowptr, col, w, b, self.consts, self.glob]
+        c = self.consts if self.consts.size else np.zeros(1)
+        # keep every array the C side points to alive for the lifetime of the engine
+        self._keep = [rowptr, col, w, b, c, self.glob]
         P = _Problem()
-        P.m, P.ns, P.nd, P.n = graph.m, layout.ns, layout.nd, layout.n
-        P.nc, P.ng, P.nout = layout.nc, layout.ng, layout.nout
-        P.two_exchange = 1 if layout.dynamic else 0
-        P.dt = dt
+        P.m, P.dt = m, dt
         P.rowptr, P.col, P.w, P.b = _ptr(rowptr, _ip), _ptr(col, _ip), _ptr(w), _ptr(b)
-        P.c, P.g = _ptr(self.consts), _ptr(self.glob)
-        P.leader = self._fn(man, "leader")
-        P.pre = self._fn(man, stages["pre"])
-        P.mid = self._fn(man, stages["mid"])
-        P.post = self._fn(man, stages["post"]) if "post" in stages else _Fn()
-        P.out = self._fn(man, stages["out"])
+        P.c, P.g = _ptr(c), _ptr(self.glob)
         P.threads = max(1, int(threads))
         self.P = P
-        self.lib.chainsym_work_size.restype = _int
-        self.lib.chainsym_work_size.argtypes = [C.POINTER(_Problem)]
-        self.work = np.zeros(int(self.lib.chainsym_work_size(C.byref(P))) + 1)
-        self.lib.chainsym_run.restype = C.c_int
-        self.lib.chainsym_run.argtypes = [C.POINTER(_Problem), _int, _int, _dp, _dp, _dp, _dp,
-                                          _dp, _dp, _ip, _ip]
-
-    def _fn(self, man: dict, name: str) -> _Fn:
-        sym = man["functions"][name]["symbol"]
-        f = _Fn()
-        f.f = C.cast(getattr(self.lib, sym), C.c_void_p).value
-        sizes = [_int() for _ in range(4)]
-        work = getattr(self.lib, sym + "_work")
-        work.restype = C.c_int
-        work.argtypes = [_ip, _ip, _ip, _ip]
-        work(*[C.byref(s) for s in sizes])
-        f.sz_arg, f.sz_res, f.sz_iw, f.sz_w = (s.value for s in sizes)
-        return f
+        work = getattr(self.lib, kern["work"])
+        work.restype = _int
+        work.argtypes = [C.POINTER(_Problem)]
+        self.work = np.zeros(int(work(C.byref(P))))
+        self._run = getattr(self.lib, kern["run"])
+        self._run.restype = C.c_int
+        self._run.argtypes = [C.POINTER(_Problem), _int, _int, _dp, _dp, _dp, _dp, _dp, _dp,
+                              _ip, _ip]
 
     def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
             xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
+        for a in (S, sd, out, xd_out, xd_dot_max):
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError("engine arrays must be C-contiguous float64")
         bs, ba = _int(-1), _int(-1)
-        status = self.lib.chainsym_run(C.byref(self.P), step0, nsteps, _ptr(S), _ptr(sd),
-                                       _ptr(self.work), _ptr(out), _ptr(xd_out),
-                                       _ptr(xd_dot_max), C.byref(bs), C.byref(ba))
+        status = self._run(C.byref(self.P), step0, nsteps, _ptr(S), _ptr(sd), _ptr(self.work),
+                           _ptr(out), _ptr(xd_out), _ptr(xd_dot_max), C.byref(bs),
+                           C.byref(ba))
         return RunResult(int(status), int(bs.value), int(ba.value))
 
 

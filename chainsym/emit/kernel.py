@@ -1,0 +1,248 @@
+"""The hot loop's kernels: the stage functions split where the data flow allows, and written
+out as C loops over agents.
+
+The stage functions of ``functions.py`` take (s, e, ed, t, c, g) and recompute everything
+from the state at every call: ``mid`` redoes the trigonometry of ``pre``, and terms that
+depend on time alone (e^{-c t}, a slip signal sin t) are evaluated once per agent. Here the
+expression graphs are cut with ``casadi.extract_parametric``:
+
+  hoist   h  = the maximal subexpressions in (t, g) only          once per stage
+  pre     z, k1 = the subexpressions of mid/post free of e, ed     per agent
+  mid     s' (kinematic) | z', k2 = the parts of post free of ed  per agent, after exchange 1
+  post    s' (dynamic laws)                                        per agent, after exchange 2
+
+so each operation of the original graph is evaluated once per agent and stage (once per
+stage for time-only terms), with the same floating-point operations in the same order:
+the split changes where a value is computed, never how.
+
+Each kernel is emitted from the CasADi instruction list as a C loop over agents whose body is
+straight-line code on locals, with every per-agent array in structure-of-arrays layout
+(element k of agent j at [k * m + j]), so that the compiler can inline everything and, with
+-ffast-math and a vector libm, vectorise across agents.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+
+# CasADi operation -> C (a, b: operand names)
+_UNARY = {
+    ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_EXP: "exp({a})", ca.OP_LOG: "log({a})",
+    ca.OP_SQRT: "sqrt({a})", ca.OP_SQ: "({a}*{a})", ca.OP_TWICE: "(2.*{a})",
+    ca.OP_SIN: "sin({a})", ca.OP_COS: "cos({a})", ca.OP_TAN: "tan({a})",
+    ca.OP_ASIN: "asin({a})", ca.OP_ACOS: "acos({a})", ca.OP_ATAN: "atan({a})",
+    ca.OP_NOT: "(double)(!{a})", ca.OP_FLOOR: "floor({a})", ca.OP_CEIL: "ceil({a})",
+    ca.OP_FABS: "fabs({a})", ca.OP_SIGN: "cs_sign({a})", ca.OP_ERF: "erf({a})",
+    ca.OP_INV: "(1./{a})", ca.OP_SINH: "sinh({a})", ca.OP_COSH: "cosh({a})",
+    ca.OP_TANH: "tanh({a})", ca.OP_ASINH: "asinh({a})", ca.OP_ACOSH: "acosh({a})",
+    ca.OP_ATANH: "atanh({a})", ca.OP_LOG1P: "log1p({a})", ca.OP_EXPM1: "expm1({a})",
+}
+_BINARY = {
+    ca.OP_ADD: "({a}+{b})", ca.OP_SUB: "({a}-{b})", ca.OP_MUL: "({a}*{b})",
+    ca.OP_DIV: "({a}/{b})", ca.OP_POW: "pow({a},{b})", ca.OP_CONSTPOW: "pow({a},{b})",
+    ca.OP_LT: "(double)({a}<{b})", ca.OP_LE: "(double)({a}<={b})",
+    ca.OP_EQ: "(double)({a}=={b})", ca.OP_NE: "(double)({a}!={b})",
+    ca.OP_AND: "(double)({a}&&{b})", ca.OP_OR: "(double)({a}||{b})",
+    ca.OP_FMOD: "fmod({a},{b})", ca.OP_COPYSIGN: "copysign({a},{b})",
+    ca.OP_IF_ELSE_ZERO: "({a}?{b}:0.)", ca.OP_FMIN: "cs_fmin({a},{b})",
+    ca.OP_FMAX: "cs_fmax({a},{b})", ca.OP_ATAN2: "atan2({a},{b})",
+    ca.OP_HYPOT: "hypot({a},{b})",
+}
+
+#: the agent inputs every kernel takes, in this order (SoA unless scalar)
+AGENT_INPUTS = ("s", "e", "ed", "t", "c", "g", "h", "k1", "k2")
+_SCALAR_INPUTS = {"t", "g", "h"}        # the same for every agent
+
+
+class KernelError(ValueError):
+    """An operation the kernel emitter has no C form for."""
+
+
+def c_literal(v: float) -> str:
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "(-INFINITY)"
+    text = repr(float(v))
+    return f"({text})" if v < 0 else text
+
+
+def c_body(f: ca.Function, inputs: list[str], outputs: list[str], indent: str = "    "
+           ) -> list[str]:
+    """Straight-line C for an SX Function. inputs[i] / outputs[i] are format strings with
+    {k} for the nonzero index, e.g. "S[{k}*m+j]" or "H[{k}]"."""
+    if not f.is_a("SXFunction"):
+        raise KernelError(f"{f.name()}: only SX functions are emitted as kernels")
+    for i in range(f.n_in()):
+        if not f.sparsity_in(i).is_dense():
+            raise KernelError(f"{f.name()}: input {i} is not dense")
+    written = [set() for _ in range(f.n_out())]
+    lines: list[str] = []
+    used: set[int] = set()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        ins, outs = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            lines.append(f"w{outs[0]} = {inputs[ins[0]].format(k=ins[1])};")
+            used.add(outs[0])
+        elif op == ca.OP_OUTPUT:
+            nz = f.sparsity_out(outs[0]).row()[outs[1]] if not f.sparsity_out(outs[0]).is_dense() \
+                else outs[1]
+            lines.append(f"{outputs[outs[0]].format(k=nz)} = w{ins[0]};")
+            written[outs[0]].add(nz)
+        elif op == ca.OP_CONST:
+            lines.append(f"w{outs[0]} = {c_literal(f.instruction_constant(k))};")
+            used.add(outs[0])
+        elif op in _UNARY:
+            lines.append(f"w{outs[0]} = {_UNARY[op].format(a=f'w{ins[0]}')};")
+            used.add(outs[0])
+        elif op in _BINARY:
+            lines.append(f"w{outs[0]} = {_BINARY[op].format(a=f'w{ins[0]}', b=f'w{ins[1]}')};")
+            used.add(outs[0])
+        else:
+            raise KernelError(f"{f.name()}: CasADi operation {op} has no C form in the kernel "
+                              "emitter")
+    # structurally zero outputs (sparse patterns) are written explicitly
+    for o in range(f.n_out()):
+        for nz in range(f.numel_out(o)):
+            if nz not in written[o]:
+                lines.append(f"{outputs[o].format(k=nz)} = 0.;")
+    decl = [f"double {', '.join(f'w{i}' for i in sorted(used)[p:p + 16])};"
+            for p in range(0, len(used), 16)]
+    return [indent + ln for ln in decl + lines]
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """The split stage functions of one law (all SX Functions)."""
+    law: str
+    hoist: ca.Function       # (t, g) -> h
+    pre: ca.Function         # AGENT_INPUTS -> (z, k1)
+    mid: ca.Function         # AGENT_INPUTS -> s' | (z', k2)
+    post: ca.Function | None  # AGENT_INPUTS -> s'
+    out: ca.Function         # AGENT_INPUTS -> recorded outputs
+    nh: int
+    nk1: int
+    nk2: int
+
+
+def _sym(name: str, syms: list[ca.SX]) -> tuple[ca.SX, list[ca.SX]]:
+    """One vector symbol replacing the list of scalar symbols extract_parametric made."""
+    v = ca.SX.sym(name, len(syms))
+    return v, [v[i] for i in range(len(syms))]
+
+
+def _subst(exprs: list[ca.SX], old: list[ca.SX], new: list[ca.SX]) -> list[ca.SX]:
+    if not old:
+        return exprs
+    return ca.substitute(exprs, [ca.vertcat(*old)], [ca.vertcat(*new)])
+
+
+def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
+    """Split the stage functions {pre, mid, [post], out} of one law (all taking
+    (s, e, ed, t, c, g))."""
+    pre = stage_fns["pre"]
+    s, e, ed, t, c, g = pre.sx_in()
+    args = [s, e, ed, t, c, g]
+    dynamic = "post" in stage_fns
+    names = ["pre", "mid"] + (["post"] if dynamic else [])
+    exprs = [ca.cse(stage_fns[k].call(args)[0]) for k in names]
+    # 1. time-only terms
+    ex, hs, hd = ca.extract_parametric(exprs, [t, g])
+    h, hv = _sym("h", hs)
+    ex = _subst(ex, hs, hv)
+    hoist = ca.Function("hoist", [t, g], [ca.densify(ca.vertcat(*hd)) if hd else ca.SX(0, 1)],
+                        ["t", "g"], ["h"])
+    # 2. what mid and post need that does not depend on e or ed: computed by pre
+    rest, k1s, k1d = ca.extract_parametric(ex[1:], [s, c, t, g, h])
+    k1, k1v = _sym("k1", k1s)
+    rest = _subst(rest, k1s, k1v)
+    k1d = _subst(k1d, hs, hv) if k1d else k1d
+    k2 = ca.SX.sym("k2", 0)
+    if dynamic:
+        # 3. what post needs that does not depend on ed: computed by mid
+        post_x, k2s, k2d = ca.extract_parametric([rest[1]], [s, e, c, t, g, h, k1])
+        k2, k2v = _sym("k2", k2s)
+        post_x = _subst(post_x, k2s, k2v)
+        mid_outs = [rest[0], ca.vertcat(*k2d) if k2d else ca.SX(0, 1)]
+    else:
+        mid_outs = [rest[0]]
+    all_in = [s, e, ed, t, c, g, h, k1, k2]
+    vec = lambda x: ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
+    fpre = ca.Function(f"k_pre_{law}", all_in, [ca.densify(ex[0]), vec(k1d)],
+                       list(AGENT_INPUTS), ["z", "k1_out"])
+    fmid = ca.Function(f"k_mid_{law}", all_in, [ca.densify(o) for o in mid_outs],
+                       list(AGENT_INPUTS), ["zdot", "k2_out"] if dynamic else ["sdot"])
+    fpost = (ca.Function(f"k_post_{law}", all_in, [ca.densify(post_x[0])], list(AGENT_INPUTS),
+                         ["sdot"]) if dynamic else None)
+    out = stage_fns["out"]
+    fout = ca.Function(f"k_out_{law}", all_in, [ca.densify(ca.cse(out.call(args)[0]))],
+                       list(AGENT_INPUTS), ["out"])
+    # every kernel reads only what it is given at its point in the stage
+    _check_free(fpre, {"e", "ed", "k1", "k2"})
+    _check_free(fmid, {"ed", "k2"})
+    if fpost is not None:
+        _check_free(fpost, set())
+    return StagePlan(law, hoist, fpre, fmid, fpost, fout, len(hs), len(k1s),
+                     len(k2s) if dynamic else 0)
+
+
+def _check_free(f: ca.Function, forbidden: set[str]) -> None:
+    for i, name in enumerate(AGENT_INPUTS):
+        if name in forbidden and f.numel_in(i) and ca.depends_on(
+                ca.vertcat(*[ca.vec(o) for o in f.call(f.sx_in())]), f.sx_in(i)):
+            raise KernelError(f"{f.name()} depends on {name}, which is not yet known there")
+
+
+# ---- C ------------------------------------------------------------------------------
+
+_LOOP_ARGS = ("cs_int j0, cs_int j1, cs_int m, const double *restrict S, "
+              "const double *restrict E, const double *restrict ED, double t, "
+              "const double *restrict C, const double *restrict G, const double *restrict H, "
+              "const double *restrict K1, const double *restrict K2")
+
+
+def _agent_inputs() -> list[str]:
+    return ["S[{k}*m+j]", "E[{k}*m+j]", "ED[{k}*m+j]", "t", "C[{k}*m+j]", "G[{k}]", "H[{k}]",
+            "K1[{k}*m+j]", "K2[{k}*m+j]"]
+
+
+def _loop(name: str, f: ca.Function, outs: list[str]) -> list[str]:
+    """static void name(<loop args>, double *restrict O0, ...): the agent loop."""
+    oargs = ", ".join(f"double *restrict O{i}" for i in range(len(outs)))
+    body = c_body(f, _agent_inputs(), [f"O{i}[{{k}}*m+j]" for i in range(len(outs))],
+                  indent="    ")
+    return ([f"static void {name}({_LOOP_ARGS}, {oargs}) {{", "  CS_SIMD",
+             "  for (cs_int j = j0; j < j1; ++j) {"] + body + ["  }", "}", ""])
+
+
+def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbol: str,
+                  header: str) -> str:
+    """The C translation unit of one law: constants, the kernels, then the driver template
+    (driver.c, included by the caller's build) is compiled against them."""
+    lines = [header.rstrip(), f"/* law: {p.law} */", "#include \"kernel_common.h\"", ""]
+    for k, v in dims.items():
+        lines.append(f"#define CS_{k.upper()} {int(v)}")
+    lines += [f"#define CS_NH {p.nh}", f"#define CS_NK1 {p.nk1}", f"#define CS_NK2 {p.nk2}",
+              f"#define CS_DYNAMIC {1 if p.post is not None else 0}",
+              f"#define CS_RUN {symbol}_run", f"#define CS_WORK {symbol}_work_size",
+              f"#define CS_INFO {symbol}_info", ""]
+    # leader and hoisted terms: one scalar function per stage
+    g_in = ["SD[{k}]", "t", "G[{k}]"]
+    lines += ["static void cs_glob(const double *restrict SD, double t, const double *restrict G,"
+              " double *restrict KD, double *restrict XD, double *restrict XDD,"
+              " double *restrict H) {"]
+    lines += c_body(leader, g_in, ["KD[{k}]", "XD[{k}]", "XDD[{k}]"], indent="  ")
+    lines += ["  {"]
+    lines += c_body(p.hoist, ["t", "G[{k}]"], ["H[{k}]"], indent="    ")
+    lines += ["  }", "}", ""]
+    lines += _loop("cs_pre", p.pre, ["z", "k1"])
+    lines += _loop("cs_mid", p.mid, ["a", "b"] if p.post is not None else ["a"])
+    if p.post is not None:
+        lines += _loop("cs_post", p.post, ["a"])
+    lines += _loop("cs_out", p.out, ["a"])
+    lines += ["#include \"driver.c\"", ""]
+    return "\n".join(lines)
