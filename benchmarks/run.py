@@ -351,37 +351,48 @@ def part_per_step(ctx: Ctx, res: dict) -> None:
 # ============================================================================ 2b. diagnose
 
 def part_diagnose(ctx: Ctx, res: dict) -> None:
-    """chainsym's driver with hand-written agent functions swapped in (benchmarks/diagnose.py)."""
+    """What the generated hot loop is made of (benchmarks/diagnose.py)."""
     import diagnose
-    a = ctx.args
-    man = ctx.art.manifest
-    calls = {k: diagnose.libm_calls(ctx.art.library, man["functions"][k]["symbol"])
-             for k in ("pre_kin", "mid_kin", "out_kin")}
-    log("libm calls (PLT) in the generated functions: " + "; ".join(
-        f"{k}: {v}" for k, v in calls.items()))
-    out = {}
-    for m in ([1000] if a.quick else [1000, 10000]):
-        spec = ctx.spec(m)
-        case = common.case_from_spec(spec, ctx.delta)
-        impls = {"e-scalar": ctx.hand(case, "scalar"),
-                 "e-scalar-recompute": ctx.hand(case, "scalar-recompute")}
-        for k in diagnose.SWAPS:
-            impls[k] = diagnose.swapped_engine(ctx, spec, k)
-        refst = None
-        for k, im in impls.items():          # same law: all agree after 100 steps
-            im.reset()
-            im.run(100)
-            st = im.state()
-            refst = st if refst is None else refst
-            e = common.rel_err(st, refst)
-            if not e <= 1e-9:
-                raise SystemExit(f"diagnose: {k} differs by {e:.3g} after 100 steps")
-        plan, samples = measure_round_robin(impls, m, 3 if a.quick else 5,
-                                            0.03 if a.quick else 0.12, ref="a-gen")
-        out[str(m)] = summarise(samples, plan)
-        log(f"diagnose m={m}: " + ", ".join(
-            f"{k} {v['ns_per_agent_step']['median']:.0f}" for k, v in out[str(m)].items()))
-    res["diagnose"] = {"libm_calls": calls, "by_m": out}
+    import numpy as np
+    man, fman = ctx.art.manifest, ctx.art_fast.manifest
+    kern = man["kernels"]["kinematic"]
+    calls = diagnose.kernel_calls(ctx.art.path / kern["source"])
+    log("libm calls per agent in the kinematic kernels: " + "; ".join(
+        f"{k}: {v}" for k, v in calls.items() if k != "cs_glob")
+        + f"; once per stage (cs_glob: leader + {kern['nh']} hoisted terms): "
+        + str(calls.get("cs_glob")))
+    vec = diagnose.vector_libm(ctx.art_fast.library)
+    log(f"-ffast-math build calls {len(vec)} vector libm functions: {', '.join(vec) or 'none'}")
+    # the m-independent part of a stage: leader-only runs
+    from chainsym.emit.layout import Layout
+    from chainsym.runtime.engine import CompiledEngine
+    from chainsym.runtime.simulate import _empty_graph
+    spec = ctx.spec(10)
+    L = Layout(**man["layouts"]["kinematic"])
+    glob = np.zeros(L.ng)
+    glob[0], glob[1] = spec.controller.decay, spec.controller.floor
+    glob[2:2 + spec.n] = ctx.delta
+    per_step = []
+    steps = 20000 if ctx.args.quick else 100000
+    for art in (ctx.art, ctx.art_fast):
+        eng = CompiledEngine(art, "kinematic", L, _empty_graph(), np.zeros((0, L.nc)), glob,
+                             1e-3)
+        sd, mx = np.array(spec.leader.init, float), np.zeros(L.n)
+        args = (np.zeros((0, L.ns)), sd, np.zeros((0, L.nout)), np.zeros(2 * L.n), mx)
+        xs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            eng.run(0, steps, *args)
+            xs.append((time.perf_counter() - t0) / steps * 1e9)
+        per_step.append(stats(xs))
+    log(f"leader-only step (m = 0): {per_step[0]['median']:.0f} ns strict, "
+        f"{per_step[1]['median']:.0f} ns -ffast-math")
+    res["diagnose"] = {"kernel_libm_calls": calls, "hoisted_terms": kern["nh"],
+                       "cache_k1": kern["nk1"], "fast_vector_libm": vec,
+                       "hand_c_libm_calls_per_agent_stage": {"sin": 2, "cos": 2, "sqrt": 3},
+                       "leader_only_ns_per_step": {"strict": per_step[0],
+                                                   "fast": per_step[1]},
+                       "fast_kernels": fman["kernels"]["kinematic"]}
 
 
 # ============================================================================ 3. time to solution
@@ -794,9 +805,9 @@ def build_table(res: dict) -> list[dict]:
                 d["ratio_vs_e_scalar"], target, met,
                 f"{d['steps_per_call']} steps/call x {d['calls_per_sample']}")
     for m, blk in ps.items():
-        d = blk["impls"]["a"]
+        d = blk["impls"]["a-fast"]
         st = d["ratio_vs_e_simd"]
-        add("(a) / (e) simd [stretch]", int(m), st, "ratio", None,
+        add("(a) -ffast-math / (e) simd [stretch]", int(m), st, "ratio", None,
             "<= 1.5x e-simd" if int(m) >= 100 else "",
             st["median"] <= 1.5 if int(m) >= 100 else None)
     for m, blk in ps.items():
@@ -809,15 +820,10 @@ def build_table(res: dict) -> list[dict]:
             add("(e) simd speed-up 2 threads / 1", int(m), stats(sp), "x")
     dg = res.get("diagnose")
     if dg:
-        dl = {"e-scalar-recompute": "diag (e) scalar, recompute sin/cos in law loop",
-              "a-gen": "diag (a) driver + generated pre/mid",
-              "a-premin-midmin": "diag (a) driver + hand pre/mid, min libm",
-              "a-premin-midhoist": "diag (a) driver + hand pre/mid, hoisted exp/sin t"}
-        for k, lab in dl.items():
-            for m, blk in dg["by_m"].items():
-                d = blk[k]
-                add(lab, int(m), d["ns_per_agent_step"], "ns/agent-step",
-                    d["ratio_vs_e_scalar"], note=f"{d['steps_per_call']} steps/call")
+        for k, lab in (("strict", "diag leader-only step (m = 0), strict"),
+                       ("fast", "diag leader-only step (m = 0), -ffast-math")):
+            add(lab, 0, dg["leader_only_ns_per_step"][k], "ns/step",
+                note=f"{dg['hoisted_terms']} hoisted terms, cache {dg['cache_k1']}")
     tts = res.get("time_to_solution")
     if tts:
         ta = tts["a"]

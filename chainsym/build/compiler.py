@@ -14,7 +14,9 @@ from dataclasses import dataclass
 from ..errors import BuildError
 
 STRICT_FLAGS = ("-O3", "-march=native", "-fno-semantic-interposition", "-fPIC")
-FAST_FLAGS = STRICT_FLAGS + ("-ffast-math",)
+# -ffast-math lets gcc call glibc's vector libm (libmvec) in the agent loops; without
+# -fno-builtin-cos it fuses sin and cos of one angle into sincos, which has no vector form
+FAST_FLAGS = STRICT_FLAGS + ("-ffast-math", "-fno-builtin-cos")
 WARN_FLAGS = ("-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
 
 

@@ -87,7 +87,7 @@ static void cs_transpose(const double *restrict a, double *restrict b, cs_int ro
 typedef struct {
   const cs_problem *P;
   cs_int m, step0, nsteps;
-  double *S0, *Acc, *St, *Kx, *Cs, *Z, *E, *ZD, *ED, *K1, *K2;
+  double *S0, *Acc, *St, *St2, *Cs, *Z, *E, *ZD, *ED, *K1, *K2;
   double *sd, *xd_dot_max;
   double sdt[CS_AT_LEAST_1(CS_ND)], kd[CS_AT_LEAST_1(CS_ND)], kacc[CS_AT_LEAST_1(CS_ND)];
   /* what the leader's single writes, double-buffered by stage parity: a thread may still be
@@ -121,15 +121,16 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
   const cs_problem *P = X->P;
   const cs_int m = X->m;
   const double dt = P->dt, *restrict G = P->g;
-  double *restrict S0 = X->S0, *restrict Acc = X->Acc, *restrict St = X->St;
-  double *restrict Kx = X->Kx;
+  double *S0 = X->S0, *Acc = X->Acc, *St[2] = {X->St, X->St2};
   for (cs_int it = 0; it < X->nsteps; ++it) {
     const double t0 = (double)(X->step0 + it) * dt;
     const double th = t0 + 0.5 * dt, t1 = (double)(X->step0 + it + 1) * dt;
     int stop = 0;
     for (int st = 0; st < 4; ++st) {
       const double ts = st == 0 ? t0 : (st == 3 ? t1 : th);
-      const double *Xs = st == 0 ? S0 : St;
+      /* stage states, double-buffered: a kernel reads one and writes the other */
+      const double *Xs = st == 0 ? S0 : St[(st - 1) & 1];
+      double *Sn = St[st & 1];
       const double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
       if (par) {
 #pragma omp single
@@ -145,39 +146,29 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
 #pragma omp barrier
       }
       cs_exchange(P, j0, j1, X->Z, xd, X->E);
+      const double *ED = NULL, *K2 = NULL;
 #if CS_DYNAMIC
       cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, X->ZD, X->K2);
       if (par) {
 #pragma omp barrier
       }
       cs_exchange(P, j0, j1, X->ZD, xdd, X->ED);
-      cs_post(j0, j1, m, Xs, X->E, X->ED, ts, X->Cs, G, H, X->K1, X->K2, Kx);
+      ED = X->ED;
+      K2 = X->K2;
 #else
       (void)xdd;
-      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, Kx);
 #endif
-      /* the RK4 combination on own agents (the operations of S + h/6 (K1 + 2 K2 + ...)) */
+      /* s' and the RK4 combination on own agents, in one loop */
       const double a = st < 2 ? 0.5 * dt : dt, h6 = dt / 6.0;
       int bad = 0;
-      for (cs_int k = 0; k < CS_NS; ++k) {
-        double *restrict s0 = S0 + k * m, *restrict acc = Acc + k * m;
-        double *restrict stt = St + k * m;
-        const double *restrict kx = Kx + k * m;
-        if (st == 0) {
-          for (cs_int j = j0; j < j1; ++j) { acc[j] = kx[j]; stt[j] = s0[j] + a * kx[j]; }
-        } else if (st < 3) {
-          for (cs_int j = j0; j < j1; ++j) {
-            acc[j] = acc[j] + 2.0 * kx[j];
-            stt[j] = s0[j] + a * kx[j];
-          }
-        } else {
-          for (cs_int j = j0; j < j1; ++j) {
-            const double v = s0[j] + h6 * (acc[j] + kx[j]);
-            s0[j] = v;
-            bad |= cs_nonfinite(v);
-          }
-        }
-      }
+      if (st == 0)
+        cs_final_first(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn, a, h6);
+      else if (st < 3)
+        cs_final_middle(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn, a,
+                        h6);
+      else
+        bad = cs_final_last(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn,
+                            a, h6);
       if (bad) {
         if (par) {
 #pragma omp critical(cs_flag)
@@ -213,8 +204,8 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   X->S0 = work;
   X->Acc = X->S0 + CS_NS * m;
   X->St = X->Acc + CS_NS * m;
-  X->Kx = X->St + CS_NS * m;
-  X->Cs = X->Kx + CS_NS * m;
+  X->St2 = X->St + CS_NS * m;
+  X->Cs = X->St2 + CS_NS * m;
   X->Z = X->Cs + CS_NC * m;
   X->E = X->Z + CS_N * m;
   X->ZD = X->E + CS_N * m;

@@ -12,10 +12,13 @@
 typedef long long cs_int;
 
 /* the agent loops may be vectorised across agents (each agent's arithmetic is unchanged) */
+#define CS_PRAGMA(x) _Pragma(#x)
 #ifdef _OPENMP
 #define CS_SIMD _Pragma("omp simd")
+#define CS_SIMD_CLAUSE(c) CS_PRAGMA(omp simd c)
 #else
 #define CS_SIMD
+#define CS_SIMD_CLAUSE(c)
 #endif
 
 /* CasADi's sign: -1, 1, or x itself for 0 and NaN */

@@ -70,10 +70,15 @@ def c_literal(v: float) -> str:
     return f"({text})" if v < 0 else text
 
 
-def c_body(f: ca.Function, inputs: list[str], outputs: list[str], indent: str = "    "
+def c_body(f: ca.Function, inputs: list[str], outputs: list, indent: str = "    "
            ) -> list[str]:
     """Straight-line C for an SX Function. inputs[i] / outputs[i] are format strings with
-    {k} for the nonzero index, e.g. "S[{k}*m+j]" or "H[{k}]"."""
+    {k} for the nonzero index, e.g. "S[{k}*m+j]" or "H[{k}]"; an output may instead be a
+    callable (k, value) -> C statement."""
+    def store(o: int, nz: int, value: str) -> str:
+        target = outputs[o]
+        return target(nz, value) if callable(target) else f"{target.format(k=nz)} = {value};"
+
     if not f.is_a("SXFunction"):
         raise KernelError(f"{f.name()}: only SX functions are emitted as kernels")
     for i in range(f.n_in()):
@@ -91,7 +96,7 @@ def c_body(f: ca.Function, inputs: list[str], outputs: list[str], indent: str = 
         elif op == ca.OP_OUTPUT:
             nz = f.sparsity_out(outs[0]).row()[outs[1]] if not f.sparsity_out(outs[0]).is_dense() \
                 else outs[1]
-            lines.append(f"{outputs[outs[0]].format(k=nz)} = w{ins[0]};")
+            lines.append(store(outs[0], nz, f"w{ins[0]}"))
             written[outs[0]].add(nz)
         elif op == ca.OP_CONST:
             lines.append(f"w{outs[0]} = {c_literal(f.instruction_constant(k))};")
@@ -109,7 +114,7 @@ def c_body(f: ca.Function, inputs: list[str], outputs: list[str], indent: str = 
     for o in range(f.n_out()):
         for nz in range(f.numel_out(o)):
             if nz not in written[o]:
-                lines.append(f"{outputs[o].format(k=nz)} = 0.;")
+                lines.append(store(o, nz, "0."))
     decl = [f"double {', '.join(f'w{i}' for i in sorted(used)[p:p + 16])};"
             for p in range(0, len(used), 16)]
     return [indent + ln for ln in decl + lines]
@@ -149,7 +154,8 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     args = [s, e, ed, t, c, g]
     dynamic = "post" in stage_fns
     names = ["pre", "mid"] + (["post"] if dynamic else [])
-    exprs = [ca.cse(stage_fns[k].call(args)[0]) for k in names]
+    # one graph for all stages: the same sin(theta) built by separate translations merges
+    exprs = ca.cse([stage_fns[k].call(args)[0] for k in names])
     # 1. time-only terms
     ex, hs, hd = ca.extract_parametric(exprs, [t, g])
     h, hv = _sym("h", hs)
@@ -172,9 +178,9 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
         mid_outs = [rest[0]]
     all_in = [s, e, ed, t, c, g, h, k1, k2]
     vec = lambda x: ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
-    fpre = ca.Function(f"k_pre_{law}", all_in, [ca.densify(ex[0]), vec(k1d)],
+    fpre = ca.Function(f"k_pre_{law}", all_in, ca.cse([ca.densify(ex[0]), vec(k1d)]),
                        list(AGENT_INPUTS), ["z", "k1_out"])
-    fmid = ca.Function(f"k_mid_{law}", all_in, [ca.densify(o) for o in mid_outs],
+    fmid = ca.Function(f"k_mid_{law}", all_in, ca.cse([ca.densify(o) for o in mid_outs]),
                        list(AGENT_INPUTS), ["zdot", "k2_out"] if dynamic else ["sdot"])
     fpost = (ca.Function(f"k_post_{law}", all_in, [ca.densify(post_x[0])], list(AGENT_INPUTS),
                          ["sdot"]) if dynamic else None)
@@ -219,6 +225,30 @@ def _loop(name: str, f: ca.Function, outs: list[str]) -> list[str]:
              "  for (cs_int j = j0; j < j1; ++j) {"] + body + ["  }", "}", ""])
 
 
+# the RK4 combination folded into the last kernel of a stage, per stage kind; k' = kx.
+# The operations are those of S + h/6 (K1 + 2 K2 + 2 K3 + K4), S + h/2 K1, ... in that order.
+_RK = {
+    "first": "Acc[{k}*m+j] = {v}; St[{k}*m+j] = S0[{k}*m+j] + a * {v};",
+    "middle": "Acc[{k}*m+j] = Acc[{k}*m+j] + 2.0 * {v}; St[{k}*m+j] = S0[{k}*m+j] + a * {v};",
+    "last": "{{ const double v_ = S0[{k}*m+j] + h6 * (Acc[{k}*m+j] + {v}); S0[{k}*m+j] = v_; "
+            "bad_ |= cs_nonfinite(v_); }}",
+}
+
+
+def _rk_loop(name: str, f: ca.Function, kind: str) -> list[str]:
+    """The stage's last kernel with the RK4 update of agents j0..j1-1 folded in:
+    static int name(<loop args>, S0, Acc, St, a, h6) returns nonzero on a non-finite state."""
+    rk = _RK[kind]
+    out = c_body(f, _agent_inputs(), [lambda k, v: rk.format(k=k, v=v)], indent="    ")
+    red = " reduction(|:bad_)" if kind == "last" else ""
+    return ([f"static int {name}({_LOOP_ARGS}, double *restrict S0, double *restrict Acc, "
+             "double *restrict St, double a, double h6) {", "  int bad_ = 0;",
+             f"  CS_SIMD_CLAUSE({red.strip()})" if red else "  CS_SIMD",
+             "  for (cs_int j = j0; j < j1; ++j) {"] + out
+            + ["  }", "  (void)a; (void)h6; (void)S0; (void)Acc; (void)St;", "  return bad_;",
+               "}", ""])
+
+
 def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbol: str,
                   header: str) -> str:
     """The C translation unit of one law: constants, the kernels, then the driver template
@@ -240,9 +270,11 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
     lines += c_body(p.hoist, ["t", "G[{k}]"], ["H[{k}]"], indent="    ")
     lines += ["  }", "}", ""]
     lines += _loop("cs_pre", p.pre, ["z", "k1"])
-    lines += _loop("cs_mid", p.mid, ["a", "b"] if p.post is not None else ["a"])
+    last = p.post if p.post is not None else p.mid
     if p.post is not None:
-        lines += _loop("cs_post", p.post, ["a"])
+        lines += _loop("cs_mid", p.mid, ["a", "b"])
+    for kind in ("first", "middle", "last"):
+        lines += _rk_loop(f"cs_final_{kind}", last, kind)
     lines += _loop("cs_out", p.out, ["a"])
     lines += ["#include \"driver.c\"", ""]
     return "\n".join(lines)
