@@ -266,7 +266,7 @@ def test_failing_compiler_is_exit_4_with_the_kept_source(tmp_path, failing_cc):
 
     r = _cli("--debug", "generate", str(CHAINED4), env=env, cwd=tmp_path)
     assert r.returncode == 4
-    assert f"command: {failing_cc}" in r.stderr and " -shared " in r.stderr
+    assert f"command: {failing_cc}" in r.stderr and " -c chainsym_gen.c " in r.stderr
     assert "compiler output (tail):\nfakecc: error: simulated compiler failure" in r.stderr
     assert "Traceback" in r.stderr                 # --debug shows it
 

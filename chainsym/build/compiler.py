@@ -91,14 +91,7 @@ def _tail(text: str, lines: int = 20) -> str:
     return "\n".join(text.strip().splitlines()[-lines:])
 
 
-def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple[str, ...],
-                   extra: tuple[str, ...] = (), cwd: str | None = None) -> float:
-    """Compile ``sources`` into the shared library ``output``; returns seconds. A failure
-    raises BuildError with the command, the log tail and the kept source folder."""
-    import time
-    omp = ("-fopenmp",) if comp.openmp else ()
-    cmd = [comp.path, *flags, *omp, *extra, "-shared", *sources, "-o", output, "-lm"]
-    t0 = time.perf_counter()
+def _run(cmd: list[str], cwd: str | None) -> None:
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600)
     except (OSError, subprocess.TimeoutExpired) as exc:
@@ -111,4 +104,30 @@ def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple
                          "report it with the kept source",
                          command=shlex.join(cmd), log_tail=_tail(res.stderr + res.stdout),
                          source_dir=cwd)
+
+
+def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple[str, ...],
+                   extra: tuple[str, ...] = (), cwd: str | None = None,
+                   jobs: int | None = None) -> float:
+    """Compile ``sources`` into the shared library ``output``; returns seconds. Each source
+    is compiled to an object file, up to ``jobs`` at a time (default: the usable cores),
+    then linked. A failure raises BuildError with the command, the log tail and the kept
+    source folder."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+    omp = ("-fopenmp",) if comp.openmp else ()
+    t0 = time.perf_counter()
+    objs = [os.path.splitext(src)[0] + ".o" for src in sources]
+    cmds = [[comp.path, *flags, *omp, *extra, "-c", src, "-o", obj]
+            for src, obj in zip(sources, objs)]
+    jobs = jobs or max(1, min(len(cmds), len(os.sched_getaffinity(0))))
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        for fut in [pool.submit(_run, cmd, cwd) for cmd in cmds]:
+            fut.result()                  # the first failure, in source order
+    _run([comp.path, *flags, *omp, *extra, "-shared", *objs, "-o", output, "-lm"], cwd)
+    for obj in objs:
+        try:
+            os.remove(os.path.join(cwd or ".", obj))
+        except OSError:
+            pass
     return time.perf_counter() - t0
