@@ -112,10 +112,13 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 # ---- generate / doctor ------------------------------------------------------------------
-def _generate(spec, backend: str, force: bool = False):
+def _generate(spec, backend: str, force: bool = False, fast_math: bool = False):
     from .build.cache import generate
+    if fast_math and backend != "compiled":
+        raise BuildError("--fast-math applies to the compiled backend only",
+                         "drop --fast-math or use --backend compiled")
     try:
-        return generate(spec, backend=backend, force=force)
+        return generate(spec, backend=backend, force=force, fast_math=fast_math)
     except BuildError as exc:
         if backend == "compiled" and "no C compiler" in exc.message:
             raise BuildError(exc.message, "install a C compiler, or pass --backend vm to use "
@@ -126,7 +129,7 @@ def _generate(spec, backend: str, force: bool = False):
 def cmd_generate(args) -> int:
     spec = _spec(args.spec)
     t0 = time.perf_counter()
-    art = _generate(spec, args.backend, args.force)
+    art = _generate(spec, args.backend, args.force, args.fast_math)
     wall = time.perf_counter() - t0
     man = art.manifest
     print(f"{spec.name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
@@ -202,7 +205,7 @@ def cmd_simulate(args) -> int:
         raise SpecError("--law", f"the {law} law needs a physical model (form A)",
                         "use --law kinematic for a system already in chained form")
     spec = _overrides(spec, args)
-    art = _generate(spec, args.backend)
+    art = _generate(spec, args.backend, fast_math=args.fast_math)
     if not args.quiet:
         print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
               f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
@@ -275,6 +278,10 @@ class _Stop(ChainsymError):
 
 
 # ---- entry point ------------------------------------------------------------------------
+FAST_HELP = ("compile with -ffast-math: agent loops vectorised with the vector libm; results "
+             "differ from the strict build in the last digits")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="chainsym", description="Distributed tracking controllers "
                                 "for fleets of nonholonomic robots: spec -> SymPy -> CasADi -> C.")
@@ -302,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("spec")
     g.add_argument("--force", action="store_true", help="rebuild even on a cache hit")
     g.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
+    g.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     g.set_defaults(func=cmd_generate)
 
     d = sub.add_parser("doctor", help="report the compiler and library versions")
@@ -316,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--out", help="results folder (default results/<name>/<law>)")
     sm.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
     sm.add_argument("--threads", type=int, default=1, help="OpenMP threads over agents")
+    sm.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     sm.add_argument("--no-plots", action="store_true")
     sm.add_argument("--quiet", action="store_true")
     sm.set_defaults(func=cmd_simulate)

@@ -64,3 +64,17 @@ def test_latex_pdf(tmp_path):
     assert tex.is_file() and (tmp_path / "paper.pdf").stat().st_size > 10_000
     text = tex.read_text()
     assert "\\begin{document}" in text and "errat" in text.lower()
+
+
+def test_generate_fast_math_and_its_misuse(gen_root):
+    import os
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root))
+    r = _cli("generate", str(CHAINED4), "--fast-math", env=env)
+    assert r.returncode == 0, r.stderr
+    path = next(ln.split()[1] for ln in r.stdout.splitlines() if ln.startswith("artifact"))
+    man = json.loads((ROOT / path / "manifest.json").read_text())
+    assert "-ffast-math" in man["flags"] and man["kernels"]["kinematic"]["run"]
+    r = _cli("generate", str(CHAINED4), "--fast-math", "--backend", "vm", env=env)
+    assert r.returncode == 4
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--fast-math" in lines[0] and "fix:" in lines[0]

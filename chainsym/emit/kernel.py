@@ -4,16 +4,20 @@ out as C loops over agents.
 The stage functions of ``functions.py`` take (s, e, ed, t, c, g) and recompute everything
 from the state at every call: ``mid`` redoes the trigonometry of ``pre``, and terms that
 depend on time alone (e^{-c t}, a slip signal sin t) are evaluated once per agent. Here the
-expression graphs are cut with ``casadi.extract_parametric``:
+expression graphs are cut:
 
-  hoist   h  = the maximal subexpressions in (t, g) only          once per stage
-  pre     z, k1 = the subexpressions of mid/post free of e, ed     per agent
-  mid     s' (kinematic) | z', k2 = the parts of post free of ed  per agent, after exchange 1
-  post    s' (dynamic laws)                                        per agent, after exchange 2
+  hoist   h  = the maximal subexpressions in (t, g) only            once per stage
+             (casadi.extract_parametric)
+  pre     z, and k1 = the costly values (libm calls, divisions)     per agent
+             of mid/post that do not depend on e, ed
+  mid     s' (kinematic) | z', k2 = the costly values of post       per agent, after
+             that do not depend on ed                               exchange 1
+  post    s' (dynamic laws)                                         per agent, after exchange 2
 
-so each operation of the original graph is evaluated once per agent and stage (once per
-stage for time-only terms), with the same floating-point operations in the same order:
-the split changes where a value is computed, never how.
+so no libm call or division is evaluated twice per agent and stage (time-only terms once
+per stage); the cheap arithmetic around them is redone rather than stored, which measured
+faster than caching every e-free subexpression (less memory traffic per agent). The split
+changes where a value is computed, not the operations that compute it.
 
 Each kernel is emitted from the CasADi instruction list as a C loop over agents whose body is
 straight-line code on locals, with every per-agent array in structure-of-arrays layout
@@ -146,6 +150,60 @@ def _subst(exprs: list[ca.SX], old: list[ca.SX], new: list[ca.SX]) -> list[ca.SX
     return ca.substitute(exprs, [ca.vertcat(*old)], [ca.vertcat(*new)])
 
 
+#: operations worth computing once and keeping (libm calls, divisions); everything else is
+#: cheaper to recompute from the state than to store and reload per agent
+COSTLY = frozenset({
+    ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW, ca.OP_CONSTPOW,
+    ca.OP_SQRT, ca.OP_ASIN, ca.OP_ACOS, ca.OP_ATAN, ca.OP_ATAN2, ca.OP_SINH, ca.OP_COSH,
+    ca.OP_TANH, ca.OP_ASINH, ca.OP_ACOSH, ca.OP_ATANH, ca.OP_ERF, ca.OP_LOG1P, ca.OP_EXPM1,
+    ca.OP_HYPOT, ca.OP_FMOD, ca.OP_DIV, ca.OP_INV,
+})
+
+
+def extract_costly(exprs: list[ca.SX], inputs: list[ca.SX], late: set[int]
+                   ) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
+    """Like casadi.extract_parametric, but only the costly operations (COSTLY) that do not
+    depend on the inputs numbered in ``late`` become new symbols: (exprs with the symbols,
+    symbols, their definitions). The graph is rebuilt instruction by instruction."""
+    f = ca.Function("x", inputs, [ca.densify(ca.vec(x)) for x in exprs],
+                    {"allow_free": False})
+    work: dict[int, ca.SX] = {}           # values, the extracted ones as their symbols
+    full: dict[int, ca.SX] = {}           # the same values in the original inputs only
+    is_late: dict[int, bool] = {}
+    outs = [[ca.SX(0)] * f.numel_out(o) for o in range(f.n_out())]
+    syms: list[ca.SX] = []
+    defs: list[ca.SX] = []
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        ins, res = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            work[res[0]] = full[res[0]] = inputs[ins[0]][ins[1]]
+            is_late[res[0]] = ins[0] in late
+            continue
+        if op == ca.OP_OUTPUT:
+            outs[res[0]][res[1]] = work[ins[0]]
+            continue
+        if op == ca.OP_CONST:
+            work[res[0]] = full[res[0]] = ca.SX(f.instruction_constant(k))
+            is_late[res[0]] = False
+            continue
+        lt = any(is_late[i] for i in ins)
+        if len(ins) == 1:
+            v, vf = ca.SX.unary(op, work[ins[0]]), ca.SX.unary(op, full[ins[0]])
+        else:
+            v = ca.SX.binary(op, work[ins[0]], work[ins[1]])
+            vf = ca.SX.binary(op, full[ins[0]], full[ins[1]])
+        if op in COSTLY and not lt:
+            sym_ = ca.SX.sym(f"c{len(syms)}")
+            syms.append(sym_)
+            defs.append(vf)
+            v = sym_
+        work[res[0]], full[res[0]] = v, vf
+        is_late[res[0]] = lt
+    new = [ca.reshape(ca.vertcat(*o), *x.shape) for o, x in zip(outs, exprs)]
+    return new, syms, defs
+
+
 def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     """Split the stage functions {pre, mid, [post], out} of one law (all taking
     (s, e, ed, t, c, g))."""
@@ -162,15 +220,17 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     ex = _subst(ex, hs, hv)
     hoist = ca.Function("hoist", [t, g], [ca.densify(ca.vertcat(*hd)) if hd else ca.SX(0, 1)],
                         ["t", "g"], ["h"])
-    # 2. what mid and post need that does not depend on e or ed: computed by pre
-    rest, k1s, k1d = ca.extract_parametric(ex[1:], [s, c, t, g, h])
+    # 2. the costly values mid and post need that do not depend on e or ed: computed by
+    #    pre (k1). Caching only these (not every e-free subexpression) measured 1.1-1.9x
+    #    faster: the arithmetic is cheaper to redo than to store and reload per agent.
+    rest, k1s, k1d = extract_costly(ex[1:], [s, e, ed, t, c, g, h], {1, 2})
     k1, k1v = _sym("k1", k1s)
     rest = _subst(rest, k1s, k1v)
     k1d = _subst(k1d, hs, hv) if k1d else k1d
     k2 = ca.SX.sym("k2", 0)
     if dynamic:
-        # 3. what post needs that does not depend on ed: computed by mid
-        post_x, k2s, k2d = ca.extract_parametric([rest[1]], [s, e, c, t, g, h, k1])
+        # 3. the costly values post needs that do not depend on ed: computed by mid (k2)
+        post_x, k2s, k2d = extract_costly([rest[1]], [s, e, ed, t, c, g, h, k1], {2})
         k2, k2v = _sym("k2", k2s)
         post_x = _subst(post_x, k2s, k2v)
         mid_outs = [rest[0], ca.vertcat(*k2d) if k2d else ca.SX(0, 1)]
