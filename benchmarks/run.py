@@ -265,7 +265,9 @@ def measure_round_robin(impls: dict, m: int, repeats: int, target_s: float,
     advance the same N steps from the same initial state (N calibrated on `ref`, at most
     horizon_max), repeated `inner` times per sample to fill about target_s; the Python-driven
     ones (b, c) take fewer steps of their own."""
-    N = calibrate(impls[ref], target_s, horizon_max)
+    # at least 20 steps per call: a simulation records a sample every record_every steps
+    # (20 in the paper spec), and the compiled engine evaluates the outputs once per call
+    N = max(min(20, horizon_max), calibrate(impls[ref], target_s, horizon_max))
     plan = {}
     for k, im in impls.items():
         if _is_slow(k):

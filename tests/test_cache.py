@@ -159,7 +159,8 @@ def test_manifest_contents(specs, artifact, name, backend):
     man = art.manifest
     assert json.loads((art.path / "manifest.json").read_text()) == man
     assert man["key"] == _key(spec, backend) and art.path.name == man["key"][:12]
-    assert man["spec_hash"] == spec.hash and man["model_hash"] == spec.model_hash()
+    assert man["model_hash"] == spec.model_hash()
+    assert "spec_hash" not in man        # one artifact serves every team: no spec's hash
     assert man["spec_name"] == spec.name and man["backend"] == backend
     v = man["versions"]
     assert (v["chainsym"], v["sympy"], v["casadi"]) == (chainsym.__version__,

@@ -253,7 +253,6 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "format": MANIFEST_FORMAT,
         "key": key,
         "spec_name": spec.name,
-        "spec_hash": spec.hash,
         "model_hash": spec.model_hash(),
         "backend": backend,
         "versions": {"chainsym": __version__, "sympy": _lib_version("sympy"),

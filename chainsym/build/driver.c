@@ -11,8 +11,8 @@
  *   cs_out    the recorded outputs, per agent
  * so sizes are compile-time constants and every kernel is a static function the compiler
  * can inline. Inside, per-agent arrays are structures of arrays (element k of agent j at
- * [k * m + j]); the caller's arrays (states m x ns, constants m x nc, outputs m x nout) are
- * transposed once per call. The graph (CSR, rows = receivers) and the constants are data.
+ * [k * m + j]); the caller's states (m x ns) and outputs (m x nout) are transposed once per
+ * call, its constants are given as nc x m. The graph (CSR, rows = receivers) and the constants are data.
  * One call advances nsteps steps and evaluates the recorded outputs at the end.
  *
  * Threads: one OpenMP parallel region per call; each thread owns a contiguous block of
@@ -29,7 +29,7 @@ typedef struct {
   const cs_int *col;       /* neighbours i of receiver j */
   const double *w;         /* a_ji */
   const double *b;         /* pinning weights b_j (m) */
-  const double *c;         /* per-agent constants, m x nc */
+  const double *c;         /* per-agent constants, nc x m (structure of arrays) */
   const double *g;         /* globals, ng */
   int threads;
 } cs_problem;
@@ -73,7 +73,7 @@ void CS_INFO(cs_int *dims) {
 
 /* Work array length the caller must provide (doubles). */
 cs_int CS_WORK(const cs_problem *P) {
-  return P->m * (4 * CS_NS + CS_NC + 4 * CS_N + CS_NK1 + CS_NK2 + CS_NOUT) + 1;
+  return P->m * (3 * CS_NS + 4 * CS_N + CS_NK1 + CS_NK2 + CS_NOUT) + 1;
 }
 
 /* transpose a (rows x cols, row-major) into b (cols x rows) */
@@ -87,7 +87,8 @@ static void cs_transpose(const double *restrict a, double *restrict b, cs_int ro
 typedef struct {
   const cs_problem *P;
   cs_int m, step0, nsteps;
-  double *S0, *Acc, *St, *St2, *Cs, *Z, *E, *ZD, *ED, *K1, *K2;
+  const double *Cs;        /* per-agent constants, nc x m */
+  double *S0, *Acc, *St, *Z, *E, *ZD, *ED, *K1, *K2;
   double *sd, *xd_dot_max;
   double sdt[CS_AT_LEAST_1(CS_ND)], kd[CS_AT_LEAST_1(CS_ND)], kacc[CS_AT_LEAST_1(CS_ND)];
   /* what the leader's single writes, double-buffered by stage parity: a thread may still be
@@ -121,16 +122,17 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
   const cs_problem *P = X->P;
   const cs_int m = X->m;
   const double dt = P->dt, *restrict G = P->g;
-  double *S0 = X->S0, *Acc = X->Acc, *St[2] = {X->St, X->St2};
+  double *S0 = X->S0, *Acc = X->Acc, *St = X->St;
   for (cs_int it = 0; it < X->nsteps; ++it) {
     const double t0 = (double)(X->step0 + it) * dt;
     const double th = t0 + 0.5 * dt, t1 = (double)(X->step0 + it + 1) * dt;
     int stop = 0;
     for (int st = 0; st < 4; ++st) {
       const double ts = st == 0 ? t0 : (st == 3 ? t1 : th);
-      /* stage states, double-buffered: a kernel reads one and writes the other */
-      const double *Xs = st == 0 ? S0 : St[(st - 1) & 1];
-      double *Sn = St[st & 1];
+      /* the stage state; the stage's last kernel rewrites it in place (each kernel reads
+         all its inputs of an agent before it writes anything of that agent) */
+      const double *Xs = st == 0 ? S0 : St;
+      double *Sn = St;
       const double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
       if (par) {
 #pragma omp single
@@ -204,9 +206,8 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   X->S0 = work;
   X->Acc = X->S0 + CS_NS * m;
   X->St = X->Acc + CS_NS * m;
-  X->St2 = X->St + CS_NS * m;
-  X->Cs = X->St2 + CS_NS * m;
-  X->Z = X->Cs + CS_NC * m;
+  X->Cs = P->c;
+  X->Z = X->St + CS_NS * m;
   X->E = X->Z + CS_N * m;
   X->ZD = X->E + CS_N * m;
   X->ED = X->ZD + CS_N * m;
@@ -217,7 +218,6 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   X->xd_dot_max = xd_dot_max;
   X->bad_it = -1;
   cs_transpose(S, X->S0, m, CS_NS);
-  cs_transpose(P->c, X->Cs, m, CS_NC);
   memset(X->ED, 0, sizeof(double) * (size_t)(CS_N * m));
   *bad_step = -1;
   *bad_agent = -1;

@@ -8,13 +8,13 @@ expression graphs are cut:
 
   hoist   h  = the maximal subexpressions in (t, g) only            once per stage
              (casadi.extract_parametric)
-  pre     z, and k1 = the costly values (libm calls, divisions)     per agent
+  pre     z, and k1 = the costly values (libm calls)                per agent
              of mid/post that do not depend on e, ed
   mid     s' (kinematic) | z', k2 = the costly values of post       per agent, after
              that do not depend on ed                               exchange 1
   post    s' (dynamic laws)                                         per agent, after exchange 2
 
-so no libm call or division is evaluated twice per agent and stage (time-only terms once
+so no libm call is evaluated twice per agent and stage (time-only terms once
 per stage); the cheap arithmetic around them is redone rather than stored, which measured
 faster than caching every e-free subexpression (less memory traffic per agent). The split
 changes where a value is computed, not the operations that compute it.
@@ -90,12 +90,16 @@ def c_body(f: ca.Function, inputs: list[str], outputs: list, indent: str = "    
             raise KernelError(f"{f.name()}: input {i} is not dense")
     written = [set() for _ in range(f.n_out())]
     lines: list[str] = []
+    loads: dict[tuple[int, int], str] = {}      # (input, nonzero) -> local holding it
     used: set[int] = set()
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         ins, outs = f.instruction_input(k), f.instruction_output(k)
         if op == ca.OP_INPUT:
-            lines.append(f"w{outs[0]} = {inputs[ins[0]].format(k=ins[1])};")
+            key = (ins[0], ins[1])
+            if key not in loads:
+                loads[key] = f"x{ins[0]}_{ins[1]}"
+            lines.append(f"w{outs[0]} = {loads[key]};")
             used.add(outs[0])
         elif op == ca.OP_OUTPUT:
             nz = f.sparsity_out(outs[0]).row()[outs[1]] if not f.sparsity_out(outs[0]).is_dense() \
@@ -119,8 +123,12 @@ def c_body(f: ca.Function, inputs: list[str], outputs: list, indent: str = "    
         for nz in range(f.numel_out(o)):
             if nz not in written[o]:
                 lines.append(store(o, nz, "0."))
+    # every input is read before anything is written: a kernel may update its input state
+    # in place (the stage state St is read and rewritten by the stage's last kernel)
+    head = [f"const double {v} = {inputs[i].format(k=nz)};" for (i, nz), v in loads.items()]
     decl = [f"double {', '.join(f'w{i}' for i in sorted(used)[p:p + 16])};"
             for p in range(0, len(used), 16)]
+    lines = head + lines
     return [indent + ln for ln in decl + lines]
 
 
@@ -150,13 +158,13 @@ def _subst(exprs: list[ca.SX], old: list[ca.SX], new: list[ca.SX]) -> list[ca.SX
     return ca.substitute(exprs, [ca.vertcat(*old)], [ca.vertcat(*new)])
 
 
-#: operations worth computing once and keeping (libm calls, divisions); everything else is
-#: cheaper to recompute from the state than to store and reload per agent
+#: operations worth computing once and keeping (libm calls); everything else, divisions
+#: included, measured cheaper to recompute than to store and reload per agent
 COSTLY = frozenset({
     ca.OP_SIN, ca.OP_COS, ca.OP_TAN, ca.OP_EXP, ca.OP_LOG, ca.OP_POW, ca.OP_CONSTPOW,
     ca.OP_SQRT, ca.OP_ASIN, ca.OP_ACOS, ca.OP_ATAN, ca.OP_ATAN2, ca.OP_SINH, ca.OP_COSH,
     ca.OP_TANH, ca.OP_ASINH, ca.OP_ACOSH, ca.OP_ATANH, ca.OP_ERF, ca.OP_LOG1P, ca.OP_EXPM1,
-    ca.OP_HYPOT, ca.OP_FMOD, ca.OP_DIV, ca.OP_INV,
+    ca.OP_HYPOT, ca.OP_FMOD,
 })
 
 
@@ -301,8 +309,10 @@ def _rk_loop(name: str, f: ca.Function, kind: str) -> list[str]:
     rk = _RK[kind]
     out = c_body(f, _agent_inputs(), [lambda k, v: rk.format(k=k, v=v)], indent="    ")
     red = " reduction(|:bad_)" if kind == "last" else ""
-    return ([f"static int {name}({_LOOP_ARGS}, double *restrict S0, double *restrict Acc, "
-             "double *restrict St, double a, double h6) {", "  int bad_ = 0;",
+    # St may be the stage state S itself (updated in place): neither is restrict here
+    args = _LOOP_ARGS.replace("const double *restrict S,", "const double *S,")
+    return ([f"static int {name}({args}, double *restrict S0, double *restrict Acc, "
+             "double *St, double a, double h6) {", "  int bad_ = 0;",
              f"  CS_SIMD_CLAUSE({red.strip()})" if red else "  CS_SIMD",
              "  for (cs_int j = j0; j < j1; ++j) {"] + out
             + ["  }", "  (void)a; (void)h6; (void)S0; (void)Acc; (void)St;", "  return bad_;",

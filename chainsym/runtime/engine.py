@@ -86,7 +86,8 @@ class CompiledEngine:
                                    dtype=np.int64)
         w = np.ascontiguousarray(graph.w if graph.w.size else np.zeros(1), dtype=np.float64)
         b = np.ascontiguousarray(graph.b if graph.b.size else np.zeros(1), dtype=np.float64)
-        c = self.consts if self.consts.size else np.zeros(1)
+        # the driver takes the constants as structure of arrays (nc x m)
+        c = np.ascontiguousarray(self.consts.T) if self.consts.size else np.zeros(1)
         # keep every array the C side points to alive for the lifetime of the engine
         self._keep = [rowptr, col, w, b, c, self.glob]
         P = _Problem()
