@@ -46,12 +46,22 @@ def test_split_stages_recompose_to_the_stage_functions(emitted, which):
         fs = {k: em.functions[v] for k, v in names.items()}
         p = plan({k: v for k, v in fs.items() if k != "gam"}, law)
         assert p.nh >= 1                           # e^{-c t} + floor at least
+        if which == "paper" and law == "kinematic":
+            # the hand-written C's operation counts: pre 2 sin + 2 cos (cached for mid, k1),
+            # mid 3 sqrt and 3 divisions (Delta); 1/eps and -2/eps^2 are derived constants
+            def count(f, ops):
+                return sum(f.instruction_id(k) in ops for k in range(f.n_instructions()))
+            assert count(p.pre, {ca.OP_SIN, ca.OP_COS}) == 4 and p.nk1 == 4
+            assert count(p.mid, {ca.OP_SIN, ca.OP_COS}) == 0
+            assert count(p.mid, {ca.OP_SQRT}) == 3 and count(p.mid, {ca.OP_DIV}) == 3
+            assert count(p.pre, {ca.OP_DIV}) == 0 and p.nq == 2
         for _ in range(32):
             s, e, ed, t, c, g = _random_inputs(fs["pre"])
             c = np.abs(c) + 0.2                    # parameters and eps positive
             t, g = np.abs(t), np.abs(g) + 0.05     # decay, floor, delta positive
             h = np.asarray(p.hoist(t, g)).ravel()
-            base = [s, e, ed, t, c, g, h, np.zeros(p.nk1), np.zeros(p.nk2)]
+            base = [s, e, ed, t, c, g, h, np.zeros(p.nk1), np.zeros(p.nk2), np.zeros(p.nq)]
+            base[9] = np.asarray(p.const(*base)).ravel()         # derived constants
             z, k1 = (np.asarray(v).ravel() for v in p.pre(*base))
             np.testing.assert_allclose(z, np.asarray(fs["pre"](s, e, ed, t, c, g)).ravel(),
                                        rtol=1e-13, atol=1e-13)
@@ -70,7 +80,8 @@ def test_split_stages_recompose_to_the_stage_functions(emitted, which):
             scale = max(1.0, float(np.max(np.abs(want))))
             assert np.max(np.abs(got - want)) <= 1e-12 * scale, law
         # each kernel reads only what exists at its point of the stage
-        for f, late in ((p.pre, ("e", "ed", "k1", "k2")), (p.mid, ("ed", "k2"))):
+        for f, late in ((p.const, ("s", "e", "ed", "t", "h", "k1", "k2", "q")),
+                        (p.pre, ("e", "ed", "k1", "k2")), (p.mid, ("ed", "k2"))):
             outs = ca.vertcat(*[ca.vec(o) for o in f.call(f.sx_in())])
             for name in late:
                 i = AGENT_INPUTS.index(name)

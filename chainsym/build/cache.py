@@ -234,7 +234,7 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
                                                  f"{prefix}{tag}", header))
             kernels[law] = {"source": src, "run": f"{prefix}{tag}_run",
                             "work": f"{prefix}{tag}_work_size", "info": f"{prefix}{tag}_info",
-                            "nh": p.nh, "nk1": p.nk1, "nk2": p.nk2}
+                            "nh": p.nh, "nk1": p.nk1, "nk2": p.nk2, "nq": p.nq}
             sources.append(src)
         shutil.copyfile(DRIVER, tmp / "driver.c")
         shutil.copyfile(KERNEL_COMMON, tmp / KERNEL_COMMON.name)

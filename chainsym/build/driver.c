@@ -2,8 +2,9 @@
  *
  * Part of chainsym. This file is included at the end of each generated per-law kernel file
  * (kernel_<law>.c), which defines the sizes CS_NS, CS_N, CS_NC, CS_NG, CS_ND, CS_NOUT,
- * CS_NH, CS_NK1, CS_NK2, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO, and the
+ * CS_NH, CS_NK1, CS_NK2, CS_NQ, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO, and the
  * kernels
+ *   cs_const  derived per-agent constants q (reciprocals, costly terms in c and g), per call
  *   cs_glob   leader derivative, x_d, x_d' and the time-only terms h, once per stage
  *   cs_pre    z and the cache k1, per agent
  *   cs_mid    s' (kinematic) or z' and the cache k2 (dynamic laws), per agent
@@ -69,11 +70,12 @@ static void cs_exchange(const cs_problem *P, cs_int j0, cs_int j1, const double 
 void CS_INFO(cs_int *dims) {
   dims[0] = CS_NS; dims[1] = CS_N; dims[2] = CS_NC; dims[3] = CS_NG; dims[4] = CS_ND;
   dims[5] = CS_NOUT; dims[6] = CS_NH; dims[7] = CS_NK1; dims[8] = CS_NK2; dims[9] = CS_DYNAMIC;
+  dims[10] = CS_NQ;
 }
 
 /* Work array length the caller must provide (doubles). */
 cs_int CS_WORK(const cs_problem *P) {
-  return P->m * (3 * CS_NS + 4 * CS_N + CS_NK1 + CS_NK2 + CS_NOUT) + 1;
+  return P->m * (3 * CS_NS + 4 * CS_N + CS_NK1 + CS_NK2 + CS_NQ + CS_NOUT) + 1;
 }
 
 /* transpose a (rows x cols, row-major) into b (cols x rows) */
@@ -88,7 +90,7 @@ typedef struct {
   const cs_problem *P;
   cs_int m, step0, nsteps;
   const double *Cs;        /* per-agent constants, nc x m */
-  double *S0, *Acc, *St, *Z, *E, *ZD, *ED, *K1, *K2;
+  double *S0, *Acc, *St, *Q, *Z, *E, *ZD, *ED, *K1, *K2;
   double *sd, *xd_dot_max;
   double sdt[CS_AT_LEAST_1(CS_ND)], kd[CS_AT_LEAST_1(CS_ND)], kacc[CS_AT_LEAST_1(CS_ND)];
   /* what the leader's single writes, double-buffered by stage parity: a thread may still be
@@ -143,14 +145,14 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
       /* the flag was raised in the previous step's last stage, before the barrier of the
          single above: every thread reads the same value here */
       if (st == 0 && X->nonfinite) { stop = 1; break; }
-      cs_pre(j0, j1, m, Xs, NULL, NULL, ts, X->Cs, G, H, NULL, NULL, X->Z, X->K1);
+      cs_pre(j0, j1, m, Xs, NULL, NULL, ts, X->Cs, G, H, NULL, NULL, X->Q, X->Z, X->K1);
       if (par) {
 #pragma omp barrier
       }
       cs_exchange(P, j0, j1, X->Z, xd, X->E);
       const double *ED = NULL, *K2 = NULL;
 #if CS_DYNAMIC
-      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, X->ZD, X->K2);
+      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, X->Q, X->ZD, X->K2);
       if (par) {
 #pragma omp barrier
       }
@@ -164,12 +166,12 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
       const double a = st < 2 ? 0.5 * dt : dt, h6 = dt / 6.0;
       int bad = 0;
       if (st == 0)
-        cs_final_first(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn, a, h6);
+        cs_final_first(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn, a, h6);
       else if (st < 3)
-        cs_final_middle(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn, a,
+        cs_final_middle(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn, a,
                         h6);
       else
-        bad = cs_final_last(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, S0, Acc, Sn,
+        bad = cs_final_last(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn,
                             a, h6);
       if (bad) {
         if (par) {
@@ -213,12 +215,15 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   X->ED = X->ZD + CS_N * m;
   X->K1 = X->ED + CS_N * m;
   X->K2 = X->K1 + CS_NK1 * m;
-  double *O = X->K2 + CS_NK2 * m;
+  X->Q = X->K2 + CS_NK2 * m;
+  double *O = X->Q + CS_NQ * m;
   X->sd = sd;
   X->xd_dot_max = xd_dot_max;
   X->bad_it = -1;
   cs_transpose(S, X->S0, m, CS_NS);
   memset(X->ED, 0, sizeof(double) * (size_t)(CS_N * m));
+  /* the derived per-agent constants q (functions of c and g only) */
+  cs_const(0, m, m, NULL, NULL, NULL, 0.0, X->Cs, P->g, NULL, NULL, NULL, NULL, X->Q);
   *bad_step = -1;
   *bad_agent = -1;
   const int nth = (P->threads > 1 && m >= CS_OMP_MIN_AGENTS) ? P->threads : 1;
@@ -251,13 +256,13 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
     cs_glob(sd, t, G, X->kd, xd, xdd, H);
     for (int k = 0; k < CS_N; ++k)
       if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
-    cs_pre(0, m, m, X->S0, NULL, NULL, t, X->Cs, G, H, NULL, NULL, X->Z, X->K1);
+    cs_pre(0, m, m, X->S0, NULL, NULL, t, X->Cs, G, H, NULL, NULL, X->Q, X->Z, X->K1);
     cs_exchange(P, 0, m, X->Z, xd, X->E);
 #if CS_DYNAMIC
-    cs_mid(0, m, m, X->S0, X->E, NULL, t, X->Cs, G, H, X->K1, NULL, X->ZD, X->K2);
+    cs_mid(0, m, m, X->S0, X->E, NULL, t, X->Cs, G, H, X->K1, NULL, X->Q, X->ZD, X->K2);
     cs_exchange(P, 0, m, X->ZD, xdd, X->ED);
 #endif
-    cs_out(0, m, m, X->S0, X->E, X->ED, t, X->Cs, G, H, X->K1, X->K2, O);
+    cs_out(0, m, m, X->S0, X->E, X->ED, t, X->Cs, G, H, X->K1, X->K2, X->Q, O);
     cs_transpose(O, out, CS_NOUT, m);
     for (int k = 0; k < CS_N; ++k) { xd_out[k] = xd[k]; xd_out[CS_N + k] = xdd[k]; }
   }

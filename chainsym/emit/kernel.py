@@ -8,6 +8,8 @@ expression graphs are cut:
 
   hoist   h  = the maximal subexpressions in (t, g) only            once per stage
              (casadi.extract_parametric)
+  const   q  = costly terms in (c, g) only, and the reciprocals     once per run call
+             that turn divisions by them into products
   pre     z, and k1 = the costly values (libm calls)                per agent
              of mid/post that do not depend on e, ed
   mid     s' (kinematic) | z', k2 = the costly values of post       per agent, after
@@ -57,7 +59,7 @@ _BINARY = {
 }
 
 #: the agent inputs every kernel takes, in this order (SoA unless scalar)
-AGENT_INPUTS = ("s", "e", "ed", "t", "c", "g", "h", "k1", "k2")
+AGENT_INPUTS = ("s", "e", "ed", "t", "c", "g", "h", "k1", "k2", "q")
 _SCALAR_INPUTS = {"t", "g", "h"}        # the same for every agent
 
 
@@ -144,6 +146,8 @@ class StagePlan:
     nh: int
     nk1: int
     nk2: int
+    const: ca.Function | None = None   # AGENT_INPUTS -> q (derived constants, per run)
+    nq: int = 0
 
 
 def _sym(name: str, syms: list[ca.SX]) -> tuple[ca.SX, list[ca.SX]]:
@@ -212,6 +216,65 @@ def extract_costly(exprs: list[ca.SX], inputs: list[ca.SX], late: set[int]
     return new, syms, defs
 
 
+def derive_constants(exprs: list[ca.SX], inputs: list[ca.SX], const: set[int]
+                     ) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
+    """Per-agent derived constants: every costly operation or division whose operands
+    depend only on the inputs numbered in ``const`` (the agent's constants and the globals)
+    becomes a symbol q computed once per run, and a division by such a value a / b becomes
+    a * q with q = 1 / b (one rounding more: the result may differ from a / b in the last
+    bit; no division is left in the stages for b = eps, eps^2, a wheel radius...).
+    Returns (exprs in the symbols, symbols, their definitions in the inputs)."""
+    f = ca.Function("x", inputs, [ca.densify(ca.vec(x)) for x in exprs],
+                    {"allow_free": False})
+    costly = COSTLY | {ca.OP_DIV, ca.OP_INV}
+    work: dict[int, ca.SX] = {}
+    full: dict[int, ca.SX] = {}
+    is_const: dict[int, bool] = {}
+    node: dict[int, int] = {}             # slot -> instruction that produced its value
+    recip: dict[int, ca.SX] = {}          # instruction of b -> symbol of 1 / b
+    outs = [[ca.SX(0)] * f.numel_out(o) for o in range(f.n_out())]
+    syms: list[ca.SX] = []
+    defs: list[ca.SX] = []
+
+    def new(def_: ca.SX) -> ca.SX:
+        sym_ = ca.SX.sym(f"q{len(syms)}")
+        syms.append(sym_)
+        defs.append(def_)
+        return sym_
+
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        ins, res = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            outs[res[0]][res[1]] = work[ins[0]]
+            continue
+        if op == ca.OP_INPUT:
+            work[res[0]] = full[res[0]] = inputs[ins[0]][ins[1]]
+            is_const[res[0]], node[res[0]] = ins[0] in const, k
+            continue
+        if op == ca.OP_CONST:
+            work[res[0]] = full[res[0]] = ca.SX(f.instruction_constant(k))
+            is_const[res[0]], node[res[0]] = True, k
+            continue
+        cst = all(is_const[i] for i in ins)
+        if len(ins) == 1:
+            v, vf = ca.SX.unary(op, work[ins[0]]), ca.SX.unary(op, full[ins[0]])
+        else:
+            v = ca.SX.binary(op, work[ins[0]], work[ins[1]])
+            vf = ca.SX.binary(op, full[ins[0]], full[ins[1]])
+        if cst and op in costly and not vf.is_constant():
+            v = new(vf)
+        elif op == ca.OP_DIV and is_const[ins[1]] and not full[ins[1]].is_constant():
+            b = node[ins[1]]
+            if b not in recip:
+                recip[b] = new(1 / full[ins[1]])
+            v = work[ins[0]] * recip[b]
+        work[res[0]], full[res[0]] = v, vf
+        is_const[res[0]], node[res[0]] = cst, k
+    new_exprs = [ca.reshape(ca.vertcat(*o), *x.shape) for o, x in zip(outs, exprs)]
+    return new_exprs, syms, defs
+
+
 def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     """Split the stage functions {pre, mid, [post], out} of one law (all taking
     (s, e, ed, t, c, g))."""
@@ -228,23 +291,28 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     ex = _subst(ex, hs, hv)
     hoist = ca.Function("hoist", [t, g], [ca.densify(ca.vertcat(*hd)) if hd else ca.SX(0, 1)],
                         ["t", "g"], ["h"])
+    # 1b. per-agent derived constants (once per run): costly terms in c and g only, and the
+    #     reciprocals that turn divisions by them into products
+    ex, qs, qd = derive_constants(ex, [s, e, ed, t, c, g, h], {4, 5})
+    q, qv = _sym("q", qs)
+    ex = _subst(ex, qs, qv)
     # 2. the costly values mid and post need that do not depend on e or ed: computed by
     #    pre (k1). Caching only these (not every e-free subexpression) measured 1.1-1.9x
     #    faster: the arithmetic is cheaper to redo than to store and reload per agent.
-    rest, k1s, k1d = extract_costly(ex[1:], [s, e, ed, t, c, g, h], {1, 2})
+    rest, k1s, k1d = extract_costly(ex[1:], [s, e, ed, t, c, g, h, q], {1, 2})
     k1, k1v = _sym("k1", k1s)
     rest = _subst(rest, k1s, k1v)
     k1d = _subst(k1d, hs, hv) if k1d else k1d
     k2 = ca.SX.sym("k2", 0)
     if dynamic:
         # 3. the costly values post needs that do not depend on ed: computed by mid (k2)
-        post_x, k2s, k2d = extract_costly([rest[1]], [s, e, ed, t, c, g, h, k1], {2})
+        post_x, k2s, k2d = extract_costly([rest[1]], [s, e, ed, t, c, g, h, q, k1], {2})
         k2, k2v = _sym("k2", k2s)
         post_x = _subst(post_x, k2s, k2v)
         mid_outs = [rest[0], ca.vertcat(*k2d) if k2d else ca.SX(0, 1)]
     else:
         mid_outs = [rest[0]]
-    all_in = [s, e, ed, t, c, g, h, k1, k2]
+    all_in = [s, e, ed, t, c, g, h, k1, k2, q]
     vec = lambda x: ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
     fpre = ca.Function(f"k_pre_{law}", all_in, ca.cse([ca.densify(ex[0]), vec(k1d)]),
                        list(AGENT_INPUTS), ["z", "k1_out"])
@@ -252,16 +320,18 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
                        list(AGENT_INPUTS), ["zdot", "k2_out"] if dynamic else ["sdot"])
     fpost = (ca.Function(f"k_post_{law}", all_in, [ca.densify(post_x[0])], list(AGENT_INPUTS),
                          ["sdot"]) if dynamic else None)
+    fconst = ca.Function(f"k_const_{law}", all_in, [vec(qd)], list(AGENT_INPUTS), ["q_out"])
     out = stage_fns["out"]
     fout = ca.Function(f"k_out_{law}", all_in, [ca.densify(ca.cse(out.call(args)[0]))],
                        list(AGENT_INPUTS), ["out"])
     # every kernel reads only what it is given at its point in the stage
+    _check_free(fconst, {"s", "e", "ed", "t", "h", "k1", "k2", "q"})
     _check_free(fpre, {"e", "ed", "k1", "k2"})
     _check_free(fmid, {"ed", "k2"})
     if fpost is not None:
         _check_free(fpost, set())
     return StagePlan(law, hoist, fpre, fmid, fpost, fout, len(hs), len(k1s),
-                     len(k2s) if dynamic else 0)
+                     len(k2s) if dynamic else 0, fconst, len(qs))
 
 
 def _check_free(f: ca.Function, forbidden: set[str]) -> None:
@@ -276,12 +346,13 @@ def _check_free(f: ca.Function, forbidden: set[str]) -> None:
 _LOOP_ARGS = ("cs_int j0, cs_int j1, cs_int m, const double *restrict S, "
               "const double *restrict E, const double *restrict ED, double t, "
               "const double *restrict C, const double *restrict G, const double *restrict H, "
-              "const double *restrict K1, const double *restrict K2")
+              "const double *restrict K1, const double *restrict K2, "
+              "const double *restrict Q")
 
 
 def _agent_inputs() -> list[str]:
     return ["S[{k}*m+j]", "E[{k}*m+j]", "ED[{k}*m+j]", "t", "C[{k}*m+j]", "G[{k}]", "H[{k}]",
-            "K1[{k}*m+j]", "K2[{k}*m+j]"]
+            "K1[{k}*m+j]", "K2[{k}*m+j]", "Q[{k}*m+j]"]
 
 
 def _loop(name: str, f: ca.Function, outs: list[str]) -> list[str]:
@@ -327,6 +398,7 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
     for k, v in dims.items():
         lines.append(f"#define CS_{k.upper()} {int(v)}")
     lines += [f"#define CS_NH {p.nh}", f"#define CS_NK1 {p.nk1}", f"#define CS_NK2 {p.nk2}",
+              f"#define CS_NQ {p.nq}",
               f"#define CS_DYNAMIC {1 if p.post is not None else 0}",
               f"#define CS_RUN {symbol}_run", f"#define CS_WORK {symbol}_work_size",
               f"#define CS_INFO {symbol}_info", ""]
@@ -339,6 +411,7 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
     lines += ["  {"]
     lines += c_body(p.hoist, ["t", "G[{k}]"], ["H[{k}]"], indent="    ")
     lines += ["  }", "}", ""]
+    lines += _loop("cs_const", p.const, ["q"])
     lines += _loop("cs_pre", p.pre, ["z", "k1"])
     last = p.post if p.post is not None else p.mid
     if p.post is not None:

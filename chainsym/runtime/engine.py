@@ -72,7 +72,7 @@ class CompiledEngine:
         info = getattr(self.lib, kern["info"])
         info.restype = None
         info.argtypes = [_ip]
-        dims = np.zeros(10, dtype=np.int64)
+        dims = np.zeros(11, dtype=np.int64)
         info(_ptr(dims, _ip))
         want = [layout.ns, layout.n, layout.nc, layout.ng, layout.nd, layout.nout]
         if list(dims[:6]) != want:
