@@ -154,7 +154,10 @@ def test_interruption_saves_partial_results(tmp_path, gen_root, paper_spec, buil
     proc = subprocess.Popen([sys.executable, "-m", "chainsym", "simulate", str(spec_file),
                              "--t-final", "100000", "--record-every", "500", "--no-plots",
                              "--quiet", "--out", str(out)], cwd=ROOT, env=_env(gen_root),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a suite started in the background inherits SIGINT ignored
+                            # (and Python then installs no handler): restore the default
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(10.0)   # past start-up and the leader pre-pass (delta: auto), inside the loop
     assert proc.poll() is None, "the run ended before the signal: raise --t-final"
     proc.send_signal(sig)
