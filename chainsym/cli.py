@@ -155,7 +155,7 @@ def cmd_doctor(args) -> int:
     import numpy
     import scipy
     import sympy
-    from .build.compiler import STRICT_FLAGS, compile_shared, find_compiler
+    from .build.compiler import STRICT_FLAGS, compile_shared, find_compiler, vector_libm
     print(f"chainsym {__version__}, Python {platform.python_version()} on {platform.machine()}")
     print(f"sympy {sympy.__version__}, casadi {casadi.__version__}, numpy {numpy.__version__}, "
           f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}")
@@ -172,6 +172,10 @@ def cmd_doctor(args) -> int:
         src.write_text("#include <math.h>\ndouble chainsym_probe(double x){return sin(x);}\n")
         secs = compile_shared(comp, [str(src)], str(Path(tmp) / "probe.so"), STRICT_FLAGS)
     print(f"test compile: ok ({secs:.2f} s, flags {' '.join(STRICT_FLAGS)})")
+    vec = vector_libm(comp)
+    print("vector libm: " + (f"yes ({vec}): --fast-math builds vectorise across agents" if vec
+                             else "no: --fast-math builds stay scalar"))
+    print(f"cores:    {len(os.sched_getaffinity(0))} usable (--threads; used from 256 agents)")
     return 0
 
 

@@ -326,3 +326,4 @@ def test_doctor(tmp_path):
     r = _cli("doctor", env=_env(tmp_path / "gen"), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "compiler" in r.stdout and find_compiler().path in r.stdout
+    assert "vector libm: " in r.stdout and "usable" in r.stdout

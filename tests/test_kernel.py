@@ -188,3 +188,10 @@ def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
     fast = simulate(spec, artifact=fast_art)
     ref = np.max(np.abs(strict.data["x"]))
     assert np.max(np.abs(fast.data["x"] - strict.data["x"])) <= 1e-9 * ref
+    # what `chainsym doctor` says about vectorisation holds for the real artifact
+    from chainsym.build.compiler import find_compiler, vector_libm
+    nm = shutil.which("nm")
+    if nm is not None:
+        syms = subprocess.run([nm, "-D", str(fast_art.library)], capture_output=True,
+                              text=True).stdout
+        assert ("_ZGV" in syms) == (vector_libm(find_compiler()) is not None)

@@ -78,6 +78,25 @@ def _has_openmp(path: str) -> bool:
         return res.returncode == 0
 
 
+def vector_libm(comp: Compiler) -> str | None:
+    """The vector sin the compiler calls for an `omp simd` loop under FAST_FLAGS (e.g.
+    _ZGVdN4v_sin: --fast-math builds vectorise across agents), or None."""
+    src = ("#include <math.h>\nvoid f(const double *restrict x, double *restrict y, int n) {\n"
+           "#pragma omp simd\n  for (int i = 0; i < n; ++i) y[i] = sin(x[i]);\n}\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "v.c")
+        with open(path, "w") as fh:
+            fh.write(src)
+        omp = ["-fopenmp"] if comp.openmp else ["-fopenmp-simd"]
+        try:
+            res = subprocess.run([comp.path, *FAST_FLAGS, *omp, "-S", path, "-o", "-"],
+                                 capture_output=True, text=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+    found = re.findall(r"_ZGV\w*sin\w*", res.stdout) if res.returncode == 0 else []
+    return sorted(set(found))[0] if found else None
+
+
 def _first_error(text: str) -> str:
     """': <the first line that mentions an error>' (or the last line) of compiler output."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
