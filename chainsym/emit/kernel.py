@@ -172,48 +172,73 @@ COSTLY = frozenset({
 })
 
 
+@dataclass
+class _Node:
+    value: ca.SX          # in the new symbols
+    full: ca.SX           # in the original inputs only
+    deps: frozenset       # indices of the inputs it depends on
+    at: int               # the instruction that produced it
+
+
+def _rebuild(exprs: list[ca.SX], inputs: list[ca.SX], replace) -> list[ca.SX]:
+    """Rebuild ``exprs`` (functions of ``inputs``) instruction by instruction. For each
+    operation, replace(op, node, operands) may return a new value for the node (e.g. a
+    symbol standing for it), or None to keep it."""
+    f = ca.Function("x", inputs, [ca.densify(ca.vec(x)) for x in exprs],
+                    {"allow_free": False})
+    work: dict[int, _Node] = {}
+    outs = [[ca.SX(0)] * f.numel_out(o) for o in range(f.n_out())]
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        ins, res = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            outs[res[0]][res[1]] = work[ins[0]].value
+            continue
+        if op == ca.OP_INPUT:
+            x = inputs[ins[0]][ins[1]]
+            work[res[0]] = _Node(x, x, frozenset((ins[0],)), k)
+            continue
+        if op == ca.OP_CONST:
+            x = ca.SX(f.instruction_constant(k))
+            work[res[0]] = _Node(x, x, frozenset(), k)
+            continue
+        args = [work[i] for i in ins]
+        if len(args) == 1:
+            v, vf = ca.SX.unary(op, args[0].value), ca.SX.unary(op, args[0].full)
+        else:
+            v = ca.SX.binary(op, args[0].value, args[1].value)
+            vf = ca.SX.binary(op, args[0].full, args[1].full)
+        node = _Node(v, vf, frozenset().union(*(a.deps for a in args)), k)
+        new = replace(op, node, args)
+        if new is not None:
+            node.value = new
+        work[res[0]] = node
+    return [ca.reshape(ca.vertcat(*o), *x.shape) for o, x in zip(outs, exprs)]
+
+
+class _Symbols:
+    def __init__(self, prefix: str):
+        self.prefix, self.syms, self.defs = prefix, [], []
+
+    def new(self, definition: ca.SX) -> ca.SX:
+        s = ca.SX.sym(f"{self.prefix}{len(self.syms)}")
+        self.syms.append(s)
+        self.defs.append(definition)
+        return s
+
+
 def extract_costly(exprs: list[ca.SX], inputs: list[ca.SX], late: set[int]
                    ) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
     """Like casadi.extract_parametric, but only the costly operations (COSTLY) that do not
     depend on the inputs numbered in ``late`` become new symbols: (exprs with the symbols,
-    symbols, their definitions). The graph is rebuilt instruction by instruction."""
-    f = ca.Function("x", inputs, [ca.densify(ca.vec(x)) for x in exprs],
-                    {"allow_free": False})
-    work: dict[int, ca.SX] = {}           # values, the extracted ones as their symbols
-    full: dict[int, ca.SX] = {}           # the same values in the original inputs only
-    is_late: dict[int, bool] = {}
-    outs = [[ca.SX(0)] * f.numel_out(o) for o in range(f.n_out())]
-    syms: list[ca.SX] = []
-    defs: list[ca.SX] = []
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        ins, res = f.instruction_input(k), f.instruction_output(k)
-        if op == ca.OP_INPUT:
-            work[res[0]] = full[res[0]] = inputs[ins[0]][ins[1]]
-            is_late[res[0]] = ins[0] in late
-            continue
-        if op == ca.OP_OUTPUT:
-            outs[res[0]][res[1]] = work[ins[0]]
-            continue
-        if op == ca.OP_CONST:
-            work[res[0]] = full[res[0]] = ca.SX(f.instruction_constant(k))
-            is_late[res[0]] = False
-            continue
-        lt = any(is_late[i] for i in ins)
-        if len(ins) == 1:
-            v, vf = ca.SX.unary(op, work[ins[0]]), ca.SX.unary(op, full[ins[0]])
-        else:
-            v = ca.SX.binary(op, work[ins[0]], work[ins[1]])
-            vf = ca.SX.binary(op, full[ins[0]], full[ins[1]])
-        if op in COSTLY and not lt:
-            sym_ = ca.SX.sym(f"c{len(syms)}")
-            syms.append(sym_)
-            defs.append(vf)
-            v = sym_
-        work[res[0]], full[res[0]] = v, vf
-        is_late[res[0]] = lt
-    new = [ca.reshape(ca.vertcat(*o), *x.shape) for o, x in zip(outs, exprs)]
-    return new, syms, defs
+    symbols, their definitions in the inputs)."""
+    out = _Symbols("c")
+
+    def replace(op, node, args):
+        if op in COSTLY and not node.deps & late:
+            return out.new(node.full)
+        return None
+    return _rebuild(exprs, inputs, replace), out.syms, out.defs
 
 
 def derive_constants(exprs: list[ca.SX], inputs: list[ca.SX], const: set[int]
@@ -224,55 +249,20 @@ def derive_constants(exprs: list[ca.SX], inputs: list[ca.SX], const: set[int]
     a * q with q = 1 / b (one rounding more: the result may differ from a / b in the last
     bit; no division is left in the stages for b = eps, eps^2, a wheel radius...).
     Returns (exprs in the symbols, symbols, their definitions in the inputs)."""
-    f = ca.Function("x", inputs, [ca.densify(ca.vec(x)) for x in exprs],
-                    {"allow_free": False})
+    out = _Symbols("q")
     costly = COSTLY | {ca.OP_DIV, ca.OP_INV}
-    work: dict[int, ca.SX] = {}
-    full: dict[int, ca.SX] = {}
-    is_const: dict[int, bool] = {}
-    node: dict[int, int] = {}             # slot -> instruction that produced its value
     recip: dict[int, ca.SX] = {}          # instruction of b -> symbol of 1 / b
-    outs = [[ca.SX(0)] * f.numel_out(o) for o in range(f.n_out())]
-    syms: list[ca.SX] = []
-    defs: list[ca.SX] = []
 
-    def new(def_: ca.SX) -> ca.SX:
-        sym_ = ca.SX.sym(f"q{len(syms)}")
-        syms.append(sym_)
-        defs.append(def_)
-        return sym_
-
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        ins, res = f.instruction_input(k), f.instruction_output(k)
-        if op == ca.OP_OUTPUT:
-            outs[res[0]][res[1]] = work[ins[0]]
-            continue
-        if op == ca.OP_INPUT:
-            work[res[0]] = full[res[0]] = inputs[ins[0]][ins[1]]
-            is_const[res[0]], node[res[0]] = ins[0] in const, k
-            continue
-        if op == ca.OP_CONST:
-            work[res[0]] = full[res[0]] = ca.SX(f.instruction_constant(k))
-            is_const[res[0]], node[res[0]] = True, k
-            continue
-        cst = all(is_const[i] for i in ins)
-        if len(ins) == 1:
-            v, vf = ca.SX.unary(op, work[ins[0]]), ca.SX.unary(op, full[ins[0]])
-        else:
-            v = ca.SX.binary(op, work[ins[0]], work[ins[1]])
-            vf = ca.SX.binary(op, full[ins[0]], full[ins[1]])
-        if cst and op in costly and not vf.is_constant():
-            v = new(vf)
-        elif op == ca.OP_DIV and is_const[ins[1]] and not full[ins[1]].is_constant():
-            b = node[ins[1]]
-            if b not in recip:
-                recip[b] = new(1 / full[ins[1]])
-            v = work[ins[0]] * recip[b]
-        work[res[0]], full[res[0]] = v, vf
-        is_const[res[0]], node[res[0]] = cst, k
-    new_exprs = [ca.reshape(ca.vertcat(*o), *x.shape) for o, x in zip(outs, exprs)]
-    return new_exprs, syms, defs
+    def replace(op, node, args):
+        if node.deps and node.deps <= const and op in costly:
+            return out.new(node.full)
+        if op == ca.OP_DIV and args[1].deps and args[1].deps <= const:
+            b = args[1]
+            if b.at not in recip:
+                recip[b.at] = out.new(1 / b.full)
+            return args[0].value * recip[b.at]
+        return None
+    return _rebuild(exprs, inputs, replace), out.syms, out.defs
 
 
 def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
@@ -302,7 +292,6 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     rest, k1s, k1d = extract_costly(ex[1:], [s, e, ed, t, c, g, h, q], {1, 2})
     k1, k1v = _sym("k1", k1s)
     rest = _subst(rest, k1s, k1v)
-    k1d = _subst(k1d, hs, hv) if k1d else k1d
     k2 = ca.SX.sym("k2", 0)
     if dynamic:
         # 3. the costly values post needs that do not depend on ed: computed by mid (k2)
