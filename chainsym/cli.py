@@ -200,6 +200,19 @@ def _overrides(spec, args):
     return spec
 
 
+def _threads(text: str) -> int:
+    if text == "auto":
+        return max(1, len(os.sched_getaffinity(0)))
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise SpecError("--threads", f"must be a whole number >= 1 or auto, got '{text}'",
+                        "give e.g. --threads 2 or --threads auto")
+    return n
+
+
 def cmd_simulate(args) -> int:
     from .outputs.results import write_results
     from .runtime.simulate import simulate
@@ -209,12 +222,13 @@ def cmd_simulate(args) -> int:
         raise SpecError("--law", f"the {law} law needs a physical model (form A)",
                         "use --law kinematic for a system already in chained form")
     spec = _overrides(spec, args)
+    threads = _threads(args.threads)
     art = _generate(spec, args.backend, fast_math=args.fast_math)
     if not args.quiet:
         print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
               f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
               f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
-    res = simulate(spec, law, artifact=art, threads=args.threads, quiet=args.quiet)
+    res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet)
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
     out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
@@ -327,7 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--record-every", type=int, dest="record_every")
     sm.add_argument("--out", help="results folder (default results/<name>/<law>)")
     sm.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
-    sm.add_argument("--threads", type=int, default=1, help="OpenMP threads over agents")
+    sm.add_argument("--threads", default="1",
+                    help="OpenMP threads over agents, or auto (the usable cores); used from "
+                         "256 agents on, with results identical to one thread")
     sm.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     sm.add_argument("--no-plots", action="store_true")
     sm.add_argument("--quiet", action="store_true")

@@ -78,3 +78,17 @@ def test_generate_fast_math_and_its_misuse(gen_root):
     assert r.returncode == 4
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--fast-math" in lines[0] and "fix:" in lines[0]
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_bad_threads_is_one_line_before_anything_is_built(value, tmp_path):
+    import os
+    gen = tmp_path / "gen"
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen))
+    r = _cli("simulate", str(PAPER), "--threads", value, "--out", str(tmp_path / "res"),
+             env=env)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("chainsym: spec error: --threads")
+    assert "fix:" in lines[0] and "Traceback" not in r.stderr
+    assert not gen.exists() and not (tmp_path / "res").exists()
