@@ -179,6 +179,19 @@ def cmd_doctor(args) -> int:
     return 0
 
 
+def cmd_prune(args) -> int:
+    from .build.cache import default_root, prune
+    root = Path(args.root) if args.root else default_root()
+    removed = prune(root, dry_run=args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    for p in removed:
+        print(f"{verb} {p.path} ({p.bytes / 1e6:.1f} MB): {p.reason}")
+    total = sum(p.bytes for p in removed)
+    print(f"{root}: {verb} {len(removed)} entr{'y' if len(removed) == 1 else 'ies'}, "
+          f"{total / 1e6:.1f} MB")
+    return 0
+
+
 # ---- simulate ---------------------------------------------------------------------------
 def _overrides(spec, args):
     changes = {}
@@ -329,6 +342,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
     g.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     g.set_defaults(func=cmd_generate)
+
+    pr = sub.add_parser("prune", help="remove cache entries this chainsym can never use again")
+    pr.add_argument("--root", help="cache root (default: $CHAINSYM_GENERATED or generated/)")
+    pr.add_argument("--dry-run", action="store_true", dest="dry_run",
+                    help="list what would be removed")
+    pr.set_defaults(func=cmd_prune)
 
     d = sub.add_parser("doctor", help="report the compiler and library versions")
     d.set_defaults(func=cmd_doctor)

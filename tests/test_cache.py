@@ -327,3 +327,62 @@ def test_doctor(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "compiler" in r.stdout and find_compiler().path in r.stdout
     assert "vector libm: " in r.stdout and "usable" in r.stdout
+
+
+def _restamp(path: Path, **changes) -> None:
+    """Edit a cloned entry's manifest and re-sign it (a consistent entry of other origin)."""
+    from chainsym.build.cache import _manifest_digest
+    man = json.loads((path / "manifest.json").read_text())
+    man.update(changes)
+    man["manifest_sha256"] = _manifest_digest(man)
+    (path / "manifest.json").write_text(json.dumps(man))
+
+
+def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
+    import fcntl
+    from chainsym.build.cache import prune
+    base = artifact("chained4", "vm")
+    root = tmp_path / "gen"
+    keep = _clone(base, root)                              # current: kept
+    sdir = keep.parent
+    stale = sdir / "0123456789ab"
+    shutil.copytree(keep, stale)
+    _restamp(stale, builder="an older chainsym",
+             versions={**base.manifest["versions"], "casadi": "3.6.0"})
+    broken = sdir / "ba9876543210"
+    shutil.copytree(keep, broken)
+    (broken / "manifest.json").write_text("{}")          # digest does not match
+    leftover = sdir / ".tmp-aaaaaaaaaaaa-123-abcdef"
+    leftover.mkdir()
+    (leftover / "chainsym_gen.c").write_text("/* a failed build */")
+    building = sdir / ".tmp-bbbbbbbbbbbb-456-abcdef"
+    building.mkdir()
+    lock = sdir / ".lock-bbbbbbbbbbbb"
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)                   # a build in progress
+        listed = prune(root, dry_run=True)
+        assert {p.path for p in listed} == {stale, broken, leftover}
+        assert stale.exists() and broken.exists() and leftover.exists()    # dry run
+        removed = prune(root)
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    reasons = {p.path.name: p.reason for p in removed}
+    assert "casadi 3.6.0 -> " in reasons[stale.name]
+    assert reasons[broken.name] == "no valid manifest"
+    assert "interrupted or failed build" in reasons[leftover.name]
+    assert all(p.bytes > 0 for p in removed)
+    assert keep.is_dir() and building.is_dir() and lock.exists()
+    assert not stale.exists() and not broken.exists() and not leftover.exists()
+    # the kept entry still hits
+    from chainsym.build.cache import generate
+    assert generate(specs("chained4"), backend="vm", root=root).hit
+
+
+def test_prune_command(tmp_path):
+    root = tmp_path / "gen"
+    (root / "x" / ".tmp-cccccccccccc-1-abcdef").mkdir(parents=True)
+    r = _cli("prune", "--root", str(root), env=_env(root), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "removed 1 entry" in r.stdout and "interrupted or failed build" in r.stdout
+    assert not (root / "x").exists()
+    r = _cli("prune", "--root", str(tmp_path / "none"), env=_env(root), cwd=tmp_path)
+    assert r.returncode == 0 and "removed 0 entries" in r.stdout

@@ -82,6 +82,15 @@ def code_fingerprint() -> str:
     return h.hexdigest()
 
 
+def builder() -> str:
+    """What the current chainsym installation puts into every key besides the spec and the
+    compiler: its version, SymPy's and CasADi's, and its own code. An entry with another
+    builder can never be hit again (see prune)."""
+    payload = {"chainsym": __version__, "sympy": _lib_version("sympy"),
+               "casadi": _lib_version("casadi"), "code": code_fingerprint()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
 def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
     payload = {
         "model": spec.model_hash(),
@@ -255,6 +264,7 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "spec_name": spec.name,
         "model_hash": spec.model_hash(),
         "backend": backend,
+        "builder": builder(),
         "versions": {"chainsym": __version__, "sympy": _lib_version("sympy"),
                      "casadi": _lib_version("casadi"),
                      "compiler": comp.version if comp else None},
@@ -278,3 +288,98 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
     (tmp / "manifest.json.part").write_text(text)
     os.rename(tmp / "manifest.json.part", tmp / "manifest.json")
     return manifest
+
+
+@dataclass(frozen=True)
+class Pruned:
+    path: Path
+    reason: str
+    bytes: int
+
+
+def _size(path: Path) -> int:
+    total = 0
+    for dirpath, _, files in os.walk(path):
+        for f in files:
+            try:
+                total += os.lstat(os.path.join(dirpath, f)).st_size
+            except OSError:
+                pass
+    return total
+
+
+def _busy(lock_path: Path) -> bool:
+    """True while a build holds the lock (a non-blocking attempt fails)."""
+    if not lock_path.exists():
+        return False
+    with open(lock_path, "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+        return False
+
+
+def _stale_reason(versions: dict) -> str:
+    now = {"chainsym": __version__, "sympy": _lib_version("sympy"),
+           "casadi": _lib_version("casadi")}
+    changed = [f"{k} {versions.get(k)} -> {v}" for k, v in now.items() if versions.get(k) != v]
+    return ("built by " + ", ".join(changed)) if changed else \
+        "built by an earlier state of chainsym's code (same versions)"
+
+
+def prune(root: Path | None = None, dry_run: bool = False) -> list[Pruned]:
+    """Remove what the current chainsym can never use from a cache root: entries made by
+    another chainsym/SymPy/CasADi version or code (their key can never be computed again),
+    entries whose manifest is missing or does not match its digest, and leftovers of
+    interrupted or failed builds (.tmp-*, .old-*) and their idle locks. Entries of other
+    compilers or flags are kept (switching CC back hits them). A build in progress (its
+    lock held) is never touched."""
+    root = default_root() if root is None else Path(root)
+    if not root.is_dir():
+        return []
+    current = builder()
+    out: list[Pruned] = []
+    for spec_dir in sorted(p for p in root.iterdir() if p.is_dir()):
+        for entry in sorted(spec_dir.iterdir()):
+            name = entry.name
+            if name.startswith(".lock-"):
+                continue
+            key12 = name.split("-")[1] if name.startswith((".tmp-", ".old-")) else name
+            if _busy(spec_dir / f".lock-{key12}"):
+                continue
+            reason = None
+            if name.startswith(".tmp-"):
+                reason = "left by an interrupted or failed build"
+            elif name.startswith(".old-"):
+                reason = "replaced entry"
+            elif entry.is_dir():
+                try:
+                    man = json.loads((entry / "manifest.json").read_text())
+                except (OSError, ValueError):
+                    man = None
+                if not isinstance(man, dict) or \
+                        man.get("manifest_sha256") != _manifest_digest(man):
+                    reason = "no valid manifest"
+                elif man.get("builder") != current:
+                    reason = _stale_reason(man.get("versions") or {})
+            if reason is None:
+                continue
+            out.append(Pruned(entry, reason, _size(entry) if entry.is_dir() else 0))
+            if not dry_run:
+                shutil.rmtree(entry, ignore_errors=True)
+        if not dry_run:
+            # locks of keys that have no entry left, then the folder when it is empty
+            for lock in spec_dir.glob(".lock-*"):
+                key12 = lock.name[len(".lock-"):]
+                if not (spec_dir / key12).exists() and not _busy(lock):
+                    try:
+                        lock.unlink()
+                    except OSError:
+                        pass
+            try:
+                spec_dir.rmdir()
+            except OSError:
+                pass
+    return out
