@@ -3,7 +3,7 @@
 
   (a)  chainsym compiled: CompiledEngine.run, many RK4 steps per call (strict build; also the
        -ffast-math build as (a-fast), and threads=2 as (a-2thr))
-  (b)  chainsym vm: VMEngine (CasADi interpreter, one mapped call per stage)
+  (b)  chainsym vm: VMEngine (CasADi interpreter, one call per RK4 step of the whole team)
   (c)  NumPy: vectorised RK4 of the same closed loop (benchmarks/npkin.py)
   (d)  SciPy solve_ivp (RK45, DOP853) with the NumPy right-hand side (time-to-solution)
   (e)  hand-written C (benchmarks/handc/kinematic.c) through ctypes: scalar (strict),

@@ -118,75 +118,91 @@ class CompiledEngine:
 
 
 class VMEngine:
-    """The same algorithm driven from Python, each stage one mapped interpreter call."""
+    """The same algorithm in CasADi's interpreter: one MX Function advances the whole team
+    one RK4 step (the per-agent stage functions mapped over the agents, the neighbour sums
+    as sparse products with the graph Laplacian), so Python is entered once per step."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
         stages = artifact.manifest["stages"][law]
         fns = load_functions(artifact, ["leader", *stages.values()])
-        m = graph.m
+        m, L = graph.m, layout
         self.layout, self.m, self.dt = layout, m, dt
-        self.leader = fns["leader"]
-        self.f = {k: fns[v].map(m) for k, v in stages.items() if k != "gam"} if m else {}
-        self.graph = graph
-        self.C = np.asarray(consts, dtype=float).T.copy()       # nc x m
-        self.g = np.asarray(glob, dtype=float)
+        g = ca.DM(np.asarray(glob, dtype=float))
+        X, y, t = ca.MX.sym("X", L.ns, m), ca.MX.sym("y", L.nd), ca.MX.sym("t")
+        leader = fns["leader"]
+        if m:
+            f = {k: fns[v].map(m) for k, v in stages.items() if k != "gam"}
+            C = ca.DM(np.asarray(consts, dtype=float).T)           # nc x m
+            G = ca.repmat(g, 1, m)
+            A = graph.scipy().tocsc()
+            lap = np.asarray(A.sum(axis=1)).ravel() + graph.b      # sum_i a_ji + b_j
+            # E (n x m) = Z diag(lap) - Z A^T - x_d b^T: the driver's sums
+            LT = ca.DM(ca.Sparsity.diag(m), lap) - _dm_sparse(A.T.tocsc())
+            bT = ca.DM(graph.b.reshape(1, m))
+            zero = ca.DM.zeros(L.n, m)
 
-    def _exchange(self, Z: np.ndarray, xd: np.ndarray) -> np.ndarray:
-        # the interpreter works on n x m arrays
-        return self.graph.exchange(Z.T, xd).T
+            def exchange(Z, xd):
+                return ca.mtimes(Z, LT) - ca.mtimes(xd, bT)
 
-    def _leader(self, sd, t):
-        r = self.leader(sd, t, self.g)
-        return (np.asarray(r[0]).ravel(), np.asarray(r[1]).ravel(), np.asarray(r[2]).ravel())
+        def stage(Xs, ys, ts):
+            kd, xd, xdd = leader(ys, ts, g)
+            if not m:
+                return ca.MX(L.ns, 0), kd, xd, xdd, None, None
+            T = ca.repmat(ts, 1, m)
+            E = exchange(f["pre"](Xs, zero, zero, T, C, G), xd)
+            if not L.dynamic:
+                return f["mid"](Xs, E, zero, T, C, G), kd, xd, xdd, E, zero
+            ED = exchange(f["mid"](Xs, E, zero, T, C, G), xdd)
+            return f["post"](Xs, E, ED, T, C, G), kd, xd, xdd, E, ED
 
-    def _stage(self, S, sd, t):
-        kd, xd, xdd = self._leader(sd, t)
-        if not self.m:
-            return np.zeros_like(S), kd, xd, xdd, None
-        n, m = self.layout.n, self.m
-        zero = np.zeros((n, m))
-        args = lambda E, ED: (S, E, ED, np.full((1, m), t), self.C, np.tile(self.g[:, None], (1, m)))
-        Z = np.asarray(self.f["pre"](*args(zero, zero)))
-        E = self._exchange(Z, xd)
-        if not self.layout.dynamic:
-            return np.asarray(self.f["mid"](*args(E, zero))), kd, xd, xdd, (E, zero)
-        ZD = np.asarray(self.f["mid"](*args(E, zero)))
-        ED = self._exchange(ZD, xdd)
-        return np.asarray(self.f["post"](*args(E, ED))), kd, xd, xdd, (E, ED)
+        th, t1 = t + 0.5 * dt, t + dt
+        K1, D1, _, xdd1, _, _ = stage(X, y, t)
+        K2, D2, *_ = stage(X + 0.5 * dt * K1, y + 0.5 * dt * D1, th)
+        K3, D3, *_ = stage(X + 0.5 * dt * K2, y + 0.5 * dt * D2, th)
+        K4, D4, *_ = stage(X + dt * K3, y + dt * D3, t1)
+        self.step = ca.Function("vm_step", [X, y, t],
+                                [X + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4),
+                                 y + dt / 6 * (D1 + 2 * D2 + 2 * D3 + D4), xdd1])
+        _, _, xd, xdd, E, ED = stage(X, y, t)
+        outs = [xd, xdd]
+        if m:
+            outs.append(f["out"](X, E, ED, ca.repmat(t, 1, m), C, G))
+        self.outputs = ca.Function("vm_out", [X, y, t], outs)
 
     def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
             xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
-        dt = self.dt
+        dt, n = self.dt, self.layout.n
         X = S.T.copy()                    # ns x m
         y = sd.copy()
         for it in range(nsteps):
-            t = (step0 + it) * dt
-            th, t1 = t + 0.5 * dt, (step0 + it + 1) * dt
-            K1, D1, _, xdd, _ = self._stage(X, y, t)
-            np.maximum(xd_dot_max, np.abs(xdd), out=xd_dot_max)
-            K2, D2, *_ = self._stage(X + 0.5 * dt * K1, y + 0.5 * dt * D1, th)
-            K3, D3, *_ = self._stage(X + 0.5 * dt * K2, y + 0.5 * dt * D2, th)
-            K4, D4, *_ = self._stage(X + dt * K3, y + dt * D3, t1)
-            X = X + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4)
-            y = y + dt / 6 * (D1 + 2 * D2 + 2 * D3 + D4)
-            if not np.all(np.isfinite(X)):
+            Xn, yn, xdd = self.step(X, y, (step0 + it) * dt)
+            np.maximum(xd_dot_max, np.abs(np.asarray(xdd).ravel()), out=xd_dot_max)
+            X = np.asarray(Xn).reshape(X.shape)
+            y = np.asarray(yn).ravel()
+            if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
                 S[:] = X.T
                 sd[:] = y
                 bad = np.where(~np.all(np.isfinite(X), axis=0))[0]
                 return RunResult(NONFINITE, step0 + it + 1, int(bad[0]) if bad.size else -1)
         S[:] = X.T
         sd[:] = y
-        t = (step0 + nsteps) * dt
-        _, _, xd, xdd, ee = self._stage(X, y, t)
+        res = self.outputs(X, y, (step0 + nsteps) * dt)
+        xd, xdd = (np.asarray(r).ravel() for r in res[:2])
         np.maximum(xd_dot_max, np.abs(xdd), out=xd_dot_max)
-        xd_out[:self.layout.n], xd_out[self.layout.n:] = xd, xdd
+        xd_out[:n], xd_out[n:] = xd, xdd
         if self.m:
-            E, ED = ee
-            m = self.m
-            o = self.f["out"](X, E, ED, np.full((1, m), t), self.C, np.tile(self.g[:, None], (1, m)))
-            out[:] = np.asarray(o).T
+            out[:] = np.asarray(res[2]).T
         return RunResult(OK, -1, -1)
+
+
+def _dm_sparse(M) -> ca.DM:
+    """A scipy CSC matrix as a sparse CasADi DM."""
+    M = M.tocsc()
+    M.sort_indices()
+    sp_ = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
+                      M.indices.astype(np.int64).tolist())
+    return ca.DM(sp_, M.data.astype(float))
 
 
 def make_engine(artifact: Artifact, *args, **kwargs):
