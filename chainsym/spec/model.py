@@ -95,7 +95,7 @@ class FormB:
 Model = Union[FormA, FormB]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Agent:
     name: str
     init: tuple[float, ...]              # q0 (form A) or x0 (form B)
