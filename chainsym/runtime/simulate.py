@@ -353,7 +353,8 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
         data = {k: v[:done_k + 1] for k, v in data.items()}
     summary = _summary(spec, law, data, samples[done_k], wall, complete, reason, artifact, delta,
                        {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
-                                      "ok": stiff.ok}, "warnings": warnings})
+                                      "ok": stiff.ok}, "warnings": warnings,
+                        "threads": int(threads), "flags": artifact.manifest.get("flags", [])})
     return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
 
 
