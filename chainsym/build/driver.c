@@ -2,19 +2,22 @@
  *
  * Part of chainsym. This file is included at the end of each generated per-law kernel file
  * (kernel_<law>.c), which defines the sizes CS_NS, CS_N, CS_NC, CS_NG, CS_ND, CS_NOUT,
- * CS_NH, CS_NK1, CS_NK2, CS_NQ, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO, and the
- * kernels
+ * CS_NH, CS_NK1, CS_NK2, CS_NQ, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO,
+ * and the kernels
  *   cs_const  derived per-agent constants q (reciprocals, costly terms in c and g), per call
  *   cs_glob   leader derivative, x_d, x_d' and the time-only terms h, once per stage
  *   cs_pre    z and the cache k1, per agent
- *   cs_mid    s' (kinematic) or z' and the cache k2 (dynamic laws), per agent
- *   cs_post   s' (dynamic laws), per agent
+ *   cs_mid    dynamic laws: z' and the cache k2, per agent
+ *   cs_final_first, _middle, _last
+ *             s' (mid of the kinematic law, post of the dynamic laws) with the RK4 update
+ *             of the stage folded in, per agent
  *   cs_out    the recorded outputs, per agent
  * so sizes are compile-time constants and every kernel is a static function the compiler
  * can inline. Inside, per-agent arrays are structures of arrays (element k of agent j at
  * [k * m + j]); the caller's states (m x ns) and outputs (m x nout) are transposed once per
- * call, its constants are given as nc x m. The graph (CSR, rows = receivers) and the constants are data.
- * One call advances nsteps steps and evaluates the recorded outputs at the end.
+ * call, its constants are given as nc x m. The graph (CSR, rows = receivers) and the
+ * constants are data. One call advances nsteps steps and evaluates the recorded outputs at
+ * the end.
  *
  * Threads: one OpenMP parallel region per call; each thread owns a contiguous block of
  * agents for the whole call. Per stage: the leader in a `single` (its barrier also ends the
@@ -37,8 +40,6 @@ typedef struct {
 
 #define CS_OK 0
 #define CS_NONFINITE 1
-#define CS_FAIL 2
-#define CS_NOMEM 3
 
 /* agents at which more than one thread is used (below, the barriers cost more) */
 #ifndef CS_OMP_MIN_AGENTS
@@ -88,8 +89,7 @@ static void cs_transpose(const double *restrict a, double *restrict b, cs_int ro
 /* Everything one run() call shares between its threads. */
 typedef struct {
   const cs_problem *P;
-  cs_int m, step0, nsteps;
-  const double *Cs;        /* per-agent constants, nc x m */
+  cs_int step0, nsteps;
   double *S0, *Acc, *St, *Q, *Z, *E, *ZD, *ED, *K1, *K2;
   double *sd, *xd_dot_max;
   double sdt[CS_AT_LEAST_1(CS_ND)], kd[CS_AT_LEAST_1(CS_ND)], kacc[CS_AT_LEAST_1(CS_ND)];
@@ -117,14 +117,45 @@ static inline void cs_leader_stage(cs_ctx *X, int st, double ts) {
     for (int k = 0; k < CS_ND; ++k) X->sd[k] += dt / 6.0 * X->kacc[k];
 }
 
+/* The kernel signature of kernel.py's _rk_loop: s' and the RK4 update of one stage kind. */
+typedef int (*cs_final_fn)(cs_int, cs_int, cs_int, const double *, const double *,
+                           const double *, double, const double *, const double *,
+                           const double *, const double *, const double *, const double *,
+                           double *, double *, double *, double, double);
+
+/* pre and the neighbour sums of a stage at state Xs, time ts, on agents j0..j1-1: E, and
+   for the dynamic laws ZD, ED and K2. par: inside a parallel region (barriers before each
+   sum, which reads every agent's z or z'). */
+static void cs_coupling(cs_ctx *X, int par, cs_int j0, cs_int j1, const double *Xs,
+                        double ts, const double *xd, const double *xdd, const double *H) {
+  const cs_problem *P = X->P;
+  const cs_int m = P->m;
+  cs_pre(j0, j1, m, Xs, NULL, NULL, ts, P->c, P->g, H, NULL, NULL, X->Q, X->Z, X->K1);
+  if (par) {
+#pragma omp barrier
+  }
+  cs_exchange(P, j0, j1, X->Z, xd, X->E);
+#if CS_DYNAMIC
+  cs_mid(j0, j1, m, Xs, X->E, NULL, ts, P->c, P->g, H, X->K1, NULL, X->Q, X->ZD, X->K2);
+  if (par) {
+#pragma omp barrier
+  }
+  cs_exchange(P, j0, j1, X->ZD, xdd, X->ED);
+#else
+  (void)xdd;
+#endif
+}
+
 /* The step loop over agents j0..j1-1. par: called by every thread of a parallel region
    (the leader in a single, barriers between the phases); else serially, with no OpenMP
    construct at all (each costs ~0.1 us even in a team of one). */
 static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
   const cs_problem *P = X->P;
-  const cs_int m = X->m;
-  const double dt = P->dt, *restrict G = P->g;
-  double *S0 = X->S0, *Acc = X->Acc, *St = X->St;
+  const cs_int m = P->m;
+  const double dt = P->dt;
+  static const cs_final_fn final[4] = {cs_final_first, cs_final_middle, cs_final_middle,
+                                       cs_final_last};
+  const double *ED = CS_DYNAMIC ? X->ED : NULL, *K2 = CS_DYNAMIC ? X->K2 : NULL;
   for (cs_int it = 0; it < X->nsteps; ++it) {
     const double t0 = (double)(X->step0 + it) * dt;
     const double th = t0 + 0.5 * dt, t1 = (double)(X->step0 + it + 1) * dt;
@@ -133,8 +164,7 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
       const double ts = st == 0 ? t0 : (st == 3 ? t1 : th);
       /* the stage state; the stage's last kernel rewrites it in place (each kernel reads
          all its inputs of an agent before it writes anything of that agent) */
-      const double *Xs = st == 0 ? S0 : St;
-      double *Sn = St;
+      const double *Xs = st == 0 ? X->S0 : X->St;
       const double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
       if (par) {
 #pragma omp single
@@ -145,34 +175,10 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
       /* the flag was raised in the previous step's last stage, before the barrier of the
          single above: every thread reads the same value here */
       if (st == 0 && X->nonfinite) { stop = 1; break; }
-      cs_pre(j0, j1, m, Xs, NULL, NULL, ts, X->Cs, G, H, NULL, NULL, X->Q, X->Z, X->K1);
-      if (par) {
-#pragma omp barrier
-      }
-      cs_exchange(P, j0, j1, X->Z, xd, X->E);
-      const double *ED = NULL, *K2 = NULL;
-#if CS_DYNAMIC
-      cs_mid(j0, j1, m, Xs, X->E, NULL, ts, X->Cs, G, H, X->K1, NULL, X->Q, X->ZD, X->K2);
-      if (par) {
-#pragma omp barrier
-      }
-      cs_exchange(P, j0, j1, X->ZD, xdd, X->ED);
-      ED = X->ED;
-      K2 = X->K2;
-#else
-      (void)xdd;
-#endif
+      cs_coupling(X, par, j0, j1, Xs, ts, xd, xdd, H);
       /* s' and the RK4 combination on own agents, in one loop */
-      const double a = st < 2 ? 0.5 * dt : dt, h6 = dt / 6.0;
-      int bad = 0;
-      if (st == 0)
-        cs_final_first(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn, a, h6);
-      else if (st < 3)
-        cs_final_middle(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn, a,
-                        h6);
-      else
-        bad = cs_final_last(j0, j1, m, Xs, X->E, ED, ts, X->Cs, G, H, X->K1, K2, X->Q, S0, Acc, Sn,
-                            a, h6);
+      const int bad = final[st](j0, j1, m, Xs, X->E, ED, ts, P->c, P->g, H, X->K1, K2, X->Q,
+                                X->S0, X->Acc, X->St, st < 2 ? 0.5 * dt : dt, dt / 6.0);
       if (bad) {
         if (par) {
 #pragma omp critical(cs_flag)
@@ -202,13 +208,11 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   cs_ctx *X = &ctx;
   memset(X, 0, sizeof ctx);
   X->P = P;
-  X->m = m;
   X->step0 = step0;
   X->nsteps = nsteps;
   X->S0 = work;
   X->Acc = X->S0 + CS_NS * m;
   X->St = X->Acc + CS_NS * m;
-  X->Cs = P->c;
   X->Z = X->St + CS_NS * m;
   X->E = X->Z + CS_N * m;
   X->ZD = X->E + CS_N * m;
@@ -223,7 +227,7 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   cs_transpose(S, X->S0, m, CS_NS);
   memset(X->ED, 0, sizeof(double) * (size_t)(CS_N * m));
   /* the derived per-agent constants q (functions of c and g only) */
-  cs_const(0, m, m, NULL, NULL, NULL, 0.0, X->Cs, P->g, NULL, NULL, NULL, NULL, X->Q);
+  cs_const(0, m, m, NULL, NULL, NULL, 0.0, P->c, P->g, NULL, NULL, NULL, NULL, X->Q);
   *bad_step = -1;
   *bad_agent = -1;
   const int nth = (P->threads > 1 && m >= CS_OMP_MIN_AGENTS) ? P->threads : 1;
@@ -252,17 +256,12 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   } else {
     /* outputs at the final time */
     double *xd = X->xdb[0], *xdd = X->xddb[0], *H = X->Hb[0];
-    const double t = (double)(step0 + nsteps) * dt, *G = P->g;
-    cs_glob(sd, t, G, X->kd, xd, xdd, H);
+    const double t = (double)(step0 + nsteps) * dt;
+    cs_glob(sd, t, P->g, X->kd, xd, xdd, H);
     for (int k = 0; k < CS_N; ++k)
       if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
-    cs_pre(0, m, m, X->S0, NULL, NULL, t, X->Cs, G, H, NULL, NULL, X->Q, X->Z, X->K1);
-    cs_exchange(P, 0, m, X->Z, xd, X->E);
-#if CS_DYNAMIC
-    cs_mid(0, m, m, X->S0, X->E, NULL, t, X->Cs, G, H, X->K1, NULL, X->Q, X->ZD, X->K2);
-    cs_exchange(P, 0, m, X->ZD, xdd, X->ED);
-#endif
-    cs_out(0, m, m, X->S0, X->E, X->ED, t, X->Cs, G, H, X->K1, X->K2, X->Q, O);
+    cs_coupling(X, 0, 0, m, X->S0, t, xd, xdd, H);
+    cs_out(0, m, m, X->S0, X->E, X->ED, t, P->c, P->g, H, X->K1, X->K2, X->Q, O);
     cs_transpose(O, out, CS_NOUT, m);
     for (int k = 0; k < CS_N; ++k) { xd_out[k] = xd[k]; xd_out[CS_N + k] = xdd[k]; }
   }

@@ -19,7 +19,8 @@ expression graphs are cut:
 so no libm call is evaluated twice per agent and stage (time-only terms once
 per stage); the cheap arithmetic around them is redone rather than stored, which measured
 faster than caching every e-free subexpression (less memory traffic per agent). The split
-changes where a value is computed, not the operations that compute it.
+changes where a value is computed, not the operations that compute it, with one exception:
+a division by a derived constant becomes a product with its reciprocal (one rounding more).
 
 Each kernel is emitted from the CasADi instruction list as a C loop over agents whose body is
 straight-line code on locals, with every per-agent array in structure-of-arrays layout
@@ -60,7 +61,6 @@ _BINARY = {
 
 #: the agent inputs every kernel takes, in this order (SoA unless scalar)
 AGENT_INPUTS = ("s", "e", "ed", "t", "c", "g", "h", "k1", "k2", "q")
-_SCALAR_INPUTS = {"t", "g", "h"}        # the same for every agent
 
 
 class KernelError(ValueError):
@@ -143,11 +143,23 @@ class StagePlan:
     mid: ca.Function         # AGENT_INPUTS -> s' | (z', k2)
     post: ca.Function | None  # AGENT_INPUTS -> s'
     out: ca.Function         # AGENT_INPUTS -> recorded outputs
-    nh: int
-    nk1: int
-    nk2: int
-    const: ca.Function | None = None   # AGENT_INPUTS -> q (derived constants, per run)
-    nq: int = 0
+    const: ca.Function       # AGENT_INPUTS -> q (derived constants, once per run call)
+
+    @property
+    def nh(self) -> int:
+        return self.hoist.numel_out(0)
+
+    @property
+    def nk1(self) -> int:
+        return self.pre.numel_out(1)
+
+    @property
+    def nk2(self) -> int:
+        return self.mid.numel_out(1) if self.post is not None else 0
+
+    @property
+    def nq(self) -> int:
+        return self.const.numel_out(0)
 
 
 def _sym(name: str, syms: list[ca.SX]) -> tuple[ca.SX, list[ca.SX]]:
@@ -319,8 +331,7 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     _check_free(fmid, {"ed", "k2"})
     if fpost is not None:
         _check_free(fpost, set())
-    return StagePlan(law, hoist, fpre, fmid, fpost, fout, len(hs), len(k1s),
-                     len(k2s) if dynamic else 0, fconst, len(qs))
+    return StagePlan(law, hoist, fpre, fmid, fpost, fout, fconst)
 
 
 def _check_free(f: ca.Function, forbidden: set[str]) -> None:
@@ -344,10 +355,11 @@ def _agent_inputs() -> list[str]:
             "K1[{k}*m+j]", "K2[{k}*m+j]", "Q[{k}*m+j]"]
 
 
-def _loop(name: str, f: ca.Function, outs: list[str]) -> list[str]:
-    """static void name(<loop args>, double *restrict O0, ...): the agent loop."""
-    oargs = ", ".join(f"double *restrict O{i}" for i in range(len(outs)))
-    body = c_body(f, _agent_inputs(), [f"O{i}[{{k}}*m+j]" for i in range(len(outs))],
+def _loop(name: str, f: ca.Function) -> list[str]:
+    """static void name(<loop args>, double *restrict O0, ...): the agent loop, one output
+    array per output of f."""
+    oargs = ", ".join(f"double *restrict O{i}" for i in range(f.n_out()))
+    body = c_body(f, _agent_inputs(), [f"O{i}[{{k}}*m+j]" for i in range(f.n_out())],
                   indent="    ")
     return ([f"static void {name}({_LOOP_ARGS}, {oargs}) {{", "  CS_SIMD",
              "  for (cs_int j = j0; j < j1; ++j) {"] + body + ["  }", "}", ""])
@@ -368,12 +380,11 @@ def _rk_loop(name: str, f: ca.Function, kind: str) -> list[str]:
     static int name(<loop args>, S0, Acc, St, a, h6) returns nonzero on a non-finite state."""
     rk = _RK[kind]
     out = c_body(f, _agent_inputs(), [lambda k, v: rk.format(k=k, v=v)], indent="    ")
-    red = " reduction(|:bad_)" if kind == "last" else ""
     # St may be the stage state S itself (updated in place): neither is restrict here
     args = _LOOP_ARGS.replace("const double *restrict S,", "const double *S,")
     return ([f"static int {name}({args}, double *restrict S0, double *restrict Acc, "
              "double *St, double a, double h6) {", "  int bad_ = 0;",
-             f"  CS_SIMD_CLAUSE({red.strip()})" if red else "  CS_SIMD",
+             "  CS_SIMD_CLAUSE(reduction(|:bad_))" if kind == "last" else "  CS_SIMD",
              "  for (cs_int j = j0; j < j1; ++j) {"] + out
             + ["  }", "  (void)a; (void)h6; (void)S0; (void)Acc; (void)St;", "  return bad_;",
                "}", ""])
@@ -400,13 +411,13 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
     lines += ["  {"]
     lines += c_body(p.hoist, ["t", "G[{k}]"], ["H[{k}]"], indent="    ")
     lines += ["  }", "}", ""]
-    lines += _loop("cs_const", p.const, ["q"])
-    lines += _loop("cs_pre", p.pre, ["z", "k1"])
+    lines += _loop("cs_const", p.const)
+    lines += _loop("cs_pre", p.pre)
     last = p.post if p.post is not None else p.mid
     if p.post is not None:
-        lines += _loop("cs_mid", p.mid, ["a", "b"])
+        lines += _loop("cs_mid", p.mid)
     for kind in ("first", "middle", "last"):
         lines += _rk_loop(f"cs_final_{kind}", last, kind)
-    lines += _loop("cs_out", p.out, ["a"])
+    lines += _loop("cs_out", p.out)
     lines += ["#include \"driver.c\"", ""]
     return "\n".join(lines)
