@@ -82,24 +82,21 @@ def code_fingerprint() -> str:
     return h.hexdigest()
 
 
+def _versions() -> dict[str, str]:
+    return {"chainsym": __version__, "sympy": _lib_version("sympy"),
+            "casadi": _lib_version("casadi")}
+
+
 def builder() -> str:
     """What the current chainsym installation puts into every key besides the spec and the
     compiler: its version, SymPy's and CasADi's, and its own code. An entry with another
     builder can never be hit again (see prune)."""
-    payload = {"chainsym": __version__, "sympy": _lib_version("sympy"),
-               "casadi": _lib_version("casadi"), "code": code_fingerprint()}
+    payload = {**_versions(), "code": code_fingerprint()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
 def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
-    payload = {
-        "model": spec.model_hash(),
-        "backend": backend,
-        "chainsym": __version__,
-        "sympy": _lib_version("sympy"),
-        "casadi": _lib_version("casadi"),
-        "code": code_fingerprint(),
-    }
+    payload = {"model": spec.model_hash(), "backend": backend, "builder": builder()}
     if backend == "compiled" and comp is not None:
         payload.update(compiler=comp.version, target=comp.target, flags=list(flags),
                        openmp=comp.openmp)
@@ -265,9 +262,7 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
         "model_hash": spec.model_hash(),
         "backend": backend,
         "builder": builder(),
-        "versions": {"chainsym": __version__, "sympy": _lib_version("sympy"),
-                     "casadi": _lib_version("casadi"),
-                     "compiler": comp.version if comp else None},
+        "versions": {**_versions(), "compiler": comp.version if comp else None},
         "compiler": ({"path": comp.path, "target": comp.target, "openmp": comp.openmp}
                      if comp else None),
         "flags": list(flags),
@@ -322,9 +317,8 @@ def _busy(lock_path: Path) -> bool:
 
 
 def _stale_reason(versions: dict) -> str:
-    now = {"chainsym": __version__, "sympy": _lib_version("sympy"),
-           "casadi": _lib_version("casadi")}
-    changed = [f"{k} {versions.get(k)} -> {v}" for k, v in now.items() if versions.get(k) != v]
+    changed = [f"{k} {versions.get(k)} -> {v}" for k, v in _versions().items()
+               if versions.get(k) != v]
     return ("built by " + ", ".join(changed)) if changed else \
         "built by an earlier state of chainsym's code (same versions)"
 

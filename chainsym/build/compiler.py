@@ -126,24 +126,22 @@ def _run(cmd: list[str], cwd: str | None) -> None:
 
 
 def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple[str, ...],
-                   extra: tuple[str, ...] = (), cwd: str | None = None,
-                   jobs: int | None = None) -> float:
+                   cwd: str | None = None) -> float:
     """Compile ``sources`` into the shared library ``output``; returns seconds. Each source
-    is compiled to an object file, up to ``jobs`` at a time (default: the usable cores),
-    then linked. A failure raises BuildError with the command, the log tail and the kept
+    is compiled to an object file, as many at a time as there are usable cores, then
+    linked. A failure raises BuildError with the command, the log tail and the kept
     source folder."""
     import time
     from concurrent.futures import ThreadPoolExecutor
     omp = ("-fopenmp",) if comp.openmp else ()
     t0 = time.perf_counter()
     objs = [os.path.splitext(src)[0] + ".o" for src in sources]
-    cmds = [[comp.path, *flags, *omp, *extra, "-c", src, "-o", obj]
-            for src, obj in zip(sources, objs)]
-    jobs = jobs or max(1, min(len(cmds), len(os.sched_getaffinity(0))))
+    cmds = [[comp.path, *flags, *omp, "-c", src, "-o", obj] for src, obj in zip(sources, objs)]
+    jobs = max(1, min(len(cmds), len(os.sched_getaffinity(0))))
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         for fut in [pool.submit(_run, cmd, cwd) for cmd in cmds]:
             fut.result()                  # the first failure, in source order
-    _run([comp.path, *flags, *omp, *extra, "-shared", *objs, "-o", output, "-lm"], cwd)
+    _run([comp.path, *flags, *omp, "-shared", *objs, "-o", output, "-lm"], cwd)
     for obj in objs:
         try:
             os.remove(os.path.join(cwd or ".", obj))

@@ -19,7 +19,7 @@ from ..build.cache import LIB, VM_FILE, Artifact
 from ..emit.layout import Layout
 from .graph import CSRGraph
 
-OK, NONFINITE, FAIL, NOMEM = 0, 1, 2, 3
+OK, NONFINITE = 0, 1                  # the driver's status codes
 
 _int = C.c_longlong
 _dp = C.POINTER(C.c_double)
@@ -79,7 +79,7 @@ class CompiledEngine:
             raise RuntimeError(f"compiled kernels of '{law}' have sizes {list(dims[:6])}, "
                                f"the layout says {want}")
         m = graph.m
-        self.consts = np.ascontiguousarray(consts, dtype=np.float64).reshape(m, layout.nc)
+        consts = np.asarray(consts, dtype=np.float64).reshape(m, layout.nc)
         self.glob = np.ascontiguousarray(glob, dtype=np.float64)
         rowptr = np.ascontiguousarray(graph.rowptr, dtype=np.int64)
         col = np.ascontiguousarray(graph.col if graph.col.size else np.zeros(1, np.int64),
@@ -87,7 +87,7 @@ class CompiledEngine:
         w = np.ascontiguousarray(graph.w if graph.w.size else np.zeros(1), dtype=np.float64)
         b = np.ascontiguousarray(graph.b if graph.b.size else np.zeros(1), dtype=np.float64)
         # the driver takes the constants as structure of arrays (nc x m)
-        c = np.ascontiguousarray(self.consts.T) if self.consts.size else np.zeros(1)
+        c = np.ascontiguousarray(consts.T) if consts.size else np.zeros(1)
         # keep every array the C side points to alive for the lifetime of the engine
         self._keep = [rowptr, col, w, b, c, self.glob]
         P = _Problem()
