@@ -66,7 +66,7 @@ def test_latex_pdf(tmp_path):
     assert "\\begin{document}" in text and "errat" in text.lower()
 
 
-def test_generate_fast_math_and_its_misuse(gen_root):
+def test_generate_fast_math_and_its_misuse(gen_root, tmp_path):
     import os
     env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root))
     r = _cli("generate", str(CHAINED4), "--fast-math", env=env)
@@ -74,10 +74,15 @@ def test_generate_fast_math_and_its_misuse(gen_root):
     path = next(ln.split()[1] for ln in r.stdout.splitlines() if ln.startswith("artifact"))
     man = json.loads((ROOT / path / "manifest.json").read_text())
     assert "-ffast-math" in man["flags"] and man["kernels"]["kinematic"]["run"]
-    r = _cli("generate", str(CHAINED4), "--fast-math", "--backend", "vm", env=env)
-    assert r.returncode == 4
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--fast-math" in lines[0] and "fix:" in lines[0]
+    empty = tmp_path / "gen"
+    for cmd in (["generate", str(CHAINED4)],
+                ["simulate", str(CHAINED4), "--out", str(tmp_path / "res")]):
+        r = _cli(*cmd, "--fast-math", "--backend", "vm",
+                 env=dict(os.environ, CHAINSYM_GENERATED=str(empty)))
+        assert r.returncode == 4
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--fast-math" in lines[0] and "fix:" in lines[0]
+        assert not empty.exists() and not (tmp_path / "res").exists()
 
 
 @pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
