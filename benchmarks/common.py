@@ -54,7 +54,7 @@ def team_dict(m: int | None, graph: str = "ring", eps: float = 0.3, law: str = "
 
 
 def make_spec(*args, **kwargs):
-    from chainsym.spec import load_spec_text
+    from chainsym.specfile import load_spec_text
     return load_spec_text(yaml.safe_dump(team_dict(*args, **kwargs)), source="<benchmark>")
 
 
@@ -117,7 +117,7 @@ def ring_case(m: int, delta, eps: float = 0.3, seed: int = 1) -> Case:
 def leader_delta(artifact, t_final: float = 20.0, dt: float = 1e-3) -> np.ndarray:
     """delta: auto of the paper scenario (max |x_d'| over the grid), computed once by chainsym
     and then given explicitly so that every implementation and every dt solves one ODE."""
-    from chainsym.emit.layout import Layout
+    from chainsym.codegen.layout import Layout
     from chainsym.runtime.simulate import leader_velocity_bound
     spec = make_spec(None)
     L = Layout(**artifact.manifest["layouts"]["kinematic"])
@@ -132,7 +132,7 @@ class ChainsymRun:
 
     def __init__(self, spec, artifact, law: str, delta, threads: int = 1,
                  dt: float | None = None):
-        from chainsym.emit.layout import Layout
+        from chainsym.codegen.layout import Layout
         from chainsym.runtime.engine import make_engine
         from chainsym.runtime.graph import build_csr
         from chainsym.runtime.simulate import constants, initial_state

@@ -102,7 +102,7 @@ def machine_info() -> dict:
                 break
     except OSError:
         pass
-    from chainsym.build.compiler import find_compiler
+    from chainsym.artifacts.compiler import find_compiler
     comp = find_compiler()
     return {
         "nproc": os.cpu_count(),
@@ -125,7 +125,7 @@ class Ctx:
     """Artifacts, hand-C libraries and the fixed delta shared by every part."""
 
     def __init__(self, args):
-        from chainsym.build.cache import default_root, generate
+        from chainsym.artifacts.cache import default_root, generate
         import handc
         self.args = args
         self.root = Path(args.root) if args.root else default_root()
@@ -160,7 +160,7 @@ class Ctx:
             # Gamma against a fast transient); the dynamic laws start from a +-1 m box
             d["team"]["initial"]["box"] = [[-1, 1], [-1, 1], [-0.5, 0.5]]
         import yaml
-        from chainsym.spec import load_spec_text
+        from chainsym.specfile import load_spec_text
         return load_spec_text(yaml.safe_dump(d), source="<benchmark>")
 
     def engine(self, spec, law="kinematic", backend="compiled", threads=1, fast=False):
@@ -366,7 +366,7 @@ def part_diagnose(ctx: Ctx, res: dict) -> None:
     vec = diagnose.vector_libm(ctx.art_fast.library)
     log(f"-ffast-math build calls {len(vec)} vector libm functions: {', '.join(vec) or 'none'}")
     # the m-independent part of a stage: leader-only runs
-    from chainsym.emit.layout import Layout
+    from chainsym.codegen.layout import Layout
     from chainsym.runtime.engine import CompiledEngine
     from chainsym.runtime.simulate import _empty_graph
     spec = ctx.spec(10)
@@ -593,7 +593,7 @@ def part_tts(ctx: Ctx, res: dict) -> None:
 
 def child_cold(m: int, root: str) -> dict:
     t0 = time.perf_counter()
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
     spec = common.make_spec(m, t_final=1.0, record_every=1000)
@@ -619,7 +619,7 @@ def run_child(argv: list[str], timeout: float = 300) -> dict:
 
 
 def part_codegen(ctx: Ctx, res: dict) -> None:
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
     import handc
     a = ctx.args
     ms = [10] if a.quick else [10, 100, 1000, 10000, 100000]
@@ -674,7 +674,7 @@ def part_codegen(ctx: Ctx, res: dict) -> None:
 def child_mem(impl: str, m: int, delta: list[float]) -> dict:
     """Peak RSS of one implementation at m agents: set-up and 2 RK4 steps in a fresh process."""
     if impl == "a":
-        from chainsym.build.cache import generate
+        from chainsym.artifacts.cache import generate
     elif impl == "c":
         import npkin
     else:

@@ -21,7 +21,7 @@ from .errors import BuildError, ChainsymError, SpecError
 
 
 def _spec(path: str):
-    from .spec import load_spec
+    from .specfile import load_spec
     if not os.path.exists(path):
         raise SpecError("SPEC", f"no such file: {path}", "give the path of a chainsym YAML spec")
     return load_spec(path)
@@ -38,7 +38,7 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
 # ---- check ------------------------------------------------------------------------------
 def cmd_check(args) -> int:
     from .runtime.graph import build_csr
-    from .symbolic.derive import derive
+    from .derivation.derive import derive
     spec = _spec(args.spec)
     d = derive(spec)
     rows = [[c.name, "pass" if c.passed else "FAIL", c.figure] for c in d.checks]
@@ -56,8 +56,8 @@ def cmd_check(args) -> int:
 
 # ---- show / latex -----------------------------------------------------------------------
 def cmd_show(args) -> int:
-    from .outputs.show import render
-    from .symbolic.derive import derive
+    from .report.show import render
+    from .derivation.derive import derive
     spec = _spec(args.spec)
     d = derive(spec, transversality=False)
     print(render(d.quantities(), args.quantity or None, args.format))
@@ -78,8 +78,8 @@ def _spec_summary(spec) -> dict:
 
 
 def cmd_latex(args) -> int:
-    from .outputs.latex import compile_pdf, latex_document
-    from .symbolic.derive import derive
+    from .report.latex import compile_pdf, latex_document
+    from .derivation.derive import derive
     spec = _spec(args.spec)
     d = derive(spec)
     checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
@@ -113,7 +113,7 @@ def _atomic_write(path: Path, text: str) -> None:
 
 # ---- generate / doctor ------------------------------------------------------------------
 def _generate(spec, backend: str, force: bool = False, fast_math: bool = False):
-    from .build.cache import generate
+    from .artifacts.cache import generate
     if fast_math and backend != "compiled":
         raise BuildError("--fast-math applies to the compiled backend only",
                          "drop --fast-math or use --backend compiled")
@@ -155,7 +155,7 @@ def cmd_doctor(args) -> int:
     import numpy
     import scipy
     import sympy
-    from .build.compiler import STRICT_FLAGS, compile_shared, find_compiler, vector_libm
+    from .artifacts.compiler import STRICT_FLAGS, compile_shared, find_compiler, vector_libm
     print(f"chainsym {__version__}, Python {platform.python_version()} on {platform.machine()}")
     print(f"sympy {sympy.__version__}, casadi {casadi.__version__}, numpy {numpy.__version__}, "
           f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}")
@@ -180,7 +180,7 @@ def cmd_doctor(args) -> int:
 
 
 def cmd_prune(args) -> int:
-    from .build.cache import default_root, prune
+    from .artifacts.cache import default_root, prune
     root = Path(args.root) if args.root else default_root()
     removed = prune(root, dry_run=args.dry_run)
     verb = "would remove" if args.dry_run else "removed"
@@ -227,7 +227,7 @@ def _threads(text: str) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .outputs.results import write_results
+    from .report.results import write_results
     from .runtime.simulate import simulate
     spec = _spec(args.spec)
     law = args.law or spec.controller.law
@@ -247,7 +247,7 @@ def cmd_simulate(args) -> int:
     out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
     plots = None
     if not args.no_plots and res.data["t"].size > 1:
-        from .outputs.plots import write_plots
+        from .report.plots import write_plots
         names = [a.name for a in spec.agents]
         plots = lambda d: write_plots(res.data, res.summary, d, names, law, spec.form)  # noqa: E731
     write_results(out_dir, res.data, res.summary, plots)

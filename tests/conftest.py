@@ -36,20 +36,20 @@ def gen_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def paper_spec():
-    from chainsym.spec import load_spec
+    from chainsym.specfile import load_spec
     return load_spec(PAPER)
 
 
 @pytest.fixture(scope="session")
 def chained4_spec():
-    from chainsym.spec import load_spec
+    from chainsym.specfile import load_spec
     return load_spec(CHAINED4)
 
 
 @pytest.fixture(scope="session")
 def build(gen_root):
     """build(spec, backend="compiled") -> Artifact, cached under gen_root."""
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
 
     def _build(spec, backend: str = "compiled"):
         return generate(spec, backend=backend, root=gen_root)

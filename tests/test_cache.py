@@ -22,11 +22,11 @@ import pytest
 import sympy
 
 import chainsym
-from chainsym.build import cache
-from chainsym.build.cache import cache_key, code_fingerprint, generate, validate
-from chainsym.build.compiler import STRICT_FLAGS, find_compiler
+from chainsym.artifacts import cache
+from chainsym.artifacts.cache import cache_key, code_fingerprint, generate, validate
+from chainsym.artifacts.compiler import STRICT_FLAGS, find_compiler
 from chainsym.runtime.engine import load_functions
-from chainsym.spec import load_spec_text
+from chainsym.specfile import load_spec_text
 
 # the run-wide fixtures (specs, artifacts in the shared temporary cache root)
 from test_emit import SPEC_FILES, artifact, cache_root, specs  # noqa: F401
@@ -331,7 +331,7 @@ def test_doctor(tmp_path):
 
 def _restamp(path: Path, **changes) -> None:
     """Edit a cloned entry's manifest and re-sign it (a consistent entry of other origin)."""
-    from chainsym.build.cache import _manifest_digest
+    from chainsym.artifacts.cache import _manifest_digest
     man = json.loads((path / "manifest.json").read_text())
     man.update(changes)
     man["manifest_sha256"] = _manifest_digest(man)
@@ -340,7 +340,7 @@ def _restamp(path: Path, **changes) -> None:
 
 def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
     import fcntl
-    from chainsym.build.cache import prune
+    from chainsym.artifacts.cache import prune
     base = artifact("chained4", "vm")
     root = tmp_path / "gen"
     keep = _clone(base, root)                              # current: kept
@@ -373,7 +373,7 @@ def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
     assert keep.is_dir() and building.is_dir() and lock.exists()
     assert not stale.exists() and not broken.exists() and not leftover.exists()
     # the kept entry still hits
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
     assert generate(specs("chained4"), backend="vm", root=root).hit
 
 

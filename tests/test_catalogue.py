@@ -23,7 +23,7 @@ import pytest
 
 from chainsym import cli
 from chainsym.errors import SpecError
-from chainsym.spec import load_spec
+from chainsym.specfile import load_spec
 
 HERE = Path(__file__).resolve().parent
 CATALOGUE = HERE / "catalogue"

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from chainsym.build.cache import _locked
-from chainsym.spec.model import T_SYM, sym
+from chainsym.artifacts.cache import _locked
+from chainsym.model.spec import T_SYM, sym
 
 REPO = Path(__file__).resolve().parent.parent
 SPEC_FILES = {"paper-unicycle": REPO / "specs" / "paper-unicycle.yaml",
@@ -76,13 +76,13 @@ def cache_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def specs():
-    from chainsym.spec import load_spec
+    from chainsym.specfile import load_spec
     return _Memo(lambda name: load_spec(SPEC_FILES[name]))
 
 
 @pytest.fixture(scope="session")
 def derivation(specs, tmp_path_factory):
-    from chainsym.symbolic.derive import derive
+    from chainsym.derivation.derive import derive
     folder = _run_dir(tmp_path_factory) / "chainsym-derivations"
     folder.mkdir(parents=True, exist_ok=True)
 
@@ -101,7 +101,7 @@ def derivation(specs, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def artifact(specs, cache_root):
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
     return _Memo(lambda name, backend: generate(specs(name), backend=backend, root=cache_root),
                  warm=ARTIFACTS)
 
@@ -400,7 +400,7 @@ def test_generated_c_compiles_cleanly(artifact, name, tmp_path):
     """The artifact's C compiles with -Wall -Wextra -Werror. -Wno-unused-parameter is the
     one warning switched off: CasADi's generated functions all take (arg, res, iw, w, mem)
     and most leave iw, w and mem unused (as do its *_release(int mem) stubs)."""
-    from chainsym.build.compiler import compiler_command
+    from chainsym.artifacts.compiler import compiler_command
     cc = shutil.which(compiler_command())
     if cc is None:
         pytest.skip("no C compiler")

@@ -3,7 +3,7 @@ a robot whose B~ is singular in part of the state space.
 
 The suite runs as root, where a read-only folder (chmod 0o500) is still writable; write
 failures are therefore simulated by replacing os.rename, numpy.savez_compressed or
-Path.write_text inside chainsym.outputs.results with functions that raise the OSError a
+Path.write_text inside chainsym.report.results with functions that raise the OSError a
 read-only file system (EROFS) or a full disk (ENOSPC) would.
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from chainsym import cli
-from chainsym.outputs import results
+from chainsym.report import results
 from conftest import CHAINED4, PAPER
 
 SIM = ["--t-final", "0.5", "--no-plots", "--quiet"]

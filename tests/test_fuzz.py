@@ -44,11 +44,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from chainsym.errors import SpecError
-from chainsym.spec import load_spec, load_spec_text, parse_expr_safe
-from chainsym.spec.model import sym
-from chainsym.spec.schema import build_spec
-from chainsym.spec.yamlsafe import Located
-import chainsym.symbolic.dynamics  # noqa: F401  (imported lazily by the loader: import it now)
+from chainsym.specfile import load_spec, load_spec_text, parse_expr_safe
+from chainsym.model.spec import sym
+from chainsym.specfile.schema import build_spec
+from chainsym.specfile.yamlsafe import Located
+import chainsym.derivation.dynamics  # noqa: F401  (imported lazily by the loader: import it now)
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC_TEXTS = {p.stem: p.read_text() for p in sorted((ROOT / "specs").glob("*.yaml"))}

@@ -28,7 +28,7 @@ def _interface(artifact) -> dict:
 
 @pytest.mark.parametrize("path", [PAPER, CHAINED4], ids=["paper-unicycle", "chained4"])
 def test_emitted_interface_matches_golden(path, build):
-    from chainsym.spec import load_spec
+    from chainsym.specfile import load_spec
     spec = load_spec(path)
     got = json.dumps(_interface(build(spec, "vm")), indent=1, sort_keys=True) + "\n"
     golden = GOLDEN / f"{spec.name}.interface.json"

@@ -1,4 +1,4 @@
-"""The hot loop's kernels (emit/kernel.py, build/driver.c).
+"""The hot loop's kernels (codegen/kernel.py, codegen/c/driver.c).
 
 * the split stage functions (hoist, pre, mid, post) recompose to the stage functions they
   were cut from, for every law of n = 3 (form A) and n = 4 (form B);
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 import yaml
 
-from chainsym.emit.kernel import AGENT_INPUTS, KernelError, c_body, plan
+from chainsym.codegen.kernel import AGENT_INPUTS, KernelError, c_body, plan
 from chainsym.runtime.simulate import simulate
-from chainsym.spec import load_spec_text
+from chainsym.specfile import load_spec_text
 from conftest import PAPER
 
 RNG = np.random.default_rng(7)
@@ -30,8 +30,8 @@ RNG = np.random.default_rng(7)
 
 @pytest.fixture(scope="module")
 def emitted(paper_spec, chained4_spec):
-    from chainsym.emit.functions import emit
-    from chainsym.symbolic.derive import derive
+    from chainsym.codegen.functions import emit
+    from chainsym.derivation.derive import derive
     return {"paper": emit(derive(paper_spec)), "chained4": emit(derive(chained4_spec))}
 
 
@@ -96,7 +96,7 @@ def _compile_harness(f: ca.Function, tmp_path) -> C.CDLL:
     lines += ["}"]
     src = tmp_path / "harness.c"
     src.write_text("\n".join(lines) + "\n")
-    from chainsym.build.cache import KERNEL_COMMON
+    from chainsym.artifacts.cache import KERNEL_COMMON
     shutil.copyfile(KERNEL_COMMON, tmp_path / KERNEL_COMMON.name)
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
@@ -181,7 +181,7 @@ def test_non_finite_state_stops_every_thread_at_the_same_step(build):
 
 
 def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
-    from chainsym.build.cache import generate
+    from chainsym.artifacts.cache import generate
     spec = _team_spec(40, "kinematic")
     strict = simulate(spec, artifact=build(spec))
     fast_art = generate(spec, root=gen_root, fast_math=True)
@@ -191,7 +191,7 @@ def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
     ref = np.max(np.abs(strict.data["x"]))
     assert np.max(np.abs(fast.data["x"] - strict.data["x"])) <= 1e-9 * ref
     # what `chainsym doctor` says about vectorisation holds for the real artifact
-    from chainsym.build.compiler import find_compiler, vector_libm
+    from chainsym.artifacts.compiler import find_compiler, vector_libm
     nm = shutil.which("nm")
     if nm is not None:
         syms = subprocess.run([nm, "-D", str(fast_art.library)], capture_output=True,

@@ -1,4 +1,4 @@
-"""Tests of chainsym.outputs: PNG plots, `chainsym show` rendering and the LaTeX report.
+"""Tests of chainsym.report: PNG plots, `chainsym show` rendering and the LaTeX report.
 
 All data here is synthetic (no derivation, no simulation), so the module runs in seconds.
 """
@@ -17,9 +17,9 @@ import pytest
 import sympy as sp
 
 from chainsym.errors import OutputError, SpecError
-from chainsym.outputs.latex import compile_pdf, escape_text, latex_document
-from chainsym.outputs.plots import MAX_AGENTS, make_figures, select_agents, write_plots
-from chainsym.outputs.show import QUANTITIES, render
+from chainsym.report.latex import compile_pdf, escape_text, latex_document
+from chainsym.report.plots import MAX_AGENTS, make_figures, select_agents, write_plots
+from chainsym.report.show import QUANTITIES, render
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -129,7 +129,7 @@ def test_plots_do_not_touch_pyplot() -> None:
     code = ("import sys, tempfile, pathlib\n"
             "sys.path.insert(0, 'tests')\n"
             "from test_outputs import synthetic\n"
-            "from chainsym.outputs.plots import write_plots\n"
+            "from chainsym.report.plots import write_plots\n"
             "d = tempfile.mkdtemp()\n"
             "write_plots(synthetic(2, 3, 'B', 'kinematic'), {}, pathlib.Path(d), ['a', 'b'],"
             " 'kinematic', 'B')\n"

@@ -19,9 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chainsym.errors import SpecError
-from chainsym.spec import load_spec, load_spec_text, parse_expr_safe
-from chainsym.spec.model import T_SYM, FormA, FormB, sym
-from chainsym.spec.yamlsafe import read_yaml_text
+from chainsym.specfile import load_spec, load_spec_text, parse_expr_safe
+from chainsym.model.spec import T_SYM, FormA, FormB, sym
+from chainsym.specfile.yamlsafe import read_yaml_text
 
 ROOT = Path(__file__).resolve().parents[1]
 UNICYCLE = ROOT / "specs" / "paper-unicycle.yaml"

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from chainsym.spec.model import chained_symbols, sym
-from chainsym.symbolic import group
-from chainsym.symbolic.derive import derive
-from chainsym.symbolic.dynamics import velocity_to_chained
-from chainsym.symbolic.numeric import max_abs_at_random, simplify_quick
-from chainsym.symbolic.transversality import check_transversality
-from chainsym.symbolic.transverse import M_z, derive_transverse, transverse_function, z_map
+from chainsym.model.spec import chained_symbols, sym
+from chainsym.derivation import group
+from chainsym.derivation.derive import derive
+from chainsym.derivation.dynamics import velocity_to_chained
+from chainsym.derivation.numeric import max_abs_at_random, simplify_quick
+from chainsym.derivation.transversality import check_transversality
+from chainsym.derivation.transverse import M_z, derive_transverse, transverse_function, z_map
 
 
 def _num(expr, syms, vals):
@@ -93,7 +93,7 @@ def test_f_n4_closed_form_and_threshold():
 
 def test_reversed_product_is_not_transverse_for_n4():
     """MATH.md: the order matters; F_1 . F_2 is not transverse where F_2 . F_1 is."""
-    from chainsym.symbolic.transverse import factor
+    from chainsym.derivation.transverse import factor
     tr = derive_transverse(4)
     (b1, b2), (e1, e2) = tr.beta, tr.eps
     rev = group.product(factor(4, 1, b1, e1), factor(4, 2, b2, e2))

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..build.cache import LIB, VM_FILE, Artifact
-from ..emit.layout import Layout
+from ..artifacts.cache import LIB, VM_FILE, Artifact
+from ..codegen.layout import Layout
 from .graph import CSRGraph
 
 OK, NONFINITE = 0, 1                  # the driver's status codes
@@ -27,7 +27,7 @@ _ip = C.POINTER(_int)
 
 
 class _Problem(C.Structure):
-    """cs_problem of build/driver.c"""
+    """cs_problem of codegen/c/driver.c"""
     _fields_ = [("m", _int), ("dt", C.c_double), ("rowptr", _ip), ("col", _ip), ("w", _dp),
                 ("b", _dp), ("c", _dp), ("g", _dp), ("threads", C.c_int)]
 
@@ -62,7 +62,7 @@ def load_functions(artifact: Artifact, names=None) -> dict[str, ca.Function]:
 
 
 class CompiledEngine:
-    """The law's compiled run function (build/driver.c with the law's kernels)."""
+    """The law's compiled run function (codegen/c/driver.c with the law's kernels)."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..spec.model import Graph
+from ..model.spec import Graph
 
 
 @dataclass(frozen=True)

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..build.cache import Artifact, generate
-from ..emit.layout import Layout
+from ..artifacts.cache import Artifact, generate
+from ..codegen.layout import Layout
 from ..errors import SimulationError, SpecError
-from ..spec.model import FormA, Spec
+from ..model.spec import FormA, Spec
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 

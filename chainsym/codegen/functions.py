@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..spec.model import FormA, T_SYM, chained_symbols, sym
-from ..symbolic.derive import Derivation
-from ..symbolic.numeric import simplify_matrix
-from ..symbolic.transverse import M_z_inverse
+from ..model.spec import FormA, T_SYM, chained_symbols, sym
+from ..derivation.derive import Derivation
+from ..derivation.numeric import simplify_matrix
+from ..derivation.transverse import M_z_inverse
 from .layout import LAWS_A, LAWS_B, Layout, make_layout
 from .translate import matrix_to_casadi, to_casadi
 

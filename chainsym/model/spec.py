@@ -1,7 +1,7 @@
 """The immutable spec object every later stage reads.
 
-The loader (``chainsym.spec.load``) builds one ``Spec`` from YAML after validating it; its
-expressions are SymPy trees built from a whitelisted parse (``chainsym.spec.expr``), never
+The loader (``chainsym.specfile.load``) builds one ``Spec`` from YAML after validating it; its
+expressions are SymPy trees built from a whitelisted parse (``chainsym.specfile.expr``), never
 from raw text. ``Spec.canonical`` is a JSON-ready form with sorted keys and ``srepr``
 expressions; ``Spec.hash`` is the SHA-256 of that form and keys every cache entry.
 """

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..errors import SpecError
-from ..spec.model import FormA, chained_symbols, sym
+from ..model.spec import FormA, chained_symbols, sym
 from . import group
 from .numeric import is_zero, max_abs_at_random, simplify_matrix, simplify_quick
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 
 from .expr import parse_expr_safe
-from .model import Spec
+from ..model.spec import Spec
 from .schema import build_spec
 from .yamlsafe import Located, read_yaml_file, read_yaml_text
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ..errors import SpecError
-from ..spec.model import FormA, Spec, chained_symbols, sym
+from ..model.spec import FormA, Spec, chained_symbols, sym
 from . import group
 from .chained import ChainedTransform, derive_chained, uncertainty_bounds
 from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained

@@ -15,7 +15,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import SpecError
-from ..spec.model import FormA, sym
+from ..model.spec import FormA, sym
 from .chained import ChainedTransform, _fixed_params
 from .numeric import max_abs_at_random, simplify_matrix, simplify_quick
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from ..spec.model import FormA, Spec
+from ..model.spec import FormA, Spec
 
 LAWS_A = ("kinematic", "adaptive", "robust")
 LAWS_B = ("kinematic",)

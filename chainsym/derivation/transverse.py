@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from ..spec.model import sym
+from ..model.spec import sym
 from . import group
 from .numeric import simplify_quick
 

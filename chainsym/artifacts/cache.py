@@ -25,12 +25,13 @@ from importlib.metadata import version as _dist_version
 
 from .. import __version__
 from ..errors import BuildError
-from ..spec.model import Spec
+from ..model.spec import Spec
 from .compiler import FAST_FLAGS, STRICT_FLAGS, Compiler, compile_shared, find_compiler
 
 MANIFEST_FORMAT = "chainsym-manifest/1"
-DRIVER = Path(__file__).with_name("driver.c")
-KERNEL_COMMON = Path(__file__).with_name("kernel_common.h")
+C_SOURCES = Path(__file__).resolve().parent.parent / "codegen" / "c"
+DRIVER = C_SOURCES / "driver.c"
+KERNEL_COMMON = C_SOURCES / "kernel_common.h"
 LAW_TAGS = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}
 GEN_C = "chainsym_gen.c"
 LIB = "libchainsym.so"
@@ -74,7 +75,7 @@ def code_fingerprint() -> str:
     """Hash of chainsym's own code that shapes an artifact (derivation, emission, driver)."""
     pkg = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for sub in ("symbolic", "emit", "build"):
+    for sub in ("model", "derivation", "codegen", "codegen/c", "artifacts"):
         for f in sorted((pkg / sub).glob("*.[pc]*")):
             if f.suffix in (".py", ".c"):
                 h.update(f.name.encode())
@@ -197,7 +198,7 @@ def _describe(f) -> dict:
 
 def _derive(spec: Spec):
     """The derivation, refusing a non-transverse f; returns (derivation, seconds)."""
-    from ..symbolic.derive import derive, require_transverse
+    from ..derivation.derive import derive, require_transverse
     t0 = time.perf_counter()
     d = derive(spec)
     require_transverse(d)
@@ -207,7 +208,7 @@ def _derive(spec: Spec):
 def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp: Path,
            derived=None) -> dict:
     import casadi as ca
-    from ..emit.functions import emit
+    from ..codegen.functions import emit
     d, seconds = derived if derived is not None else _derive(spec)
     times: dict[str, float] = {"derive_s": seconds}
     t0 = time.perf_counter()
@@ -219,7 +220,7 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
     kernels: dict[str, dict] = {}
     t0 = time.perf_counter()
     if backend == "compiled":
-        from ..emit.kernel import kernel_source, plan
+        from ..codegen.kernel import kernel_source, plan
         cg = ca.CodeGenerator(GEN_C, {"with_header": True})
         for f in fns.values():
             cg.add(f)

@@ -27,7 +27,7 @@ import sympy as sp
 
 from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr_safe
-from .model import (T_SYM, Agent, Controller, Disturbance, FormA, FormB, Graph, Leader,
+from ..model.spec import (T_SYM, Agent, Controller, Disturbance, FormA, FormB, Graph, Leader,
                     Model, Simulation, Spec, Uncertainty, chained_symbols, sym)
 from .yamlsafe import Located, child_path, index_path
 
@@ -681,7 +681,7 @@ class _Builder:
     def check_physical(self, model: FormA, agents: Sequence[Agent], team: Any) -> None:
         """M symmetric positive definite and B regular at the model's and every agent's
         parameter values (a zero or negative mass, a zero wheel radius)."""
-        from ..symbolic.dynamics import check_mass_and_input
+        from ..derivation.dynamics import check_mass_and_input
         defaults = tuple(v for _, v in model.parameters)
         sets = [("model.dynamics.mass_matrix", defaults, "the model's parameter values")]
         seen = {defaults}

@@ -1,0 +1,1 @@
+"""The model of a scenario: the immutable spec records every later stage reads."""
