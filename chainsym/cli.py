@@ -18,6 +18,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import BuildError, ChainsymError, SpecError
+from .model.vocabulary import LAWS, require_law
 
 
 def _spec(path: str):
@@ -231,9 +232,7 @@ def cmd_simulate(args) -> int:
     from .runtime.simulate import simulate
     spec = _spec(args.spec)
     law = args.law or spec.controller.law
-    if spec.form == "B" and law != "kinematic":
-        raise SpecError("--law", f"the {law} law needs a physical model (form A)",
-                        "use --law kinematic for a system already in chained form")
+    require_law(spec.form, law, "--law")
     spec = _overrides(spec, args)
     threads = _threads(args.threads)
     art = _generate(spec, args.backend, fast_math=args.fast_math)
@@ -354,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sm = sub.add_parser("simulate", help="simulate the team under one law")
     sm.add_argument("spec")
-    sm.add_argument("--law", choices=["kinematic", "adaptive", "robust"])
+    sm.add_argument("--law", choices=LAWS)
     sm.add_argument("--t-final", type=float, dest="t_final")
     sm.add_argument("--dt", type=float)
     sm.add_argument("--record-every", type=int, dest="record_every")

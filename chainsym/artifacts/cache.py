@@ -26,13 +26,13 @@ from importlib.metadata import version as _dist_version
 from .. import __version__
 from ..errors import BuildError
 from ..model.spec import Spec
+from ..model.vocabulary import LAW_TAGS
 from .compiler import FAST_FLAGS, STRICT_FLAGS, Compiler, compile_shared, find_compiler
 
 MANIFEST_FORMAT = "chainsym-manifest/1"
 C_SOURCES = Path(__file__).resolve().parent.parent / "codegen" / "c"
 DRIVER = C_SOURCES / "driver.c"
 KERNEL_COMMON = C_SOURCES / "kernel_common.h"
-LAW_TAGS = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}
 GEN_C = "chainsym_gen.c"
 LIB = "libchainsym.so"
 VM_FILE = "functions.casadi"

@@ -22,7 +22,9 @@ from ..model.spec import FormA, T_SYM, chained_symbols, sym
 from ..derivation.derive import Derivation
 from ..derivation.numeric import simplify_matrix
 from ..derivation.transverse import M_z_inverse
-from .layout import LAWS_A, LAWS_B, Layout, make_layout
+from ..model.vocabulary import LAW_TAGS, LAWS_BY_FORM
+from . import abi
+from .layout import Layout, make_layout
 from .translate import matrix_to_casadi, to_casadi
 
 
@@ -134,7 +136,7 @@ def emit(d: Derivation) -> Emitted:
     core = b.law_core()
     fns: dict[str, ca.Function] = {"law_core": core, "transverse": b.transverse(),
                                    "eta_dot": b.eta_dot(core)}
-    laws = LAWS_A if b.form_a else LAWS_B
+    laws = LAWS_BY_FORM[spec.form]
     layouts, stages = {}, {}
     for law in laws:
         L = make_layout(spec, law)
@@ -170,14 +172,25 @@ def _agent_env(b: _Builder, s: ca.SX, c: ca.SX, t: ca.SX):
     return env, memo, x
 
 
+def _pack(L: Layout, part: str, **values: ca.SX) -> ca.SX:
+    """The vector ``part`` of layout L from its named entries (an entry not given is 0)."""
+    unknown = set(values) - {k for k, _ in L.entries(part)}
+    if unknown:
+        raise KeyError(f"{sorted(unknown)} are not entries of the {part} of {L.law}")
+    return ca.vertcat(*[values[k] if k in values else ca.SX.zeros(size)
+                        for k, size in L.entries(part) if size])
+
+
 def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> dict[str, str]:
     spec, n, d = b.spec, b.n, b.d
-    s, e, ed = ca.SX.sym("s", L.ns), ca.SX.sym("e", n), ca.SX.sym("ed", n)
-    t, c, g = ca.SX.sym("t"), ca.SX.sym("c", L.nc), ca.SX.sym("g", L.ng)
+    size = {"s": L.ns, "e": n, "ed": n, "t": 1, "c": L.nc, "g": L.ng}
+    inp = {k: ca.SX.sym(k, size[k]) for k in abi.STAGE_INPUTS}
+    s, e, ed, t, c, g = (inp[k] for k in ("s", "e", "ed", "t", "c", "g"))
     env, memo, x = _agent_env(b, s, c, t)
-    beta = s[L.off_beta:L.off_beta + n - 2]
-    eps = c[L.off_eps:L.off_eps + n - 2]
-    decay, floor, delta = g[0], g[1], g[2:2 + n]
+    beta = s[L.slot("state", "beta")]
+    eps = c[L.slot("consts", "eps")]
+    decay, floor = g[L.slot("globals", "decay")], g[L.slot("globals", "floor")]
+    delta = g[L.slot("globals", "delta")]
     # f1 for the gamma transform
     envb = dict(env)
     envb.update({bs: beta[i] for i, bs in enumerate(b.tr.beta)})
@@ -185,14 +198,13 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
     f1 = to_casadi(sp.expand_trig(b.tr.f[0]), envb, {})
     gam = _gamma_expr(b, env, f1, memo)
     eta, betadot, z, chi_v, Lam = core(x, beta, e, t, gam, eps, delta, decay, floor)
-    args = [s, e, ed, t, c, g]
-    argn = ["s", "e", "ed", "t", "c", "g"]
-    tag = {"kinematic": "kin", "adaptive": "ada", "robust": "rob"}[L.law]
+    args, argn = [inp[k] for k in abi.STAGE_INPUTS], list(abi.STAGE_INPUTS)
+    tag = LAW_TAGS[L.law]
     if b.form_a:
         ct = d.chained
         envh = dict(env)
         if L.dynamic:
-            u = s[L.off_u:L.off_u + 2]
+            u = s[L.slot("state", "u")]
         else:
             T = matrix_to_casadi(sp.Matrix(ct.T), env)
             u = ca.mtimes(T, eta)
@@ -202,14 +214,13 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
         T = matrix_to_casadi(sp.Matrix(ct.T), env)
         u_cmd = ca.mtimes(T, eta)
         if not L.dynamic:
-            sdot = ca.vertcat(qdot, betadot)
-            outv = ca.vertcat(x, z, eta, u_cmd, ca.SX.zeros(2), eta)
+            sdot = _pack(L, "state", q=qdot, beta=betadot)
+            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, v=eta)   # tau: none
         else:
             dyn = d.dynamics
             S = matrix_to_casadi(sp.Matrix(ct.S), envh)
             v = ca.mtimes(S, u)
-            sdir = ca.vertcat(qdot, ca.SX.zeros(2), betadot,
-                              ca.SX.zeros(L.ns - L.off_ahat))
+            sdir = _pack(L, "state", q=qdot, beta=betadot)     # u' and a_hat' held at 0
             zdot = ca.jtimes(z, s, sdir)
             etadot = ca.jtimes(eta, ca.vertcat(s, e, t), ca.vertcat(sdir, ed, 1))
             envy = dict(envh)
@@ -219,16 +230,16 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
             Bt_inv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.B_tilde).inv()), envh)
             rho = to_casadi(spec.model.disturbance_bound, envh, {})
-            K = c[L.off_K:L.off_K + 2]
+            K = c[L.slot("consts", "K")]
             vt = v - eta
             if L.law == "adaptive":
-                a_hat = s[L.off_ahat:L.off_ahat + L.p]
-                Gam = c[L.off_Gamma:L.off_Gamma + L.p]
+                a_hat = s[L.slot("state", "a_hat")]
+                Gam = c[L.slot("consts", "Gamma")]
                 rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * ca.sign(vt) - Lam
                 ahat_dot = -Gam * ca.mtimes(Y.T, vt)
             else:
-                a_bar = c[L.off_abar:L.off_abar + L.p]
-                gamma_a = c[L.off_gamma_a]
+                a_bar = c[L.slot("consts", "a_bar")]
+                gamma_a = c[L.slot("consts", "gamma_a")]
                 rhs = (-K * vt + ca.mtimes(Y, a_bar)
                        - gamma_a * ca.mtimes(Y, ca.sign(ca.mtimes(Y.T, vt)))
                        - rho * ca.sign(vt) - Lam)
@@ -240,14 +251,14 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
             Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
             udot = ca.mtimes(Minv, ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm)
-            sdot = ca.vertcat(qdot, udot, betadot, ahat_dot)
-            outv = ca.vertcat(x, z, eta, u_cmd, tau, v)
+            sdot = _pack(L, "state", q=qdot, u=udot, beta=betadot, a_hat=ahat_dot)
+            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, tau=tau, v=v)
             fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])
     else:
         phi = ca.vertcat(*[to_casadi(p_, env, memo) for p_ in d.phi])
         xdot = ca.vertcat(eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]) + phi
-        sdot = ca.vertcat(xdot, betadot)
-        outv = ca.vertcat(x, z, eta)
+        sdot = _pack(L, "state", q=xdot, beta=betadot)
+        outv = _pack(L, "out", x=x, z=z, eta=eta)
     fns[f"pre_{tag}"] = ca.Function(f"pre_{tag}", args, [z], argn, ["z"])
     if L.dynamic:
         fns[f"post_{tag}"] = ca.Function(f"post_{tag}", args, [sdot], argn, ["sdot"])

@@ -35,6 +35,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from . import abi
+from .abi import KERNEL_INPUT_NAMES as AGENT_INPUTS
+
 # CasADi operation -> C (a, b: operand names)
 _UNARY = {
     ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_EXP: "exp({a})", ca.OP_LOG: "log({a})",
@@ -59,8 +62,6 @@ _BINARY = {
     ca.OP_HYPOT: "hypot({a},{b})",
 }
 
-#: the agent inputs every kernel takes, in this order (SoA unless scalar)
-AGENT_INPUTS = ("s", "e", "ed", "t", "c", "g", "h", "k1", "k2", "q")
 
 
 class KernelError(ValueError):
@@ -281,39 +282,50 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
     """Split the stage functions {pre, mid, [post], out} of one law (all taking
     (s, e, ed, t, c, g))."""
     pre = stage_fns["pre"]
-    s, e, ed, t, c, g = pre.sx_in()
-    args = [s, e, ed, t, c, g]
+    v = dict(zip(abi.STAGE_INPUTS, pre.sx_in()))       # name -> SX input
+    args = [v[k] for k in abi.STAGE_INPUTS]
+    t, g = v["t"], v["g"]
+
+    def inputs(*names: str) -> list[ca.SX]:
+        return [v[k] for k in names]
+
+    def where(names: tuple[str, ...], *which: str) -> set[int]:
+        return {names.index(k) for k in which}
+
     dynamic = "post" in stage_fns
     names = ["pre", "mid"] + (["post"] if dynamic else [])
     # one graph for all stages: the same sin(theta) built by separate translations merges
     exprs = ca.cse([stage_fns[k].call(args)[0] for k in names])
     # 1. time-only terms
     ex, hs, hd = ca.extract_parametric(exprs, [t, g])
-    h, hv = _sym("h", hs)
+    v["h"], hv = _sym("h", hs)
     ex = _subst(ex, hs, hv)
     hoist = ca.Function("hoist", [t, g], [ca.densify(ca.vertcat(*hd)) if hd else ca.SX(0, 1)],
                         ["t", "g"], ["h"])
     # 1b. per-agent derived constants (once per run): costly terms in c and g only, and the
     #     reciprocals that turn divisions by them into products
-    ex, qs, qd = derive_constants(ex, [s, e, ed, t, c, g, h], {4, 5})
-    q, qv = _sym("q", qs)
+    cin = (*abi.STAGE_INPUTS, "h")
+    ex, qs, qd = derive_constants(ex, inputs(*cin), where(cin, "c", "g"))
+    v["q"], qv = _sym("q", qs)
     ex = _subst(ex, qs, qv)
     # 2. the costly values mid and post need that do not depend on e or ed: computed by
     #    pre (k1). Caching only these (not every e-free subexpression) measured 1.1-1.9x
     #    faster: the arithmetic is cheaper to redo than to store and reload per agent.
-    rest, k1s, k1d = extract_costly(ex[1:], [s, e, ed, t, c, g, h, q], {1, 2})
-    k1, k1v = _sym("k1", k1s)
+    kin1 = (*cin, "q")
+    rest, k1s, k1d = extract_costly(ex[1:], inputs(*kin1), where(kin1, "e", "ed"))
+    v["k1"], k1v = _sym("k1", k1s)
     rest = _subst(rest, k1s, k1v)
-    k2 = ca.SX.sym("k2", 0)
+    v["k2"] = ca.SX.sym("k2", 0)
     if dynamic:
         # 3. the costly values post needs that do not depend on ed: computed by mid (k2)
-        post_x, k2s, k2d = extract_costly([rest[1]], [s, e, ed, t, c, g, h, q, k1], {2})
-        k2, k2v = _sym("k2", k2s)
+        kin2 = (*kin1, "k1")
+        post_x, k2s, k2d = extract_costly([rest[1]], inputs(*kin2), where(kin2, "ed"))
+        v["k2"], k2v = _sym("k2", k2s)
         post_x = _subst(post_x, k2s, k2v)
         mid_outs = [rest[0], ca.vertcat(*k2d) if k2d else ca.SX(0, 1)]
     else:
         mid_outs = [rest[0]]
-    all_in = [s, e, ed, t, c, g, h, k1, k2, q]
+    all_in = inputs(*AGENT_INPUTS)
     vec = lambda x: ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
     fpre = ca.Function(f"k_pre_{law}", all_in, ca.cse([ca.densify(ex[0]), vec(k1d)]),
                        list(AGENT_INPUTS), ["z", "k1_out"])
@@ -343,23 +355,14 @@ def _check_free(f: ca.Function, forbidden: set[str]) -> None:
 
 # ---- C ------------------------------------------------------------------------------
 
-_LOOP_ARGS = ("cs_int j0, cs_int j1, cs_int m, const double *restrict S, "
-              "const double *restrict E, const double *restrict ED, double t, "
-              "const double *restrict C, const double *restrict G, const double *restrict H, "
-              "const double *restrict K1, const double *restrict K2, "
-              "const double *restrict Q")
-
-
-def _agent_inputs() -> list[str]:
-    return ["S[{k}*m+j]", "E[{k}*m+j]", "ED[{k}*m+j]", "t", "C[{k}*m+j]", "G[{k}]", "H[{k}]",
-            "K1[{k}*m+j]", "K2[{k}*m+j]", "Q[{k}*m+j]"]
+_LOOP_ARGS = abi.kernel_params()
 
 
 def _loop(name: str, f: ca.Function) -> list[str]:
     """static void name(<loop args>, double *restrict O0, ...): the agent loop, one output
     array per output of f."""
     oargs = ", ".join(f"double *restrict O{i}" for i in range(f.n_out()))
-    body = c_body(f, _agent_inputs(), [f"O{i}[{{k}}*m+j]" for i in range(f.n_out())],
+    body = c_body(f, abi.kernel_accessors(), [f"O{i}[{{k}}*m+j]" for i in range(f.n_out())],
                   indent="    ")
     return ([f"static void {name}({_LOOP_ARGS}, {oargs}) {{", "  CS_SIMD",
              "  for (cs_int j = j0; j < j1; ++j) {"] + body + ["  }", "}", ""])
@@ -379,7 +382,7 @@ def _rk_loop(name: str, f: ca.Function, kind: str) -> list[str]:
     """The stage's last kernel with the RK4 update of agents j0..j1-1 folded in:
     static int name(<loop args>, S0, Acc, St, a, h6) returns nonzero on a non-finite state."""
     rk = _RK[kind]
-    out = c_body(f, _agent_inputs(), [lambda k, v: rk.format(k=k, v=v)], indent="    ")
+    out = c_body(f, abi.kernel_accessors(), [lambda k, v: rk.format(k=k, v=v)], indent="    ")
     # St may be the stage state S itself (updated in place): neither is restrict here
     args = _LOOP_ARGS.replace("const double *restrict S,", "const double *S,")
     return ([f"static int {name}({args}, double *restrict S0, double *restrict Acc, "
@@ -402,6 +405,7 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
               f"#define CS_DYNAMIC {1 if p.post is not None else 0}",
               f"#define CS_RUN {symbol}_run", f"#define CS_WORK {symbol}_work_size",
               f"#define CS_INFO {symbol}_info", ""]
+    lines += [abi.c_interface()]
     # leader and hoisted terms: one scalar function per stage
     g_in = ["SD[{k}]", "t", "G[{k}]"]
     lines += ["static void cs_glob(const double *restrict SD, double t, const double *restrict G,"

@@ -1,6 +1,16 @@
-"""Positional layouts of the per-agent vectors the emitted functions take.
+"""Positional layouts of the per-agent vectors the emitted functions take and return.
 
-No user name reaches C: every input is an array and these offsets say what sits where.
+No user name reaches C: every input is an array, and this module is the one place that says
+what sits where in each of them:
+
+  state    s = [q | x, u (dynamic laws), beta, a_hat (adaptive)]
+  consts   c = [model parameters, eps, K, Gamma, a_bar, gamma_a]
+  globals  g = [decay, floor, delta]
+  outputs  o = [x, z, eta, (form A:) u_cmd, tau, v]
+
+``Layout.slot(part, name)`` gives the slice of a named entry (e.g. ``L.slot("out", "tau")``);
+the emitted functions build their vectors in ``Layout.names(part)`` order and the runtime
+reads them back through the same slices.
 """
 
 from __future__ import annotations
@@ -9,8 +19,24 @@ from dataclasses import asdict, dataclass
 
 from ..model.spec import FormA, Spec
 
-LAWS_A = ("kinematic", "adaptive", "robust")
-LAWS_B = ("kinematic",)
+PARTS = ("state", "consts", "globals", "out")
+
+
+def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int
+             ) -> dict[str, tuple[tuple[str, int], ...]]:
+    """(name, size) of every entry of every part, in order: the one description."""
+    dynamic = law != "kinematic"
+    out = [("x", n), ("z", n), ("eta", 2)]
+    if form == "A":
+        out += [("u_cmd", 2), ("tau", 2), ("v", 2)]
+    return {
+        "state": (("q", nq), ("u", 2 if dynamic else 0), ("beta", n - 2),
+                  ("a_hat", p if law == "adaptive" else 0)),
+        "consts": (("params", npar), ("eps", n - 2), ("K", 2), ("Gamma", p), ("a_bar", p),
+                   ("gamma_a", 1)),
+        "globals": (("decay", 1), ("floor", 1), ("delta", n)),
+        "out": tuple(out),
+    }
 
 
 @dataclass(frozen=True)
@@ -21,22 +47,20 @@ class Layout:
     nq: int            # configuration size (form A) or n (form B)
     n_params: int      # model parameters
     p: int             # inertia parameters (form A)
-    # agent state s = [q | x, u (dynamic), beta, a_hat (adaptive)]
+    # offsets of the state entries, and its size
     off_u: int
     off_beta: int
     off_ahat: int
     ns: int
-    # agent constants c = [model params, eps, K, Gamma, a_bar, gamma_a]
+    # offsets of the constant entries, and their size
     off_eps: int
     off_K: int
     off_Gamma: int
     off_abar: int
     off_gamma_a: int
     nc: int
-    # globals g = [decay, floor, delta (n)]
-    ng: int
-    # outputs o = [x, z, eta, (u_cmd, tau, v for form A)]
-    nout: int
+    ng: int            # globals
+    nout: int          # recorded outputs
 
     @property
     def dynamic(self) -> bool:
@@ -46,6 +70,22 @@ class Layout:
     def nd(self) -> int:
         """Leader state size."""
         return self.nq
+
+    def entries(self, part: str) -> tuple[tuple[str, int], ...]:
+        return _entries(self.form, self.law, self.n, self.nq, self.n_params, self.p)[part]
+
+    def names(self, part: str) -> tuple[str, ...]:
+        """The entries of ``part`` with a nonzero size, in order."""
+        return tuple(name for name, size in self.entries(part) if size)
+
+    def slot(self, part: str, name: str) -> slice:
+        """The slice of entry ``name`` in the vector ``part`` (see the module docstring)."""
+        at = 0
+        for entry, size in self.entries(part):
+            if entry == name:
+                return slice(at, at + size)
+            at += size
+        raise KeyError(f"no entry '{name}' in the {part} of the {self.law} layout")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -60,17 +100,18 @@ def make_layout(spec: Spec, law: str) -> Layout:
     else:
         nq, npar, p = n, len(model.parameters), 0
         form = "B"
-    dynamic = law != "kinematic"
-    off_u = nq
-    off_beta = nq + (2 if dynamic else 0)
-    off_ahat = off_beta + n - 2
-    ns = off_ahat + (p if law == "adaptive" else 0)
-    off_eps = npar
-    off_K = off_eps + n - 2
-    off_Gamma = off_K + 2
-    off_abar = off_Gamma + p
-    off_gamma_a = off_abar + p
-    nc = off_gamma_a + 1
-    nout = 2 * n + (8 if form == "A" else 2)
-    return Layout(form, law, n, nq, npar, p, off_u, off_beta, off_ahat, ns, off_eps, off_K,
-                  off_Gamma, off_abar, off_gamma_a, nc, 2 + n, nout)
+    parts = _entries(form, law, n, nq, npar, p)
+
+    def offsets(part: str) -> tuple[dict[str, int], int]:
+        at, where = 0, {}
+        for name, size in parts[part]:
+            where[name] = at
+            at += size
+        return where, at
+
+    st, ns = offsets("state")
+    co, nc = offsets("consts")
+    _, ng = offsets("globals")
+    _, nout = offsets("out")
+    return Layout(form, law, n, nq, npar, p, st["u"], st["beta"], st["a_hat"], ns, co["eps"],
+                  co["K"], co["Gamma"], co["a_bar"], co["gamma_a"], nc, ng, nout)

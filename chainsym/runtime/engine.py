@@ -16,20 +16,16 @@ import casadi as ca
 import numpy as np
 
 from ..artifacts.cache import LIB, VM_FILE, Artifact
+from ..codegen import abi
 from ..codegen.layout import Layout
 from .graph import CSRGraph
 
-OK, NONFINITE = 0, 1                  # the driver's status codes
+OK, NONFINITE = abi.STATUS["OK"], abi.STATUS["NONFINITE"]   # run's status codes
 
 _int = C.c_longlong
 _dp = C.POINTER(C.c_double)
 _ip = C.POINTER(_int)
-
-
-class _Problem(C.Structure):
-    """cs_problem of codegen/c/driver.c"""
-    _fields_ = [("m", _int), ("dt", C.c_double), ("rowptr", _ip), ("col", _ip), ("w", _dp),
-                ("b", _dp), ("c", _dp), ("g", _dp), ("threads", C.c_int)]
+_Problem = abi.ctypes_problem()
 
 
 @dataclass
@@ -72,12 +68,14 @@ class CompiledEngine:
         info = getattr(self.lib, kern["info"])
         info.restype = None
         info.argtypes = [_ip]
-        dims = np.zeros(11, dtype=np.int64)
+        dims = np.zeros(len(abi.INFO), dtype=np.int64)
         info(_ptr(dims, _ip))
-        want = [layout.ns, layout.n, layout.nc, layout.ng, layout.nd, layout.nout]
-        if list(dims[:6]) != want:
-            raise RuntimeError(f"compiled kernels of '{law}' have sizes {list(dims[:6])}, "
-                               f"the layout says {want}")
+        sizes = {**layout.as_dict(), **kern, "nd": layout.nd, "dynamic": int(layout.dynamic)}
+        want = [int(sizes[k]) for k in abi.INFO]
+        if dims.tolist() != want:
+            raise RuntimeError(f"compiled kernels of '{law}' have sizes "
+                               f"{dict(zip(abi.INFO, dims.tolist()))}, the manifest says "
+                               f"{dict(zip(abi.INFO, want))}")
         m = graph.m
         consts = np.asarray(consts, dtype=np.float64).reshape(m, layout.nc)
         self.glob = np.ascontiguousarray(glob, dtype=np.float64)
@@ -102,8 +100,7 @@ class CompiledEngine:
         self.work = np.zeros(int(work(C.byref(P))))
         self._run = getattr(self.lib, kern["run"])
         self._run.restype = C.c_int
-        self._run.argtypes = [C.POINTER(_Problem), _int, _int, _dp, _dp, _dp, _dp, _dp, _dp,
-                              _ip, _ip]
+        self._run.argtypes = abi.run_argtypes(_Problem)
 
     def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
             xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
@@ -145,16 +142,21 @@ class VMEngine:
             def exchange(Z, xd):
                 return ca.mtimes(Z, LT) - ca.mtimes(xd, bT)
 
+            def args(Xs, E, ED, T):
+                """The stage functions' inputs, in their order (abi.STAGE_INPUTS)."""
+                named = {"s": Xs, "e": E, "ed": ED, "t": T, "c": C, "g": G}
+                return [named[k] for k in abi.STAGE_INPUTS]
+
         def stage(Xs, ys, ts):
             kd, xd, xdd = leader(ys, ts, g)
             if not m:
                 return ca.MX(L.ns, 0), kd, xd, xdd, None, None
             T = ca.repmat(ts, 1, m)
-            E = exchange(f["pre"](Xs, zero, zero, T, C, G), xd)
+            E = exchange(f["pre"](*args(Xs, zero, zero, T)), xd)
             if not L.dynamic:
-                return f["mid"](Xs, E, zero, T, C, G), kd, xd, xdd, E, zero
-            ED = exchange(f["mid"](Xs, E, zero, T, C, G), xdd)
-            return f["post"](Xs, E, ED, T, C, G), kd, xd, xdd, E, ED
+                return f["mid"](*args(Xs, E, zero, T)), kd, xd, xdd, E, zero
+            ED = exchange(f["mid"](*args(Xs, E, zero, T)), xdd)
+            return f["post"](*args(Xs, E, ED, T)), kd, xd, xdd, E, ED
 
         th, t1 = t + 0.5 * dt, t + dt
         K1, D1, _, xdd1, _, _ = stage(X, y, t)
@@ -167,7 +169,7 @@ class VMEngine:
         _, _, xd, xdd, E, ED = stage(X, y, t)
         outs = [xd, xdd]
         if m:
-            outs.append(f["out"](X, E, ED, ca.repmat(t, 1, m), C, G))
+            outs.append(f["out"](*args(X, E, ED, ca.repmat(t, 1, m))))
         self.outputs = ca.Function("vm_out", [X, y, t], outs)
 
     def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,

@@ -19,6 +19,7 @@ from ..artifacts.cache import Artifact, generate
 from ..codegen.layout import Layout
 from ..errors import SimulationError, SpecError
 from ..model.spec import FormA, Spec
+from ..model.vocabulary import require_law
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 
@@ -223,9 +224,7 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     """Run the spec's scenario; returns the recorded data whether or not it completed
     (``complete`` is False after a non-finite state or an interruption)."""
     law = law or spec.controller.law
-    if spec.form == "B" and law != "kinematic":
-        raise SpecError("controller.law", f"the {law} law needs a physical model (form A)",
-                        "use law: kinematic for a system already in chained form")
+    require_law(spec.form, law, "law")
     sim = spec.simulation
     dt, steps, rec = sim.dt, sim.steps, sim.record_every
     artifact = artifact or generate(spec, backend=backend)

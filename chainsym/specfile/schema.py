@@ -29,10 +29,10 @@ from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr_safe
 from ..model.spec import (T_SYM, Agent, Controller, Disturbance, FormA, FormB, Graph, Leader,
                     Model, Simulation, Spec, Uncertainty, chained_symbols, sym)
+from ..model.vocabulary import law_problem
 from .yamlsafe import Located, child_path, index_path
 
 FORMAT = "chainsym/1"
-LAWS = ("kinematic", "adaptive", "robust")
 GRAPH_KINDS = ("ring", "path", "complete", "star", "random")
 INITIAL_VELOCITIES = ("rest", "matched")
 METHODS = ("rk4",)
@@ -496,10 +496,10 @@ class _Builder:
         data = self.mapping(value, path, required=("law",), optional=keys, hints=hints)
         n = model.n
         law_path = child_path(path, "law")
-        law = self.choice(data["law"], law_path, LAWS)
-        if form_b and law != "kinematic":
-            raise self.error(law_path, f"the {law} law needs a form A model (dynamics)",
-                             "use law: kinematic for chained_form models")
+        law = self.string(data["law"], law_path)
+        problem = law_problem(model.form, law)
+        if problem is not None:
+            raise self.error(law_path, *problem)
         eps = (None if data.get("eps") is None else
                self.eps(data["eps"], child_path(path, "eps"), n))
 

@@ -3,6 +3,8 @@
  * Part of chainsym. This file is included at the end of each generated per-law kernel file
  * (kernel_<law>.c), which defines the sizes CS_NS, CS_N, CS_NC, CS_NG, CS_ND, CS_NOUT,
  * CS_NH, CS_NK1, CS_NK2, CS_NQ, CS_DYNAMIC, the exported names CS_RUN, CS_WORK, CS_INFO,
+ * the interface of chainsym/codegen/abi.py (the cs_problem struct, the kernel-argument
+ * struct cs_in with CS_KERNEL_ARGS, the prototypes of CS_RUN and CS_WORK, and CS_INFO),
  * and the kernels
  *   cs_const  derived per-agent constants q (reciprocals, costly terms in c and g), per call
  *   cs_glob   leader derivative, x_d, x_d' and the time-only terms h, once per stage
@@ -25,21 +27,6 @@
  * mid on own agents (dynamic laws: a barrier, the second sum and post), the RK4
  * combination on own agents.
  */
-
-typedef struct {
-  cs_int m;
-  double dt;
-  const cs_int *rowptr;    /* m + 1 */
-  const cs_int *col;       /* neighbours i of receiver j */
-  const double *w;         /* a_ji */
-  const double *b;         /* pinning weights b_j (m) */
-  const double *c;         /* per-agent constants, nc x m (structure of arrays) */
-  const double *g;         /* globals, ng */
-  int threads;
-} cs_problem;
-
-#define CS_OK 0
-#define CS_NONFINITE 1
 
 /* agents at which more than one thread is used (below, the barriers cost more) */
 #ifndef CS_OMP_MIN_AGENTS
@@ -65,13 +52,6 @@ static void cs_exchange(const cs_problem *P, cs_int j0, cs_int j1, const double 
       ek[j] = acc;
     }
   }
-}
-
-/* Sizes of this law's arrays, for the caller to check against its layout. */
-void CS_INFO(cs_int *dims) {
-  dims[0] = CS_NS; dims[1] = CS_N; dims[2] = CS_NC; dims[3] = CS_NG; dims[4] = CS_ND;
-  dims[5] = CS_NOUT; dims[6] = CS_NH; dims[7] = CS_NK1; dims[8] = CS_NK2; dims[9] = CS_DYNAMIC;
-  dims[10] = CS_NQ;
 }
 
 /* Work array length the caller must provide (doubles). */
@@ -117,11 +97,15 @@ static inline void cs_leader_stage(cs_ctx *X, int st, double ts) {
     for (int k = 0; k < CS_ND; ++k) X->sd[k] += dt / 6.0 * X->kacc[k];
 }
 
-/* The kernel signature of kernel.py's _rk_loop: s' and the RK4 update of one stage kind. */
-typedef int (*cs_final_fn)(cs_int, cs_int, cs_int, const double *, const double *,
-                           const double *, double, const double *, const double *,
-                           const double *, const double *, const double *, const double *,
-                           double *, double *, double *, double, double);
+/* the stage's last kernel (s' with the RK4 update of stage st folded in) */
+static inline int cs_final(int st, cs_int j0, cs_int j1, cs_int m, const cs_in *a,
+                           double *S0, double *Acc, double *St, double h, double h6) {
+  switch (st) {
+    case 0: return cs_final_first(j0, j1, m, CS_KERNEL_ARGS(*a), S0, Acc, St, h, h6);
+    case 3: return cs_final_last(j0, j1, m, CS_KERNEL_ARGS(*a), S0, Acc, St, h, h6);
+    default: return cs_final_middle(j0, j1, m, CS_KERNEL_ARGS(*a), S0, Acc, St, h, h6);
+  }
+}
 
 /* pre and the neighbour sums of a stage at state Xs, time ts, on agents j0..j1-1: E, and
    for the dynamic laws ZD, ED and K2. par: inside a parallel region (barriers before each
@@ -130,13 +114,16 @@ static void cs_coupling(cs_ctx *X, int par, cs_int j0, cs_int j1, const double *
                         double ts, const double *xd, const double *xdd, const double *H) {
   const cs_problem *P = X->P;
   const cs_int m = P->m;
-  cs_pre(j0, j1, m, Xs, NULL, NULL, ts, P->c, P->g, H, NULL, NULL, X->Q, X->Z, X->K1);
+  const cs_in pre = CS_IN(.S = Xs, .t = ts, .C = P->c, .G = P->g, .H = H, .Q = X->Q);
+  cs_pre(j0, j1, m, CS_KERNEL_ARGS(pre), X->Z, X->K1);
   if (par) {
 #pragma omp barrier
   }
   cs_exchange(P, j0, j1, X->Z, xd, X->E);
 #if CS_DYNAMIC
-  cs_mid(j0, j1, m, Xs, X->E, NULL, ts, P->c, P->g, H, X->K1, NULL, X->Q, X->ZD, X->K2);
+  const cs_in mid = CS_IN(.S = Xs, .E = X->E, .t = ts, .C = P->c, .G = P->g, .H = H,
+                          .K1 = X->K1, .Q = X->Q);
+  cs_mid(j0, j1, m, CS_KERNEL_ARGS(mid), X->ZD, X->K2);
   if (par) {
 #pragma omp barrier
   }
@@ -153,8 +140,6 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
   const cs_problem *P = X->P;
   const cs_int m = P->m;
   const double dt = P->dt;
-  static const cs_final_fn final[4] = {cs_final_first, cs_final_middle, cs_final_middle,
-                                       cs_final_last};
   const double *ED = CS_DYNAMIC ? X->ED : NULL, *K2 = CS_DYNAMIC ? X->K2 : NULL;
   for (cs_int it = 0; it < X->nsteps; ++it) {
     const double t0 = (double)(X->step0 + it) * dt;
@@ -177,8 +162,10 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
       if (st == 0 && X->nonfinite) { stop = 1; break; }
       cs_coupling(X, par, j0, j1, Xs, ts, xd, xdd, H);
       /* s' and the RK4 combination on own agents, in one loop */
-      const int bad = final[st](j0, j1, m, Xs, X->E, ED, ts, P->c, P->g, H, X->K1, K2, X->Q,
-                                X->S0, X->Acc, X->St, st < 2 ? 0.5 * dt : dt, dt / 6.0);
+      const cs_in fin = CS_IN(.S = Xs, .E = X->E, .ED = ED, .t = ts, .C = P->c, .G = P->g,
+                              .H = H, .K1 = X->K1, .K2 = K2, .Q = X->Q);
+      const int bad = cs_final(st, j0, j1, m, &fin, X->S0, X->Acc, X->St,
+                               st < 2 ? 0.5 * dt : dt, dt / 6.0);
       if (bad) {
         if (par) {
 #pragma omp critical(cs_flag)
@@ -227,7 +214,8 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   cs_transpose(S, X->S0, m, CS_NS);
   memset(X->ED, 0, sizeof(double) * (size_t)(CS_N * m));
   /* the derived per-agent constants q (functions of c and g only) */
-  cs_const(0, m, m, NULL, NULL, NULL, 0.0, P->c, P->g, NULL, NULL, NULL, NULL, X->Q);
+  const cs_in cst = CS_IN(.C = P->c, .G = P->g);
+  cs_const(0, m, m, CS_KERNEL_ARGS(cst), X->Q);
   *bad_step = -1;
   *bad_agent = -1;
   const int nth = (P->threads > 1 && m >= CS_OMP_MIN_AGENTS) ? P->threads : 1;
@@ -261,7 +249,9 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
     for (int k = 0; k < CS_N; ++k)
       if (fabs(xdd[k]) > xd_dot_max[k]) xd_dot_max[k] = fabs(xdd[k]);
     cs_coupling(X, 0, 0, m, X->S0, t, xd, xdd, H);
-    cs_out(0, m, m, X->S0, X->E, X->ED, t, P->c, P->g, H, X->K1, X->K2, X->Q, O);
+    const cs_in o = CS_IN(.S = X->S0, .E = X->E, .ED = X->ED, .t = t, .C = P->c, .G = P->g,
+                          .H = H, .K1 = X->K1, .K2 = X->K2, .Q = X->Q);
+    cs_out(0, m, m, CS_KERNEL_ARGS(o), O);
     cs_transpose(O, out, CS_NOUT, m);
     for (int k = 0; k < CS_N; ++k) { xd_out[k] = xd[k]; xd_out[CS_N + k] = xdd[k]; }
   }
