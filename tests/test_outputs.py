@@ -288,3 +288,12 @@ def test_compile_pdf_failure(tmp_path: Path) -> None:
         compile_pdf(tex)
     assert "pdflatex failed" in info.value.message
     assert not tex.with_suffix(".pdf").exists()
+
+
+def test_readme_lists_every_quantity_of_show():
+    """The README's list of `show` quantities is the one list (derivation/quantities.py)."""
+    import re
+    from chainsym.derivation.quantities import QUANTITIES as ALL
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = text.split("Quantities for `show`:", 1)[1].split(".\n", 1)[0]
+    assert re.findall(r"\w+", block) == list(ALL)

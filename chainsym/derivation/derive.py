@@ -14,6 +14,7 @@ import sympy as sp
 from ..errors import SpecError
 from ..model.spec import FormA, Spec, chained_symbols, sym
 from . import group
+from .quantities import DYNAMIC_QUANTITIES, QUANTITIES
 from .chained import ChainedTransform, derive_chained, uncertainty_bounds
 from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained
 from .numeric import max_abs_at_random, simplify_matrix
@@ -78,10 +79,11 @@ class Derivation:
         q["chi"] = self.chi
         if dyn is not None and ct is not None:
             sub = velocity_to_chained(ct, dyn)
-            for name in ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y"):
+            for name in (k for k in DYNAMIC_QUANTITIES if k != "inertia_parameters"):
                 expr = getattr(dyn, name)
                 q[name] = simplify_matrix(expr.subs(sub)) if sub else expr
             q["inertia_parameters"] = sp.ImmutableMatrix(list(dyn.a))
+        assert set(q) <= set(QUANTITIES), set(q) - set(QUANTITIES)
         return q
 
 

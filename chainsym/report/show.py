@@ -12,58 +12,14 @@ from typing import Iterable, Mapping
 
 import sympy as sp
 
+from ..derivation.quantities import DYNAMIC_QUANTITIES, FORM_A_QUANTITIES
+from ..derivation.quantities import QUANTITIES as _QUANTITIES
 from ..errors import SpecError
 
-# Every name ``chainsym show`` knows, in the pipeline's order, with a one-line meaning.
-QUANTITIES: dict[str, str] = {
-    "chained_state": "chained state x(q) (form A)",
-    "input_map": "chained input map S, v = S u (form A)",
-    "T": "inverse input map T = S^-1, u = T v (form A)",
-    "phi": "uncertainty phi in the chained equations",
-    "group_product": "Lie group product x . y",
-    "group_inverse": "Lie group inverse x^-1",
-    "dl": "left differential dl_x(y) = d(x . y)/dy",
-    "dr": "right differential dr_y(x) = d(x . y)/dx",
-    "f": "transverse function f(beta)",
-    "df_dbeta": "Jacobian df/dbeta",
-    "G": "G(beta) = [g1(f), g2(f), df/dbeta]",
-    "G_inv": "closed-form inverse of G(beta) (n = 3 only)",
-    "M_z": "M_z, with z' = M_z G [v1, v2, -beta']^T + phi~",
-    "chi": "chi = M_z G",
-    "M_tilde": "inertia matrix in chained velocities, T^T M T",
-    "C_tilde": "Coriolis matrix in chained velocities, T^T (M T' + C T)",
-    "G_tilde": "gravity vector in chained velocities, T^T G",
-    "B_tilde": "input matrix in chained velocities, T^T B",
-    "Y": "regressor Y of Property 2 (linear in the inertia parameters)",
-    "inertia_parameters": "inertia parameters a of Property 2",
-}
-
-# Left-hand sides for LaTeX output (math mode).
-LATEX_SYMBOLS: dict[str, str] = {
-    "chained_state": "x(q)",
-    "input_map": "S",
-    "T": "T",
-    "phi": r"\phi",
-    "group_product": r"x \cdot y",
-    "group_inverse": "x^{-1}",
-    "dl": r"\mathrm{dl}_x(y)",
-    "dr": r"\mathrm{dr}_y(x)",
-    "f": r"f(\beta)",
-    "df_dbeta": r"\partial f / \partial \beta",
-    "G": r"G(\beta)",
-    "G_inv": r"G(\beta)^{-1}",
-    "M_z": "M_z",
-    "chi": r"\chi",
-    "M_tilde": r"\tilde{M}",
-    "C_tilde": r"\tilde{C}",
-    "G_tilde": r"\tilde{G}",
-    "B_tilde": r"\tilde{B}",
-    "Y": "Y",
-    "inertia_parameters": "a",
-}
-
-_FORM_A_ONLY = ("chained_state", "input_map", "T")
-_DYNAMICS = ("M_tilde", "C_tilde", "G_tilde", "B_tilde", "Y", "inertia_parameters")
+# Every name ``chainsym show`` knows, in the pipeline's order, with a one-line meaning, and
+# the left-hand sides of the LaTeX output (math mode): from the one list of quantities
+QUANTITIES: dict[str, str] = {name: q.meaning for name, q in _QUANTITIES.items()}
+LATEX_SYMBOLS: dict[str, str] = {name: q.latex for name, q in _QUANTITIES.items()}
 FORMATS = ("text", "latex", "json")
 
 # Above this many operations (or this width) the text format uses sstr, not pretty.
@@ -83,10 +39,10 @@ def as_sympy(obj: object) -> sp.Basic | sp.MatrixBase:
 
 def _absent_reason(name: str, quantities: Mapping[str, object]) -> str:
     form_b = "chained_state" not in quantities and "T" not in quantities
-    if name in _FORM_A_ONLY:
+    if name in FORM_A_QUANTITIES:
         return ("this spec is already in chained form (form B): there is no physical "
                 "configuration, so no chained transform or input map")
-    if name in _DYNAMICS:
+    if name in DYNAMIC_QUANTITIES:
         if form_b:
             return ("this spec is in chained form (form B), which has no dynamics; "
                     "dynamic quantities exist only for form A models")
