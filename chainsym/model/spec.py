@@ -157,6 +157,8 @@ class Spec:
     controller: Controller
     simulation: Simulation
     source: str = field(default="", compare=False)   # file it came from, for messages
+    #: the plain YAML document it was built from (``with_values`` edits a copy of it)
+    document: Any = field(default=None, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -198,9 +200,12 @@ class Spec:
         text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
-    def with_law(self, law: str) -> "Spec":
-        from dataclasses import replace
-        return replace(self, controller=replace(self.controller, law=law))
+    def with_values(self, values: dict[str, Any]) -> "Spec":
+        """A new, validated Spec with the fields at the dotted paths changed, e.g.
+        ``spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5})``: the same
+        as editing the YAML (docs/spec.md, "Dotted paths"). Raises SpecError."""
+        from ..specfile.paths import with_values     # the schema validates the result
+        return with_values(self, values)
 
     def with_simulation(self, **changes: Any) -> "Spec":
         from dataclasses import replace

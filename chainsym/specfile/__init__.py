@@ -25,3 +25,9 @@ def load_spec(path: str | os.PathLike[str]) -> Spec:
 def load_spec_text(text: str, source: str = "<string>") -> Spec:
     """Validate and build a spec from YAML ``text``; ``source`` names it in ``Spec.source``."""
     return build_spec(read_yaml_text(text), source=source)
+
+
+def build_document(document: dict, source: str = "<document>") -> Spec:
+    """Validate and build a spec from an already-parsed document (plain dicts and lists,
+    as ``Spec.document`` holds); errors carry no line numbers."""
+    return build_spec(Located(document, {}), source=source)

@@ -258,7 +258,7 @@ class _Builder:
         simulation = self.simulation(top["simulation"], "simulation", model, len(agents))
         return Spec(format=FORMAT, name=name, description=description, model=model,
                     agents=agents, graph=graph, leader=leader, controller=controller,
-                    simulation=simulation, source=source)
+                    simulation=simulation, source=source, document=top)
 
     # ----------------------------------------------------------------------------- model
 

@@ -1,0 +1,125 @@
+"""The public Python API (chainsym/__init__.py, chainsym/pipeline.py): the README's example,
+typed errors, dotted-path edits that mean what the same YAML edit means."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chainsym
+from conftest import PAPER, ROOT
+
+SHORT = {"simulation.t_final": 0.2}
+
+
+def test_dir_lists_the_api():
+    for name in ("load_spec", "derive", "build", "simulate", "Result", "Spec", "ChainsymError",
+                 "SpecError", "BuildError", "SimulationError", "OutputError"):
+        assert name in dir(chainsym)
+        assert getattr(chainsym, name) is not None
+    assert issubclass(chainsym.SpecError, chainsym.ChainsymError)
+
+
+def test_readme_example_runs_as_written(tmp_path, gen_root):
+    text = (ROOT / "README.md").read_text()
+    code = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    (tmp_path / "specs").mkdir()
+    (tmp_path / "specs" / "paper-unicycle.yaml").write_text(PAPER.read_text())
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300,
+                         env={**__import__("os").environ, "CHAINSYM_GENERATED": str(gen_root)})
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0] == "True"
+    assert lines[1].startswith("True ['r1', 'r2', 'r3', 'r4', 'r5'] (")
+    assert float(lines[2]) >= 0
+    assert (tmp_path / "results" / "api-example" / "summary.json").is_file()
+
+
+def test_unknown_law_is_a_spec_error(paper_spec):
+    with pytest.raises(chainsym.SpecError, match="'pid' is not a law"):
+        chainsym.simulate(paper_spec, law="pid")
+
+
+def test_form_b_refuses_dynamic_laws(chained4_spec):
+    with pytest.raises(chainsym.SpecError, match="form A"):
+        chainsym.simulate(chained4_spec, law="adaptive")
+
+
+def test_bad_threads_and_backend_are_typed_errors(paper_spec):
+    with pytest.raises(chainsym.SpecError):
+        chainsym.simulate(paper_spec, threads=0)
+    with pytest.raises(chainsym.BuildError):
+        chainsym.build(paper_spec, backend="gpu")
+
+
+def test_load_spec_takes_text_or_path(paper_spec):
+    assert chainsym.load_spec(PAPER.read_text()).hash == paper_spec.hash
+    assert chainsym.load_spec(str(PAPER)).hash == paper_spec.hash
+    with pytest.raises(chainsym.SpecError, match="no such file"):
+        chainsym.load_spec("does-not-exist.yaml")
+
+
+def test_with_values_equals_the_edited_yaml(paper_spec):
+    """with_values means what editing the YAML means: the same canonical spec."""
+    changed = paper_spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5,
+                                      "model.parameters.m": 12.0})
+    text = PAPER.read_text()
+    text = re.sub(r"(?m)^(  eps:) 0\.3$", r"\1 0.4", text)
+    text = re.sub(r"(?m)^(  t_final:) .*$", r"\1 5", text)
+    text = re.sub(r"m: 10\.0", "m: 12.0", text, count=1)
+    edited = chainsym.load_spec(text)
+    assert changed.canonical() == edited.canonical()
+    assert changed.hash == edited.hash != paper_spec.hash
+    assert paper_spec.agents[0].eps == (0.3,)           # the original is unchanged
+
+
+def test_agent_eps_follows_the_controller_unless_overridden(paper_spec):
+    own = paper_spec.with_values({"team.agents.r2.eps": 0.6})
+    both = own.with_values({"controller.eps": 0.45})
+    eps = {a.name: a.eps for a in both.agents}
+    assert eps["r2"] == (0.6,)
+    assert all(v == (0.45,) for k, v in eps.items() if k != "r2")
+
+
+@pytest.mark.parametrize("path, match", [
+    ("controller.epss", "unknown key 'epss'"),
+    ("team.agents.9.eps", "out of range"),
+    ("team.agents.zz.eps", "no entry named 'zz'"),
+    ("simulation.dt.x", "single value"),
+    ("controller..eps", "not a dotted path"),
+])
+def test_with_values_bad_paths(paper_spec, path, match):
+    with pytest.raises(chainsym.SpecError, match=match):
+        paper_spec.with_values({path: 0.5})
+
+
+def test_with_values_bad_value_names_the_path(paper_spec):
+    with pytest.raises(chainsym.SpecError) as err:
+        paper_spec.with_values({"simulation.dt": -1})
+    assert err.value.path == "simulation.dt"
+
+
+def test_api_run_equals_the_cli_run(paper_spec, gen_root, tmp_path, monkeypatch):
+    """chainsym.simulate and `chainsym simulate` give the same arrays, bitwise."""
+    from chainsym import cli
+    spec = paper_spec.with_values(SHORT)
+    res = chainsym.simulate(spec, law="adaptive", artifact=chainsym.build(spec, root=gen_root))
+    assert res.complete and res.law == "adaptive"
+    spec_file = tmp_path / "short.yaml"
+    spec_file.write_text(re.sub(r"(?m)^(  t_final:) .*$", r"\1 0.2", PAPER.read_text()))
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    out = tmp_path / "cli"
+    assert cli.main(["simulate", str(spec_file), "--law", "adaptive", "--out", str(out),
+                     "--no-plots", "--quiet"]) == 0
+    with np.load(out / "trajectory.npz") as data:
+        assert set(data.files) == set(res.data)
+        for k in data.files:
+            assert np.array_equal(data[k], res.data[k]), k
+    saved = res.save(tmp_path / "api", plots=False)
+    assert (saved / "summary.json").is_file()
