@@ -42,7 +42,7 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
 
 
 def test_unknown_law_is_a_spec_error(paper_spec):
-    with pytest.raises(chainsym.SpecError, match="'pid' is not a law"):
+    with pytest.raises(chainsym.SpecError, match="'pid' is not one of kinematic"):
         chainsym.simulate(paper_spec, law="pid")
 
 

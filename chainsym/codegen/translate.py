@@ -7,11 +7,10 @@ from typing import Mapping
 import casadi as ca
 import sympy as sp
 
-_UNARY = {
-    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.tanh: ca.tanh,
-    sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan,
-    sp.Abs: ca.fabs, sp.sign: ca.sign,
-}
+from ..model.functions import BY_SYMPY
+
+# every one-argument function of the table (log and sqrt are Pow/log nodes, handled above)
+_UNARY = {cls: f.casadi for cls, f in BY_SYMPY.items() if f.arity == 1}
 
 
 class TranslationError(ValueError):

@@ -15,6 +15,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import SpecError
+from ..model.functions import BY_SYMPY
 from ..model.spec import FormA, sym
 from .chained import ChainedTransform, _fixed_params
 from .numeric import max_abs_at_random, simplify_matrix, simplify_quick
@@ -109,9 +110,7 @@ def velocity_to_chained(ct: ChainedTransform, dyn: ChainedDynamics) -> dict:
 #: Configurations at which M(q) and B(q) are evaluated (q drawn from [-1.5, 1.5], seed 0).
 PARAMETER_CHECK_SAMPLES = 8
 
-_NUMPY_FUNCS = {sp.sin: np.sin, sp.cos: np.cos, sp.tan: np.tan, sp.exp: np.exp,
-                sp.log: np.log, sp.Abs: np.abs, sp.sign: np.sign, sp.tanh: np.tanh,
-                sp.atan: np.arctan, sp.atan2: np.arctan2}
+_NUMPY_FUNCS = {cls: f.numpy for cls, f in BY_SYMPY.items()}
 
 
 class _Unsupported(Exception):

@@ -29,9 +29,9 @@ def law_problem(form: str, law: object) -> tuple[str, str] | None:
     if law not in LAWS:
         close = difflib.get_close_matches(str(law), LAWS, n=1)
         fix = f"did you mean '{close[0]}'?" if close else f"choose one of {', '.join(LAWS)}"
-        return f"'{law}' is not a law (one of {', '.join(LAWS)})", fix
+        return f"'{law}' is not one of {', '.join(LAWS)}", fix
     if law not in LAWS_BY_FORM[form]:
-        return (f"the {law} law needs a physical model with dynamics (form A)",
+        return (f"the {law} law needs a form A model (a physical robot with dynamics)",
                 "use the kinematic law for a system already in chained form")
     return None
 

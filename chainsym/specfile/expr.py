@@ -32,6 +32,7 @@ from typing import Any, Callable, Mapping
 import sympy as sp
 
 from ..errors import SpecError
+from ..model.functions import BY_NAME, BY_SYMPY, WHITELIST
 
 MAX_TEXT = 4000
 MAX_DEPTH = 100
@@ -44,19 +45,8 @@ MAX_ROOT_DEGREE = 16
 #: Largest magnitude of a numeric subexpression.
 MAX_MAGNITUDE = 1e80
 
-#: name -> (SymPy function, number of arguments)
-FUNCTIONS: dict[str, tuple[Callable[..., sp.Expr], int]] = {
-    "sin": (sp.sin, 1),
-    "cos": (sp.cos, 1),
-    "tan": (sp.tan, 1),
-    "exp": (sp.exp, 1),
-    "log": (sp.log, 1),
-    "sqrt": (sp.sqrt, 1),
-    "Abs": (sp.Abs, 1),
-    "sign": (sp.sign, 1),
-    "tanh": (sp.tanh, 1),
-    "atan2": (sp.atan2, 2),
-}
+#: name -> (SymPy function, number of arguments): the whitelist (model/functions.py)
+FUNCTIONS: dict[str, tuple[Callable[..., sp.Expr], int]] = WHITELIST
 
 CONSTANTS: dict[str, sp.Expr] = {"pi": sp.pi}
 
@@ -393,16 +383,8 @@ class _Parser:
                              "magnitude", "use numbers of ordinary size")
 
 
-_FLOAT_BY_NAME: dict[str, Callable[..., float]] = {
-    "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp, "log": math.log,
-    "sqrt": math.sqrt, "Abs": abs, "tanh": math.tanh, "atan": math.atan,
-    "atan2": math.atan2, "sign": lambda v: float((v > 0) - (v < 0)),
-}
-_FLOAT_FUNCS: dict[type, Callable[..., float]] = {
-    cls: _FLOAT_BY_NAME[cls.__name__]
-    for cls in (sp.sin, sp.cos, sp.tan, sp.exp, sp.log, sp.Abs, sp.tanh, sp.atan, sp.atan2,
-                sp.sign)
-}
+_FLOAT_BY_NAME: dict[str, Callable[..., float]] = {n: f.scalar for n, f in BY_NAME.items()}
+_FLOAT_FUNCS: dict[type, Callable[..., float]] = {c: f.scalar for c, f in BY_SYMPY.items()}
 
 
 def _apply_float(name: str, args: list[float]) -> float:
