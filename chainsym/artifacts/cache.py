@@ -76,8 +76,8 @@ def code_fingerprint() -> str:
     pkg = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for sub in ("model", "derivation", "codegen", "codegen/c", "artifacts"):
-        for f in sorted((pkg / sub).glob("*.[pc]*")):
-            if f.suffix in (".py", ".c"):
+        for f in sorted((pkg / sub).glob("*")):
+            if f.suffix in (".py", ".c", ".h"):
                 h.update(f.name.encode())
                 h.update(f.read_bytes())
     return h.hexdigest()
