@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.chainsym-installed
 JOBS   ?= 2
 
-.PHONY: setup demo test test-slow fuzz bench clean
+.PHONY: setup demo test test-slow fuzz bench wheel-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,10 @@ fuzz: setup
 
 bench: setup
 	$(BIN)/python benchmarks/run.py
+
+# build a wheel, install it into a fresh venv outside the checkout, generate and simulate
+wheel-check:
+	PYTHON=$(PYTHON) .ci/wheel-check
 
 clean:
 	rm -rf generated/*/ results/ .pytest_cache
