@@ -92,6 +92,10 @@ STATUS = {"OK": 0, "NONFINITE": 1}
 INFO = ("ns", "n", "nc", "ng", "nd", "nout", "nh", "nk1", "nk2", "dynamic", "nq")
 
 
+def _decl(ctype: str, name: str) -> str:
+    return f"{ctype}{'' if ctype.endswith('*') else ' '}{name}"
+
+
 def kernel_params() -> str:
     """The C parameters every agent kernel takes before its outputs."""
     return ", ".join(["cs_int j0", "cs_int j1", "cs_int m"] + [k.param for k in KERNEL_INPUTS])
@@ -107,7 +111,7 @@ def c_interface() -> str:
     names the arguments it passes instead of relying on their order) and the prototypes
     of the three entry points."""
     lines = ["/* the team simulator's interface (chainsym/codegen/abi.py) */", "typedef struct {"]
-    lines += [f"  {ctype} {name};" for name, ctype, _ in PROBLEM]
+    lines += [f"  {_decl(ctype, name)};" for name, ctype, _ in PROBLEM]
     lines += ["} cs_problem;", ""]
     lines += [f"#define CS_{k} {v}" for k, v in STATUS.items()]
     lines += ["", "/* the kernels' inputs by name; a field left out is NULL (or 0 for t) */",
@@ -119,7 +123,7 @@ def c_interface() -> str:
               "/* a kernel call with its inputs from a cs_in, in the kernels' order */",
               "#define CS_KERNEL_ARGS(a) " + ", ".join(f"(a).{k.array}" for k in KERNEL_INPUTS),
               ""]
-    run = ", ".join(["const cs_problem *P"] + [f"{ctype} {name}" for name, ctype, _ in RUN_ARGS])
+    run = ", ".join(["const cs_problem *P"] + [_decl(ctype, name) for name, ctype, _ in RUN_ARGS])
     lines += [f"int CS_RUN({run});", "cs_int CS_WORK(const cs_problem *P);",
               "void CS_INFO(cs_int *dims);", ""]
     body = " ".join(f"dims[{i}] = CS_{name.upper()};" for i, name in enumerate(INFO))

@@ -17,6 +17,46 @@
 #define CS_WORK cs<key10>_ada_work_size
 #define CS_INFO cs<key10>_ada_info
 
+/* the team simulator's interface (chainsym/codegen/abi.py) */
+typedef struct {
+  cs_int m;
+  double dt;
+  const cs_int *rowptr;
+  const cs_int *col;
+  const double *w;
+  const double *b;
+  const double *c;
+  const double *g;
+  int threads;
+} cs_problem;
+
+#define CS_OK 0
+#define CS_NONFINITE 1
+
+/* the kernels' inputs by name; a field left out is NULL (or 0 for t) */
+typedef struct {
+  const double *S;
+  const double *E;
+  const double *ED;
+  double t;
+  const double *C;
+  const double *G;
+  const double *H;
+  const double *K1;
+  const double *K2;
+  const double *Q;
+} cs_in;
+#define CS_IN(...) ((cs_in){__VA_ARGS__})
+/* a kernel call with its inputs from a cs_in, in the kernels' order */
+#define CS_KERNEL_ARGS(a) (a).S, (a).E, (a).ED, (a).t, (a).C, (a).G, (a).H, (a).K1, (a).K2, (a).Q
+
+int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *sd, double *work, double *out, double *xd_out, double *xd_dot_max, cs_int *bad_step, cs_int *bad_agent);
+cs_int CS_WORK(const cs_problem *P);
+void CS_INFO(cs_int *dims);
+
+/* the sizes of this law's arrays, in the order of abi.INFO */
+void CS_INFO(cs_int *dims) { dims[0] = CS_NS; dims[1] = CS_N; dims[2] = CS_NC; dims[3] = CS_NG; dims[4] = CS_ND; dims[5] = CS_NOUT; dims[6] = CS_NH; dims[7] = CS_NK1; dims[8] = CS_NK2; dims[9] = CS_DYNAMIC; dims[10] = CS_NQ; }
+
 static void cs_glob(const double *restrict SD, double t, const double *restrict G, double *restrict KD, double *restrict XD, double *restrict XDD, double *restrict H) {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9;
   const double x0_2 = SD[2];
