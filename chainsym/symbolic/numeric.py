@@ -1,11 +1,108 @@
-"""Numerical checks of symbolic identities at random points (the independent route)."""
+"""Numerical checks of symbolic identities at random points (the independent route).
+
+Expressions are evaluated through ``lambdify`` (SymPy's printer, then Python's compiler);
+an expression too large for either (Python raises ``RecursionError`` compiling a sum of a
+few thousand terms) is evaluated by ``tree_function``, an iterative walk of the expression
+tree over NumPy arrays instead. Simplification is bounded by the budgets of ``budget``.
+"""
 
 from __future__ import annotations
 
-from typing import Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 import sympy as sp
+
+from .budget import expansion_estimate
+
+#: ``simplify_quick`` leaves an expression as it is when expanding it would give more terms
+#: or nodes than this (the estimate of ``budget.expansion_estimate``).
+SIMPLIFY_MAX_TERMS = 2000
+SIMPLIFY_MAX_NODES = 50_000
+#: ... and reduces modulo sin^2 + cos^2 = 1 only with at most this many distinct angles
+#: (a Groebner basis computation, in two variables per angle).
+SIMPLIFY_MAX_ANGLES = 8
+
+_TREE_FUNCS: dict[type, Callable[..., np.ndarray]] = {
+    sp.sin: np.sin, sp.cos: np.cos, sp.tan: np.tan, sp.exp: np.exp, sp.log: np.log,
+    sp.Abs: np.abs, sp.sign: np.sign, sp.tanh: np.tanh, sp.atan: np.arctan,
+    sp.atan2: np.arctan2, sp.sec: lambda v: 1 / np.cos(v), sp.csc: lambda v: 1 / np.sin(v),
+    sp.cot: lambda v: 1 / np.tan(v), sp.cosh: np.cosh, sp.sinh: np.sinh,
+}
+
+
+class Unsupported(ValueError):
+    """``tree_function`` met a node it cannot evaluate."""
+
+
+def tree_function(args: Sequence[sp.Symbol], expr) -> Callable[..., np.ndarray]:
+    """``expr`` (an expression or a matrix) as a function of ``args`` over NumPy values,
+    evaluated by an iterative post-order walk with one evaluation per distinct subtree (no
+    code is generated, no recursion). Raises ``Unsupported`` on calling for a node outside
+    the spec language's functions."""
+    mat = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else None
+    roots = list(mat) if mat is not None else [sp.sympify(expr)]
+    shape = mat.shape if mat is not None else None
+
+    def fn(*values):
+        env: dict[sp.Basic, np.ndarray] = dict(zip(args, (np.asarray(v, dtype=float)
+                                                           for v in values)))
+        memo: dict[sp.Basic, np.ndarray] = {}
+        for root in roots:
+            stack = [(root, False)]
+            while stack:
+                node, ready = stack.pop()
+                if node in memo:
+                    continue
+                if node in env:
+                    memo[node] = env[node]
+                    continue
+                if not ready and node.args:
+                    stack.append((node, True))
+                    stack.extend((a, False) for a in node.args if a not in memo)
+                    continue
+                memo[node] = _tree_node(node, [memo[a] for a in node.args])
+        out = np.broadcast_arrays(*(memo[r] for r in roots))
+        if shape is None:
+            return out[0]
+        return np.stack(out).reshape(shape + out[0].shape)
+
+    return fn
+
+
+def _tree_node(node: sp.Basic, vals: list) -> np.ndarray:
+    if node.is_Number:
+        if node is sp.nan or node.is_infinite:
+            return np.float64(np.nan)
+        return np.float64(float(node))
+    if node is sp.pi:
+        return np.float64(np.pi)
+    if node is sp.E:
+        return np.float64(np.e)
+    if node.is_Symbol:
+        raise Unsupported(f"no value for {node}")
+    if node.is_Add:
+        return sum(vals[1:], vals[0])
+    if node.is_Mul:
+        out = vals[0]
+        for v in vals[1:]:
+            out = out * v
+        return out
+    if node.is_Pow:
+        return np.power(vals[0], vals[1])
+    func = _TREE_FUNCS.get(type(node))
+    if func is None:
+        raise Unsupported(type(node).__name__)
+    return func(*vals)
+
+
+def numpy_function(args: Sequence[sp.Symbol], expr) -> Callable[..., np.ndarray]:
+    """``lambdify(args, expr, "numpy")``, or ``tree_function`` when the expression is too
+    large for SymPy's printer or Python's compiler (``RecursionError``, ``MemoryError``)."""
+    try:
+        return sp.lambdify(list(args), expr, modules="numpy")
+    except (RecursionError, MemoryError):
+        return tree_function(list(args), expr)
 
 
 def max_abs_at_random(expr: sp.Expr | sp.MatrixBase, symbols: Sequence[sp.Symbol],
@@ -16,7 +113,7 @@ def max_abs_at_random(expr: sp.Expr | sp.MatrixBase, symbols: Sequence[sp.Symbol
     fixed = dict(fixed or {})
     mat = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else sp.Matrix([expr])
     free = sorted((mat.free_symbols - set(fixed)) | set(symbols) - set(fixed), key=str)
-    fn = sp.lambdify(free + list(fixed), mat, modules="numpy")
+    fn = numpy_function(free + list(fixed), mat)
     rng = np.random.default_rng(seed)
     worst = 0.0
     for _ in range(samples):
@@ -25,7 +122,7 @@ def max_abs_at_random(expr: sp.Expr | sp.MatrixBase, symbols: Sequence[sp.Symbol
         try:
             with np.errstate(all="ignore"):
                 out = np.asarray(fn(*vals), dtype=float)
-        except (ZeroDivisionError, OverflowError, ValueError):
+        except (ZeroDivisionError, OverflowError, ValueError, RecursionError):
             return float("inf")
         if not np.all(np.isfinite(out)):
             return float("inf")
@@ -45,15 +142,24 @@ def simplify_quick(e: sp.Expr) -> sp.Expr:
     replaced by polynomial variables, and numerator and denominator are reduced modulo
     s^2 + c^2 - 1 (one relation per argument: a Groebner basis, so the remainder is
     canonical). SymPy's trigsimp is avoided here: its running time depends on hash order
-    and can explode on innocent inputs."""
+    and can explode on innocent inputs.
+
+    The cheaper route: an expression whose expansion is estimated at more than
+    ``SIMPLIFY_MAX_TERMS`` terms or ``SIMPLIFY_MAX_NODES`` nodes is returned unchanged (it is
+    still correct, only not simplified)."""
     e = sp.sympify(e)
     if not isinstance(e, sp.Expr) or e.is_number:
+        return e
+    terms, nodes = expansion_estimate(e)
+    if terms > SIMPLIFY_MAX_TERMS or nodes > SIMPLIFY_MAX_NODES:
         return e
     try:
         e = sp.expand(sp.expand_trig(e))
         if sp.count_ops(e) > 4000:
             return e
         trig = sorted({a.args[0] for a in e.atoms(sp.sin, sp.cos)}, key=sp.default_sort_key)
+        if len(trig) > SIMPLIFY_MAX_ANGLES:
+            return e
         if not trig:
             return sp.factor_terms(sp.cancel(e)) if sp.count_ops(e) <= 400 else e
         fwd, back, rel, gens = {}, {}, [], []
@@ -69,7 +175,7 @@ def simplify_quick(e: sp.Expr) -> sp.Expr:
         out = (num / den).xreplace(back)
         return sp.factor_terms(out)
     except (sp.PolynomialError, sp.GeneratorsNeeded, NotImplementedError, ValueError,
-            TypeError, ZeroDivisionError):
+            TypeError, ZeroDivisionError, RecursionError):
         return e
 
 
