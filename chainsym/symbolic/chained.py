@@ -15,7 +15,44 @@ import sympy as sp
 from ..errors import SpecError
 from ..spec.model import FormA, chained_symbols, sym
 from . import group
+from .budget import count, expansion_estimate, tree_size
 from .numeric import is_zero, max_abs_at_random, simplify_matrix, simplify_quick
+
+#: Largest estimated expansion (nodes) of one row of the Jacobian of the chained state map,
+#: and of one component of x' = J h: beyond it the derivation would spend minutes in SymPy
+#: (a power tower X**X**...**X of 60 levels has a derivative of about 80,000 nodes).
+MAX_DERIVED_NODES = 20_000
+#: Equations of the inverse map larger than this (tree nodes) are not given to sp.solve.
+MAX_SOLVE_NODES = 400
+#: Characters of an expression shown in an error message.
+SHOWN_CHARS = 300
+
+
+def brief(expr) -> str:
+    """``sstr(expr)``, cut to ``SHOWN_CHARS`` characters plus a count of the rest; a huge
+    expression is not printed at all."""
+    size = tree_size(sp.Matrix(expr) if isinstance(expr, (list, tuple)) else expr)
+    if size > 50_000:
+        return f"<an expression of about {count(size)} nodes>"
+    try:
+        text = sp.sstr(expr)
+    except RecursionError:
+        return f"<an expression of about {count(size)} nodes>"
+    if len(text) <= SHOWN_CHARS:
+        return text
+    return f"{text[:SHOWN_CHARS]}... ({len(text) - SHOWN_CHARS:,} more characters)"
+
+
+def _check_size(exprs, path: str, what: str) -> None:
+    """Refuse, naming ``path``, a derived expression whose expansion exceeds the budget."""
+    for i, e in enumerate(exprs):
+        terms, nodes = expansion_estimate(e)
+        if nodes > MAX_DERIVED_NODES:
+            raise SpecError(f"{path}[{i}]", f"the expression is too large to derive with: "
+                            f"{what} would expand to about {count(nodes)} nodes (more than "
+                            f"{MAX_DERIVED_NODES:,})", "write it with fewer nested powers "
+                            "and functions; a chained state is usually a short expression "
+                            "such as tan(theta) or X*cos(theta) + Y*sin(theta)")
 
 
 @dataclass(frozen=True)
@@ -63,6 +100,9 @@ def derive_chained(model: FormA) -> ChainedTransform:
     h = sp.Matrix(model.kinematics)
     c = sp.Matrix(model.chained_state)
     J = c.jacobian(q)
+    _check_size([J[i, :] for i in range(n)], "model.chained.state", "its derivative")
+    _check_size([(J[i, :] * h)[0] for i in range(n)], "model.chained.state",
+                "its derivative along the kinematics")
     vin = sp.Matrix(model.chained_input).subs(dict(zip(x, c)))
     S = vin.jacobian(u)
     lin = max_abs_at_random(vin - S * sp.Matrix(u), q + u, fixed)
@@ -73,7 +113,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
     detS = simplify_quick(S.det())
     if is_zero(detS, q, fixed):
         raise SpecError("model.chained.input", f"the chained input map S = dv/du is singular "
-                        f"(det S = {detS})", "choose v1, v2 that determine the velocities")
+                        f"(det S = {brief(detS)})", "choose v1, v2 that determine the velocities")
     T = S.inv()
     xdot = J * h.subs(dict(zip(u, T * sp.Matrix(v))))
     target = group.g1(list(c)) * v[0] + group.g2(n) * v[1]
@@ -86,7 +126,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
         bad = [i + 1 for i in range(n) if not is_zero(dr[i, :], q + d, fixed)]
         raise SpecError("model.chained.state", f"the transform is not of chained form: "
                         f"x{bad[0]}' - (g1 v1 + g2 v2)_{bad[0]} depends on the inputs, "
-                        f"d/dv of the residual = {sp.sstr(shown[bad[0] - 1, :].tolist())} "
+                        f"d/dv of the residual = {brief(shown[bad[0] - 1, :].tolist())} "
                         f"(max {residual:.3g})",
                         "check model.chained.state and model.chained.input against the "
                         "kinematics; x1' = v1, x2' = v2, xi' = v1 x(i-1)")
@@ -94,7 +134,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
     drift = max_abs_at_random(phi.subs({dd: 0 for dd in d}), q, fixed)
     if drift > 1e-9:
         raise SpecError("model.chained.state", "the transform leaves a drift not explained by "
-                        f"the disturbances: phi(d = 0) = {sp.sstr(list(phi.subs({dd: 0 for dd in d})))}",
+                        f"the disturbances: phi(d = 0) = {brief(list(phi.subs({dd: 0 for dd in d})))}",
                         "the chained form must hold exactly when the disturbances vanish")
     inv = _inverse_map(c, q, x, fixed)
     S_q = simplify_matrix(S)
@@ -118,14 +158,17 @@ def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
             for eq in eqs:
                 e = eq.subs(sol)
                 free = [s for s in q if s in e.free_symbols and s not in sol]
-                if len(free) == 1:
+                if len(free) == 1 and tree_size(e) <= MAX_SOLVE_NODES:
                     roots = sp.solve(e, free[0])
                     if len(roots) == 1:
                         sol[free[0]] = roots[0]
                         progress = True
         rest = [s for s in q if s not in sol]
         if rest:
-            sub_eqs = [sp.expand(eq.subs(sol)) for eq in eqs]
+            sub_eqs = [eq.subs(sol) for eq in eqs]
+            if max(expansion_estimate(e)[1] for e in sub_eqs) > MAX_DERIVED_NODES:
+                return None
+            sub_eqs = [sp.expand(e) for e in sub_eqs]
             sub_eqs = [e for e in sub_eqs if e.free_symbols & set(rest)]
             A, b = sp.linear_eq_to_matrix(sub_eqs, rest)
             if any(s in A.free_symbols for s in rest) or A.rows < len(rest):

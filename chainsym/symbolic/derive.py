@@ -16,7 +16,7 @@ from ..spec.model import FormA, Spec, chained_symbols, sym
 from . import group
 from .chained import ChainedTransform, derive_chained, uncertainty_bounds
 from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained
-from .numeric import max_abs_at_random, simplify_matrix
+from .numeric import max_abs_at_random, numpy_function, simplify_matrix
 from .transversality import TransversalityResult, check_transversality
 from .transverse import M_z, Transverse, derive_transverse, z_map
 
@@ -98,6 +98,18 @@ ERRATA_UNICYCLE = (
 
 
 def derive(spec: Spec, transversality: bool = True) -> Derivation:
+    """Derive everything for ``spec``. A model too large for SymPy (one that exhausts
+    Python's recursion depth or memory past the size budgets) is a ``SpecError``."""
+    try:
+        return _derive(spec, transversality)
+    except (RecursionError, MemoryError) as exc:
+        what = "recursion depth" if isinstance(exc, RecursionError) else "memory"
+        raise SpecError("model", f"the model is too large to derive with (SymPy ran out of "
+                        f"{what})", "write the kinematics, chained maps and dynamics with "
+                        "fewer and smaller terms") from None
+
+
+def _derive(spec: Spec, transversality: bool) -> Derivation:
     t0 = time.perf_counter()
     n = spec.n
     x = chained_symbols(n)
@@ -177,8 +189,8 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
     worst_b, worst_m = float("inf"), float("inf")
     flips: list[str] = []
     names = [sym(p) for p in spec.model.parameter_names]
-    fB = sp.lambdify(list(ct.q) + names, dyn.det_B_tilde, "numpy")
-    fM = sp.lambdify(list(ct.q) + names, dyn.det_M_tilde, "numpy")
+    fB = numpy_function(list(ct.q) + names, dyn.det_B_tilde)
+    fM = numpy_function(list(ct.q) + names, dyn.det_M_tilde)
     rng = np.random.default_rng(0)
     Q = rng.uniform(-2, 2, (len(ct.q), 256))
     for params in sorted({a.parameters for a in spec.agents}):
@@ -187,7 +199,7 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
             try:
                 with np.errstate(all="ignore"):
                     det = np.asarray(fn(*Q, *args) * np.ones(256), dtype=float)
-            except (ZeroDivisionError, OverflowError, ValueError):
+            except (ZeroDivisionError, OverflowError, ValueError, RecursionError):
                 det = np.full(256, np.nan)
             worst = float(np.min(np.abs(det))) if np.all(np.isfinite(det)) else float("nan")
             if label == "B~":

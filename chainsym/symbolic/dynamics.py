@@ -16,7 +16,7 @@ import sympy as sp
 
 from ..errors import SpecError
 from ..spec.model import FormA, sym
-from .chained import ChainedTransform, _fixed_params
+from .chained import ChainedTransform, _fixed_params, brief
 from .numeric import max_abs_at_random, simplify_matrix, simplify_quick
 
 
@@ -61,11 +61,11 @@ def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     detM = simplify_quick(M.det())
     if max_abs_at_random(1 / detM if detM != 0 else sp.oo, ct.q, fixed) == float("inf") or detM == 0:
         raise SpecError("model.dynamics.mass_matrix", f"the mass matrix is singular "
-                        f"(det M = {detM})", "give a positive definite mass matrix")
+                        f"(det M = {brief(detM)})", "give a positive definite mass matrix")
     detB = simplify_quick(B.det())
     if detB == 0 or max_abs_at_random(1 / detB, ct.q, fixed) == float("inf"):
         raise SpecError("model.dynamics.input_matrix", f"the input matrix is singular "
-                        f"(det B = {detB})", "the two inputs must act independently")
+                        f"(det B = {brief(detB)})", "the two inputs must act independently")
 
     # Property 2: linear in the inertia parameters; Y is the Jacobian
     lhs = Mt * sp.Matrix(dxi) + Ct * sp.Matrix(xi) + Gt
