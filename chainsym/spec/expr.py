@@ -17,7 +17,13 @@ Blow-up guards (SymPy evaluates eagerly, and some evaluations never finish):
 * numeric subexpressions of algebraic degree (product of the root orders they contain) over
   16, whose sign SymPy decides with minimal polynomials of that degree;
 * numeric subexpressions over 1e80 in magnitude, estimated in floating point without SymPy
-  (e.g. trigonometric functions of exp(1e30) would need pi to astronomic precision).
+  (e.g. trigonometric functions of exp(1e30) would need pi to astronomic precision);
+* expressions whose expansion (``expand(expand_trig(e))``, which the derivation applies)
+  is estimated at more than 2000 terms or 50,000 nodes (``symbolic.budget``), e.g.
+  ``(X + Y + theta + 1)**64`` (47,905 terms) or a sum of ``sin(k*(X + theta))`` for
+  k = 1..59.
+
+Messages quote at most 60 characters of the expression.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from typing import Any, Callable, Mapping
 import sympy as sp
 
 from ..errors import SpecError
+from ..symbolic.budget import count, expansion_estimate
 
 MAX_TEXT = 4000
 MAX_DEPTH = 100
@@ -43,6 +50,9 @@ MAX_DECIMAL_EXPONENT = 80
 MAX_ROOT_DEGREE = 16
 #: Largest magnitude of a numeric subexpression.
 MAX_MAGNITUDE = 1e80
+#: Largest estimated expansion of one expression: terms, and nodes of the expanded tree.
+MAX_EXPANDED_TERMS = 2000
+MAX_EXPANDED_NODES = 50_000
 
 #: name -> (SymPy function, number of arguments)
 FUNCTIONS: dict[str, tuple[Callable[..., sp.Expr], int]] = {
@@ -180,12 +190,25 @@ class _Parser:
         try:
             result = self.build(tree.body)
             self._check_real(result)
+            self._check_expansion(result)
         except SpecError:
             raise
         except Exception as exc:  # SymPy evaluation failures (overflow etc.)
             raise self.error(f"expression {_show(text)} cannot be evaluated "
                              f"({type(exc).__name__})", "simplify the constants") from None
         return result
+
+    def _check_expansion(self, result: sp.Expr) -> None:
+        """Refuse an expression the derivation could not expand in reasonable time."""
+        terms, nodes = expansion_estimate(result)
+        if terms > MAX_EXPANDED_TERMS or nodes > MAX_EXPANDED_NODES:
+            size = (f"{count(terms)} terms" if terms > MAX_EXPANDED_TERMS
+                    else f"{count(nodes)} nodes")
+            raise self.error(f"expression {_show(self.text)} is too large to derive with: "
+                             f"expanded it would have about {size} (at most "
+                             f"{MAX_EXPANDED_TERMS:,} terms and {MAX_EXPANDED_NODES:,} nodes)",
+                             "write it with lower powers of sums and fewer multiple angles, "
+                             "e.g. keep (X + Y)**k for small k only")
 
     def _check_depth(self, tree: ast.AST) -> None:
         stack = [(tree, 0)]
