@@ -1,10 +1,24 @@
 """Error types and their exit statuses.
 
 Every error a user can cause is one of these; the CLI prints ``str(err)`` on one line and
-exits with ``err.exit_status``. A traceback is shown only with ``--debug``.
+exits with ``err.exit_status``. A traceback is shown only with ``--debug``. A message, hint
+or path over ``MAX_SHOWN`` characters (e.g. one quoting a derived expression) shows its first
+``KEEP_SHOWN`` characters and a count of the rest.
 """
 
 from __future__ import annotations
+
+#: Longest message, hint and YAML path shown; longer ones are cut and the rest counted.
+MAX_SHOWN = 400
+KEEP_SHOWN = 300
+
+
+def _cap(text: str) -> str:
+    """``text`` on one line, cut after ``KEEP_SHOWN`` characters when over ``MAX_SHOWN``."""
+    text = " ".join(text.split())
+    if len(text) <= MAX_SHOWN:
+        return text
+    return f"{text[:KEEP_SHOWN]}... ({len(text) - KEEP_SHOWN:,} more characters)"
 
 
 class ChainsymError(Exception):
@@ -19,10 +33,10 @@ class ChainsymError(Exception):
         self.hint = hint
 
     def __str__(self) -> str:
-        text = self.message
+        text = _cap(self.message)
         if self.hint:
-            text += f" (fix: {self.hint})"
-        return " ".join(text.split())
+            text += f" (fix: {_cap(self.hint)})"
+        return text
 
 
 class SpecError(ChainsymError):
@@ -37,8 +51,9 @@ class SpecError(ChainsymError):
         self.line = line
 
     def __str__(self) -> str:
-        where = self.path if self.line is None else f"{self.path} (line {self.line})"
-        return " ".join(f"{where}: {super().__str__()}".split())
+        path = _cap(self.path)
+        where = path if self.line is None else f"{path} (line {self.line})"
+        return f"{where}: {super().__str__()}"
 
 
 class BuildError(ChainsymError):
