@@ -42,11 +42,13 @@ MAX_EDGES = 10_000_000
 MAX_STEPS = 2_000_000_000
 MAX_RECORD_BYTES = 8 * 1024 ** 3
 
-_SPEC_NAME_RE = re.compile(r"^[a-z0-9_-]{1,64}$")
-_AGENT_NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-_IDENT_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
+# Names are matched with fullmatch: "$" alone would accept a trailing newline
+# ("paper-unicycle\n" would name a cache folder with a newline in it).
+_SPEC_NAME_RE = re.compile(r"[a-z0-9_-]{1,64}")
+_AGENT_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _RESERVED = {"t", "pi", "v1", "v2", "xi1", "xi2", "dxi1", "dxi2", *FUNCTIONS}
-_RESERVED_RE = re.compile(r"^(?:x[0-9]+|beta.*|eps.*|dx.*|_.*)$")
+_RESERVED_RE = re.compile(r"x[0-9]+|beta.*|eps.*|dx.*|_.*", re.DOTALL)
 
 _TOP_KEYS = ("format", "name", "description", "model", "team", "graph", "leader",
              "controller", "simulation")
@@ -243,7 +245,7 @@ class _Builder:
         self.mapping(top, "", required=[k for k in _TOP_KEYS if k != "description"],
                      optional=["description"])
         name = self.string(top["name"], "name")
-        if not _SPEC_NAME_RE.match(name):
+        if not _SPEC_NAME_RE.fullmatch(name):
             raise self.error("name", f"invalid name {name[:70]!r}",
                              "use 1-64 characters from a-z, 0-9, _ and -")
         description = top.get("description")
@@ -291,11 +293,11 @@ class _Builder:
         if name.startswith("_"):
             raise self.error(path, f"name {name!r} is reserved (leading underscore)",
                              "choose a name that starts with a letter")
-        if not _IDENT_RE.match(name) or keyword.iskeyword(name):
+        if not _IDENT_RE.fullmatch(name) or keyword.iskeyword(name):
             raise self.error(path, f"{name[:70]!r} is not a valid name",
                              "use a letter followed by up to 63 letters, digits or _ "
                              "(no Python keywords)")
-        if name in _RESERVED or _RESERVED_RE.match(name):
+        if name in _RESERVED or _RESERVED_RE.fullmatch(name):
             raise self.error(path, f"name {name!r} is reserved",
                              "t, pi, the functions, x1..x99, v1, v2, xi1, xi2, dxi1, dxi2 "
                              "and names starting with beta, eps or dx are taken; rename it")
@@ -615,7 +617,7 @@ class _Builder:
                                 f"{init_key}: [...]}}")
             npath = child_path(apath, "name")
             name = self.string(data["name"], npath)
-            if not _AGENT_NAME_RE.match(name):
+            if not _AGENT_NAME_RE.fullmatch(name):
                 raise self.error(npath, f"invalid agent name {name[:70]!r}",
                                  "use 1-64 characters from A-Z, a-z, 0-9, _ and -")
             if name in seen:
