@@ -16,7 +16,9 @@ of nodes visited inside alias expansions is capped (billion-laughs protection).
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -37,12 +39,13 @@ _NULL, _BOOL, _INT, _FLOAT, _STR = (_TAG + s for s in ("null", "bool", "int", "f
 _SEQ, _MAP = _TAG + "seq", _TAG + "map"
 _ALLOWED_TAGS = {_NULL, _BOOL, _INT, _FLOAT, _STR, _SEQ, _MAP}
 
-_NULL_RE = re.compile(r"^(?:~|null|Null|NULL|)$")
-_BOOL_RE = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
-_INT_RE = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+# \Z, not $: "$" also matches before a trailing newline (!!bool "true\n" would be true).
+_NULL_RE = re.compile(r"^(?:~|null|Null|NULL|)\Z")
+_BOOL_RE = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)\Z")
+_INT_RE = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)\Z")
 _FLOAT_RE = re.compile(
     r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
-    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))\Z"
 )
 
 
@@ -57,7 +60,7 @@ _SpecLoader.add_implicit_resolver(_BOOL, _BOOL_RE, list("tTfF"))
 _SpecLoader.add_implicit_resolver(_INT, _INT_RE, list("-+0123456789"))
 _SpecLoader.add_implicit_resolver(_FLOAT, _FLOAT_RE, list("-+0123456789."))
 # Merge keys are resolved so they can be refused explicitly, not silently kept as "<<".
-_SpecLoader.add_implicit_resolver(_TAG + "merge", re.compile(r"^<<$"), ["<"])
+_SpecLoader.add_implicit_resolver(_TAG + "merge", re.compile(r"^<<\Z"), ["<"])
 
 
 @dataclass(frozen=True)
@@ -94,13 +97,15 @@ def parent_path(path: str) -> str:
 
 
 def read_yaml_file(path: str) -> Located:
-    """Read and safely parse the spec file at ``path``."""
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise SpecError("<file>", f"cannot read spec file {path!r}: {exc.strerror or exc}",
-                        "check the path and its permissions") from None
+    """Read and safely parse the spec file at ``path``.
+
+    The file is opened with ``O_NONBLOCK`` (opening a FIFO without a writer would block
+    forever) and checked with ``fstat`` before anything is read: only a regular file is
+    accepted, or the pipe on standard input when ``path`` names it (``/dev/stdin``,
+    ``/dev/fd/0``). A directory, a FIFO, a device or socket, or an unreadable file is a
+    one-line ``SpecError``.
+    """
+    raw = _read_regular(path)
     if len(raw) > MAX_BYTES:
         raise SpecError("<file>", f"spec file {path!r} is larger than {MAX_BYTES} bytes",
                         "a spec is a short YAML file; use team.count and graph.kind for "
@@ -111,6 +116,53 @@ def read_yaml_file(path: str) -> Located:
         raise SpecError("<file>", f"spec file {path!r} is not valid UTF-8 ({exc.reason} at "
                         f"byte {exc.start})", "save the file as UTF-8") from None
     return read_yaml_text(text)
+
+
+def _read_regular(path: str) -> bytes:
+    def refuse(what: str, hint: str = "give the path of a chainsym YAML spec file"):
+        return SpecError("<file>", f"cannot read spec file {path!r}: {what}", hint)
+
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise refuse(exc.strerror or str(exc), "check the path and its permissions") from None
+    except (ValueError, TypeError) as exc:          # e.g. a NUL byte in the path
+        raise refuse(str(exc)) from None
+    try:
+        info = os.fstat(fd)
+        mode = info.st_mode
+        if stat.S_ISDIR(mode):
+            raise refuse("it is a directory")
+        if not stat.S_ISREG(mode):
+            if not (stat.S_ISFIFO(mode) and _is_stdin(info)):
+                kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(mode) else
+                        "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else
+                        "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+                raise refuse(f"it is {kind}, not a regular file",
+                             "save the spec to a file and give its path")
+            if hasattr(os, "set_blocking"):
+                os.set_blocking(fd, True)       # the pipe on stdin: read until its writer ends
+        chunks, size = [], 0
+        while size <= MAX_BYTES:
+            block = os.read(fd, MAX_BYTES + 1 - size)
+            if not block:
+                break
+            chunks.append(block)
+            size += len(block)
+        return b"".join(chunks)
+    except OSError as exc:
+        raise refuse(exc.strerror or str(exc), "check the path and its permissions") from None
+    finally:
+        os.close(fd)
+
+
+def _is_stdin(info: os.stat_result) -> bool:
+    """Whether ``info`` describes the same pipe as file descriptor 0."""
+    try:
+        return os.path.samestat(info, os.fstat(0))
+    except OSError:
+        return False
 
 
 def read_yaml_text(text: str) -> Located:
