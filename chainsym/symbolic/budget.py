@@ -40,7 +40,9 @@ def _monomials(power: int, terms: float) -> float:
     if terms >= CAP:
         return CAP
     log = math.lgamma(power + terms) - math.lgamma(terms) - math.lgamma(power + 1)
-    return CAP if log > math.log(CAP) else math.exp(log)
+    if log > math.log(CAP):
+        return CAP
+    return float(round(math.exp(log))) if log < 30 else math.exp(log)
 
 
 def _cap(value: float) -> float:
