@@ -1,4 +1,9 @@
-"""The system C compiler: discovery, flags, a captured compile."""
+"""The system C compiler: discovery, flags, a captured compile.
+
+Every compiler command has a time limit: CHAINSYM_CC_TIMEOUT seconds when that is set,
+else TIMEOUT_BASE_S plus TIMEOUT_PER_KB_S per kilobyte of the source it compiles (or of the
+objects it links). A command that runs over it is stopped with everything it started.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,10 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import tempfile
+import threading
 from dataclasses import dataclass
 
 from ..errors import BuildError
@@ -18,6 +25,9 @@ STRICT_FLAGS = ("-O3", "-march=native", "-fno-semantic-interposition", "-fPIC")
 # -fno-builtin-cos it fuses sin and cos of one angle into sincos, which has no vector form
 FAST_FLAGS = STRICT_FLAGS + ("-ffast-math", "-fno-builtin-cos")
 WARN_FLAGS = ("-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
+TIMEOUT_ENV = "CHAINSYM_CC_TIMEOUT"
+TIMEOUT_BASE_S = 120.0
+TIMEOUT_PER_KB_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -75,7 +85,7 @@ def _has_openmp(path: str) -> bool:
                                   os.path.join(tmp, "omp.so")], capture_output=True, timeout=60)
         except (OSError, subprocess.TimeoutExpired):
             return False
-        return res.returncode == 0
+        return res.returncode == 0 and os.path.isfile(os.path.join(tmp, "omp.so"))
 
 
 def vector_libm(comp: Compiler) -> str | None:
@@ -110,19 +120,120 @@ def _tail(text: str, lines: int = 20) -> str:
     return "\n".join(text.strip().splitlines()[-lines:])
 
 
-def _run(cmd: list[str], cwd: str | None) -> None:
+def timeout_for(inputs: list[str], cwd: str | None = None) -> float:
+    """Seconds one compiler command may take: $CHAINSYM_CC_TIMEOUT, or the base plus the
+    per-kilobyte allowance for ``inputs``."""
+    text = os.environ.get(TIMEOUT_ENV, "").strip()
+    if text:
+        try:
+            value = float(text)
+        except ValueError:
+            value = 0.0
+        if not value > 0 or value == float("inf"):
+            raise BuildError(f"{TIMEOUT_ENV} must be a positive number of seconds, got "
+                             f"'{text[:40]}'", f"set e.g. {TIMEOUT_ENV}=600, or unset it")
+        return value
+    size = 0
+    for name in inputs:
+        try:
+            size += os.path.getsize(os.path.join(cwd or ".", name))
+        except OSError:
+            pass
+    return TIMEOUT_BASE_S + TIMEOUT_PER_KB_S * size / 1024
+
+
+class _Jobs:
+    """The compiler processes of one compile_shared call, each in its own process group,
+    so that a timeout, a failure elsewhere or an interruption stops them and everything
+    they started."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.procs: set[subprocess.Popen] = set()
+        self.stopped = False
+
+    def start(self, cmd, cwd):
+        with self.lock:
+            if self.stopped:
+                return None
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True, cwd=cwd, start_new_session=True)
+            self.procs.add(proc)
+            return proc
+
+    def done(self, proc):
+        with self.lock:
+            self.procs.discard(proc)
+
+    def stop(self):
+        with self.lock:
+            self.stopped = True
+            procs = list(self.procs)
+        for proc in procs:
+            _kill_group(proc)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise BuildError(f"the C compiler did not finish: {exc}", "check the compiler",
+        os.killpg(proc.pid, signal.SIGKILL)
+    except OSError:
+        try:
+            proc.kill()
+        except OSError:
+            pass
+
+
+def _signal_name(code: int) -> str:
+    try:
+        name = signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+    return name + (" (file size limit)" if name == "SIGXFSZ" else "")
+
+
+def _run(cmd: list[str], cwd: str | None, output: str, inputs: list[str],
+         jobs: _Jobs | None = None) -> None:
+    """Run one compiler command that must write ``output``."""
+    what = " ".join(inputs) if len(inputs) <= 2 else f"{len(inputs)} objects into {output}"
+    seconds = timeout_for(inputs, cwd)
+    jobs = jobs or _Jobs()
+    try:
+        proc = jobs.start(cmd, cwd)
+    except OSError as exc:
+        raise BuildError(f"the C compiler '{cmd[0]}' does not run: {exc.strerror or exc}",
+                         "check CC and the compiler installation, or use --backend vm",
                          command=shlex.join(cmd), source_dir=cwd) from exc
-    if res.returncode != 0:
-        raise BuildError(f"compiling the generated C failed (exit {res.returncode})"
-                         + _first_error(res.stderr + res.stdout),
+    if proc is None:
+        return                            # stopped: another command failed first
+    try:
+        out, err = proc.communicate(timeout=seconds)
+    except subprocess.TimeoutExpired as exc:
+        _kill_group(proc)
+        proc.communicate()
+        raise BuildError(f"the C compiler did not finish {what} within {seconds:g} s "
+                         "(stopped)",
+                         f"set {TIMEOUT_ENV} to more seconds (e.g. {TIMEOUT_ENV}="
+                         f"{max(600, int(seconds * 4))}), or check CC",
+                         command=shlex.join(cmd), source_dir=cwd) from exc
+    except BaseException:
+        _kill_group(proc)
+        raise
+    finally:
+        jobs.done(proc)
+    if jobs.stopped and proc.returncode != 0:
+        return                            # killed because another command failed first
+    if proc.returncode != 0:
+        why = f"exit {proc.returncode}" if proc.returncode > 0 else \
+            f"killed by {_signal_name(proc.returncode)}"
+        raise BuildError(f"compiling the generated C failed ({why})" + _first_error(err + out),
                          "check CC and the compiler installation, or use --backend vm; "
                          "report it with the kept source",
-                         command=shlex.join(cmd), log_tail=_tail(res.stderr + res.stdout),
+                         command=shlex.join(cmd), log_tail=_tail(err + out),
                          source_dir=cwd)
+    if not os.path.isfile(os.path.join(cwd or ".", output)):
+        raise BuildError(f"the C compiler exited 0 without writing {output} (compiling {what})",
+                         "check CC and the compiler installation, or use --backend vm",
+                         command=shlex.join(cmd), log_tail=_tail(err + out), source_dir=cwd)
 
 
 def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple[str, ...],
@@ -130,18 +241,26 @@ def compile_shared(comp: Compiler, sources: list[str], output: str, flags: tuple
     """Compile ``sources`` into the shared library ``output``; returns seconds. Each source
     is compiled to an object file, as many at a time as there are usable cores, then
     linked. A failure raises BuildError with the command, the log tail and the kept
-    source folder."""
+    source folder, and stops the other compiler commands still running."""
     import time
     from concurrent.futures import ThreadPoolExecutor
     omp = ("-fopenmp",) if comp.openmp else ()
     t0 = time.perf_counter()
     objs = [os.path.splitext(src)[0] + ".o" for src in sources]
     cmds = [[comp.path, *flags, *omp, "-c", src, "-o", obj] for src, obj in zip(sources, objs)]
-    jobs = max(1, min(len(cmds), len(os.sched_getaffinity(0))))
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for fut in [pool.submit(_run, cmd, cwd) for cmd in cmds]:
-            fut.result()                  # the first failure, in source order
-    _run([comp.path, *flags, *omp, "-shared", *objs, "-o", output, "-lm"], cwd)
+    jobs = _Jobs()
+    workers = max(1, min(len(cmds), len(os.sched_getaffinity(0))))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futs = [pool.submit(_run, cmd, cwd, obj, [src], jobs)
+                for cmd, src, obj in zip(cmds, sources, objs)]
+        try:
+            for fut in futs:
+                fut.result()              # the first failure, in source order
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            jobs.stop()
+            raise
+    _run([comp.path, *flags, *omp, "-shared", *objs, "-o", output, "-lm"], cwd, output, objs)
     for obj in objs:
         try:
             os.remove(os.path.join(cwd or ".", obj))
