@@ -4,6 +4,9 @@ Both take the same arrays: S (m x ns) agent states, sd (nd) leader state, per-ag
 C (m x nc), globals g, and the sparse graph; ``run`` advances ``nsteps`` RK4 steps from step
 index ``step0`` and leaves the recorded outputs of the final time in ``out`` (m x nout) and
 ``xd_out`` (x_d, x_d'). Python is entered once per call, never per agent or per stage.
+
+CasADi is imported when an artifact is loaded (a one-line BuildError when it cannot be);
+an artifact that does not load is reported as a damaged cache entry, a BuildError.
 """
 
 from __future__ import annotations
@@ -12,10 +15,10 @@ import ctypes as C
 import os
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
-from ..build.cache import LIB, VM_FILE, Artifact
+from ..build.cache import LIB, VM_FILE, Artifact, brief, import_casadi
+from ..errors import BuildError
 from ..emit.layout import Layout
 from .graph import CSRGraph
 
@@ -43,21 +46,41 @@ def _ptr(a: np.ndarray, kind=_dp):
     return a.ctypes.data_as(kind)
 
 
-def load_functions(artifact: Artifact, names=None) -> dict[str, ca.Function]:
+def damaged(artifact: Artifact, what: str) -> BuildError:
+    """The error for a cache entry whose artifact does not load."""
+    vm = " --backend vm" if artifact.backend == "vm" else ""
+    return BuildError(f"the cache entry {artifact.path} is damaged: {what}",
+                      f"rebuild it with chainsym generate SPEC --force{vm} (SPEC being the "
+                      f"spec named {artifact.manifest.get('spec_name', '?')!r})")
+
+
+def load_functions(artifact: Artifact, names=None) -> dict:
     """The emitted functions (all, or those in ``names``) as CasADi Functions: from the
     compiled library through casadi.external, or deserialised for the interpreter."""
+    ca = import_casadi()
     man = artifact.manifest
     wanted = set(man["functions"] if names is None else names)
     if artifact.backend == "compiled":
         lib = str(artifact.path / LIB)
-        return {name: ca.external(info["symbol"], lib)
-                for name, info in man["functions"].items() if name in wanted}
-    de = ca.FileDeserializer(str(artifact.path / VM_FILE))
+        fns = {}
+        for name, info in man["functions"].items():
+            if name in wanted:
+                try:
+                    fns[name] = ca.external(info["symbol"], lib)
+                except RuntimeError as exc:
+                    raise damaged(artifact, f"{lib}: function {name} does not load: "
+                                            f"{brief(exc)}") from exc
+        return fns
+    vm = artifact.path / VM_FILE
     fns = {}
-    for name in man["function_order"]:      # the file holds them in this order
-        f = de.unpack()
-        if name in wanted:
-            fns[name] = f
+    try:
+        de = ca.FileDeserializer(str(vm))
+        for name in man["function_order"]:      # the file holds them in this order
+            f = de.unpack()
+            if name in wanted:
+                fns[name] = f
+    except RuntimeError as exc:
+        raise damaged(artifact, f"{vm} does not deserialise: {brief(exc)}") from exc
     return fns
 
 
@@ -66,18 +89,22 @@ class CompiledEngine:
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
-        self.lib = C.CDLL(os.fspath(artifact.path / LIB))
-        kern = artifact.manifest["kernels"][law]
+        lib = artifact.path / LIB
+        try:
+            self.lib = C.CDLL(os.fspath(lib))
+            kern = artifact.manifest["kernels"][law]
+            info, work, run = (getattr(self.lib, kern[k]) for k in ("info", "work", "run"))
+        except (OSError, AttributeError) as exc:
+            raise damaged(artifact, f"{lib} does not load: {brief(exc)}") from exc
         self.layout = layout
-        info = getattr(self.lib, kern["info"])
         info.restype = None
         info.argtypes = [_ip]
         dims = np.zeros(11, dtype=np.int64)
         info(_ptr(dims, _ip))
         want = [layout.ns, layout.n, layout.nc, layout.ng, layout.nd, layout.nout]
         if list(dims[:6]) != want:
-            raise RuntimeError(f"compiled kernels of '{law}' have sizes {list(dims[:6])}, "
-                               f"the layout says {want}")
+            raise damaged(artifact, f"{lib}: the compiled kernels of '{law}' have sizes "
+                                    f"{list(dims[:6])}, the layout says {want}")
         m = graph.m
         consts = np.asarray(consts, dtype=np.float64).reshape(m, layout.nc)
         self.glob = np.ascontiguousarray(glob, dtype=np.float64)
@@ -96,11 +123,10 @@ class CompiledEngine:
         P.c, P.g = _ptr(c), _ptr(self.glob)
         P.threads = max(1, int(threads))
         self.P = P
-        work = getattr(self.lib, kern["work"])
         work.restype = _int
         work.argtypes = [C.POINTER(_Problem)]
         self.work = np.zeros(int(work(C.byref(P))))
-        self._run = getattr(self.lib, kern["run"])
+        self._run = run
         self._run.restype = C.c_int
         self._run.argtypes = [C.POINTER(_Problem), _int, _int, _dp, _dp, _dp, _dp, _dp, _dp,
                               _ip, _ip]
@@ -124,6 +150,7 @@ class VMEngine:
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
+        ca = import_casadi()
         stages = artifact.manifest["stages"][law]
         fns = load_functions(artifact, ["leader", *stages.values()])
         m, L = graph.m, layout
@@ -196,8 +223,9 @@ class VMEngine:
         return RunResult(OK, -1, -1)
 
 
-def _dm_sparse(M) -> ca.DM:
+def _dm_sparse(M):
     """A scipy CSC matrix as a sparse CasADi DM."""
+    ca = import_casadi()
     M = M.tocsc()
     M.sort_indices()
     sp_ = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
