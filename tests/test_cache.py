@@ -344,6 +344,7 @@ def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
     base = artifact("chained4", "vm")
     root = tmp_path / "gen"
     keep = _clone(base, root)                              # current: kept
+    cache.tag_root(root)                   # prune works only in a root chainsym has marked
     sdir = keep.parent
     stale = sdir / "0123456789ab"
     shutil.copytree(keep, stale)
@@ -380,6 +381,7 @@ def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
 def test_prune_command(tmp_path):
     root = tmp_path / "gen"
     (root / "x" / ".tmp-cccccccccccc-1-abcdef").mkdir(parents=True)
+    cache.tag_root(root)                   # prune works only in a root chainsym has marked
     r = _cli("prune", "--root", str(root), env=_env(root), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "removed 1 entry" in r.stdout and "interrupted or failed build" in r.stdout
