@@ -113,17 +113,22 @@ def _atomic_write(path: Path, text: str) -> None:
 
 # ---- generate / doctor ------------------------------------------------------------------
 def _generate(spec, backend: str, force: bool = False, fast_math: bool = False):
+    """The artifact; when a cached entry had to be rebuilt because it no longer loaded,
+    a warning on stderr says so."""
     from .build.cache import generate
     if fast_math and backend != "compiled":
         raise BuildError("--fast-math applies to the compiled backend only",
                          "drop --fast-math or use --backend compiled")
     try:
-        return generate(spec, backend=backend, force=force, fast_math=fast_math)
+        art = generate(spec, backend=backend, force=force, fast_math=fast_math)
     except BuildError as exc:
         if backend == "compiled" and "no C compiler" in exc.message:
             raise BuildError(exc.message, "install a C compiler, or pass --backend vm to use "
                              "CasADi's interpreter (much slower)") from exc
         raise
+    if art.note:
+        print(f"warning: {art.note}", file=sys.stderr)
+    return art
 
 
 def cmd_generate(args) -> int:
@@ -148,47 +153,87 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def _doctor_import(name: str) -> tuple[str, bool]:
+    """'<name> <version>' for an importable library, else a MISSING or BROKEN report."""
+    import importlib
+    from .build.cache import brief
+    try:
+        mod = importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:
+            return f"{name} MISSING (fix: pip install {name})", False
+        return f"{name} BROKEN: {type(exc).__name__}: {brief(exc)}", False
+    except Exception as exc:       # a broken or shadowed install raises anything
+        return (f"{name} BROKEN: {type(exc).__name__}: {brief(exc)} (fix: reinstall it, or "
+                f"remove what shadows it on PYTHONPATH)"), False
+    return f"{name} {getattr(mod, '__version__', 'unknown version')}", True
+
+
 def cmd_doctor(args) -> int:
+    """Report the environment item by item; every missing or broken item is reported (no
+    item stops the others) and makes the exit status 4."""
     import platform
-    import casadi
-    import matplotlib
-    import numpy
-    import scipy
-    import sympy
     from .build.compiler import STRICT_FLAGS, compile_shared, find_compiler, vector_libm
+    ok = True
     print(f"chainsym {__version__}, Python {platform.python_version()} on {platform.machine()}")
-    print(f"sympy {sympy.__version__}, casadi {casadi.__version__}, numpy {numpy.__version__}, "
-          f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}")
+    reports = []
+    for name in ("sympy", "casadi", "numpy", "scipy", "matplotlib"):
+        text, good = _doctor_import(name)
+        ok &= good
+        reports.append(text)
+    if all("MISSING" not in r and "BROKEN" not in r for r in reports):
+        print(", ".join(reports))
+    else:
+        for r in reports:
+            print(f"library:  {r}")
     try:
         comp = find_compiler()
     except BuildError as exc:
         print(f"compiler: MISSING: {exc}")
-        return 4
-    print(f"compiler: {comp.path}: {comp.version}")
-    print(f"target:   -march=native resolves to {comp.target}; OpenMP "
-          f"{'available' if comp.openmp else 'not available'}")
-    with tempfile.TemporaryDirectory() as tmp:
-        src = Path(tmp) / "probe.c"
-        src.write_text("#include <math.h>\ndouble chainsym_probe(double x){return sin(x);}\n")
-        secs = compile_shared(comp, [str(src)], str(Path(tmp) / "probe.so"), STRICT_FLAGS)
-    print(f"test compile: ok ({secs:.2f} s, flags {' '.join(STRICT_FLAGS)})")
-    vec = vector_libm(comp)
-    print("vector libm: " + (f"yes ({vec}): --fast-math builds vectorise across agents" if vec
-                             else "no: --fast-math builds stay scalar"))
+        comp, ok = None, False
+    if comp is not None:
+        print(f"compiler: {comp.path}: {comp.version}")
+        print(f"target:   -march=native resolves to {comp.target}; OpenMP "
+              f"{'available' if comp.openmp else 'not available'}")
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                src = Path(tmp) / "probe.c"
+                src.write_text("#include <math.h>\n"
+                               "double chainsym_probe(double x){return sin(x);}\n")
+                secs = compile_shared(comp, [str(src)], str(Path(tmp) / "probe.so"),
+                                      STRICT_FLAGS)
+            print(f"test compile: ok ({secs:.2f} s, flags {' '.join(STRICT_FLAGS)})")
+        except (BuildError, OSError) as exc:
+            message = exc.message if isinstance(exc, BuildError) else str(exc)
+            print(f"test compile: BROKEN: {' '.join(message.split())}")
+            ok = False
+        else:
+            vec = vector_libm(comp)
+            print("vector libm: " + (f"yes ({vec}): --fast-math builds vectorise across "
+                                     "agents" if vec else "no: --fast-math builds stay scalar"))
     print(f"cores:    {len(os.sched_getaffinity(0))} usable (--threads; used from 256 agents)")
-    return 0
+    if not ok:
+        print("some items are MISSING or BROKEN (see above)")
+    return 0 if ok else 4
 
 
 def cmd_prune(args) -> int:
+    """Remove what this chainsym can never use; with --dry-run also list what is kept
+    because it is not chainsym's."""
     from .build.cache import default_root, prune
     root = Path(args.root) if args.root else default_root()
-    removed = prune(root, dry_run=args.dry_run)
+    kept: list = []
+    removed = prune(root, dry_run=args.dry_run, kept=kept)
     verb = "would remove" if args.dry_run else "removed"
     for p in removed:
         print(f"{verb} {p.path} ({p.bytes / 1e6:.1f} MB): {p.reason}")
+    if args.dry_run:
+        for path, why in kept:
+            print(f"kept {path}: {why}")
     total = sum(p.bytes for p in removed)
     print(f"{root}: {verb} {len(removed)} entr{'y' if len(removed) == 1 else 'ies'}, "
-          f"{total / 1e6:.1f} MB")
+          f"{total / 1e6:.1f} MB" + (f"; {len(kept)} other item(s) kept, not chainsym's"
+                                     if kept else ""))
     return 0
 
 
