@@ -233,6 +233,40 @@ def validate(path: Path, key: str) -> dict | None:
     return manifest if _checksums_match(path, manifest) else None
 
 
+def elf_problem(lib: Path) -> str | None:
+    """What makes ``lib`` unsafe to load, checked without loading it: not an ELF file, or
+    a header, program header or segment beyond the end of the file (a truncated library
+    would crash the process that maps it). None when it looks whole."""
+    import struct
+    try:
+        size = os.stat(lib).st_size
+        with open(lib, "rb") as fh:
+            head = fh.read(64)
+            if head[:4] != b"\x7fELF":
+                return "not a shared library (no ELF header)"
+            if len(head) < 6 or (head[4] == 2 and len(head) < 64):
+                return "truncated (its header is incomplete)"
+            if head[4] != 2 or head[5] != 1:
+                return None               # not 64-bit little-endian: left to the loader
+            phoff, shoff = struct.unpack_from("<QQ", head, 0x20)
+            phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", head, 0x36)
+            if phoff + phnum * phentsize > size or shoff + shnum * shentsize > size:
+                return f"truncated ({size} bytes: its headers lie beyond the end)"
+            fh.seek(phoff)
+            table = fh.read(phnum * phentsize)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    except struct.error:
+        return "truncated (its header is incomplete)"
+    for i in range(phnum):
+        p_type, = struct.unpack_from("<I", table, i * phentsize)
+        p_offset, = struct.unpack_from("<Q", table, i * phentsize + 8)
+        p_filesz, = struct.unpack_from("<Q", table, i * phentsize + 32)
+        if p_type == 1 and p_offset + p_filesz > size:          # PT_LOAD
+            return f"truncated ({size} bytes: a segment ends at byte {p_offset + p_filesz})"
+    return None
+
+
 def verify(path: Path, manifest: dict, external: bool = True) -> str | None:
     """Load the entry's artifact and compare it with its manifest; None when it loads and
     matches, else what is wrong (naming the file). A compiled library is loaded with
@@ -244,6 +278,9 @@ def verify(path: Path, manifest: dict, external: bool = True) -> str | None:
     try:
         if manifest["backend"] == "compiled":
             lib = path / LIB
+            problem = elf_problem(lib)
+            if problem:
+                return f"{lib} does not load: {problem}"
             try:
                 handle = ctypes.CDLL(os.fspath(lib))
             except OSError as exc:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..build.cache import LIB, VM_FILE, Artifact, brief, import_casadi
+from ..build.cache import LIB, VM_FILE, Artifact, brief, elf_problem, import_casadi
 from ..errors import BuildError
 from ..emit.layout import Layout
 from .graph import CSRGraph
@@ -62,6 +62,9 @@ def load_functions(artifact: Artifact, names=None) -> dict:
     wanted = set(man["functions"] if names is None else names)
     if artifact.backend == "compiled":
         lib = str(artifact.path / LIB)
+        problem = elf_problem(artifact.path / LIB)
+        if problem:
+            raise damaged(artifact, f"{lib} does not load: {problem}")
         fns = {}
         for name, info in man["functions"].items():
             if name in wanted:
@@ -90,6 +93,9 @@ class CompiledEngine:
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
         lib = artifact.path / LIB
+        problem = elf_problem(lib)           # a truncated library would crash the process
+        if problem:
+            raise damaged(artifact, f"{lib} does not load: {problem}")
         try:
             self.lib = C.CDLL(os.fspath(lib))
             kern = artifact.manifest["kernels"][law]
