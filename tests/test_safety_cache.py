@@ -264,6 +264,19 @@ def test_file_size_limit_publishes_nothing(tmp_path):
     assert r.returncode == 0 and "cache hit" in r.stdout, r.stderr
 
 
+def test_file_size_limit_stopping_the_compiler(tmp_path):
+    root = tmp_path / "gen"
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100 * 1024, resource.RLIM_INFINITY))
+    r = _cli("generate", str(PAPER), env=_env(root), cwd=tmp_path, preexec_fn=small_files)
+    assert r.returncode == 4, (r.stdout, r.stderr)
+    line = _one_line(r.stderr)
+    assert "the C compiler was stopped by the file size limit compiling " in line, line
+    assert "ulimit -f" in line
+    assert _published(root, "paper-unicycle") == []
+
+
 def _fake_cc(tmp_path: Path, name: str, body: str) -> Path:
     cc = tmp_path / name
     cc.write_text("#!/bin/sh\ncase \" $* \" in\n  *\" --version \"*) echo \"" + name +

@@ -225,6 +225,12 @@ def _run(cmd: list[str], cwd: str | None, output: str, inputs: list[str],
     if proc.returncode != 0:
         why = f"exit {proc.returncode}" if proc.returncode > 0 else \
             f"killed by {_signal_name(proc.returncode)}"
+        if "file size limit exceeded" in (err + out).lower():
+            raise BuildError(f"the C compiler was stopped by the file size limit compiling "
+                             f"{what} ({why})",
+                             "raise the file size limit (ulimit -f unlimited)",
+                             command=shlex.join(cmd), log_tail=_tail(err + out),
+                             source_dir=cwd)
         raise BuildError(f"compiling the generated C failed ({why})" + _first_error(err + out),
                          "check CC and the compiler installation, or use --backend vm; "
                          "report it with the kept source",
