@@ -140,3 +140,22 @@ def ctypes_problem() -> type:
 
 def run_argtypes(problem: type) -> list:
     return [ctypes.POINTER(problem)] + [ct for _, _, ct in RUN_ARGS]
+
+
+def info_problem(handle: ctypes.CDLL, law: str, layout: dict, kernel: dict) -> str | None:
+    """Call a loaded library's info entry point for ``law`` and compare every size with the
+    manifest's layout and kernel entry; None when they all match, else what differs."""
+    from .layout import Layout
+    L = Layout(**layout)
+    sizes = {**L.as_dict(), **kernel, "nd": L.nd, "dynamic": int(L.dynamic)}
+    want = [int(sizes[k]) for k in INFO]
+    info = getattr(handle, kernel["info"])
+    info.restype = None
+    info.argtypes = [_IP]
+    dims = (_INT * len(INFO))()
+    info(dims)
+    if list(dims) != want:
+        got = {k: v for k, v, w in zip(INFO, dims, want) if v != w}
+        return (f"the {law} kernels report sizes {got}, the manifest says "
+                f"{ {k: w for k, v, w in zip(INFO, dims, want) if v != w} }")
+    return None
