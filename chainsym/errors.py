@@ -77,3 +77,14 @@ class OutputError(ChainsymError):
 
     exit_status = 5
     kind = "output error"
+
+
+class Interruption(ChainsymError):
+    """SIGINT or SIGTERM stopped the command; the message says what was kept."""
+
+    kind = "interrupted"
+
+    def __init__(self, signame: str, message: str, hint: str | None = None):
+        super().__init__(message, hint)
+        self.signame = signame
+        self.exit_status = 143 if signame == "SIGTERM" else 130

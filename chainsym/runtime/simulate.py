@@ -8,7 +8,7 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 from __future__ import annotations
 
 import math
-import signal
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -17,16 +17,36 @@ import numpy as np
 
 from ..build.cache import Artifact, generate
 from ..emit.layout import Layout
-from ..errors import SimulationError, SpecError
+from ..errors import Interruption, SimulationError, SpecError
 from ..spec.model import FormA, Spec
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
+from .signals import SignalLatch
+
+#: seconds of work per engine call: SIGINT and SIGTERM are acted on between two calls
+CALL_SECONDS = 0.2
+#: --threads beyond the usable cores times this are refused (OpenMP fails or crashes on
+#: tens of thousands of threads, and more threads than cores only slow a run down)
+THREADS_PER_CORE = 4
 
 
-class Interrupted(Exception):
-    def __init__(self, signame: str):
-        super().__init__(signame)
-        self.signame = signame
+def max_threads() -> int:
+    """The largest thread count a run accepts: the usable cores times THREADS_PER_CORE."""
+    return max(1, len(os.sched_getaffinity(0))) * THREADS_PER_CORE
+
+
+class _Pacer:
+    """Step counts for engine calls that each take about CALL_SECONDS: the first call is
+    small, each later one is sized from the speed measured so far (growing at most 8-fold
+    per call), so a signal is acted on within about CALL_SECONDS whatever the team size."""
+
+    def __init__(self, first: int, seconds: float = CALL_SECONDS):
+        self.n = max(1, int(first))
+        self.seconds = seconds
+
+    def update(self, nsteps: int, elapsed: float) -> None:
+        want = nsteps * self.seconds / max(elapsed, 1e-6)
+        self.n = max(1, int(min(want, max(self.n, nsteps) * 8)))
 
 
 @dataclass
@@ -88,13 +108,31 @@ def _empty_graph() -> CSRGraph:
 
 
 def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, steps: int,
-                          dt: float, glob: np.ndarray) -> np.ndarray:
-    """delta: auto = max over the grid times t_i = i dt (i = 0..steps) of |x_d'(t_i)|."""
+                          dt: float, glob: np.ndarray,
+                          latch: SignalLatch | None = None) -> np.ndarray:
+    """delta: auto = max over the grid times t_i = i dt (i = 0..steps) of |x_d'(t_i)|.
+
+    The leader is integrated in calls of about CALL_SECONDS each; a signal recorded by
+    ``latch`` stops the pass between two calls (Interruption, naming the time reached)."""
     eng = make_engine(artifact, law, L, _empty_graph(), np.zeros((0, L.nc)), glob, dt)
     sd = np.array(spec.leader.init, dtype=float)
     mx = np.zeros(L.n)
-    res = eng.run(0, steps, np.zeros((0, L.ns)), sd, np.zeros((0, L.nout)),
-                  np.zeros(2 * L.n), mx)
+    S, out, xd_out = np.zeros((0, L.ns)), np.zeros((0, L.nout)), np.zeros(2 * L.n)
+    pace = _Pacer(10_000)
+    step = 0
+    res = eng.run(0, 0, S, sd, out, xd_out, mx)
+    while res.status == OK and step < steps:
+        if latch is not None and latch.pending:
+            name = latch.take()
+            raise Interruption(name, f"interrupted by {name} during the leader pre-pass of "
+                               f"delta: auto, at t = {step * dt:.6g} s of {steps * dt:.6g} s; "
+                               "nothing was written", "give controller.delta to skip the "
+                               "pre-pass")
+        nst = min(pace.n, steps - step)
+        t0 = time.perf_counter()
+        res = eng.run(step, nst, S, sd, out, xd_out, mx)
+        pace.update(nst, time.perf_counter() - t0)
+        step += nst
     if res.status != OK or not np.all(np.isfinite(mx)):
         raise SimulationError("the leader trajectory is not finite over the run",
                               "check leader.velocities and simulation.t_final")
@@ -221,11 +259,26 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
              artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
              progress_stream=None) -> SimulationResult:
     """Run the spec's scenario; returns the recorded data whether or not it completed
-    (``complete`` is False after a non-finite state or an interruption)."""
+    (``complete`` is False after a non-finite state or an interruption).
+
+    SIGINT and SIGTERM are recorded while the run is set up and acted on between two engine
+    calls of about CALL_SECONDS each: during the leader pre-pass (delta: auto) they raise
+    Interruption (nothing has been recorded yet); in the main loop they end the run with
+    the data up to the step reached, that step's state included."""
+    with SignalLatch() as latch:
+        return _simulate(spec, law, backend, artifact, threads, quiet, progress_stream, latch)
+
+
+def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
+              latch: SignalLatch) -> SimulationResult:
     law = law or spec.controller.law
     if spec.form == "B" and law != "kinematic":
         raise SpecError("controller.law", f"the {law} law needs a physical model (form A)",
                         "use law: kinematic for a system already in chained form")
+    if not 1 <= int(threads) <= max_threads():
+        raise SpecError("threads", f"must be between 1 and {max_threads()} (the usable "
+                        f"cores times {THREADS_PER_CORE}), got {threads}",
+                        "give e.g. threads = 2")
     sim = spec.simulation
     dt, steps, rec = sim.dt, sim.steps, sim.record_every
     artifact = artifact or generate(spec, backend=backend)
@@ -238,10 +291,11 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     check_invertible(artifact, spec, L, C, fns)
     glob = np.zeros(L.ng)
     glob[0], glob[1] = spec.controller.decay, spec.controller.floor
+    _stop_early(latch, "while the run was set up")
     if spec.controller.delta is not None:
         delta = np.array(spec.controller.delta, dtype=float)
     else:
-        delta = leader_velocity_bound(artifact, law, L, spec, steps, dt, glob)
+        delta = leader_velocity_bound(artifact, law, L, spec, steps, dt, glob, latch)
     glob[2:2 + n] = delta
     S = initial_state(spec, L)
     sd = np.array(spec.leader.init, dtype=float)
@@ -276,18 +330,21 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
         samples.append(steps)
     N = len(samples)
     form_a = isinstance(spec.model, FormA)
-    data = {
-        "t": np.zeros(N), "x": np.zeros((N, m, n)), "xd": np.zeros((N, n)),
-        "z": np.zeros((N, m, n)), "beta": np.zeros((N, m, n - 2)), "eta": np.zeros((N, m, 2)),
-        "xd_dot": np.zeros((N, n)),
+    shapes = {
+        "t": (N,), "x": (N, m, n), "xd": (N, n), "z": (N, m, n), "beta": (N, m, n - 2),
+        "eta": (N, m, 2), "xd_dot": (N, n),
     }
     if form_a:
-        data["q"] = np.zeros((N, m, L.nq))
-        data["qd"] = np.zeros((N, L.nq))
+        shapes.update(q=(N, m, L.nq), qd=(N, L.nq))
     if L.dynamic:
-        data["u"] = np.zeros((N, m, 2))
-        data["tau"] = np.zeros((N, m, 2))
-        data["a_hat"] = np.zeros((N, m, L.p))
+        shapes.update(u=(N, m, 2), tau=(N, m, 2), a_hat=(N, m, L.p))
+    try:
+        data = {k: np.zeros(s) for k, s in shapes.items()}
+    except MemoryError:
+        need = sum(math.prod(s) for s in shapes.values()) * 8
+        raise SimulationError(f"cannot allocate the recorded data ({need / 1024 ** 3:.3g} GiB "
+                              f"for {N} samples of {m} agents)", "raise --record-every or "
+                              "simulation.record_every, or lower --t-final") from None
 
     def record(k: int, step: int) -> None:
         data["t"][k] = step * dt
@@ -312,50 +369,68 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
         raise SimulationError("the initial state gives a non-finite control",
                               "check the initial states and eps")
     record(0, 0)
-    done_k, reason = 0, None
+    done_k, steps_done, reason = 0, 0, None
+    step = 0                  # the step the state S (and out, xd_out) is at
     complete = True
     bar = _progress(steps, quiet, progress_stream)
-    old_term = _install_sigterm()
+    # Python is entered between engine calls only: one call per recorded sample, a long
+    # gap between samples cut into calls of about CALL_SECONDS each (see _Pacer)
+    pace = _Pacer(20_000 // max(1, m))
     t0 = time.perf_counter()
-    # Python is entered once per recorded sample; a very long gap between samples is cut
-    # into pieces of ~5e7 agent-steps so that Ctrl-C stays responsive.
-    piece = max(1, int(5e7 // max(1, m)))
     try:
         for k in range(1, N):
-            step0, target = samples[k - 1], samples[k]
-            while step0 < target:
-                nst = min(piece, target - step0)
-                res = eng.run(step0, nst, S, sd, out, xd_out, xd_max)
+            target = samples[k]
+            while step < target and not latch.pending:
+                nst = min(pace.n, target - step)
+                t1 = time.perf_counter()
+                res = eng.run(step, nst, S, sd, out, xd_out, xd_max)
+                pace.update(nst, time.perf_counter() - t1)
                 if res.status != OK:
                     break
-                step0 += nst
+                step += nst
+                if bar is not None:
+                    bar.update(nst)
             if res.status != OK:
                 who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
-                tbad = (res.bad_step if res.bad_step >= 0 else step0) * dt
+                tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
                 what = "non-finite state" if res.status == NONFINITE else "evaluation failure"
                 reason = f"{what} at t = {tbad:.6g} s in agent {who}"
                 complete = False
                 break
+            if step < target:                     # a signal: stop at the step reached
+                signame = latch.take()
+                reason = f"interrupted by {signame} at t = {step * dt:.6g} s"
+                complete = False
+                if step > samples[done_k]:        # out, xd_out hold the outputs at `step`
+                    record(k, step)
+                    done_k, steps_done = k, step
+                break
             record(k, target)
-            done_k = k
-            if bar is not None:
-                bar.update(target - samples[k - 1])
-    except (KeyboardInterrupt, Interrupted) as exc:
-        signame = exc.signame if isinstance(exc, Interrupted) else "SIGINT"
-        reason = f"interrupted by {signame} at t = {samples[done_k] * dt:.6g} s"
-        complete = False
+            done_k, steps_done = k, target
     finally:
         wall = time.perf_counter() - t0
-        signal.signal(signal.SIGTERM, old_term)
         if bar is not None:
             bar.close()
     if not complete:
         data = {k: v[:done_k + 1] for k, v in data.items()}
-    summary = _summary(spec, law, data, samples[done_k], wall, complete, reason, artifact, delta,
-                       {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
-                                      "ok": stiff.ok}, "warnings": warnings,
-                        "threads": int(threads), "flags": artifact.manifest.get("flags", [])})
+    try:
+        summary = _summary(spec, law, data, steps_done, wall, complete, reason, artifact,
+                           delta, {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
+                                                 "ok": stiff.ok}, "warnings": warnings,
+                                   "threads": int(threads),
+                                   "flags": artifact.manifest.get("flags", [])})
+    except MemoryError:
+        raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
+                              f"{m} agents", "raise --record-every or simulation.record_every, "
+                              "or lower --t-final") from None
     return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
+
+
+def _stop_early(latch: SignalLatch, when: str) -> None:
+    """Raise Interruption for a signal recorded before anything was recorded."""
+    if latch.pending:
+        name = latch.take()
+        raise Interruption(name, f"interrupted by {name} {when}; nothing was written")
 
 
 def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
@@ -374,15 +449,6 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
                           np.tile(glob[:, None], (1, m))))
     rate = np.abs(sdot[Lk.off_beta:Lk.off_beta + n - 2])
     return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
-
-
-def _install_sigterm():
-    def handler(signum, frame):
-        raise Interrupted("SIGTERM")
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:          # not the main thread
-        return signal.getsignal(signal.SIGTERM)
 
 
 def _progress(total: int, quiet: bool, stream):
