@@ -47,6 +47,16 @@ def _one_line(stderr: str) -> str:
     return lines[0]
 
 
+#: summary.json of a previous results folder written before the marker file existed: chainsym
+#: replaces such a folder (it has a chainsym run's keys), and keeps it when a write fails
+PREVIOUS = {"previous": True, "spec_hash": "0" * 64, "law": "kinematic", "complete": True}
+
+
+def _previous(out: Path) -> None:
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps(PREVIOUS) + "\n")
+
+
 def _leftovers(out: Path) -> list[str]:
     """Temporary or set-aside siblings of a results folder (.NAME.tmp-*, .NAME.old-*)."""
     return sorted(p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}."))
@@ -125,8 +135,7 @@ def test_write_failure_is_exit_5_and_leaves_nothing(paper_env, monkeypatch, caps
                                                     previous):
     out = paper_env / "res"
     if previous:
-        out.mkdir()
-        (out / "summary.json").write_text('{"previous": true}\n')
+        _previous(out)
     FAILURES[failure](monkeypatch)
     status = cli.main(["simulate", str(PAPER), *SIM, "--out", str(out)])
     _, err = capsys.readouterr()
@@ -138,17 +147,17 @@ def test_write_failure_is_exit_5_and_leaves_nothing(paper_env, monkeypatch, caps
     assert _leftovers(out) == []
     if previous:     # the previous results are kept, untouched
         assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
-        assert json.loads((out / "summary.json").read_text()) == {"previous": True}
+        assert json.loads((out / "summary.json").read_text()) == PREVIOUS
     else:
         assert not out.exists()
 
 
 def test_failure_after_moving_the_previous_folder_puts_it_back(paper_env, monkeypatch, capsys):
-    """The new folder cannot be renamed in after the previous one was moved aside: the
-    previous one is renamed back, nothing else remains."""
+    """Without renameat2: the new folder cannot be renamed in after the previous one was
+    moved aside: the previous one is renamed back, nothing else remains."""
     out = paper_env / "res"
-    out.mkdir()
-    (out / "summary.json").write_text('{"previous": true}\n')
+    _previous(out)
+    monkeypatch.setattr(results, "_exchange", None)
     real = os.rename
 
     def rename(src, dst):
@@ -160,7 +169,7 @@ def test_failure_after_moving_the_previous_folder_puts_it_back(paper_env, monkey
     _, err = capsys.readouterr()
     assert status == 5, err
     assert "Read-only file system" in _one_line(err)
-    assert json.loads((out / "summary.json").read_text()) == {"previous": True}
+    assert json.loads((out / "summary.json").read_text()) == PREVIOUS
     assert _leftovers(out) == []
 
 
@@ -186,11 +195,13 @@ def test_out_below_a_file_is_exit_5(paper_env, capsys):
 
 
 def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
-    """Another run puts its folder in place between our two renames: ours still lands, the
-    last writer wins, and no folder is left behind."""
+    """Without renameat2, another run puts its folder in place between our two renames: ours
+    still lands, the last writer wins, and no folder is left behind."""
     out = tmp_path / "res"
     out.mkdir()
     (out / "who").write_text("previous")
+    (out / results.MARKER).write_text("")
+    monkeypatch.setattr(results, "_exchange", None)
     real = os.rename
     injected = []
 
@@ -200,6 +211,7 @@ def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
             other = tmp_path / "other"
             other.mkdir()
             (other / "who").write_text("other")
+            (other / results.MARKER).write_text("")
             real(other, out)                     # ... and another writer's came in
             injected.append(True)
             return None
@@ -208,7 +220,8 @@ def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
     data = {"t": np.zeros(2), "x": np.zeros((2, 1, 3)), "xd": np.zeros((2, 3))}
     results.write_results(out, data, {"complete": True, "t_reached": 0.0})
     assert injected
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.npz"]
+    assert sorted(p.name for p in out.iterdir()) == [results.MARKER, "summary.json",
+                                                      "trajectory.npz"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 

@@ -1,16 +1,35 @@
 """Results of a run: trajectory.npz, summary.json and plots, written atomically.
 
-Everything is written into a temporary sibling folder and renamed into place, so a results
-folder is either the previous complete one or the new one, never half-written. A failed
-write removes the temporary folder and keeps the previous results; two runs writing the same
-folder at once both succeed, the last rename wins and nothing is left behind.
+Everything is written into a temporary sibling folder and moved into place, so a results
+folder is either the previous complete one or the new one, never half-written. A previous
+results folder is swapped with the new one in one step (``renameat2(RENAME_EXCHANGE)`` where
+the C library has it; otherwise it is moved aside first) and then removed. A failed write
+removes the temporary folder and keeps the previous results; two runs writing the same
+folder at once both succeed, the last one wins and nothing is left behind.
+
+chainsym replaces only what it can show it wrote: a folder holding its marker file
+``.chainsym-results`` (written into every results folder), a folder whose summary.json is
+a chainsym run's (folders written before the marker existed), or an empty folder. Anything
+else at ``--out`` (a project folder, a file, a symbolic link, the current folder or one of
+its parents) is refused with an OutputError and nothing is written.
+
+Temporary folders are named ``.NAME.tmp-PID-XXXXXXXX`` and set-aside previous folders
+``.NAME.old-PID-XXXXXXXX`` (NAME is shortened with a hash when it is long, so that every name
+fits in 255 bytes). A writer killed with SIGKILL can leave them behind; the next write into
+the same parent removes those whose writer is dead, and when the results folder itself is
+missing but a set-aside previous one exists, that one is put back first: a finished run is
+never deleted unless a newer one has replaced it. SIGINT and SIGTERM arriving during the
+write are held until the folder is in place (see ``chainsym.runtime.signals``).
 """
 
 from __future__ import annotations
 
+import ctypes
 import errno
+import hashlib
 import json
 import os
+import re
 import shutil
 import uuid
 from pathlib import Path
@@ -18,37 +37,117 @@ from typing import Callable
 
 import numpy as np
 
+from .. import __version__
 from ..errors import OutputError
+from ..runtime.signals import SignalLatch
 
 #: rename errors that mean "the destination exists (and is not empty)"
 _EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
+
+#: the marker file of a results folder
+MARKER = ".chainsym-results"
+#: keys of a chainsym run's summary.json (recognises results written before the marker)
+SUMMARY_KEYS = ("spec_hash", "law", "complete")
+#: longest results-folder name used as is in temporary names (longer ones are hashed)
+_NAME_IN_TEMP = 200
+_LEFTOVER_RE = re.compile(r"^(?P<prefix>\..+)\.(?P<kind>tmp|old)-(?P<pid>\d+)-[0-9a-f]{8}$")
+_REFUSE_HINT = ("give --out a new folder, or an existing chainsym results folder; move that "
+                "one away yourself if it should be replaced")
 
 
 def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: dict,
                   plots: Callable[[Path], list] | None = None) -> Path:
     out_dir = Path(out_dir)
     parent = out_dir.parent
-    tmp = parent / f".{out_dir.name}.tmp-{uuid.uuid4().hex[:8]}"
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp.mkdir()
-        with open(tmp / "trajectory.npz", "wb") as fh:
-            np.savez_compressed(fh, **data)
-        files = ["trajectory.npz", "summary.json"]
-        if plots is not None:
-            made = plots(tmp)
-            files += [Path(p).name for p in made]
-        summary = dict(summary, files=sorted(files))
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-        _move_into_place(tmp, out_dir)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
-                          "choose a writable folder with --out, or free some space") from exc
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with SignalLatch():
+        clean_leftovers(out_dir)
+        check_destination(out_dir)
+        tmp = _temp_path(out_dir, "tmp")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            tmp.mkdir()
+            with open(tmp / "trajectory.npz", "wb") as fh:
+                np.savez_compressed(fh, **data)
+            files = ["trajectory.npz", "summary.json", MARKER]
+            if plots is not None:
+                made = plots(tmp)
+                files += [Path(p).name for p in made]
+            summary = dict(summary, files=sorted(files))
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True)
+                                              + "\n")
+            (tmp / MARKER).write_text(f"results of a chainsym {__version__} run; chainsym "
+                                      "simulate may replace this folder\n")
+            _move_into_place(tmp, out_dir)
+        except OSError as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
+                              "choose a writable folder with --out, or free some space") from exc
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     return out_dir
+
+
+# ---- what may be replaced ---------------------------------------------------------------
+def is_results_folder(path: Path) -> bool:
+    """True for a real folder chainsym may replace: empty, holding the marker file, or
+    holding a chainsym run's summary.json."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        names = os.listdir(path)
+    except OSError:
+        return False
+    if not names:
+        return True
+    marker = path / MARKER
+    if MARKER in names and marker.is_file() and not marker.is_symlink():
+        return True
+    summary = path / "summary.json"
+    if "summary.json" not in names or summary.is_symlink() or not summary.is_file():
+        return False
+    try:
+        if summary.stat().st_size > 64 * 1024 ** 2:
+            return False
+        doc = json.loads(summary.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(doc, dict) and all(k in doc for k in SUMMARY_KEYS)
+
+
+def check_destination(out_dir: Path) -> None:
+    """Refuse (OutputError) an ``out_dir`` that a results folder may not replace."""
+    out_dir = Path(out_dir)
+    try:
+        here = Path.cwd().resolve()
+        target = out_dir.resolve()
+    except (OSError, RuntimeError):
+        here = target = None
+    if target is not None and (target == here or target in here.parents):
+        raise OutputError(f"cannot write results to {out_dir}: it is the current folder or "
+                          "one of its parents", "give --out a folder of its own, e.g. "
+                          "--out results/run1")
+    if out_dir.is_symlink():
+        raise OutputError(f"cannot write results to {out_dir}: {out_dir} is a symbolic link, "
+                          "not a chainsym results folder", _REFUSE_HINT)
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise OutputError(f"cannot write results to {out_dir}: {out_dir} is a file, not a "
+                          "folder", "choose a writable folder with --out")
+    if not is_results_folder(out_dir):
+        raise OutputError(f"cannot write results to {out_dir}: {out_dir} exists and is not a "
+                          f"chainsym results folder ({_contents(out_dir)})", _REFUSE_HINT)
+
+
+def _contents(path: Path) -> str:
+    try:
+        names = sorted(os.listdir(path))
+    except OSError as exc:
+        return exc.strerror or "unreadable"
+    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    return f"it holds {shown}"
 
 
 def _reason(out_dir: Path, exc: OSError) -> str:
@@ -61,13 +160,113 @@ def _reason(out_dir: Path, exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def _move_into_place(tmp: Path, out_dir: Path, attempts: int = 50) -> None:
-    """Rename the finished folder ``tmp`` to ``out_dir``, replacing a previous one.
+# ---- temporary names and what killed writers leave ------------------------------------------
+def _prefix(name: str) -> str:
+    """The start of the temporary names of results folder ``name``: ``.NAME``, or for a long
+    name its first 180 characters and a hash of the whole (temporary names fit NAME_MAX)."""
+    if len(name.encode()) <= _NAME_IN_TEMP:
+        return f".{name}"
+    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
+    return f".{name.encode()[:180].decode(errors='ignore')}~{digest}"
 
-    The previous folder is first moved aside (and deleted once the new one is in place, or
-    put back when the rename fails). A concurrent writer may put its own folder in place
-    between two renames: then the rename reports that ``out_dir`` exists, and the loop moves
-    that one aside in turn, so the last writer wins and no folder is left behind."""
+
+def _temp_path(out_dir: Path, kind: str) -> Path:
+    return out_dir.with_name(f"{_prefix(out_dir.name)}.{kind}-{os.getpid()}-"
+                             f"{uuid.uuid4().hex[:8]}")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OverflowError, ValueError, OSError):
+        return False
+    return True
+
+
+def clean_leftovers(out_dir: Path) -> list[Path]:
+    """Remove what writers killed in the middle left in ``out_dir``'s parent; returns the
+    folders removed. A set-aside previous folder of ``out_dir`` is put back when
+    ``out_dir`` is missing; one of another folder is removed only when that folder exists."""
+    out_dir = Path(out_dir)
+    parent = out_dir.parent
+    try:
+        names = os.listdir(parent)
+    except OSError:
+        return []
+    own = _prefix(out_dir.name)
+    removed, olds = [], []
+    for name in names:
+        m = _LEFTOVER_RE.match(name)
+        if not m or _alive(int(m["pid"])):
+            continue
+        path = parent / name
+        if path.is_symlink() or not path.is_dir():
+            continue
+        if m["kind"] == "tmp":                      # an unfinished new folder
+            removed.append(path)
+        elif m["prefix"] == own:
+            olds.append(path)
+        elif is_results_folder(parent / m["prefix"][1:]):   # replaced by a newer run
+            removed.append(path)
+    if olds and not out_dir.exists() and not out_dir.is_symlink():
+        finished = [p for p in olds if is_results_folder(p)]
+        if finished:
+            newest = max(finished, key=lambda p: p.stat().st_mtime)
+            if _rename_quietly(newest, out_dir):
+                olds.remove(newest)
+    if olds and is_results_folder(out_dir):
+        removed += olds
+    for path in removed:
+        shutil.rmtree(path, ignore_errors=True)
+    return removed
+
+
+# ---- moving into place ----------------------------------------------------------------------
+def _load_exchange():
+    """``exchange(a, b)``: swap two paths atomically with renameat2(RENAME_EXCHANGE) (Linux,
+    glibc >= 2.28), or None when the C library has no renameat2."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    at_fdcwd, rename_exchange = -100, 2
+
+    def exchange(a: Path, b: Path) -> None:
+        if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err), str(b))
+    return exchange
+
+
+_exchange = _load_exchange()
+#: errors of renameat2 meaning "not supported here" (old kernel, file system without it)
+_NO_EXCHANGE = (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP)
+
+
+def _refusal(out_dir: Path) -> OutputError:
+    return OutputError(f"cannot write results to {out_dir}: {out_dir} exists and is not a "
+                       f"chainsym results folder ({_contents(out_dir)})", _REFUSE_HINT)
+
+
+def _move_into_place(tmp: Path, out_dir: Path, attempts: int = 50) -> None:
+    """Rename the finished folder ``tmp`` to ``out_dir``, replacing a previous results folder.
+
+    With renameat2 the two folders are swapped in one step and the previous one (now at
+    ``tmp``) is removed. Without it the previous folder is first moved aside (and deleted once
+    the new one is in place, or put back when the rename fails). A concurrent writer may put
+    its own folder in place meanwhile: then the rename reports that ``out_dir`` exists and
+    the loop replaces that one in turn, so the last writer wins and no folder is left behind.
+    A folder at ``out_dir`` that is not a results folder is never replaced."""
+    global _exchange
     for _ in range(attempts):
         try:
             os.rename(tmp, out_dir)
@@ -75,7 +274,27 @@ def _move_into_place(tmp: Path, out_dir: Path, attempts: int = 50) -> None:
         except OSError as exc:
             if exc.errno not in _EXISTS or not out_dir.is_dir():
                 raise
-        trash = out_dir.with_name(f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}")
+        if not is_results_folder(out_dir):
+            raise _refusal(out_dir)
+        if _exchange is not None:
+            try:
+                _exchange(tmp, out_dir)
+            except FileNotFoundError:
+                continue                           # another writer moved it meanwhile
+            except OSError as exc:
+                if exc.errno not in _NO_EXCHANGE:
+                    raise
+                _exchange = None                   # not supported here: two renames
+            else:
+                if not is_results_folder(tmp):     # a folder came in since the check
+                    _exchange(tmp, out_dir)
+                    raise _refusal(out_dir)
+                old = _temp_path(out_dir, "old")
+                if not _rename_quietly(tmp, old):
+                    old = tmp
+                shutil.rmtree(old, ignore_errors=True)
+                return
+        trash = _temp_path(out_dir, "old")
         try:
             os.rename(out_dir, trash)
         except FileNotFoundError:
@@ -86,7 +305,9 @@ def _move_into_place(tmp: Path, out_dir: Path, attempts: int = 50) -> None:
             if exc.errno in _EXISTS:               # another writer's folder came in first
                 shutil.rmtree(trash, ignore_errors=True)
                 continue
-            if not _rename_quietly(trash, out_dir):   # keep the previous results
+            # keep the previous results: put them back, or leave them set aside (the next
+            # write restores them) unless another run's results took their place
+            if not _rename_quietly(trash, out_dir) and is_results_folder(out_dir):
                 shutil.rmtree(trash, ignore_errors=True)
             raise
         shutil.rmtree(trash, ignore_errors=True)
