@@ -203,8 +203,14 @@ class Spec:
         return replace(self, controller=replace(self.controller, law=law))
 
     def with_simulation(self, **changes: Any) -> "Spec":
+        """A copy with simulation fields changed, held to the limits of a loaded spec (at
+        most MAX_STEPS steps, recorded data within MAX_RECORD_BYTES): SpecError otherwise."""
         from dataclasses import replace
-        return replace(self, simulation=replace(self.simulation, **changes))
+
+        from .schema import check_run_size
+        sim = replace(self.simulation, **changes)
+        check_run_size(sim.t_final, sim.dt, sim.record_every, self.model, self.m)
+        return replace(self, simulation=sim)
 
 
 def _canon(obj: Any) -> Any:

@@ -880,16 +880,67 @@ class _Builder:
                             self.choice(data["initial_velocity"],
                                         child_path(path, "initial_velocity"),
                                         INITIAL_VELOCITIES))
-        ratio = t_final / dt
-        if not math.isfinite(ratio) or round(ratio) > MAX_STEPS:
-            raise self.error(dt_path, f"the run would take about {ratio:.3g} steps (more "
-                             f"than {MAX_STEPS:.0e})", "raise simulation.dt or lower t_final")
-        steps = round(ratio)
-        nq = len(model.configuration) if isinstance(model, FormA) else 0
-        size = (steps / record_every + 1) * m * (model.n + nq + 8) * 8
-        if size > MAX_RECORD_BYTES:
-            raise self.error(child_path(path, "record_every"), f"recorded data would take "
-                             f"{size / 1024 ** 3:.1f} GiB (more than 8 GiB)",
-                             "raise simulation.dt or record_every, or use fewer agents")
+        check_run_size(t_final, dt, record_every, model, m, error=self.error,
+                       paths={"steps": dt_path,
+                              "record_every": child_path(path, "record_every")})
         return Simulation(t_final=t_final, dt=dt, method=method, record_every=record_every,
                           initial_velocity=initial_velocity)
+
+
+# ---------------------------------------------------------------------------- run size
+#: peak memory of a run per byte of recorded data: the recorded arrays themselves plus the
+#: temporaries of the summary's error norms (measured peak RSS over the recorded arrays'
+#: size: 1.73 for the kinematic law, 1.52-1.75 for the others, paper spec at 5 and 200 agents)
+RECORD_OVERHEAD = 1.8
+#: plots draw at most this many agents ...
+PLOTTED_AGENTS = 50
+#: ... and take about this many bytes per recorded sample of each agent drawn (matplotlib's
+#: copies while a figure is drawn; measured 300 at 5 and at 50 of 200 agents drawn)
+PLOT_BYTES_PER_SAMPLE = 320
+
+
+def recorded_doubles(model: Model) -> tuple[int, int]:
+    """Numbers recorded per sample: (per agent, for the whole team), for the law that records
+    the most (x, z, beta, eta; for form A also q, and u, tau, a^ of the dynamic laws)."""
+    n = model.n
+    per_agent = 3 * n
+    team = 1 + 2 * n                                   # t, x_d, x_d'
+    if isinstance(model, FormA):
+        nq = len(model.configuration)
+        per_agent += nq + 4 + len(model.inertia_parameters)
+        team += nq
+    return per_agent, team
+
+
+def run_memory(steps: int, record_every: int, model: Model, m: int) -> float:
+    """Bytes a run of ``steps`` steps recording every ``record_every``-th step needs at its
+    peak (recorded arrays, the summary's temporaries and the plots), see RECORD_OVERHEAD."""
+    per_agent, team = recorded_doubles(model)
+    samples = steps // record_every + 2
+    return samples * (RECORD_OVERHEAD * 8 * (m * per_agent + team)
+                      + PLOT_BYTES_PER_SAMPLE * min(m, PLOTTED_AGENTS))
+
+
+def check_run_size(t_final: float, dt: float, record_every: int, model: Model, m: int,
+                   error=SpecError, paths: Mapping[str, str] | None = None) -> int:
+    """The number of steps of a run, after refusing one with more than MAX_STEPS steps or
+    whose recorded data would need more than MAX_RECORD_BYTES of memory. Used by the spec
+    loader and by the command-line overrides: ``paths`` names what a refusal points at
+    ("steps", "record_every"; by default the spec's fields), ``error(path, message, hint)``
+    makes the SpecError."""
+    paths = {"steps": "simulation.dt", "record_every": "simulation.record_every",
+             **(paths or {})}
+    ratio = t_final / dt if dt > 0 else math.inf
+    if not math.isfinite(ratio) or ratio > MAX_STEPS + 0.5:
+        raise error(paths["steps"], f"the run would take about {ratio:.3g} steps (more "
+                    f"than {MAX_STEPS:.0e})", "raise simulation.dt (--dt) or lower t_final "
+                    "(--t-final)")
+    steps = round(ratio)
+    size = run_memory(steps, record_every, model, m)
+    if size > MAX_RECORD_BYTES:
+        raise error(paths["record_every"], f"recording every {record_every} of {steps} "
+                    f"steps for {m} agents would need about {size / 1024 ** 3:.3g} GiB of "
+                    f"memory (more than {MAX_RECORD_BYTES / 1024 ** 3:g} GiB)",
+                    "raise record_every (--record-every) or dt, lower t_final, or use "
+                    "fewer agents")
+    return steps
