@@ -98,17 +98,67 @@ def cmd_latex(args) -> int:
 
 
 def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place.
+
+    Only a regular file is ever replaced, or a new one created. A symbolic link to a regular
+    file is kept and its target is replaced (the link is the user's, the file is what -o
+    names); a device, FIFO, socket, folder, or a link to one of them or to nothing, is
+    refused with an OutputError and left as it was."""
     from .errors import OutputError
+    target = path
+    kind = _special_kind(path)
+    if kind is None and path.is_symlink():
+        target = Path(os.path.realpath(path))
+        kind = _special_kind(target) if target.exists() else "a symbolic link to nothing"
+    if kind is not None:
+        raise OutputError(f"cannot write {path}: it is {kind}, not a regular file",
+                          "give -o a new file or a regular file to replace")
+    tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        mode = target.stat().st_mode & 0o7777 if target.exists() else 0o644
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{_short(target.name)}.",
+                                   suffix=".tmp")
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+        tmp = None
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}",
                           "choose a writable location with -o") from exc
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def _special_kind(path: Path) -> str | None:
+    """What stands at ``path`` when it is neither missing, a regular file nor a link."""
+    import stat
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
+def _short(name: str, keep: int = 200) -> str:
+    """``name``, or for a long one its start and a hash (temporary names fit NAME_MAX)."""
+    import hashlib
+    if len(name.encode()) <= keep:
+        return name
+    return name.encode()[:180].decode(errors="ignore") + "~" + \
+        hashlib.sha256(name.encode()).hexdigest()[:16]
 
 
 # ---- generate / doctor ------------------------------------------------------------------
@@ -194,26 +244,41 @@ def cmd_prune(args) -> int:
 
 # ---- simulate ---------------------------------------------------------------------------
 def _overrides(spec, args):
+    """The spec with --t-final, --dt and --record-every applied, held to the spec's own
+    limits (steps, recorded memory): a SpecError names the flag."""
+    from .spec.schema import check_run_size
+    flags = {"t_final": "--t-final", "dt": "--dt", "record_every": "--record-every"}
     changes = {}
-    for flag, key in (("t_final", "t_final"), ("dt", "dt")):
-        val = getattr(args, flag)
+    for key in ("t_final", "dt"):
+        val = getattr(args, key)
         if val is not None:
             if not math.isfinite(val) or val <= 0:
-                raise SpecError(f"--{flag.replace('_', '-')}", f"must be a positive number, got {val}",
+                raise SpecError(flags[key], f"must be a positive number, got {val}",
                                 "give e.g. --dt 1e-3")
             changes[key] = val
     if args.record_every is not None:
         if args.record_every < 1:
             raise SpecError("--record-every", "must be a whole number >= 1", "give e.g. 10")
         changes["record_every"] = args.record_every
-    if changes:
-        spec = spec.with_simulation(**changes)
-        if spec.simulation.dt > spec.simulation.t_final:
-            raise SpecError("--dt", "the step is longer than the run", "give a smaller --dt")
-    return spec
+    if not changes:
+        return spec
+    sim = spec.simulation
+    t_final = changes.get("t_final", sim.t_final)
+    dt = changes.get("dt", sim.dt)
+    record_every = changes.get("record_every", sim.record_every)
+    steps_flag = flags["t_final"] if "t_final" in changes else flags["dt"]
+    if dt > t_final:
+        raise SpecError("--dt" if "dt" in changes else "--t-final",
+                        "the step is longer than the run", "give a smaller --dt")
+    check_run_size(t_final, dt, record_every, spec.model, spec.m,
+                   paths={"steps": steps_flag,
+                          "record_every": flags["record_every"] if "record_every" in changes
+                          else steps_flag})
+    return spec.with_simulation(**changes)
 
 
 def _threads(text: str) -> int:
+    from .runtime.simulate import THREADS_PER_CORE, max_threads
     if text == "auto":
         return max(1, len(os.sched_getaffinity(0)))
     try:
@@ -223,11 +288,17 @@ def _threads(text: str) -> int:
     if n < 1:
         raise SpecError("--threads", f"must be a whole number >= 1 or auto, got '{text}'",
                         "give e.g. --threads 2 or --threads auto")
+    if n > max_threads():
+        raise SpecError("--threads", f"at most {max_threads()} (the usable cores times "
+                        f"{THREADS_PER_CORE}), got {n}", "give --threads auto for one thread "
+                        "per usable core")
     return n
 
 
 def cmd_simulate(args) -> int:
-    from .outputs.results import write_results
+    from .errors import Interruption
+    from .outputs.results import check_destination, write_results
+    from .runtime.signals import SignalLatch
     from .runtime.simulate import simulate
     spec = _spec(args.spec)
     law = args.law or spec.controller.law
@@ -236,21 +307,27 @@ def cmd_simulate(args) -> int:
                         "use --law kinematic for a system already in chained form")
     spec = _overrides(spec, args)
     threads = _threads(args.threads)
+    out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
+    check_destination(out_dir)          # refused before the run, not after it
     art = _generate(spec, args.backend, fast_math=args.fast_math)
     if not args.quiet:
         print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
               f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
               f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
-    res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet)
-    for w in res.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
-    plots = None
-    if not args.no_plots and res.data["t"].size > 1:
-        from .outputs.plots import write_plots
-        names = [a.name for a in spec.agents]
-        plots = lambda d: write_plots(res.data, res.summary, d, names, law, spec.form)  # noqa: E731
-    write_results(out_dir, res.data, res.summary, plots)
+    # SIGINT and SIGTERM are acted on between engine calls during the run, and held from
+    # its end until the results are in place (then: exit 130/143, the results kept)
+    with SignalLatch() as latch:
+        res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet)
+        for w in res.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        plots = None
+        if not args.no_plots and res.data["t"].size > 1:
+            from .outputs.plots import write_plots
+            names = [a.name for a in spec.agents]
+            plots = lambda d: write_plots(res.data, res.summary, d, names, law,  # noqa: E731
+                                          spec.form)
+        write_results(out_dir, res.data, res.summary, plots)
+        late = latch.take()
     s = res.summary
     if not args.quiet:
         rows = [[a["name"], f"{a['final_x_error']:.3e}", f"{a['final_z_error']:.3e}",
@@ -270,6 +347,9 @@ def cmd_simulate(args) -> int:
         raise _Stop(status, f"simulation stopped: {res.reason}; partial results saved in "
                     f"{out_dir} (summary.json says complete: false)",
                     _divergence_hint(res, law, spec.simulation.dt) if status == 3 else None)
+    if late:
+        raise Interruption(late, f"{late} arrived while the results were written; the "
+                           f"complete results were saved in {out_dir} first")
     return 0
 
 
