@@ -81,11 +81,12 @@ def cmd_latex(args) -> int:
     from .outputs.latex import compile_pdf, latex_document
     from .symbolic.derive import derive
     spec = _spec(args.spec)
+    out = Path(args.output)
+    _write_target(out)                  # refused before the derivation, not after it
     d = derive(spec)
     checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
     text = latex_document(f"chainsym derivation: {spec.name}", _spec_summary(spec),
                           d.quantities(), checks, list(d.errata))
-    out = Path(args.output)
     _atomic_write(out, text)
     print(f"wrote {out}")
     if args.pdf:
@@ -105,14 +106,7 @@ def _atomic_write(path: Path, text: str) -> None:
     names); a device, FIFO, socket, folder, or a link to one of them or to nothing, is
     refused with an OutputError and left as it was."""
     from .errors import OutputError
-    target = path
-    kind = _special_kind(path)
-    if kind is None and path.is_symlink():
-        target = Path(os.path.realpath(path))
-        kind = _special_kind(target) if target.exists() else "a symbolic link to nothing"
-    if kind is not None:
-        raise OutputError(f"cannot write {path}: it is {kind}, not a regular file",
-                          "give -o a new file or a regular file to replace")
+    target = _write_target(path)
     tmp = None
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -133,6 +127,21 @@ def _atomic_write(path: Path, text: str) -> None:
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+def _write_target(path: Path) -> Path:
+    """The file that writing ``path`` replaces (a link's target), or OutputError when that
+    is not a regular file or a new one."""
+    from .errors import OutputError
+    target = path
+    kind = _special_kind(path)
+    if kind is None and path.is_symlink():
+        target = Path(os.path.realpath(path))
+        kind = _special_kind(target) if target.exists() else "a symbolic link to nothing"
+    if kind is not None:
+        raise OutputError(f"cannot write {path}: it is {kind}, not a regular file",
+                          "give -o a new file or a regular file to replace")
+    return target
 
 
 def _special_kind(path: Path) -> str | None:

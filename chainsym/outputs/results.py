@@ -17,8 +17,9 @@ Temporary folders are named ``.NAME.tmp-PID-XXXXXXXX`` and set-aside previous fo
 ``.NAME.old-PID-XXXXXXXX`` (NAME is shortened with a hash when it is long, so that every name
 fits in 255 bytes). A writer killed with SIGKILL can leave them behind; the next write into
 the same parent removes those whose writer is dead, and when the results folder itself is
-missing but a set-aside previous one exists, that one is put back first: a finished run is
-never deleted unless a newer one has replaced it. SIGINT and SIGTERM arriving during the
+missing but a finished leftover exists (a set-aside previous folder, or a new one that was
+complete but not yet renamed), the newest is put back first: a finished run is never
+deleted unless a newer one has replaced it. SIGINT and SIGTERM arriving during the
 write are held until the folder is in place (see ``chainsym.runtime.signals``).
 """
 
@@ -191,8 +192,13 @@ def _alive(pid: int) -> bool:
 
 def clean_leftovers(out_dir: Path) -> list[Path]:
     """Remove what writers killed in the middle left in ``out_dir``'s parent; returns the
-    folders removed. A set-aside previous folder of ``out_dir`` is put back when
-    ``out_dir`` is missing; one of another folder is removed only when that folder exists."""
+    folders removed.
+
+    A leftover is finished when it is a set-aside previous results folder or a temporary
+    folder that already holds its marker (written last). When ``out_dir`` is missing, the
+    newest finished leftover of it is put back first; the others are removed once ``out_dir``
+    is a results folder. A finished leftover of another results folder is removed only when
+    that folder exists; an unfinished one always."""
     out_dir = Path(out_dir)
     parent = out_dir.parent
     try:
@@ -200,7 +206,7 @@ def clean_leftovers(out_dir: Path) -> list[Path]:
     except OSError:
         return []
     own = _prefix(out_dir.name)
-    removed, olds = [], []
+    removed, mine = [], []
     for name in names:
         m = _LEFTOVER_RE.match(name)
         if not m or _alive(int(m["pid"])):
@@ -208,20 +214,22 @@ def clean_leftovers(out_dir: Path) -> list[Path]:
         path = parent / name
         if path.is_symlink() or not path.is_dir():
             continue
-        if m["kind"] == "tmp":                      # an unfinished new folder
+        finished = (is_results_folder(path) if m["kind"] == "old" else
+                    (path / MARKER).is_file() and not (path / MARKER).is_symlink())
+        if m["prefix"] == own:
+            mine.append((path, finished))
+        elif not finished or is_results_folder(parent / m["prefix"][1:]):
             removed.append(path)
-        elif m["prefix"] == own:
-            olds.append(path)
-        elif is_results_folder(parent / m["prefix"][1:]):   # replaced by a newer run
-            removed.append(path)
-    if olds and not out_dir.exists() and not out_dir.is_symlink():
-        finished = [p for p in olds if is_results_folder(p)]
+    if not out_dir.exists() and not out_dir.is_symlink():
+        finished = [p for p, done in mine if done]
         if finished:
-            newest = max(finished, key=lambda p: p.stat().st_mtime)
+            newest = max(finished, key=lambda p: p.stat().st_mtime_ns)
             if _rename_quietly(newest, out_dir):
-                olds.remove(newest)
-    if olds and is_results_folder(out_dir):
-        removed += olds
+                mine = [(p, done) for p, done in mine if p != newest]
+    if is_results_folder(out_dir):
+        removed += [p for p, _ in mine]
+    else:
+        removed += [p for p, done in mine if not done]
     for path in removed:
         shutil.rmtree(path, ignore_errors=True)
     return removed

@@ -271,14 +271,14 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
 
 def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
               latch: SignalLatch) -> SimulationResult:
-    law = law or spec.controller.law
-    if spec.form == "B" and law != "kinematic":
-        raise SpecError("controller.law", f"the {law} law needs a physical model (form A)",
-                        "use law: kinematic for a system already in chained form")
     if not 1 <= int(threads) <= max_threads():
         raise SpecError("threads", f"must be between 1 and {max_threads()} (the usable "
                         f"cores times {THREADS_PER_CORE}), got {threads}",
                         "give e.g. threads = 2")
+    law = law or spec.controller.law
+    if spec.form == "B" and law != "kinematic":
+        raise SpecError("controller.law", f"the {law} law needs a physical model (form A)",
+                        "use law: kinematic for a system already in chained form")
     sim = spec.simulation
     dt, steps, rec = sim.dt, sim.steps, sim.record_every
     artifact = artifact or generate(spec, backend=backend)
