@@ -325,15 +325,21 @@ def test_signal_during_the_write_saves_the_run_then_exits(work, monkeypatch, sig
         os.kill(os.getpid(), sig)              # a second Ctrl-C too
         return real(fh, **arrays)
     monkeypatch.setattr(results.np, "savez_compressed", savez)
+    # as in a foreground run (a suite started in the background has SIGINT ignored)
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    code, err = _simulate(out)
+    try:
+        code, err = _simulate(out)
+    finally:
+        now = {s: signal.getsignal(s) for s in old}
+        signal.signal(signal.SIGINT, prev)
     assert code == status, err
     line = _one_line(err)
     assert line.startswith(f"chainsym: interrupted: {sig.name} arrived while the results were "
                            f"written; the complete results were saved in {out}"), line
     _complete(out)
     assert _hidden(work) == []
-    assert {s: signal.getsignal(s) for s in old} == old           # handlers restored
+    assert now == old                                             # handlers restored
 
 
 def test_write_results_alone_delivers_a_held_signal_after_the_write(tmp_path, monkeypatch):
@@ -472,12 +478,22 @@ def test_pacer_aims_at_the_call_time():
 
 def test_signal_latch_nests_and_restores():
     before = signal.getsignal(signal.SIGTERM)
+    assert before != signal.SIG_IGN
     with SignalLatch() as outer:
         with SignalLatch() as inner:
             os.kill(os.getpid(), signal.SIGTERM)
             assert inner.pending == "SIGTERM"
         assert outer.take() == "SIGTERM" and outer.pending is None
     assert signal.getsignal(signal.SIGTERM) == before
+    # an ignored signal stays ignored
+    prev = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with SignalLatch() as latch:
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            assert latch.pending is None
+    finally:
+        signal.signal(signal.SIGINT, prev)
 
 
 # ---- limits of the overrides -------------------------------------------------------------
@@ -523,6 +539,23 @@ def test_memory_error_allocating_the_record_is_one_line(work, monkeypatch):
     line = _one_line(err)
     assert line.startswith("chainsym: simulation error: cannot allocate the recorded data")
     assert "--record-every" in line and not (work / "res").exists()
+
+
+def test_memory_error_in_the_plots_is_one_line_and_keeps_the_previous_run(work, monkeypatch):
+    out = work / "res"
+    assert _simulate(out)[0] == 0
+    before = _snapshot(out)
+    import chainsym.outputs.plots as plots
+
+    def write_plots(*a, **k):
+        raise MemoryError
+    monkeypatch.setattr(plots, "write_plots", write_plots)
+    status, err = _run("simulate", str(PAPER), "--t-final", "0.5", "--quiet", "--out", str(out))
+    assert status == 5, err
+    line = _one_line(err)
+    assert line.startswith(f"chainsym: output error: cannot write results to {out}: not "
+                           "enough memory") and "--no-plots" in line, line
+    assert _snapshot(out) == before and _hidden(work) == []
 
 
 def test_record_size_estimate_covers_the_measured_peak(paper_spec, build, tmp_path):

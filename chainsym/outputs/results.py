@@ -83,6 +83,11 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: dict,
             shutil.rmtree(tmp, ignore_errors=True)
             raise OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
                               "choose a writable folder with --out, or free some space") from exc
+        except MemoryError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise OutputError(f"cannot write results to {out_dir}: not enough memory for "
+                              "the plots or the compressed trajectory", "run with --no-plots, "
+                              "or raise --record-every") from None
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -5,6 +5,7 @@ the code that holds the latch looks at ``pending`` at points where stopping is s
 two engine calls of a run, or after the results have been written. Nested latches share one
 record, so a signal that arrives while results are written is seen by whoever writes them.
 
+A signal that is ignored when the latch starts (SIGINT in a background job) stays ignored.
 When the outermost latch ends with a signal nobody took, the signal is delivered again with
 the previous handlers restored, so a library caller still gets its KeyboardInterrupt (or
 its process ends on SIGTERM) once the protected work has finished.
@@ -35,6 +36,8 @@ class SignalLatch:
         if threading.current_thread() is threading.main_thread():
             for sig in SIGNALS:
                 try:
+                    if signal.getsignal(sig) == signal.SIG_IGN:
+                        continue                   # ignored (a background job): stays so
                     self._old[sig] = signal.signal(sig, self._handler)
                 except (ValueError, OSError):      # e.g. an embedding without signals
                     pass
