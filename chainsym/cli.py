@@ -357,8 +357,9 @@ def cmd_simulate(args) -> int:
                     f"{out_dir} (summary.json says complete: false)",
                     _divergence_hint(res, law, spec.simulation.dt) if status == 3 else None)
     if late:
-        raise Interruption(late, f"{late} arrived while the results were written; the "
-                           f"complete results were saved in {out_dir} first")
+        # the signal came in the run's last engine call or while its results were written
+        raise Interruption(late, f"{late} arrived at the end of the run; the complete "
+                           f"results were saved in {out_dir} first")
     return 0
 
 

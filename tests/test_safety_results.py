@@ -335,11 +335,46 @@ def test_signal_during_the_write_saves_the_run_then_exits(work, monkeypatch, sig
         signal.signal(signal.SIGINT, prev)
     assert code == status, err
     line = _one_line(err)
-    assert line.startswith(f"chainsym: interrupted: {sig.name} arrived while the results were "
-                           f"written; the complete results were saved in {out}"), line
+    assert line == (f"chainsym: interrupted: {sig.name} arrived at the end of the run; the "
+                    f"complete results were saved in {out} first"), line
     _complete(out)
     assert _hidden(work) == []
     assert now == old                                             # handlers restored
+
+
+SLOW_WRITE = textwrap.dedent("""
+    import sys, time
+    from chainsym import cli
+    from chainsym.outputs import results
+    real = results.np.savez_compressed
+    def savez(fh, **arrays):
+        print("WRITING", flush=True)
+        time.sleep(1.5)
+        return real(fh, **arrays)
+    results.np.savez_compressed = savez
+    sys.exit(cli.main(sys.argv[1:]))
+""")
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_real_signal_during_the_write_of_a_previous_folder(work, gen_root, sig, status):
+    """A real signal from another process, while the results replacing a previous run are
+    written: the new run is saved in full, nothing hidden is left."""
+    out = work / "res"
+    assert _simulate(out)[0] == 0
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root),
+               PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    proc = subprocess.Popen([PY, "-c", SLOW_WRITE, "simulate", str(PAPER), "--t-final", "1",
+                             "--quiet", "--no-plots", "--out", str(out)], cwd=work, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert proc.stdout.readline().strip() == "WRITING"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == status, err
+    assert f"{sig.name} arrived at the end of the run" in _one_line(err)
+    assert _complete(out)["t_final"] == 1.0
+    assert _hidden(work) == []
 
 
 def test_write_results_alone_delivers_a_held_signal_after_the_write(tmp_path, monkeypatch):
