@@ -19,6 +19,13 @@ from dataclasses import dataclass
 STAGE_INPUTS = ("s", "e", "ed", "t", "c", "g")
 
 
+def stage_args(**named):
+    """The stage functions' arguments in their order, from keywords (s=, e=, ed=, t=, c=, g=)."""
+    if set(named) != set(STAGE_INPUTS):
+        raise TypeError(f"stage functions take {STAGE_INPUTS}, got {sorted(named)}")
+    return [named[k] for k in STAGE_INPUTS]
+
+
 @dataclass(frozen=True)
 class KernelInput:
     name: str          # the CasADi input name

@@ -10,7 +10,8 @@ what sits where in each of them:
 
 ``Layout.slot(part, name)`` gives the slice of a named entry (e.g. ``L.slot("out", "tau")``);
 the emitted functions build their vectors in ``Layout.names(part)`` order and the runtime
-reads them back through the same slices.
+reads them back through the same slices; ``Layout.recorded()`` says which entries make the
+arrays of trajectory.npz.
 """
 
 from __future__ import annotations
@@ -86,6 +87,20 @@ class Layout:
                 return slice(at, at + size)
             at += size
         raise KeyError(f"no entry '{name}' in the {part} of the {self.law} layout")
+
+    def recorded(self) -> tuple[tuple[str, str, str], ...]:
+        """The per-agent arrays of trajectory.npz and where each sample is read from:
+        (array, part, entry), part being "out" (the recorded outputs), "state" or "consts"
+        (the robust law records its constant a_bar as a_hat)."""
+        rec = [("x", "out", "x"), ("z", "out", "z"), ("eta", "out", "eta"),
+               ("beta", "state", "beta")]
+        if self.form == "A":
+            rec.append(("q", "state", "q"))
+        if self.dynamic:
+            rec += [("u", "state", "u"), ("tau", "out", "tau"),
+                    ("a_hat", "state", "a_hat") if self.law == "adaptive"
+                    else ("a_hat", "consts", "a_bar")]
+        return tuple(rec)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -169,9 +169,7 @@ class VMEngine:
                 return ca.mtimes(Z, LT) - ca.mtimes(xd, bT)
 
             def args(Xs, E, ED, T):
-                """The stage functions' inputs, in their order (abi.STAGE_INPUTS)."""
-                named = {"s": Xs, "e": E, "ed": ED, "t": T, "c": C, "g": G}
-                return [named[k] for k in abi.STAGE_INPUTS]
+                return abi.stage_args(s=Xs, e=E, ed=ED, t=T, c=C, g=G)
 
         def stage(Xs, ys, ts):
             kd, xd, xdd = leader(ys, ts, g)

@@ -8,7 +8,7 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 from __future__ import annotations
 
 import math
-import signal
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -16,18 +16,39 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..artifacts.cache import Artifact, generate
+from ..codegen import abi
 from ..codegen.layout import Layout
-from ..errors import SimulationError, SpecError
+from ..errors import Interruption, SimulationError, SpecError
 from ..model.spec import FormA, Spec
 from ..model.vocabulary import require_law
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
+from .signals import SignalLatch
+
+#: seconds of work per engine call: SIGINT and SIGTERM are acted on between two calls
+CALL_SECONDS = 0.2
+#: --threads beyond the usable cores times this are refused (OpenMP fails or crashes on
+#: tens of thousands of threads, and more threads than cores only slow a run down)
+THREADS_PER_CORE = 4
 
 
-class Interrupted(Exception):
-    def __init__(self, signame: str):
-        super().__init__(signame)
-        self.signame = signame
+def max_threads() -> int:
+    """The largest thread count a run accepts: the usable cores times THREADS_PER_CORE."""
+    return max(1, len(os.sched_getaffinity(0))) * THREADS_PER_CORE
+
+
+class _Pacer:
+    """Step counts for engine calls that each take about CALL_SECONDS: the first call is
+    small, each later one is sized from the speed measured so far (growing at most 8-fold
+    per call), so a signal is acted on within about CALL_SECONDS whatever the team size."""
+
+    def __init__(self, first: int, seconds: float = CALL_SECONDS):
+        self.n = max(1, int(first))
+        self.seconds = seconds
+
+    def update(self, nsteps: int, elapsed: float) -> None:
+        want = nsteps * self.seconds / max(elapsed, 1e-6)
+        self.n = max(1, int(min(want, max(self.n, nsteps) * 8)))
 
 
 @dataclass
@@ -58,29 +79,39 @@ class SimulationResult:
 
 
 def initial_state(spec: Spec, L: Layout) -> np.ndarray:
-    m, n = spec.m, spec.n
-    S = np.zeros((m, L.ns))
+    S = np.zeros((spec.m, L.ns))
+    q, beta = L.slot("state", "q"), L.slot("state", "beta")
     for j, a in enumerate(spec.agents):
-        S[j, :L.nq] = a.init
-        S[j, L.off_beta:L.off_beta + n - 2] = a.beta0
+        S[j, q] = a.init
+        S[j, beta] = a.beta0
         if L.law == "adaptive":
-            S[j, L.off_ahat:L.off_ahat + L.p] = a.a_hat0
+            S[j, L.slot("state", "a_hat")] = a.a_hat0
     return S
 
 
 def constants(spec: Spec, L: Layout) -> np.ndarray:
-    m, n = spec.m, spec.n
-    C = np.zeros((m, L.nc))
+    C = np.zeros((spec.m, L.nc))
     ctl = spec.controller
+    slot = {name: L.slot("consts", name) for name, _ in L.entries("consts")}
     for j, a in enumerate(spec.agents):
-        C[j, :L.n_params] = a.parameters
-        C[j, L.off_eps:L.off_eps + n - 2] = a.eps
-        C[j, L.off_K:L.off_K + 2] = ctl.K[:2] if ctl.K else 0.0
+        C[j, slot["params"]] = a.parameters
+        C[j, slot["eps"]] = a.eps
+        C[j, slot["K"]] = ctl.K[:2] if ctl.K else 0.0
         if L.p:
-            C[j, L.off_Gamma:L.off_Gamma + L.p] = ctl.Gamma
-            C[j, L.off_abar:L.off_abar + L.p] = a.a_bar
-        C[j, L.off_gamma_a] = ctl.gamma_a
+            C[j, slot["Gamma"]] = ctl.Gamma
+            C[j, slot["a_bar"]] = a.a_bar
+        C[j, slot["gamma_a"]] = ctl.gamma_a
     return C
+
+
+def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np.ndarray:
+    """g = [decay, floor, delta] (delta 0 until known)."""
+    g = np.zeros(L.ng)
+    g[L.slot("globals", "decay")] = spec.controller.decay
+    g[L.slot("globals", "floor")] = spec.controller.floor
+    if delta is not None:
+        g[L.slot("globals", "delta")] = delta
+    return g
 
 
 def _empty_graph() -> CSRGraph:
@@ -89,13 +120,31 @@ def _empty_graph() -> CSRGraph:
 
 
 def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, steps: int,
-                          dt: float, glob: np.ndarray) -> np.ndarray:
-    """delta: auto = max over the grid times t_i = i dt (i = 0..steps) of |x_d'(t_i)|."""
+                          dt: float, glob: np.ndarray,
+                          latch: SignalLatch | None = None) -> np.ndarray:
+    """delta: auto = max over the grid times t_i = i dt (i = 0..steps) of |x_d'(t_i)|.
+
+    The leader is integrated in calls of about CALL_SECONDS each; a signal recorded by
+    ``latch`` stops the pass between two calls (Interruption, naming the time reached)."""
     eng = make_engine(artifact, law, L, _empty_graph(), np.zeros((0, L.nc)), glob, dt)
     sd = np.array(spec.leader.init, dtype=float)
     mx = np.zeros(L.n)
-    res = eng.run(0, steps, np.zeros((0, L.ns)), sd, np.zeros((0, L.nout)),
-                  np.zeros(2 * L.n), mx)
+    S, out, xd_out = np.zeros((0, L.ns)), np.zeros((0, L.nout)), np.zeros(2 * L.n)
+    pace = _Pacer(10_000)
+    step = 0
+    res = eng.run(0, 0, S, sd, out, xd_out, mx)
+    while res.status == OK and step < steps:
+        if latch is not None and latch.pending:
+            name = latch.take()
+            raise Interruption(name, f"interrupted by {name} during the leader pre-pass of "
+                               f"delta: auto, at t = {step * dt:.6g} s of {steps * dt:.6g} s; "
+                               "nothing was written", "give controller.delta to skip the "
+                               "pre-pass")
+        nst = min(pace.n, steps - step)
+        t0 = time.perf_counter()
+        res = eng.run(step, nst, S, sd, out, xd_out, mx)
+        pace.update(nst, time.perf_counter() - t0)
+        step += nst
     if res.status != OK or not np.all(np.isfinite(mx)):
         raise SimulationError("the leader trajectory is not finite over the run",
                               "check leader.velocities and simulation.t_final")
@@ -222,7 +271,22 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
              artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
              progress_stream=None) -> SimulationResult:
     """Run the spec's scenario; returns the recorded data whether or not it completed
-    (``complete`` is False after a non-finite state or an interruption)."""
+    (``complete`` is False after a non-finite state or an interruption).
+
+    SIGINT and SIGTERM are recorded while the run is set up and acted on between two engine
+    calls of about CALL_SECONDS each: during the leader pre-pass (delta: auto) they raise
+    Interruption (nothing has been recorded yet); in the main loop they end the run with
+    the data up to the step reached, that step's state included."""
+    with SignalLatch() as latch:
+        return _simulate(spec, law, backend, artifact, threads, quiet, progress_stream, latch)
+
+
+def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
+              latch: SignalLatch) -> SimulationResult:
+    if not 1 <= int(threads) <= max_threads():
+        raise SpecError("threads", f"must be between 1 and {max_threads()} (the usable "
+                        f"cores times {THREADS_PER_CORE}), got {threads}",
+                        "give e.g. threads = 2")
     law = law or spec.controller.law
     require_law(spec.form, law, "law")
     sim = spec.simulation
@@ -235,13 +299,13 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     stages = artifact.manifest["stages"]
     fns = load_functions(artifact, ["matrices", stages[law]["gam"], stages["kinematic"]["mid"]])
     check_invertible(artifact, spec, L, C, fns)
-    glob = np.zeros(L.ng)
-    glob[0], glob[1] = spec.controller.decay, spec.controller.floor
+    glob = globals_vector(spec, L)
+    _stop_early(latch, "while the run was set up")
     if spec.controller.delta is not None:
         delta = np.array(spec.controller.delta, dtype=float)
     else:
-        delta = leader_velocity_bound(artifact, law, L, spec, steps, dt, glob)
-    glob[2:2 + n] = delta
+        delta = leader_velocity_bound(artifact, law, L, spec, steps, dt, glob, latch)
+    glob[L.slot("globals", "delta")] = delta
     S = initial_state(spec, L)
     sd = np.array(spec.leader.init, dtype=float)
     eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads)
@@ -253,8 +317,9 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     # gamma at the initial state, for the stiffness estimate
     gam_f = fns[artifact.manifest["stages"][law]["gam"]]
     zeros = np.zeros((n, m))
-    gam0 = np.asarray(gam_f.map(m)(S.T, zeros, zeros, np.zeros((1, m)), C.T,
-                                   np.tile(glob[:, None], (1, m)))) if m else np.zeros((n, 1))
+    gam0 = np.asarray(gam_f.map(m)(*abi.stage_args(
+        s=S.T, e=zeros, ed=zeros, t=np.zeros((1, m)), c=C.T,
+        g=np.tile(glob[:, None], (1, m))))) if m else np.zeros((n, 1))
     stiff = stiffness_estimate(graph, np.max(gam0, axis=1), delta, spec.controller.decay,
                                spec.controller.floor, sim.t_final, dt)
     if not stiff.ok:
@@ -262,7 +327,7 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
 
     res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
     if spec.simulation.initial_velocity == "matched" and L.dynamic:
-        S[:, L.off_u:L.off_u + 2] = out[:, 2 * n + 2:2 * n + 4]
+        S[:, L.slot("state", "u")] = out[:, L.slot("out", "u_cmd")]
         res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
     if res.status == OK and m:
         turn = _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out)
@@ -275,86 +340,96 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
         samples.append(steps)
     N = len(samples)
     form_a = isinstance(spec.model, FormA)
-    data = {
-        "t": np.zeros(N), "x": np.zeros((N, m, n)), "xd": np.zeros((N, n)),
-        "z": np.zeros((N, m, n)), "beta": np.zeros((N, m, n - 2)), "eta": np.zeros((N, m, 2)),
-        "xd_dot": np.zeros((N, n)),
-    }
+    shapes = {"t": (N,), "xd": (N, n), "xd_dot": (N, n)}
     if form_a:
-        data["q"] = np.zeros((N, m, L.nq))
-        data["qd"] = np.zeros((N, L.nq))
-    if L.dynamic:
-        data["u"] = np.zeros((N, m, 2))
-        data["tau"] = np.zeros((N, m, 2))
-        data["a_hat"] = np.zeros((N, m, L.p))
+        shapes["qd"] = (N, L.nq)
+    recorded = [(name, part, L.slot(part, entry)) for name, part, entry in L.recorded()]
+    shapes.update({name: (N, m, sl.stop - sl.start) for name, _, sl in recorded})
+    try:
+        data = {k: np.zeros(s) for k, s in shapes.items()}
+    except MemoryError:
+        need = sum(math.prod(s) for s in shapes.values()) * 8
+        raise SimulationError(f"cannot allocate the recorded data ({need / 1024 ** 3:.3g} GiB "
+                              f"for {N} samples of {m} agents)", "raise --record-every or "
+                              "simulation.record_every, or lower --t-final") from None
+
+    source = {"out": out, "state": S, "consts": C}
 
     def record(k: int, step: int) -> None:
         data["t"][k] = step * dt
-        data["x"][k] = out[:, :n]
-        data["z"][k] = out[:, n:2 * n]
-        data["eta"][k] = out[:, 2 * n:2 * n + 2]
         data["xd"][k] = xd_out[:n]
         data["xd_dot"][k] = xd_out[n:]
-        data["beta"][k] = S[:, L.off_beta:L.off_beta + n - 2]
         if form_a:
-            data["q"][k] = S[:, :L.nq]
             data["qd"][k] = sd
-        if L.dynamic:
-            data["u"][k] = S[:, L.off_u:L.off_u + 2]
-            data["tau"][k] = out[:, 2 * n + 4:2 * n + 6]
-            if L.law == "adaptive":
-                data["a_hat"][k] = S[:, L.off_ahat:L.off_ahat + L.p]
-            else:
-                data["a_hat"][k] = C[:, L.off_abar:L.off_abar + L.p]
+        for name, part, sl in recorded:
+            data[name][k] = source[part][:, sl]
 
     if res.status != OK:
         raise SimulationError("the initial state gives a non-finite control",
                               "check the initial states and eps")
     record(0, 0)
-    done_k, reason = 0, None
+    done_k, steps_done, reason = 0, 0, None
+    step = 0                  # the step the state S (and out, xd_out) is at
     complete = True
     bar = _progress(steps, quiet, progress_stream)
-    old_term = _install_sigterm()
+    # Python is entered between engine calls only: one call per recorded sample, a long
+    # gap between samples cut into calls of about CALL_SECONDS each (see _Pacer)
+    pace = _Pacer(20_000 // max(1, m))
     t0 = time.perf_counter()
-    # Python is entered once per recorded sample; a very long gap between samples is cut
-    # into pieces of ~5e7 agent-steps so that Ctrl-C stays responsive.
-    piece = max(1, int(5e7 // max(1, m)))
     try:
         for k in range(1, N):
-            step0, target = samples[k - 1], samples[k]
-            while step0 < target:
-                nst = min(piece, target - step0)
-                res = eng.run(step0, nst, S, sd, out, xd_out, xd_max)
+            target = samples[k]
+            while step < target and not latch.pending:
+                nst = min(pace.n, target - step)
+                t1 = time.perf_counter()
+                res = eng.run(step, nst, S, sd, out, xd_out, xd_max)
+                pace.update(nst, time.perf_counter() - t1)
                 if res.status != OK:
                     break
-                step0 += nst
+                step += nst
+                if bar is not None:
+                    bar.update(nst)
             if res.status != OK:
                 who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
-                tbad = (res.bad_step if res.bad_step >= 0 else step0) * dt
+                tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
                 what = "non-finite state" if res.status == NONFINITE else "evaluation failure"
                 reason = f"{what} at t = {tbad:.6g} s in agent {who}"
                 complete = False
                 break
+            if step < target:                     # a signal: stop at the step reached
+                signame = latch.take()
+                reason = f"interrupted by {signame} at t = {step * dt:.6g} s"
+                complete = False
+                if step > samples[done_k]:        # out, xd_out hold the outputs at `step`
+                    record(k, step)
+                    done_k, steps_done = k, step
+                break
             record(k, target)
-            done_k = k
-            if bar is not None:
-                bar.update(target - samples[k - 1])
-    except (KeyboardInterrupt, Interrupted) as exc:
-        signame = exc.signame if isinstance(exc, Interrupted) else "SIGINT"
-        reason = f"interrupted by {signame} at t = {samples[done_k] * dt:.6g} s"
-        complete = False
+            done_k, steps_done = k, target
     finally:
         wall = time.perf_counter() - t0
-        signal.signal(signal.SIGTERM, old_term)
         if bar is not None:
             bar.close()
     if not complete:
         data = {k: v[:done_k + 1] for k, v in data.items()}
-    summary = _summary(spec, law, data, samples[done_k], wall, complete, reason, artifact, delta,
-                       {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
-                                      "ok": stiff.ok}, "warnings": warnings,
-                        "threads": int(threads), "flags": artifact.manifest.get("flags", [])})
+    try:
+        summary = _summary(spec, law, data, steps_done, wall, complete, reason, artifact,
+                           delta, {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
+                                                 "ok": stiff.ok}, "warnings": warnings,
+                                   "threads": int(threads),
+                                   "flags": artifact.manifest.get("flags", [])})
+    except MemoryError:
+        raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
+                              f"{m} agents", "raise --record-every or simulation.record_every, "
+                              "or lower --t-final") from None
     return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
+
+
+def _stop_early(latch: SignalLatch, when: str) -> None:
+    """Raise Interruption for a signal recorded before anything was recorded."""
+    if latch.pending:
+        name = latch.take()
+        raise Interruption(name, f"interrupted by {name} {when}; nothing was written")
 
 
 def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
@@ -363,25 +438,18 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     n, m = spec.n, spec.m
     Lk = Layout(**artifact.manifest["layouts"]["kinematic"])
     Sk = np.zeros((m, Lk.ns))
-    Sk[:, :L.nq] = S[:, :L.nq]
-    Sk[:, Lk.off_beta:Lk.off_beta + n - 2] = S[:, L.off_beta:L.off_beta + n - 2]
-    E = graph.exchange(out[:, n:2 * n], xd_out[:n])
+    for name in Lk.names("state"):
+        Sk[:, Lk.slot("state", name)] = S[:, L.slot("state", name)]
     Ck = np.zeros((m, Lk.nc))
-    Ck[:, :min(Lk.nc, L.nc)] = C[:, :min(Lk.nc, L.nc)]
+    for name in Lk.names("consts"):
+        Ck[:, Lk.slot("consts", name)] = C[:, L.slot("consts", name)]
+    E = graph.exchange(out[:, L.slot("out", "z")], xd_out[:n])
     mid = fns[artifact.manifest["stages"]["kinematic"]["mid"]].map(m)
-    sdot = np.asarray(mid(Sk.T, E.T, np.zeros((n, m)), np.zeros((1, m)), Ck.T,
-                          np.tile(glob[:, None], (1, m))))
-    rate = np.abs(sdot[Lk.off_beta:Lk.off_beta + n - 2])
+    sdot = np.asarray(mid(*abi.stage_args(s=Sk.T, e=E.T, ed=np.zeros((n, m)),
+                                          t=np.zeros((1, m)), c=Ck.T,
+                                          g=np.tile(glob[:, None], (1, m)))))
+    rate = np.abs(sdot[Lk.slot("state", "beta")])
     return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
-
-
-def _install_sigterm():
-    def handler(signum, frame):
-        raise Interrupted("SIGTERM")
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:          # not the main thread
-        return signal.getsignal(signal.SIGTERM)
 
 
 def _progress(total: int, quiet: bool, stream):

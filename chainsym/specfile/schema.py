@@ -29,6 +29,7 @@ from ..errors import SpecError
 from .expr import FUNCTIONS, parse_expr_safe
 from ..model.spec import (T_SYM, Agent, Controller, Disturbance, FormA, FormB, Graph, Leader,
                     Model, Simulation, Spec, Uncertainty, chained_symbols, sym)
+from ..model.limits import check_run_size
 from ..model.vocabulary import law_problem
 from .yamlsafe import Located, child_path, index_path
 
@@ -39,8 +40,6 @@ METHODS = ("rk4",)
 MAX_N = 99
 MAX_AGENTS = 1_000_000
 MAX_EDGES = 10_000_000
-MAX_STEPS = 2_000_000_000
-MAX_RECORD_BYTES = 8 * 1024 ** 3
 
 # Names are matched with fullmatch: "$" alone would accept a trailing newline
 # ("paper-unicycle\n" would name a cache folder with a newline in it).
@@ -882,16 +881,8 @@ class _Builder:
                             self.choice(data["initial_velocity"],
                                         child_path(path, "initial_velocity"),
                                         INITIAL_VELOCITIES))
-        ratio = t_final / dt
-        if not math.isfinite(ratio) or round(ratio) > MAX_STEPS:
-            raise self.error(dt_path, f"the run would take about {ratio:.3g} steps (more "
-                             f"than {MAX_STEPS:.0e})", "raise simulation.dt or lower t_final")
-        steps = round(ratio)
-        nq = len(model.configuration) if isinstance(model, FormA) else 0
-        size = (steps / record_every + 1) * m * (model.n + nq + 8) * 8
-        if size > MAX_RECORD_BYTES:
-            raise self.error(child_path(path, "record_every"), f"recorded data would take "
-                             f"{size / 1024 ** 3:.1f} GiB (more than 8 GiB)",
-                             "raise simulation.dt or record_every, or use fewer agents")
+        check_run_size(t_final, dt, record_every, model, m, error=self.error,
+                       paths={"steps": dt_path,
+                              "record_every": child_path(path, "record_every")})
         return Simulation(t_final=t_final, dt=dt, method=method, record_every=record_every,
                           initial_velocity=initial_velocity)
