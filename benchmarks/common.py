@@ -117,10 +117,9 @@ def ring_case(m: int, delta, eps: float = 0.3, seed: int = 1) -> Case:
 def leader_delta(artifact, t_final: float = 20.0, dt: float = 1e-3) -> np.ndarray:
     """delta: auto of the paper scenario (max |x_d'| over the grid), computed once by chainsym
     and then given explicitly so that every implementation and every dt solves one ODE."""
-    from chainsym.codegen.layout import Layout
     from chainsym.runtime.simulate import leader_velocity_bound
     spec = make_spec(None)
-    L = Layout(**artifact.manifest["layouts"]["kinematic"])
+    L = artifact.manifest.layout("kinematic")
     glob = np.zeros(L.ng)
     glob[0], glob[1] = spec.controller.decay, spec.controller.floor
     return leader_velocity_bound(artifact, "kinematic", L, spec, int(round(t_final / dt)), dt,
@@ -132,11 +131,10 @@ class ChainsymRun:
 
     def __init__(self, spec, artifact, law: str, delta, threads: int = 1,
                  dt: float | None = None):
-        from chainsym.codegen.layout import Layout
         from chainsym.runtime.engine import make_engine
         from chainsym.runtime.graph import build_csr
         from chainsym.runtime.simulate import constants, initial_state
-        L = Layout(**artifact.manifest["layouts"][law])
+        L = artifact.manifest.layout(law)
         self.L, self.m, self.n = L, spec.m, spec.n
         graph = build_csr(spec.graph, spec.m)
         C = constants(spec, L)

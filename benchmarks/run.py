@@ -357,20 +357,19 @@ def part_diagnose(ctx: Ctx, res: dict) -> None:
     import diagnose
     import numpy as np
     man, fman = ctx.art.manifest, ctx.art_fast.manifest
-    kern = man["kernels"]["kinematic"]
-    calls = diagnose.kernel_calls(ctx.art.path / kern["source"])
+    kern = man.kernel("kinematic")
+    calls = diagnose.kernel_calls(ctx.art.path / kern.source)
     log("libm calls per agent in the kinematic kernels: " + "; ".join(
         f"{k}: {v}" for k, v in calls.items() if k != "cs_glob")
-        + f"; once per stage (cs_glob: leader + {kern['nh']} hoisted terms): "
+        + f"; once per stage (cs_glob: leader + {kern.nh} hoisted terms): "
         + str(calls.get("cs_glob")))
     vec = diagnose.vector_libm(ctx.art_fast.library)
     log(f"-ffast-math build calls {len(vec)} vector libm functions: {', '.join(vec) or 'none'}")
     # the m-independent part of a stage: leader-only runs
-    from chainsym.codegen.layout import Layout
     from chainsym.runtime.engine import CompiledEngine
     from chainsym.runtime.simulate import _empty_graph
     spec = ctx.spec(10)
-    L = Layout(**man["layouts"]["kinematic"])
+    L = man.layout("kinematic")
     glob = np.zeros(L.ng)
     glob[0], glob[1] = spec.controller.decay, spec.controller.floor
     glob[2:2 + spec.n] = ctx.delta
@@ -389,12 +388,12 @@ def part_diagnose(ctx: Ctx, res: dict) -> None:
         per_step.append(stats(xs))
     log(f"leader-only step (m = 0): {per_step[0]['median']:.0f} ns strict, "
         f"{per_step[1]['median']:.0f} ns -ffast-math")
-    res["diagnose"] = {"kernel_libm_calls": calls, "hoisted_terms": kern["nh"],
-                       "cache_k1": kern["nk1"], "fast_vector_libm": vec,
+    res["diagnose"] = {"kernel_libm_calls": calls, "hoisted_terms": kern.nh,
+                       "cache_k1": kern.nk1, "fast_vector_libm": vec,
                        "hand_c_libm_calls_per_agent_stage": {"sin": 2, "cos": 2, "sqrt": 3},
                        "leader_only_ns_per_step": {"strict": per_step[0],
                                                    "fast": per_step[1]},
-                       "fast_kernels": fman["kernels"]["kinematic"]}
+                       "fast_kernels": fman.kernel("kinematic").to_dict()}
 
 
 # ============================================================================ 3. time to solution
@@ -605,8 +604,8 @@ def child_cold(m: int, root: str) -> dict:
     art2 = generate(spec, root=root)
     t_warm = time.perf_counter() - t0
     return {"m": m, "import_s": t_import, "spec_s": t_spec, "generate_cold_s": t_gen,
-            "generate_warm_s": t_warm, "warm_hit": art2.hit, "key": art.manifest["key"],
-            "stage_times": art.manifest["times"], "dir": art.path.name}
+            "generate_warm_s": t_warm, "warm_hit": art2.hit, "key": art.manifest.key,
+            "stage_times": dict(art.manifest.times), "dir": art.path.name}
 
 
 def run_child(argv: list[str], timeout: float = 300) -> dict:
@@ -967,8 +966,8 @@ def main() -> int:
                     "generate_s": {k: {"s": v[0], "hit": v[1]} for k, v in ctx.gen_times.items()},
                     "delta": [float(x) for x in ctx.delta],
                     "handc_flags": ctx.lib_cmds, "handc_simd_uses_libmvec": ctx.libmvec,
-                    "chainsym_flags": ctx.art.manifest["flags"],
-                    "chainsym_fast_flags": ctx.art_fast.manifest["flags"]}
+                    "chainsym_flags": list(ctx.art.manifest.flags),
+                    "chainsym_fast_flags": list(ctx.art_fast.manifest.flags)}
     res["parts_s"]["setup"] = time.perf_counter() - t0
     log(f"setup: artifacts {ctx.art.path.name} (strict), {ctx.art_fast.path.name} (fast), "
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")

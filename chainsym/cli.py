@@ -198,16 +198,16 @@ def cmd_generate(args) -> int:
     wall = time.perf_counter() - t0
     man = art.manifest
     print(f"{spec.name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
-          f"backend {man['backend']}")
-    print(f"hash      {man['key'][:12]}  (model {man['model_hash'][:12]})")
+          f"backend {man.backend}")
+    print(f"hash      {man.key[:12]}  (model {man.model_hash[:12]})")
     print(f"artifact  {art.path}")
     rows = []
-    for name, info in man["functions"].items():
-        ins = ", ".join(f"{i['name']}[{i['size']}]" for i in info["inputs"])
-        outs = ", ".join(f"{o['name']}[{o['size']}]" for o in info["outputs"])
-        rows.append([name, info["ops"], ins, outs])
+    for name, info in man.functions.items():
+        ins = ", ".join(f"{i.name}[{i.size}]" for i in info.inputs)
+        outs = ", ".join(f"{o.name}[{o.size}]" for o in info.outputs)
+        rows.append([name, info.ops, ins, outs])
     print(_table(rows, ["function", "ops", "inputs", "outputs"]))
-    t = man["times"]
+    t = man.times
     print(f"times     derive {t['derive_s']:.2f} s, emit {t['emit_s']:.2f} s, codegen "
           f"{t['codegen_s']:.2f} s, compile {t['compile_s']:.2f} s (at build)")
     return 0

@@ -22,8 +22,11 @@ import pytest
 import sympy
 
 import chainsym
-from chainsym.artifacts import cache
-from chainsym.artifacts.cache import cache_key, code_fingerprint, generate, validate
+from chainsym.artifacts import keys
+from chainsym.artifacts.cache import generate
+from chainsym.artifacts.keys import cache_key, code_fingerprint
+from chainsym.artifacts.manifest import Manifest, validate
+from chainsym.artifacts.names import tag_root
 from chainsym.artifacts.compiler import STRICT_FLAGS, find_compiler
 from chainsym.runtime.engine import load_functions
 from chainsym.specfile import load_spec_text
@@ -59,7 +62,7 @@ def _key(spec, backend: str) -> str:
 def _works(art) -> None:
     """One function of the artifact, called through load_functions, gives sane numbers."""
     fns = load_functions(art)
-    n = art.manifest["layouts"]["kinematic"]["n"]
+    n = art.manifest.layout("kinematic").n
     eps = [0.3] if n == 3 else [0.15, 0.3]
     f, z, G = (np.asarray(o.full()).ravel() for o in
                fns["transverse"](np.zeros(n), np.full(n - 2, 0.4), eps))
@@ -102,8 +105,8 @@ def test_model_change_misses_team_change_hits(specs, artifact, tmp_path):
     assert spec_c.model_hash() != specs("paper-unicycle").model_hash()
     miss = generate(spec_c, backend="vm", root=root)
     assert not miss.hit and miss.path != same.path
-    assert validate(miss.path, miss.manifest["key"]) is not None
-    assert miss.manifest["model_hash"] == spec_c.model_hash()
+    assert validate(miss.path, miss.manifest.key) is not None
+    assert miss.manifest.model_hash == spec_c.model_hash()
 
     # initial states, agent count, graph and horizon are not: the same artifact
     team = (text.replace("q0: [-1.0, 0.5, 0.3]", "q0: [-1.5, 0.7, 0.1]")
@@ -126,7 +129,7 @@ def test_version_change_is_a_miss(specs, artifact, tmp_path, monkeypatch):
     root = tmp_path / "gen"
     _clone(base, root)
     k0, kc0 = _key(spec, "vm"), _key(spec, "compiled")
-    assert k0 == base.manifest["key"]
+    assert k0 == base.manifest.key
     assert generate(spec, backend="vm", root=root).hit
 
     for module in (sympy, ca):          # library versions are in the key too
@@ -134,19 +137,19 @@ def test_version_change_is_a_miss(specs, artifact, tmp_path, monkeypatch):
             m.setattr(module, "__version__", module.__version__ + ".post999")
             assert _key(spec, "vm") != k0
     with monkeypatch.context() as m:    # and chainsym's own code
-        m.setattr(cache, "code_fingerprint", lambda: code_fingerprint() + "0")
+        m.setattr(keys, "code_fingerprint", lambda: code_fingerprint() + "0")
         assert _key(spec, "vm") != k0
     assert _key(spec, "vm") == k0
 
-    monkeypatch.setattr(cache, "__version__", chainsym.__version__ + "+test")
+    monkeypatch.setattr(keys, "__version__", chainsym.__version__ + "+test")
     k1 = _key(spec, "vm")
     assert k1 != k0 and _key(spec, "compiled") != kc0
     rebuilt = generate(spec, backend="vm", root=root)
     assert not rebuilt.hit
     assert rebuilt.path != root / spec.name / base.path.name
     assert rebuilt.path.name == k1[:12]
-    assert rebuilt.manifest["key"] == k1
-    assert rebuilt.manifest["versions"]["chainsym"] == chainsym.__version__ + "+test"
+    assert rebuilt.manifest.key == k1
+    assert rebuilt.manifest.versions["chainsym"] == chainsym.__version__ + "+test"
     assert (root / spec.name / base.path.name).is_dir()      # the old entry is left alone
     _works(rebuilt)
 
@@ -156,8 +159,10 @@ def test_version_change_is_a_miss(specs, artifact, tmp_path, monkeypatch):
                                            ("paper-unicycle", "vm"), ("chained4", "compiled")])
 def test_manifest_contents(specs, artifact, name, backend):
     spec, art = specs(name), artifact(name, backend)
-    man = art.manifest
-    assert json.loads((art.path / "manifest.json").read_text()) == man
+    man = art.manifest.to_dict()
+    text = (art.path / "manifest.json").read_text()
+    assert json.loads(text) == man and text == json.dumps(man, indent=2, sort_keys=True)
+    assert Manifest.from_dict(json.loads(text)) == art.manifest
     assert man["key"] == _key(spec, backend) and art.path.name == man["key"][:12]
     assert man["model_hash"] == spec.model_hash()
     assert "spec_hash" not in man        # one artifact serves every team: no spec's hash
@@ -261,7 +266,7 @@ def _manifest_checksum(path: Path) -> None:
          "manifest-checksum", "manifest-not-an-object"])
 def test_tampered_entry_is_detected_and_rebuilt(specs, artifact, tmp_path, how, backend):
     spec, base = specs("chained4"), artifact("chained4", backend)
-    key = base.manifest["key"]
+    key = base.manifest.key
     root = tmp_path / "gen"
     path = _clone(base, root)
     assert validate(path, key) is not None
@@ -269,9 +274,9 @@ def test_tampered_entry_is_detected_and_rebuilt(specs, artifact, tmp_path, how, 
     assert validate(path, key) is None
     art = generate(spec, backend=backend, root=root)
     assert not art.hit and art.path == path
-    assert validate(path, key) is not None and art.manifest["key"] == key
-    assert art.manifest["functions"] == base.manifest["functions"]
-    assert art.manifest["layouts"] == base.manifest["layouts"]
+    assert validate(path, key) is not None and art.manifest.key == key
+    assert art.manifest.functions == base.manifest.functions
+    assert art.manifest.layouts == base.manifest.layouts
     _works(art)
     assert not [p.name for p in path.parent.iterdir() if p.name.startswith((".tmp-", ".old-"))]
     assert generate(spec, backend=backend, root=root).hit
@@ -331,25 +336,25 @@ def test_doctor(tmp_path):
 
 def _restamp(path: Path, **changes) -> None:
     """Edit a cloned entry's manifest and re-sign it (a consistent entry of other origin)."""
-    from chainsym.artifacts.cache import _manifest_digest
+    from chainsym.artifacts.manifest import digest
     man = json.loads((path / "manifest.json").read_text())
     man.update(changes)
-    man["manifest_sha256"] = _manifest_digest(man)
+    man["manifest_sha256"] = digest(man)
     (path / "manifest.json").write_text(json.dumps(man))
 
 
 def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
     import fcntl
-    from chainsym.artifacts.cache import prune
+    from chainsym.artifacts.prune import prune
     base = artifact("chained4", "vm")
     root = tmp_path / "gen"
     keep = _clone(base, root)                              # current: kept
-    cache.tag_root(root)                   # prune works only in a root chainsym has marked
+    tag_root(root)                   # prune works only in a root chainsym has marked
     sdir = keep.parent
     stale = sdir / "0123456789ab"
     shutil.copytree(keep, stale)
     _restamp(stale, builder="an older chainsym",
-             versions={**base.manifest["versions"], "casadi": "3.6.0"})
+             versions={**base.manifest.versions, "casadi": "3.6.0"})
     broken = sdir / "ba9876543210"
     shutil.copytree(keep, broken)
     (broken / "manifest.json").write_text("{}")          # digest does not match
@@ -381,7 +386,7 @@ def test_prune_removes_only_what_can_never_be_used(specs, artifact, tmp_path):
 def test_prune_command(tmp_path):
     root = tmp_path / "gen"
     (root / "x" / ".tmp-cccccccccccc-1-abcdef").mkdir(parents=True)
-    cache.tag_root(root)                   # prune works only in a root chainsym has marked
+    tag_root(root)                   # prune works only in a root chainsym has marked
     r = _cli("prune", "--root", str(root), env=_env(root), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "removed 1 entry" in r.stdout and "interrupted or failed build" in r.stdout

@@ -317,7 +317,7 @@ def test_B_tilde_in_chained_coordinates(functions, ref, specs, backend):
 def test_leader(functions, ref, artifact, name, backend):
     fn, r = functions(name, backend)["leader"], ref(name)
     n = r.n
-    ng = artifact(name, backend).manifest["layouts"]["kinematic"]["ng"]
+    ng = artifact(name, backend).manifest.layout("kinematic").ng
     rng = np.random.default_rng(6)
     for _ in range(NPTS):
         t, g = rng.uniform(0, 20), rng.uniform(0, 1, ng)
@@ -348,7 +348,7 @@ def test_kinematic_stage_functions(functions, ref, artifact, name, backend):
     route: gamma = |blockdiag(1, e^{-f1 N})| gamma_raw, the law core in NumPy, and the plant
     h(q, T(q) eta, d(t)) (form A) or g1(x) eta1 + g2 eta2 + phi(x, t) (form B)."""
     fns, r = functions(name, backend), ref(name)
-    L = artifact(name, backend).manifest["layouts"]["kinematic"]
+    L = artifact(name, backend).manifest.layout("kinematic").as_dict()
     n, nq, npar = r.n, L["nq"], L["n_params"]
     rng = np.random.default_rng(7)
     if r.d.chained is not None:
@@ -405,7 +405,7 @@ def test_generated_c_compiles_cleanly(artifact, name, tmp_path):
     if cc is None:
         pytest.skip("no C compiler")
     art = artifact(name, "compiled")
-    kernels = [k["source"] for k in art.manifest["kernels"].values()]
+    kernels = [k.source for k in art.manifest.kernels.values()]
     for f in ("chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h", *kernels):
         shutil.copyfile(art.path / f, tmp_path / f)
     for omp in (["-fopenmp"], ["-Wno-unknown-pragmas"]):     # with and without OpenMP

@@ -21,7 +21,7 @@ GOLDEN = ROOT / "tests" / "golden"
 
 
 def _interface(artifact) -> dict:
-    man = artifact.manifest
+    man = artifact.manifest.to_dict()
     return {
         "functions": {name: {"inputs": info["inputs"], "outputs": info["outputs"]}
                       for name, info in sorted(man["functions"].items())},
@@ -47,7 +47,7 @@ def test_emitted_interface_matches_golden(path, build):
 
 # --- kernel sources ------------------------------------------------------------------------
 # The kernel_<tag>.c files of a compiled artifact, made here without compiling: the same
-# derive -> emit -> plan -> kernel_source calls as cache._build. What depends on the versions
+# derive -> emit -> plan -> kernel_source calls as artifacts.build. What depends on the versions
 # and on chainsym's code (the key, hence the cs<key10>_ prefix, and the version in the header)
 # is replaced by placeholders, so that only a change of the emitted C changes the golden.
 # The instruction order comes from CasADi: a CasADi upgrade may legitimately change them.
@@ -67,9 +67,9 @@ def normalise_kernel(text: str) -> str:
 
 
 def kernel_sources(spec) -> dict[str, str]:
-    """{kernel_<tag>.c: normalised source} for every law, as cache._build writes them."""
+    """{kernel_<tag>.c: normalised source} for every law, as artifacts.build writes them."""
     from chainsym import __version__
-    from chainsym.artifacts.cache import LAW_TAGS
+    from chainsym.model.vocabulary import LAW_TAGS
     from chainsym.codegen.functions import emit
     from chainsym.codegen.kernel import kernel_source, plan
     from chainsym.derivation.derive import derive, require_transverse
@@ -133,7 +133,7 @@ def test_kernel_goldens_are_fresh():
 @pytest.mark.parametrize("path", [PAPER, CHAINED4], ids=["paper-unicycle", "chained4"])
 def test_artifact_kernels_match_codegen(path, build):
     """The compiled artifact holds exactly the kernels the golden test derives without
-    compiling (guards the golden's mirror of cache._build; the artifact is shared with the
+    compiling (guards the golden's mirror of artifacts.build; the artifact is shared with the
     simulation tests, so within `make test` this costs no extra build)."""
     from chainsym.specfile import load_spec
     art = build(load_spec(path))

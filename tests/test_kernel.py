@@ -96,7 +96,7 @@ def _compile_harness(f: ca.Function, tmp_path) -> C.CDLL:
     lines += ["}"]
     src = tmp_path / "harness.c"
     src.write_text("\n".join(lines) + "\n")
-    from chainsym.artifacts.cache import KERNEL_COMMON
+    from chainsym.artifacts.names import KERNEL_COMMON
     shutil.copyfile(KERNEL_COMMON, tmp_path / KERNEL_COMMON.name)
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
@@ -158,7 +158,7 @@ def _team_spec(m: int, law: str, dt: float = 1e-3):
 def test_two_threads_give_the_serial_numbers(build, law):
     spec = _team_spec(300, law)                      # above the driver's OpenMP threshold
     art = build(spec)
-    if not art.manifest["compiler"]["openmp"]:
+    if not art.manifest.compiler.openmp:
         pytest.skip("the compiler has no OpenMP")
     one = simulate(spec, artifact=art, threads=1)
     two = simulate(spec, artifact=art, threads=2)
@@ -185,7 +185,7 @@ def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
     spec = _team_spec(40, "kinematic")
     strict = simulate(spec, artifact=build(spec))
     fast_art = generate(spec, root=gen_root, fast_math=True)
-    assert "-ffast-math" in fast_art.manifest["flags"]
+    assert "-ffast-math" in fast_art.manifest.flags
     fast = simulate(spec, artifact=fast_art)
     assert "-ffast-math" in fast.summary["flags"] and "-ffast-math" not in strict.summary["flags"]
     ref = np.max(np.abs(strict.data["x"]))

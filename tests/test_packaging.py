@@ -54,11 +54,11 @@ def test_every_package_data_pattern_matches_a_file():
 
 
 def test_files_the_build_copies_are_package_data():
-    """cache._build copies the driver and the header the kernels include into every compiled
-    artifact: both must exist under the package and be shipped."""
-    from chainsym.artifacts import cache
+    """artifacts.build copies the driver and the header the kernels include into every
+    compiled artifact: both must exist under the package and be shipped."""
+    from chainsym.artifacts import names
     patterns = _package_data()
-    for f in (cache.DRIVER, cache.KERNEL_COMMON):
+    for f in (names.DRIVER, names.KERNEL_COMMON):
         assert f.is_file(), f
         rel = str(f.relative_to(PKG.resolve()))
         assert any(fnmatch.fnmatch(rel, p) for p in patterns), rel
@@ -81,39 +81,39 @@ def test_only_chainsym_packages_ship():
 
 @pytest.fixture
 def pkg_copy(tmp_path, monkeypatch):
-    """chainsym/ copied to tmp_path, with cache.code_fingerprint reading the copy."""
-    from chainsym.artifacts import cache
+    """chainsym/ copied to tmp_path, with keys.code_fingerprint reading the copy."""
+    from chainsym.artifacts import keys
     copy = tmp_path / "chainsym"
     shutil.copytree(PKG, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    monkeypatch.setattr(cache, "__file__", str(copy / "artifacts" / "cache.py"))
+    monkeypatch.setattr(keys, "__file__", str(copy / "artifacts" / "keys.py"))
     return copy
 
 
 def test_fingerprint_ignores_bytecode_and_other_files(pkg_copy, monkeypatch):
-    from chainsym.artifacts import cache
-    fp = cache.code_fingerprint()
+    from chainsym.artifacts import keys
+    fp = keys.code_fingerprint()
     cache_dir = pkg_copy / "codegen" / "c" / "__pycache__"
     cache_dir.mkdir()
     (cache_dir / "x.cpython-311.pyc").write_bytes(b"\0")
     (pkg_copy / "codegen" / "notes.txt").write_text("not code")
-    assert cache.code_fingerprint() == fp
+    assert keys.code_fingerprint() == fp
     # it hashes names and contents, not paths: the copy's is the checkout's
-    monkeypatch.setattr(cache, "__file__", str(PKG / "artifacts" / "cache.py"))
-    assert cache.code_fingerprint() == fp
+    monkeypatch.setattr(keys, "__file__", str(PKG / "artifacts" / "keys.py"))
+    assert keys.code_fingerprint() == fp
 
 
 def test_fingerprint_changes_with_the_kernel_header(pkg_copy):
-    from chainsym.artifacts import cache
-    before = cache.code_fingerprint()
+    from chainsym.artifacts import keys
+    before = keys.code_fingerprint()
     h = pkg_copy / "codegen" / "c" / "kernel_common.h"
     h.write_text(h.read_text() + "\n/* changed */\n")
-    assert cache.code_fingerprint() != before
+    assert keys.code_fingerprint() != before
 
 
 def test_fingerprint_covers_every_shipped_source(pkg_copy):
     """Each .py, .c and .h file of the packages that shape an artifact changes the hash."""
-    from chainsym.artifacts import cache
-    base = cache.code_fingerprint()
+    from chainsym.artifacts import keys
+    base = keys.code_fingerprint()
     covered = []
     for sub in FINGERPRINTED:
         for f in sorted((pkg_copy / sub).iterdir()):
@@ -121,8 +121,8 @@ def test_fingerprint_covers_every_shipped_source(pkg_copy):
                 continue
             original = f.read_bytes()
             f.write_bytes(original + b"\n")
-            assert cache.code_fingerprint() != base, f"{f.relative_to(pkg_copy)} not hashed"
+            assert keys.code_fingerprint() != base, f"{f.relative_to(pkg_copy)} not hashed"
             f.write_bytes(original)
             covered.append(f.suffix)
     assert {".py", ".c", ".h"} <= set(covered)
-    assert cache.code_fingerprint() == base
+    assert keys.code_fingerprint() == base

@@ -28,8 +28,10 @@ from pathlib import Path
 import pytest
 
 from chainsym import cli
-from chainsym.artifacts import cache
-from chainsym.artifacts.cache import Artifact, generate, validate
+from chainsym.artifacts import cache, keys, manifest, names
+from chainsym.artifacts.cache import Artifact, generate
+from chainsym.artifacts.manifest import validate
+from chainsym.artifacts.verify import verify
 from chainsym.errors import BuildError
 from conftest import CHAINED4, PAPER, ROOT
 
@@ -80,7 +82,7 @@ def _tree(path: Path) -> dict:
 
 def _published(root: Path, name: str) -> list[str]:
     d = root / name
-    return sorted(p.name for p in d.iterdir() if cache.KEY_RE.fullmatch(p.name)) \
+    return sorted(p.name for p in d.iterdir() if names.KEY_RE.fullmatch(p.name)) \
         if d.is_dir() else []
 
 
@@ -94,8 +96,8 @@ def _resign(path: Path) -> None:
     entry that was published with a checksum of a broken file)."""
     mf = path / "manifest.json"
     man = json.loads(mf.read_text())
-    man["artifacts"] = {n: cache._sha(path / n) for n in man["artifacts"]}
-    man["manifest_sha256"] = cache._manifest_digest(man)
+    man["artifacts"] = {n: manifest.file_sha256(path / n) for n in man["artifacts"]}
+    man["manifest_sha256"] = manifest.digest(man)
     mf.write_text(json.dumps(man, indent=2, sort_keys=True))
 
 
@@ -123,7 +125,7 @@ def test_prune_keeps_everything_that_is_not_provably_chainsyms(build, chained4_s
                                                                tmp_path):
     root = tmp_path / "gen"
     entry = _clone(build(chained4_spec, "vm"), root)               # current: kept
-    cache.tag_root(root)
+    names.tag_root(root)
     sdir = entry.parent
     outside = tmp_path / "outside"
     (outside / "aaaaaaaaaaaa").mkdir(parents=True)                 # chainsym-looking, outside
@@ -176,7 +178,7 @@ def test_prune_keeps_everything_that_is_not_provably_chainsyms(build, chained4_s
 
 def test_empty_chainsym_generated_means_generated(monkeypatch, tmp_path):
     monkeypatch.setenv("CHAINSYM_GENERATED", "")
-    assert cache.default_root() == Path("generated")
+    assert names.default_root() == Path("generated")
     proj = tmp_path / "proj"
     for d in ("src/abcdefabcdef", "docs", "build"):
         (proj / d).mkdir(parents=True)
@@ -191,7 +193,7 @@ def test_empty_chainsym_generated_means_generated(monkeypatch, tmp_path):
 def test_generate_tags_its_root_and_leaves_no_lock(chained4_spec, tmp_path):
     root = tmp_path / "gen"
     art = generate(chained4_spec, backend="vm", root=root)
-    assert not art.hit and cache.is_tagged(root)
+    assert not art.hit and names.is_tagged(root)
     tag = (root / "CACHEDIR.TAG").read_text()
     assert tag.startswith("Signature: 8a477f597d28d172789f06886806bc55\n") and "chainsym" in tag
     assert _leftovers(root) == []
@@ -199,7 +201,7 @@ def test_generate_tags_its_root_and_leaves_no_lock(chained4_spec, tmp_path):
     assert _leftovers(root) == []
     # a root used by an earlier chainsym (no tag) is marked on its next use
     (root / "CACHEDIR.TAG").unlink()
-    assert generate(chained4_spec, backend="vm", root=root).hit and cache.is_tagged(root)
+    assert generate(chained4_spec, backend="vm", root=root).hit and names.is_tagged(root)
 
 
 def test_the_lock_excludes_and_is_removed(tmp_path):
@@ -228,18 +230,18 @@ def test_the_lock_excludes_and_is_removed(tmp_path):
 
 def test_code_fingerprint_covers_every_shipped_source(tmp_path):
     pkg = tmp_path / "chainsym"
-    shutil.copytree(Path(cache.__file__).parent.parent, pkg,
+    shutil.copytree(Path(keys.__file__).parent.parent, pkg,
                     ignore=shutil.ignore_patterns("__pycache__"))
-    base = cache.code_fingerprint(pkg)
-    assert base == cache.code_fingerprint()
+    base = keys.code_fingerprint(pkg)
+    assert base == keys.code_fingerprint()
     for rel in ("codegen/c/kernel_common.h", "codegen/c/driver.c", "codegen/kernel.py",
                 "specfile/expr.py", "model/spec.py"):
         f = pkg / rel
         text = f.read_text()
         f.write_text(text + "\n/* */\n" if rel.endswith((".c", ".h")) else text + "\n#\n")
-        assert cache.code_fingerprint(pkg) != base, rel
+        assert keys.code_fingerprint(pkg) != base, rel
         f.write_text(text)
-    assert cache.code_fingerprint(pkg) == base
+    assert keys.code_fingerprint(pkg) == base
 
 
 # ---- nothing broken is published, and a broken entry is never trusted ------------------------
@@ -404,7 +406,7 @@ def test_published_entry_that_does_not_load_is_rebuilt_once(build, chained4_spec
     assert len(warning) == 1 and warning[0].startswith(f"warning: the cached entry {path} "
                                                        "did not load (")
     assert warning[0].endswith("rebuilt it")
-    assert cache.verify(path, validate(path, key)) is None
+    assert verify(path, validate(path, key)) is None
     art = generate(chained4_spec, backend=backend, root=root)
     assert art.hit and art.note is None and art.path == path
     assert _leftovers(root) == []
@@ -414,7 +416,6 @@ def test_published_entry_that_does_not_load_is_rebuilt_once(build, chained4_spec
                                              ("compiled", _truncate_lib)])
 def test_engine_reports_a_damaged_entry_as_a_build_error(build, chained4_spec, tmp_path,
                                                          backend, damage):
-    from chainsym.codegen.layout import Layout
     from chainsym.runtime.engine import CompiledEngine, load_functions
     base = build(chained4_spec, backend)
     path = _clone(base, tmp_path / "gen")
@@ -424,7 +425,7 @@ def test_engine_reports_a_damaged_entry_as_a_build_error(build, chained4_spec, t
         if backend == "vm":
             load_functions(art)
         else:
-            L = Layout(**base.manifest["layouts"]["kinematic"])
+            L = base.manifest.layout("kinematic")
             from chainsym.runtime.simulate import _empty_graph
             import numpy as np
             CompiledEngine(art, "kinematic", L, _empty_graph(), np.zeros((0, L.nc)),
@@ -494,12 +495,12 @@ def test_prune_on_a_read_only_root_is_an_output_error(build, chained4_spec, tmp_
                                                       monkeypatch, capsys):
     root = tmp_path / "gen"
     entry = _clone(build(chained4_spec, "vm"), root)
-    cache.tag_root(root)
+    names.tag_root(root)
     stale = entry.parent / "0123456789ab"
     shutil.copytree(entry, stale)
     man = json.loads((stale / "manifest.json").read_text())
     man["builder"] = "an older chainsym"
-    man["manifest_sha256"] = cache._manifest_digest(man)
+    man["manifest_sha256"] = manifest.digest(man)
     (stale / "manifest.json").write_text(json.dumps(man))
     before = _tree(root)
 

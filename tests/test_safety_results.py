@@ -485,10 +485,9 @@ def test_signal_in_the_main_loop_keeps_the_state_reached(work, gen_root, sig, st
 
 
 def test_chunked_pre_pass_gives_the_one_call_bound(paper_spec, build):
-    from chainsym.codegen.layout import Layout
     art = build(paper_spec)
     law = "kinematic"
-    L = Layout(**art.manifest["layouts"][law])
+    L = art.manifest.layout(law)
     glob = np.zeros(L.ng)
     glob[0], glob[1] = paper_spec.controller.decay, paper_spec.controller.floor
     steps, dt = 300_000, 1e-3

@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .layout import Layout
 
 #: the inputs of every per-agent stage function, in order (codegen/functions.py):
 #: agent state, first and second neighbour sums, time, agent constants, globals
@@ -149,14 +153,14 @@ def run_argtypes(problem: type) -> list:
     return [ctypes.POINTER(problem)] + [ct for _, _, ct in RUN_ARGS]
 
 
-def info_problem(handle: ctypes.CDLL, law: str, layout: dict, kernel: dict) -> str | None:
+def info_problem(handle: ctypes.CDLL, law: str, layout: Layout, kernel) -> str | None:
     """Call a loaded library's info entry point for ``law`` and compare every size with the
-    manifest's layout and kernel entry; None when they all match, else what differs."""
-    from .layout import Layout
-    L = Layout(**layout)
-    sizes = {**L.as_dict(), **kernel, "nd": L.nd, "dynamic": int(L.dynamic)}
+    manifest's layout (a codegen.layout.Layout) and kernel record (an
+    artifacts.manifest.KernelInfo); None when they all match, else what differs."""
+    L = layout
+    sizes = {**L.as_dict(), **kernel.sizes(), "nd": L.nd, "dynamic": int(L.dynamic)}
     want = [int(sizes[k]) for k in INFO]
-    info = getattr(handle, kernel["info"])
+    info = getattr(handle, kernel.info)
     info.restype = None
     info.argtypes = [_IP]
     dims = (_INT * len(INFO))()

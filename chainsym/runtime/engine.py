@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..artifacts.cache import LIB, VM_FILE, Artifact, brief, elf_problem, import_casadi
+from ..artifacts.cache import Artifact
+from ..artifacts.names import LIB, VM_FILE
+from ..artifacts.verify import brief, elf_problem, import_casadi
 from ..codegen import abi
 from ..codegen.layout import Layout
 from ..errors import BuildError
@@ -47,7 +49,7 @@ def damaged(artifact: Artifact, what: str) -> BuildError:
     vm = " --backend vm" if artifact.backend == "vm" else ""
     return BuildError(f"the cache entry {artifact.path} is damaged: {what}",
                       f"rebuild it with chainsym generate SPEC --force{vm} (SPEC being the "
-                      f"spec named {artifact.manifest.get('spec_name', '?')!r})")
+                      f"spec named {artifact.manifest.spec_name!r})")
 
 
 def load_functions(artifact: Artifact, names=None) -> dict:
@@ -55,17 +57,17 @@ def load_functions(artifact: Artifact, names=None) -> dict:
     compiled library through casadi.external, or deserialised for the interpreter."""
     ca = import_casadi()
     man = artifact.manifest
-    wanted = set(man["functions"] if names is None else names)
+    wanted = set(man.functions if names is None else names)
     if artifact.backend == "compiled":
         lib = str(artifact.path / LIB)
         problem = elf_problem(artifact.path / LIB)
         if problem:
             raise damaged(artifact, f"{lib} does not load: {problem}")
         fns = {}
-        for name, info in man["functions"].items():
+        for name, info in man.functions.items():
             if name in wanted:
                 try:
-                    fns[name] = ca.external(info["symbol"], lib)
+                    fns[name] = ca.external(info.symbol, lib)
                 except RuntimeError as exc:
                     raise damaged(artifact, f"{lib}: function {name} does not load: "
                                             f"{brief(exc)}") from exc
@@ -74,7 +76,7 @@ def load_functions(artifact: Artifact, names=None) -> dict:
     fns = {}
     try:
         de = ca.FileDeserializer(str(vm))
-        for name in man["function_order"]:      # the file holds them in this order
+        for name in man.function_order:      # the file holds them in this order
             f = de.unpack()
             if name in wanted:
                 fns[name] = f
@@ -94,12 +96,12 @@ class CompiledEngine:
             raise damaged(artifact, f"{lib} does not load: {problem}")
         try:
             self.lib = C.CDLL(os.fspath(lib))
-            kern = artifact.manifest["kernels"][law]
-            work, run = (getattr(self.lib, kern[k]) for k in ("work", "run"))
+            kern = artifact.manifest.kernel(law)
+            work, run = getattr(self.lib, kern.work), getattr(self.lib, kern.run)
         except (OSError, AttributeError) as exc:
             raise damaged(artifact, f"{lib} does not load: {brief(exc)}") from exc
         self.layout = layout
-        problem = abi.info_problem(self.lib, law, layout.as_dict(), kern)
+        problem = abi.info_problem(self.lib, law, layout, kern)
         if problem:
             raise damaged(artifact, f"{lib}: {problem}")
         m = graph.m
@@ -147,7 +149,7 @@ class VMEngine:
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
         ca = import_casadi()
-        stages = artifact.manifest["stages"][law]
+        stages = artifact.manifest.stage_functions(law)
         fns = load_functions(artifact, ["leader", *stages.values()])
         m, L = graph.m, layout
         self.layout, self.m, self.dt = layout, m, dt

@@ -292,12 +292,13 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     sim = spec.simulation
     dt, steps, rec = sim.dt, sim.steps, sim.record_every
     artifact = artifact or generate(spec, backend=backend)
-    L = Layout(**artifact.manifest["layouts"][law])
+    L = artifact.manifest.layout(law)
     n, m = spec.n, spec.m
     graph = build_csr(spec.graph, m)
     C = constants(spec, L)
-    stages = artifact.manifest["stages"]
-    fns = load_functions(artifact, ["matrices", stages[law]["gam"], stages["kinematic"]["mid"]])
+    man = artifact.manifest
+    fns = load_functions(artifact, ["matrices", man.stage_functions(law)["gam"],
+                                    man.stage_functions("kinematic")["mid"]])
     check_invertible(artifact, spec, L, C, fns)
     glob = globals_vector(spec, L)
     _stop_early(latch, "while the run was set up")
@@ -315,7 +316,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     warnings: list[str] = []
 
     # gamma at the initial state, for the stiffness estimate
-    gam_f = fns[artifact.manifest["stages"][law]["gam"]]
+    gam_f = fns[artifact.manifest.stage_functions(law)["gam"]]
     zeros = np.zeros((n, m))
     gam0 = np.asarray(gam_f.map(m)(*abi.stage_args(
         s=S.T, e=zeros, ed=zeros, t=np.zeros((1, m)), c=C.T,
@@ -417,7 +418,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                            delta, {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
                                                  "ok": stiff.ok}, "warnings": warnings,
                                    "threads": int(threads),
-                                   "flags": artifact.manifest.get("flags", [])})
+                                   "flags": list(artifact.manifest.flags)})
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{m} agents", "raise --record-every or simulation.record_every, "
@@ -436,7 +437,7 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     """max |beta'| over the agents at t = 0, from the kinematic law (MATH.md section 9: G^-1
     scales like 1/eps^2, so small eps or large initial errors make beta spin fast)."""
     n, m = spec.n, spec.m
-    Lk = Layout(**artifact.manifest["layouts"]["kinematic"])
+    Lk = artifact.manifest.layout("kinematic")
     Sk = np.zeros((m, Lk.ns))
     for name in Lk.names("state"):
         Sk[:, Lk.slot("state", name)] = S[:, L.slot("state", name)]
@@ -444,7 +445,7 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     for name in Lk.names("consts"):
         Ck[:, Lk.slot("consts", name)] = C[:, L.slot("consts", name)]
     E = graph.exchange(out[:, L.slot("out", "z")], xd_out[:n])
-    mid = fns[artifact.manifest["stages"]["kinematic"]["mid"]].map(m)
+    mid = fns[artifact.manifest.stage_functions("kinematic")["mid"]].map(m)
     sdot = np.asarray(mid(*abi.stage_args(s=Sk.T, e=E.T, ed=np.zeros((n, m)),
                                           t=np.zeros((1, m)), c=Ck.T,
                                           g=np.tile(glob[:, None], (1, m)))))

@@ -1,0 +1,70 @@
+"""What an artifact's content key hashes.
+
+The key hashes what the generated code depends on: the model and controller structure (the
+spec's model hash, not the team, graph or initial states), the backend, the ``builder`` (the
+versions of chainsym, SymPy and CasADi and chainsym's own code) and, for the compiled
+backend, the compiler, its resolved target, its flags and whether it has OpenMP.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from importlib.metadata import version as _dist_version
+from pathlib import Path
+
+from .. import __version__
+from ..model.spec import Spec
+from .compiler import Compiler
+
+#: the subpackages whose code shapes an artifact: the spec records and the spec reader, the
+#: derivation, the code generator (driver and kernel sources included) and the build
+SHAPING_PACKAGES = ("model", "specfile", "derivation", "codegen", "artifacts")
+
+
+def _lib_version(name: str) -> str:
+    """A library's version without importing it (a cache hit need not load CasADi)."""
+    mod = sys.modules.get(name)
+    return getattr(mod, "__version__", None) or _dist_version(name)
+
+
+def code_fingerprint(pkg: Path | None = None) -> str:
+    """Hash of every shipped source (.py, .c, .h) of chainsym's packages that shape an
+    artifact, by relative path and content."""
+    pkg = Path(__file__).resolve().parent.parent if pkg is None else Path(pkg)
+    h = hashlib.sha256()
+    for sub in SHAPING_PACKAGES:
+        files = sorted(f for f in (pkg / sub).rglob("*")
+                       if f.suffix in (".py", ".c", ".h") and f.is_file()
+                       and "__pycache__" not in f.parts)
+        for f in files:
+            data = f.read_bytes()
+            h.update(f"{f.relative_to(pkg).as_posix()}\0{len(data)}\0".encode())
+            h.update(data)
+    return h.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    """The versions of chainsym, SymPy and CasADi (a manifest records them)."""
+    return {"chainsym": __version__, "sympy": _lib_version("sympy"),
+            "casadi": _lib_version("casadi")}
+
+
+def builder() -> str:
+    """What the current chainsym installation puts into every key besides the spec and the
+    compiler: its version, SymPy's and CasADi's, and its own code. An entry with another
+    builder can never be hit again (see prune)."""
+    payload = {**versions(), "code": code_fingerprint()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
+    """The content key of ``spec``'s artifact for ``backend`` (64 hex digits; an entry's
+    folder is named by its first 12)."""
+    payload = {"model": spec.model_hash(), "backend": backend, "builder": builder()}
+    if backend == "compiled" and comp is not None:
+        payload.update(compiler=comp.version, target=comp.target, flags=list(flags),
+                       openmp=comp.openmp)
+    text = json.dumps(payload, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
