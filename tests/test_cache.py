@@ -282,6 +282,50 @@ def test_tampered_entry_is_detected_and_rebuilt(specs, artifact, tmp_path, how, 
     assert generate(spec, backend=backend, root=root).hit
 
 
+def _signed_edit(path: Path, edit) -> None:
+    """Edit an entry's manifest dict and re-sign it (the digest matches the edited content)."""
+    from chainsym.artifacts.manifest import digest
+    mf = path / "manifest.json"
+    man = json.loads(mf.read_text())
+    edit(man)
+    man["manifest_sha256"] = digest(man)
+    mf.write_text(json.dumps(man, indent=2, sort_keys=True))
+
+
+@pytest.mark.parametrize("edit", [
+    lambda m: m.pop("stages"),
+    lambda m: m.update(extra=1),
+    lambda m: m["layouts"]["kinematic"].pop("ns"),
+    lambda m: m["function_order"].pop(),
+    lambda m: m.update(functions=[1, 2])],
+    ids=["missing-field", "unknown-field", "layout-field", "order-vs-functions", "wrong-type"])
+def test_signed_manifest_that_is_not_a_chainsym_manifest_is_rebuilt(specs, artifact, tmp_path,
+                                                                    edit):
+    """A manifest whose digest matches but whose content does not read back as the typed
+    record is not trusted: the entry is rebuilt."""
+    spec, base = specs("chained4"), artifact("chained4", "vm")
+    path = _clone(base, tmp_path / "gen")
+    _signed_edit(path, edit)
+    assert validate(path, base.manifest.key) is None
+    art = generate(spec, backend="vm", root=tmp_path / "gen")
+    assert not art.hit and art.path == path
+    assert art.manifest.functions == base.manifest.functions
+    assert validate(path, base.manifest.key) == art.manifest
+
+
+def test_manifest_accessors(artifact):
+    from chainsym.errors import BuildError
+    man = artifact("chained4", "vm").manifest
+    assert man.layout("kinematic").law == "kinematic"
+    assert set(man.stage_functions("kinematic")) >= {"pre", "mid", "out", "gam"}
+    assert all(name in man.functions for name in man.stage_functions("kinematic").values())
+    assert man.function("leader").symbol == man.prefix + "leader"
+    with pytest.raises(BuildError, match="has no layout for the adaptive law") as exc:
+        man.layout("adaptive")
+    assert "\n" not in str(exc.value)
+    assert Manifest.from_dict(man.to_dict()) == man
+
+
 # ---- concurrency and the command line -----------------------------------------------------
 def _env(root: Path, **extra) -> dict:
     env = dict(os.environ)
