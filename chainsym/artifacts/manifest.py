@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -85,6 +85,7 @@ class KernelInfo:
 
 @dataclass(frozen=True)
 class CompilerInfo:
+    """The compiler a compiled entry was built with: its path, resolved target, OpenMP."""
     path: str
     target: str
     openmp: bool
@@ -100,6 +101,7 @@ class CheckInfo:
 
 @dataclass(frozen=True)
 class Manifest:
+    """The typed manifest.json of one cache entry (the module docstring lists its parts)."""
     format: str
     key: str
     spec_name: str
@@ -205,7 +207,6 @@ class Manifest:
 
     def signed(self) -> Manifest:
         """This manifest with its ``manifest_sha256`` set."""
-        from dataclasses import replace
         return replace(self, manifest_sha256=digest(self.to_dict()))
 
 
