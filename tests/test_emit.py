@@ -22,7 +22,7 @@ import pytest
 import sympy as sp
 
 from chainsym.artifacts.cache import _locked
-from chainsym.model.spec import T_SYM, sym
+from chainsym.model.symbols import T_SYM, sym
 
 REPO = Path(__file__).resolve().parent.parent
 SPEC_FILES = {"paper-unicycle": REPO / "specs" / "paper-unicycle.yaml",

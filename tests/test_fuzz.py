@@ -45,7 +45,7 @@ from hypothesis import strategies as st
 
 from chainsym.errors import SpecError
 from chainsym.specfile import load_spec, load_spec_text, parse_expr_safe
-from chainsym.model.spec import sym
+from chainsym.model.symbols import sym
 from chainsym.specfile.schema import build_spec
 from chainsym.specfile.yamlsafe import Located
 import chainsym.derivation.dynamics  # noqa: F401  (imported lazily by the loader: import it now)

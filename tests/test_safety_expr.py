@@ -30,7 +30,7 @@ from chainsym import cli
 from chainsym.errors import SpecError
 from chainsym.specfile import load_spec, load_spec_text
 from chainsym.specfile.expr import parse_expr_safe
-from chainsym.model.spec import sym
+from chainsym.model.symbols import sym
 from chainsym.derivation import numeric
 from chainsym.model import budget
 from chainsym.derivation.derive import derive

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 
 from chainsym.errors import SpecError
 from chainsym.specfile import load_spec, load_spec_text, parse_expr_safe
-from chainsym.model.spec import T_SYM, FormA, FormB, sym
+from chainsym.model.spec import FormA, FormB
+from chainsym.model.symbols import T_SYM, sym
 from chainsym.specfile.yamlsafe import read_yaml_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -517,6 +518,64 @@ def test_reserved_and_duplicate_names() -> None:
                  "model.velocities[1]", "reserved")
     expect_error(edited(unicycle, lambda d: d["model"].update(velocities=["u1", "lambda"])),
                  "model.velocities[1]", "not a valid name")
+
+
+def _rename_track_width(name: str) -> Callable[[dict[str, Any]], None]:
+    """The unicycle with its parameter L renamed."""
+    def edit(d: dict[str, Any]) -> None:
+        params = d["model"]["parameters"]
+        d["model"]["parameters"] = {(name if k == "L" else k): v for k, v in params.items()}
+        d["model"]["dynamics"]["input_matrix"] = [["1/R", "1/R"],
+                                                  [f"{name}/R", f"-{name}/R"]]
+    return edit
+
+
+def test_rate_names_of_the_configuration_are_reserved() -> None:
+    """d<q> is chainsym's symbol for q' (the derivation's measured rates): a parameter named
+    dtheta would become theta' and make B~ look singular."""
+    err = expect_error(edited(unicycle, _rename_track_width("dtheta")),
+                       "model.parameters.dtheta", "reserved")
+    assert "theta'" in err.message and "rate of configuration theta" in err.message
+    assert "k_dtheta" in err.hint
+    expect_error(edited(unicycle, lambda d: d["model"]["parameters"].update(dX=1.0)),
+                 "model.parameters.dX", "X', the rate of configuration X")
+    expect_error(edited(unicycle, lambda d: d["model"].update(
+        configuration=["X", "Y", "dY"])), "model.configuration[2]", "rate of configuration Y")
+    expect_error(edited(unicycle, lambda d: d["model"].update(velocities=["u1", "dtheta"])),
+                 "model.velocities[1]", "rate of configuration theta")
+    for name, path in (("z1", "model.parameters.z1"), ("dbeta1", "model.parameters.dbeta1"),
+                       ("y2", "model.parameters.y2"), ("t", "model.parameters.t"),
+                       ("sin", "model.parameters.sin")):
+        expect_error(edited(unicycle, lambda d: d["model"]["parameters"].update({name: 1.0})),
+                     path, "reserved")
+    # a form B model has no configuration: a d-name is free there
+    spec = load_spec_text(edited(chained, lambda d: d["model"]["chained_form"].update(
+        parameters={"dtheta": 1.0})))
+    assert spec.model.parameters == (("dtheta", 1.0),)
+
+
+def test_renamed_parameter_loads_and_derives() -> None:
+    """The spec refused with dtheta loads and derives with the name kappa."""
+    from chainsym.derivation.derive import derive
+    spec = load_spec_text(edited(unicycle, _rename_track_width("kappa")))
+    assert [p for p, _ in spec.model.parameters] == ["m", "I", "R", "kappa"]
+    d = derive(spec, transversality=False)
+    assert d.passed, [c for c in d.checks if not c.passed]
+    assert sym("kappa") in d.dynamics.det_B_tilde.free_symbols
+    assert not d.dynamics.det_B_tilde.free_symbols & set(d.dynamics.dq)
+
+
+def test_symbol_registry_reserves_what_it_makes() -> None:
+    """Every symbol a family makes is a name the family takes (so the loader refuses it)."""
+    from chainsym.model import symbols
+    for n in (3, 4, 7):
+        for family in symbols.FAMILIES:
+            for s in family.make(n):
+                assert family.takes(str(s)), (family.shown, s)
+                assert symbols.reserved_by(str(s)) is not None
+    assert symbols.reserved_by("dtheta", ["theta"]) is not None
+    assert symbols.reserved_by("dtheta") is None and symbols.reserved_by("kappa") is None
+    assert [str(s) for s in symbols.rate_symbols(["X", "theta"])] == ["dX", "dtheta"]
 
 
 def test_inertia_parameters_checked() -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from chainsym.model.spec import chained_symbols, sym
+from chainsym.model.symbols import chained_symbols, sym
 from chainsym.derivation import group
 from chainsym.derivation.derive import derive
 from chainsym.derivation.dynamics import velocity_to_chained

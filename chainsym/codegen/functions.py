@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from ..model.spec import FormA, T_SYM, chained_symbols, sym
+from ..model.spec import FormA
+from ..model.symbols import T_SYM, chained_symbols, sym
 from ..derivation.derive import Derivation
 from ..derivation.numeric import simplify_matrix
 from ..derivation.transverse import M_z_inverse

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..errors import SpecError
-from ..model.spec import FormA, chained_symbols, sym
+from ..model.spec import FormA
+from ..model.symbols import chained_symbols, input_symbols, sym
 from . import group
 from ..model.budget import count, expansion_estimate, tree_size
 from .numeric import is_zero, max_abs_at_random, simplify_matrix, simplify_quick
@@ -94,7 +95,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
     d = tuple(sym(dd.name) for dd in model.disturbances)
     params = tuple(sym(p) for p in model.parameter_names)
     x = chained_symbols(n)
-    v = (sym("v1"), sym("v2"))
+    v = input_symbols()
     fixed = _fixed_params(model)
 
     h = sp.Matrix(model.kinematics)

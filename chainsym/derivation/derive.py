@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ..errors import SpecError
-from ..model.spec import FormA, Spec, chained_symbols, sym
+from ..model.spec import FormA, Spec
+from ..model.symbols import beta_rate_symbols, chained_symbols, input_symbols, sym
 from . import group
 from .quantities import DYNAMIC_QUANTITIES, QUANTITIES
 from .chained import ChainedTransform, derive_chained, uncertainty_bounds
@@ -224,8 +225,8 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
 def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:
     """z' = chi [v1, v2, -beta'] along the unperturbed chained system (MATH.md section 4)."""
     x = chained_symbols(n)
-    v = (sym("v1"), sym("v2"))
-    db = [sym(f"dbeta{k}") for k in range(1, n - 1)]
+    v = input_symbols()
+    db = list(beta_rate_symbols(n))
     xdot = group.g1(list(x)) * v[0] + group.g2(n) * v[1]
     zdot = sp.Matrix(z).jacobian(x) * xdot + sp.Matrix(z).jacobian(tr.beta) * sp.Matrix(db)
     rhs = sp.Matrix(chi) * sp.Matrix([v[0], v[1]] + [-b for b in db])

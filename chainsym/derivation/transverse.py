@@ -11,22 +11,12 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from ..model.spec import sym
+from ..model.symbols import beta_symbols, eps_symbols
 from . import group
 from .numeric import simplify_quick
 
 #: Largest n for which G^{-1} is formed symbolically; above it the emitted code solves.
 CLOSED_FORM_INVERSE_MAX_N = 3
-
-
-def beta_symbols(n: int) -> tuple[sp.Symbol, ...]:
-    return tuple(sym(f"beta{k}") for k in range(1, n - 1))
-
-
-def eps_symbols(n: int) -> tuple[sp.Symbol, ...]:
-    if n == 3:
-        return (sym("eps"),)
-    return tuple(sym(f"eps{k}") for k in range(1, n - 1))
 
 
 def factor(n: int, k: int, b: sp.Expr, e: sp.Expr) -> sp.Matrix:

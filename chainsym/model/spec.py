@@ -16,19 +16,6 @@ from typing import Any, Union
 
 import sympy as sp
 
-#: Symbol for time in every expression.
-T_SYM = sp.Symbol("t", real=True)
-
-
-def sym(name: str) -> sp.Symbol:
-    """The one way chainsym makes a symbol: real-valued, named as in the spec."""
-    return sp.Symbol(name, real=True)
-
-
-def chained_symbols(n: int, prefix: str = "x") -> tuple[sp.Symbol, ...]:
-    return tuple(sym(f"{prefix}{i}") for i in range(1, n + 1))
-
-
 @dataclass(frozen=True)
 class Disturbance:
     """A signal entering the kinematics (form A), with a known bound on its magnitude."""

@@ -26,9 +26,10 @@ import numpy as np
 import sympy as sp
 
 from ..errors import SpecError
-from .expr import FUNCTIONS, parse_expr_safe
-from ..model.spec import (T_SYM, Agent, Controller, Disturbance, FormA, FormB, Graph, Leader,
-                    Model, Simulation, Spec, Uncertainty, chained_symbols, sym)
+from .expr import CONSTANTS, FUNCTIONS, parse_expr_safe
+from ..model.spec import (Agent, Controller, Disturbance, FormA, FormB, Graph, Leader, Model,
+                          Simulation, Spec, Uncertainty)
+from ..model.symbols import T_SYM, chained_symbols, reserved_by, reserved_summary, sym
 from ..model.limits import check_run_size
 from ..model.vocabulary import law_problem
 from .yamlsafe import Located, child_path, index_path
@@ -46,8 +47,6 @@ MAX_EDGES = 10_000_000
 _SPEC_NAME_RE = re.compile(r"[a-z0-9_-]{1,64}")
 _AGENT_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
-_RESERVED = {"t", "pi", "v1", "v2", "xi1", "xi2", "dxi1", "dxi2", *FUNCTIONS}
-_RESERVED_RE = re.compile(r"x[0-9]+|beta.*|eps.*|dx.*|_.*", re.DOTALL)
 
 _TOP_KEYS = ("format", "name", "description", "model", "team", "graph", "leader",
              "controller", "simulation")
@@ -64,6 +63,30 @@ Symbols = dict[str, sp.Symbol]
 def build_spec(located: Located, source: str = "") -> Spec:
     """Validate ``located.data`` and build the immutable ``Spec``."""
     return _Builder(located).spec(source)
+
+
+def reserved_problem(name: str, configuration: Sequence[str] = ()) -> tuple[str, str] | None:
+    """(message, fix) when ``name`` is taken by the expression language or is one of the
+    symbols chainsym creates itself (``model.symbols``, including d<q> for the spec's
+    configuration names); else None."""
+    if name in CONSTANTS or name in FUNCTIONS:
+        what = "a constant" if name in CONSTANTS else "a function"
+        return (f"name {name!r} is reserved: it is {what} of the expression language",
+                f"rename it, e.g. {_free_name(name, configuration)}")
+    use = reserved_by(name, configuration)
+    if use is None:
+        return None
+    return (f"name {name!r} is reserved: it is chainsym's symbol for {use}",
+            f"rename it, e.g. {_free_name(name, configuration)}; chainsym names its own "
+            f"symbols {reserved_summary()}")
+
+
+def _free_name(name: str, configuration: Sequence[str]) -> str:
+    for candidate in (f"k_{name}", f"{name}_k", "k"):
+        if (_IDENT_RE.fullmatch(candidate) and reserved_by(candidate, configuration) is None
+                and candidate not in FUNCTIONS):
+            return candidate
+    return "k"
 
 
 def did_you_mean(word: Any, choices: Iterable[str], what: str = "allowed") -> str:
@@ -97,6 +120,8 @@ class _Builder:
 
     def __init__(self, located: Located):
         self.loc = located
+        #: the form A configuration names once declared (their rates d<q> are reserved)
+        self.configuration: tuple[str, ...] = ()
 
     # ----------------------------------------------------------------------- primitives
 
@@ -296,10 +321,9 @@ class _Builder:
             raise self.error(path, f"{name[:70]!r} is not a valid name",
                              "use a letter followed by up to 63 letters, digits or _ "
                              "(no Python keywords)")
-        if name in _RESERVED or _RESERVED_RE.fullmatch(name):
-            raise self.error(path, f"name {name!r} is reserved",
-                             "t, pi, the functions, x1..x99, v1, v2, xi1, xi2, dxi1, dxi2 "
-                             "and names starting with beta, eps or dx are taken; rename it")
+        problem = reserved_problem(name, self.configuration)
+        if problem is not None:
+            raise self.error(path, *problem)
         if name in declared:
             raise self.error(path, f"name {name!r} is declared twice (also at "
                              f"{declared[name]})", "give every name once")
@@ -342,6 +366,11 @@ class _Builder:
             inertia.append(item)
         configuration = self.name_list(data["configuration"], child_path(path, "configuration"),
                                        declared, min_len=1)
+        self.configuration = configuration
+        for earlier, where in declared.items():     # parameters and configuration names
+            problem = reserved_problem(earlier, configuration)
+            if problem is not None:
+                raise self.error(where, *problem)
         velocities = self.name_list(data["velocities"], child_path(path, "velocities"),
                                     declared, length=2)
         inputs = self.name_list(data["inputs"], child_path(path, "inputs"), declared, length=2)
@@ -682,7 +711,7 @@ class _Builder:
     def check_physical(self, model: FormA, agents: Sequence[Agent], team: Any) -> None:
         """M symmetric positive definite and B regular at the model's and every agent's
         parameter values (a zero or negative mass, a zero wheel radius)."""
-        from ..derivation.dynamics import check_mass_and_input
+        from ..model.physical import check_mass_and_input
         defaults = tuple(v for _, v in model.parameters)
         sets = [("model.dynamics.mass_matrix", defaults, "the model's parameter values")]
         seen = {defaults}
