@@ -133,7 +133,9 @@ def test_chained4_loads() -> None:
     assert spec.graph.leader == _pins(raw, names)
     (unc,) = spec.model.uncertainty
     assert unc.index == 2 and unc.bound == sp.Abs(sym("x2")) / 10
-    assert spec.simulation.method == "rk4"
+    # the method (rk4, the only one) is validated, not stored
+    assert raw["simulation"].get("method", "rk4") == "rk4"
+    assert not hasattr(spec.simulation, "method")
     assert spec.simulation.initial_velocity == raw["simulation"].get("initial_velocity",
                                                                      "rest")
 
@@ -747,7 +749,8 @@ def test_count_team_with_generated_graphs(kind: str) -> None:
     assert np.array_equal(np.array([a.init for a in spec.agents]), expected)
     eps = _eps(data["controller"]["eps"])
     assert all(a.eps == eps and a.parameters == (10.0, 5.0, 0.05, 0.25) for a in spec.agents)
-    assert spec.graph.kind == kind and not spec.graph.directed
+    # the kind is how the edges are made; the spec keeps the edges (and the document)
+    assert spec.document["graph"]["kind"] == kind and not spec.graph.directed
     pairs = {(a, b) for a, b, _ in spec.graph.edges}
     if kind == "path":
         assert pairs == {(i, i + 1) for i in range(6)}
@@ -935,6 +938,19 @@ def test_controller_defaults() -> None:
 def test_simulation_checks() -> None:
     expect_error(edited(unicycle, lambda d: d["simulation"].update(method="euler")),
                  "simulation.method", "not one of")
+    # method: rk4 (the only method) and no method give the same spec
+    with_method = load_spec_text(edited(unicycle, lambda d: d["simulation"].update(
+        method="rk4")))
+    without = load_spec_text(edited(unicycle, lambda d: d["simulation"].pop("method")))
+    assert with_method.hash == without.hash
+    # a generated graph and the same edges written out give the same spec
+    ring = load_spec_text(edited(unicycle, lambda d: d.update(graph={
+        "kind": "ring", "leader": {"r1": 1.0}})))
+    names = [a.name for a in ring.agents]
+    written = load_spec_text(edited(unicycle, lambda d: d.update(graph={
+        "edges": [[names[a], names[b]] for a, b, _ in ring.graph.edges],
+        "leader": {"r1": 1.0}})))
+    assert written.graph == ring.graph and written.hash == ring.hash
     err = expect_error(edited(unicycle, lambda d: d["simulation"].update(
         initial_velocity="match")), "simulation.initial_velocity", "not one of")
     assert "did you mean 'matched'" in err.hint

@@ -98,7 +98,6 @@ class Graph:
     directed: bool
     edges: tuple[tuple[int, int, float], ...]   # (from, to, weight): a_{to,from} = weight
     leader: tuple[tuple[int, float], ...]       # (agent, b_j)
-    kind: str | None = None                     # how the edges were made, if generated
 
 
 @dataclass(frozen=True)
@@ -122,8 +121,7 @@ class Controller:
 @dataclass(frozen=True)
 class Simulation:
     t_final: float
-    dt: float
-    method: str
+    dt: float                                      # the RK4 step (the only method)
     record_every: int
     initial_velocity: str                          # rest | matched
 

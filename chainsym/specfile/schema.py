@@ -776,7 +776,7 @@ class _Builder:
                        self.number(w, child_path(lpath, name), positive=True))
                       for name, w in pins_raw.items())
         self.check_reachable(path, agents, edges, directed, [j for j, _ in pins])
-        return Graph(directed=directed, edges=tuple(edges), leader=tuple(pins), kind=kind)
+        return Graph(directed=directed, edges=tuple(edges), leader=tuple(pins))
 
     def edge_list(self, value: Any, path: str, index: Mapping[str, int],
                   directed: bool) -> list[tuple[int, int, float]]:
@@ -901,8 +901,8 @@ class _Builder:
         if dt > t_final:
             raise self.error(dt_path, f"dt = {dt!r} exceeds t_final = {t_final!r}",
                              "use dt <= t_final")
-        method = ("rk4" if data.get("method") is None else
-                  self.choice(data["method"], child_path(path, "method"), METHODS))
+        if data.get("method") is not None:       # validated; rk4 is the only method
+            self.choice(data["method"], child_path(path, "method"), METHODS)
         record_every = (1 if data.get("record_every") is None else
                         self.integer(data["record_every"], child_path(path, "record_every"),
                                      minimum=1))
@@ -913,5 +913,5 @@ class _Builder:
         check_run_size(t_final, dt, record_every, model, m, error=self.error,
                        paths={"steps": dt_path,
                               "record_every": child_path(path, "record_every")})
-        return Simulation(t_final=t_final, dt=dt, method=method, record_every=record_every,
+        return Simulation(t_final=t_final, dt=dt, record_every=record_every,
                           initial_velocity=initial_velocity)
