@@ -1,0 +1,338 @@
+"""The team, graph and leader parts of a spec: the agents (listed or counted), the
+communication graph (listed or generated) and the leader's path.
+
+Undirected graphs store every edge once as ``(from, to, w)`` with ``Graph.directed`` False,
+meaning ``a_{to,from} = a_{from,to} = w``; leader pins are sorted by agent index.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import deque
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import SpecError
+from ..model.physical import check_mass_and_input
+from ..model.spec import Agent, FormA, Graph, Leader, Model
+from ..model.symbols import T_SYM
+from .schema_base import Reader, describe, did_you_mean
+from .yamlsafe import child_path, index_path
+
+GRAPH_KINDS = ("ring", "path", "complete", "star", "random")
+MAX_AGENTS = 1_000_000
+MAX_EDGES = 10_000_000
+
+# Names are matched with fullmatch: "$" alone would accept a trailing newline.
+_AGENT_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+class TeamReader(Reader):
+    """team, graph and leader."""
+
+    def team(self, value: Any, path: str, model: Model,
+             defaults: dict[str, Any]) -> tuple[Agent, ...]:
+        data = self.names_mapping(value, path, "team fields")
+        if "agents" in data and ("count" in data or "initial" in data):
+            extra = "count" if "count" in data else "initial"
+            raise self.error(child_path(path, extra), f"team gives both agents and {extra}",
+                             "use either agents or count + initial")
+        if "agents" in data or "count" not in data:
+            self.mapping(data, path, required=("agents",),
+                         hints={"initial": "initial goes with count"})
+            return self.agent_list(data["agents"], child_path(path, "agents"), model,
+                                   defaults)
+        self.mapping(data, path, required=("count", "initial"))
+        return self.counted_agents(data, path, model, defaults)
+
+    def default_eps(self, defaults: dict[str, Any], where: str) -> tuple[float, ...]:
+        """controller.eps, required when an agent (at ``where``) gives none."""
+        eps = defaults["eps"]
+        if eps is None:
+            raise self.error("controller.eps", "missing required key 'eps'",
+                             f"give controller.eps, or an eps for every agent "
+                             f"({where} has none)")
+        return eps
+
+    def inertia_values(self, model: Model, defaults: dict[str, Any],
+                       data: Mapping[str, Any], path: str
+                       ) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
+        """(a_hat0, a_bar) of one agent: its own values, the controller's, or defaults."""
+        if not isinstance(model, FormA):
+            return None, None
+        p = len(model.inertia_parameters)
+        what = "values (one per inertia parameter)"
+        own = {k: (None if data.get(k) is None else
+                   self.numbers(data[k], child_path(path, k), p, what=what))
+               for k in ("a_hat0", "a_bar")}
+        base = dict(model.parameters)
+        a_bar = (own["a_bar"] or defaults["a_bar"]
+                 or tuple(base[name] for name in model.inertia_parameters))
+        a_hat0 = own["a_hat0"] or defaults["a_hat0"] or a_bar
+        return a_hat0, a_bar
+
+    def agent_list(self, value: Any, path: str, model: Model,
+                   defaults: dict[str, Any]) -> tuple[Agent, ...]:
+        items = self.seq(value, path, min_len=1, max_len=MAX_AGENTS, what="agents")
+        form_a = isinstance(model, FormA)
+        init_key, other_key = ("q0", "x0") if form_a else ("x0", "q0")
+        dim = len(model.configuration) if isinstance(model, FormA) else model.n
+        optional = ["parameters", "eps", "beta0"] + (["a_hat0", "a_bar"] if form_a else [])
+        hints = {other_key: f"form {model.form} agents give {init_key}"}
+        if not form_a:
+            hints.update({k: f"{k} applies to form A models only" for k in ("a_hat0", "a_bar")})
+        param_names = list(model.parameter_names)
+        base = dict(model.parameters)
+        seen: dict[str, str] = {}
+        agents = []
+        for i, item in enumerate(items):
+            apath = index_path(path, i)
+            data = self.mapping(item, apath, required=("name", init_key), optional=optional,
+                                hints=hints, what="an agent mapping {name: ..., "
+                                f"{init_key}: [...]}}")
+            npath = child_path(apath, "name")
+            name = self.string(data["name"], npath)
+            if not _AGENT_NAME_RE.fullmatch(name):
+                raise self.error(npath, f"invalid agent name {name[:70]!r}",
+                                 "use 1-64 characters from A-Z, a-z, 0-9, _ and -")
+            if name in seen:
+                raise self.error(npath, f"duplicate agent name {name!r} (also at "
+                                 f"{seen[name]})", "give every agent its own name")
+            seen[name] = npath
+            init = self.numbers(data[init_key], child_path(apath, init_key), dim,
+                                what="initial values")
+            params = dict(base)
+            ppath = child_path(apath, "parameters")
+            if data.get("parameters") is not None:
+                for key, val in self.names_mapping(data["parameters"], ppath,
+                                                   "parameter values").items():
+                    sub = child_path(ppath, key)
+                    if key not in base:
+                        raise self.error(sub, f"{key!r} is not a model parameter",
+                                         did_you_mean(key, param_names, "parameters"))
+                    params[key] = self.number(val, sub)
+            if data.get("eps") is not None:
+                eps = self.eps(data["eps"], child_path(apath, "eps"), model.n)
+            else:
+                eps = self.default_eps(defaults, apath)
+            beta0 = ((0.0,) * (model.n - 2) if data.get("beta0") is None else
+                     self.numbers(data["beta0"], child_path(apath, "beta0"), model.n - 2))
+            a_hat0, a_bar = self.inertia_values(model, defaults, data, apath)
+            agents.append(Agent(name=name, init=init, beta0=beta0,
+                                parameters=tuple(params[p] for p in param_names), eps=eps,
+                                a_hat0=a_hat0, a_bar=a_bar))
+        return tuple(agents)
+
+    def counted_agents(self, data: dict[str, Any], path: str, model: Model,
+                       defaults: dict[str, Any]) -> tuple[Agent, ...]:
+        count = self.integer(data["count"], child_path(path, "count"), minimum=1,
+                             maximum=MAX_AGENTS)
+        ipath = child_path(path, "initial")
+        initial = self.mapping(data["initial"], ipath, required=("seed", "box"))
+        seed = self.integer(initial["seed"], child_path(ipath, "seed"), minimum=0)
+        dim = len(model.configuration) if isinstance(model, FormA) else model.n
+        bpath = child_path(ipath, "box")
+        what = ("[lo, hi] pairs (one per configuration component)" if model.form == "A"
+                else "[lo, hi] pairs (one per chained state)")
+        rows = self.seq(initial["box"], bpath, length=dim, what=what)
+        lo, hi = [], []
+        for i, pair in enumerate(rows):
+            sub = index_path(bpath, i)
+            a, b = self.numbers(pair, sub, 2, what="numbers [lo, hi]")
+            if a > b:
+                raise self.error(sub, f"box lower bound {a} exceeds upper bound {b}",
+                                 "write [lo, hi] with lo <= hi")
+            lo.append(a)
+            hi.append(b)
+        eps = self.default_eps(defaults, child_path(path, "count"))
+        states = np.random.default_rng(seed).uniform(np.array(lo), np.array(hi),
+                                                     size=(count, dim))
+        params = tuple(v for _, v in model.parameters)
+        a_hat0, a_bar = self.inertia_values(model, defaults, {}, path)
+        beta0 = (0.0,) * (model.n - 2)
+        return tuple(Agent(name=f"r{i + 1}", init=tuple(float(v) for v in states[i]),
+                           beta0=beta0, parameters=params, eps=eps, a_hat0=a_hat0,
+                           a_bar=a_bar)
+                     for i in range(count))
+
+    def check_physical(self, model: FormA, agents: Sequence[Agent], team: Any) -> None:
+        """M symmetric positive definite and B regular at the model's and every agent's
+        parameter values (a zero or negative mass, a zero wheel radius)."""
+        defaults = tuple(v for _, v in model.parameters)
+        sets = [("model.dynamics.mass_matrix", defaults, "the model's parameter values")]
+        seen = {defaults}
+        listed = isinstance(team, dict) and "agents" in team
+        for i, a in enumerate(agents):
+            if a.parameters not in seen:
+                seen.add(a.parameters)
+                path = f"team.agents[{i}].parameters" if listed else "team"
+                sets.append((path, a.parameters, f"agent {a.name}'s parameters"))
+        try:
+            check_mass_and_input(model, sets)
+        except SpecError as exc:
+            raise self.error(exc.path, exc.message, exc.hint) from None
+
+    # ----------------------------------------------------------------------------- graph
+
+    def agent_ref(self, value: Any, path: str, index: Mapping[str, int]) -> int:
+        if not isinstance(value, str):
+            raise self.error(path, f"expected an agent name, got {describe(value)}",
+                             "write the agent's name (quote names that look like numbers)")
+        if value not in index:
+            raise self.error(path, f"unknown agent {value!r}",
+                             did_you_mean(value, list(index), "agents"))
+        return index[value]
+
+    def graph(self, value: Any, path: str, agents: Sequence[Agent]) -> Graph:
+        data = self.names_mapping(value, path, "graph fields")
+        if "edges" in data and "kind" in data:
+            raise self.error(child_path(path, "kind"), "graph gives both edges and kind",
+                             "use either edges or kind")
+        generated = "kind" in data
+        optional = ["directed"] + (["kind", "degree", "seed"] if generated else ["edges"])
+        data = self.mapping(data, path, required=["leader"] + (["kind"] if generated else []),
+                            optional=optional,
+                            hints={k: f"{k} goes with kind: random"
+                                   for k in ("degree", "seed") if not generated})
+        if "edges" not in data and not generated:
+            raise self.error(child_path(path, "edges"), "missing required key 'edges'",
+                             "give edges: [[from, to], ...] or kind: ring|path|complete|"
+                             "star|random")
+        directed = (False if data.get("directed") is None else
+                    self.boolean(data["directed"], child_path(path, "directed")))
+        index = {a.name: i for i, a in enumerate(agents)}
+        m = len(agents)
+        kind: str | None = None
+        if generated:
+            kind = self.choice(data["kind"], child_path(path, "kind"), GRAPH_KINDS)
+            for key in ("degree", "seed"):
+                if kind != "random" and data.get(key) is not None:
+                    raise self.error(child_path(path, key),
+                                     f"{key} applies to kind: random only",
+                                     f"remove {key} or use kind: random")
+            edges = self.generated_edges(kind, m, directed, data, path)
+        else:
+            edges = self.edge_list(data["edges"], child_path(path, "edges"), index, directed)
+        lpath = child_path(path, "leader")
+        pins_raw = self.names_mapping(data["leader"], lpath, "agent names to weights")
+        if not pins_raw:
+            raise self.error(lpath, "no agent hears the leader",
+                             "give at least one agent and its weight, e.g. {r1: 1.0}")
+        pins = sorted((self.agent_ref(name, child_path(lpath, name), index),
+                       self.number(w, child_path(lpath, name), positive=True))
+                      for name, w in pins_raw.items())
+        self.check_reachable(path, agents, edges, directed, [j for j, _ in pins])
+        return Graph(directed=directed, edges=tuple(edges), leader=tuple(pins))
+
+    def edge_list(self, value: Any, path: str, index: Mapping[str, int],
+                  directed: bool) -> list[tuple[int, int, float]]:
+        items = self.seq(value, path, max_len=MAX_EDGES, what="edges")
+        edges: list[tuple[int, int, float]] = []
+        seen: dict[tuple[int, int], str] = {}
+        for k, item in enumerate(items):
+            epath = index_path(path, k)
+            if not isinstance(item, list) or len(item) not in (2, 3):
+                raise self.error(epath, f"expected an edge [from, to] or [from, to, weight], "
+                                 f"got {describe(item)}", "write [r1, r2] or [r1, r2, 0.5]")
+            a = self.agent_ref(item[0], index_path(epath, 0), index)
+            b = self.agent_ref(item[1], index_path(epath, 1), index)
+            w = (1.0 if len(item) == 2 else
+                 self.number(item[2], index_path(epath, 2), positive=True))
+            if a == b:
+                raise self.error(epath, f"self loop on agent {item[0]!r}",
+                                 "remove the edge; agents do not listen to themselves")
+            key = (a, b) if directed else (min(a, b), max(a, b))
+            if key in seen:
+                raise self.error(epath, f"duplicate edge {item[0]} -> {item[1]} (also at "
+                                 f"{seen[key]})", "give every edge once" +
+                                 ("" if directed else "; undirected edges work both ways"))
+            seen[key] = epath
+            edges.append((a, b, w))
+        return edges
+
+    def generated_edges(self, kind: str, m: int, directed: bool, data: Mapping[str, Any],
+                        path: str) -> list[tuple[int, int, float]]:
+        """Edges of a ring, path, star, complete or random graph over agents in order."""
+        kpath = child_path(path, "kind")
+        if kind == "complete":
+            size = m * (m - 1) // (1 if directed else 2)
+            if size > MAX_EDGES:
+                raise self.error(kpath, f"a complete graph on {m} agents has {size} edges "
+                                 f"(more than {MAX_EDGES})", "use kind: random or ring")
+            return [(i, j, 1.0) for i in range(m) for j in range(m)
+                    if i != j and (directed or i < j)]
+        if kind == "path":
+            return [(i, i + 1, 1.0) for i in range(m - 1)]
+        if kind == "ring":
+            ring = [(i, i + 1, 1.0) for i in range(m - 1)]
+            return ring + ([(m - 1, 0, 1.0)] if m >= 3 else [])
+        if kind == "star":
+            return [(0, j, 1.0) for j in range(1, m)]
+        degree = (2 if data.get("degree") is None else
+                  self.integer(data["degree"], child_path(path, "degree"), minimum=1))
+        seed = (1 if data.get("seed") is None else
+                self.integer(data["seed"], child_path(path, "seed"), minimum=0))
+        k = min(degree, m - 1)
+        if m * k > MAX_EDGES:
+            raise self.error(child_path(path, "degree"), f"the random graph would have "
+                             f"{m * k} edges (more than {MAX_EDGES})", "lower degree")
+        rng = np.random.default_rng(seed)
+        edges: list[tuple[int, int, float]] = []
+        seen: set[tuple[int, int]] = set()
+        for i in range(m):
+            if k == 0:
+                continue
+            # Same draw as rng.choice(<agents other than i>, k, replace=False).
+            for j in rng.choice(m - 1, size=k, replace=False):
+                j = int(j) + (1 if j >= i else 0)
+                key = (j, i) if directed else (min(i, j), max(i, j))
+                if key not in seen:
+                    seen.add(key)
+                    edges.append((j, i, 1.0))
+        return edges
+
+    def check_reachable(self, path: str, agents: Sequence[Agent],
+                        edges: Sequence[tuple[int, int, float]], directed: bool,
+                        pinned: Sequence[int]) -> None:
+        """Every agent must be reachable from the leader along from -> to edges."""
+        m = len(agents)
+        adjacency: list[list[int]] = [[] for _ in range(m)]
+        for a, b, _ in edges:
+            adjacency[a].append(b)
+            if not directed:
+                adjacency[b].append(a)
+        reached = [False] * m
+        queue = deque(pinned)
+        for j in pinned:
+            reached[j] = True
+        while queue:
+            a = queue.popleft()
+            for b in adjacency[a]:
+                if not reached[b]:
+                    reached[b] = True
+                    queue.append(b)
+        missing = [agents[i].name for i in range(m) if not reached[i]]
+        if missing:
+            shown = ", ".join(missing[:10]) + (", ..." if len(missing) > 10 else "")
+            raise self.error(path, f"{len(missing)} agent(s) cannot be reached from the "
+                             f"leader: {shown}", "add edges from reached agents towards "
+                             "them (from -> to) or list them under graph.leader")
+
+    # ---------------------------------------------------------------------------- leader
+
+    def leader(self, value: Any, path: str, model: Model) -> Leader:
+        form_a = isinstance(model, FormA)
+        init_key, other_key = ("q0", "x0") if form_a else ("x0", "q0")
+        data = self.mapping(value, path, required=(init_key, "velocities"),
+                            hints={other_key: f"form {model.form} leaders give {init_key}"})
+        dim = len(model.configuration) if isinstance(model, FormA) else model.n
+        init = self.numbers(data[init_key], child_path(path, init_key), dim,
+                            what="initial values")
+        names = model.velocities if isinstance(model, FormA) else ("v1", "v2")
+        vpath = child_path(path, "velocities")
+        vel = self.mapping(data["velocities"], vpath, required=names,
+                           what=f"a mapping {{{names[0]}: ..., {names[1]}: ...}}")
+        allowed = {"t": T_SYM}
+        return Leader(init=init, velocities=tuple(
+            self.expr(vel[v], child_path(vpath, v), allowed) for v in names))
