@@ -580,6 +580,20 @@ def test_symbol_registry_reserves_what_it_makes() -> None:
     assert [str(s) for s in symbols.rate_symbols(["X", "theta"])] == ["dX", "dtheta"]
 
 
+def test_loader_does_not_import_the_derivation() -> None:
+    """The layers point down: loading a spec (with its physical checks of M and B) needs
+    neither chainsym.derivation nor the code generator."""
+    import subprocess
+    import sys
+    code = ("import sys; from chainsym.specfile import load_spec; "
+            f"load_spec({str(UNICYCLE)!r}); "
+            "print(sorted(m for m in sys.modules if m.startswith(('chainsym.derivation', "
+            "'chainsym.codegen'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
 def test_inertia_parameters_checked() -> None:
     err = expect_error(edited(unicycle, lambda d: d["model"].update(
         inertia_parameters=["m", "Ii"])), "model.inertia_parameters[1]", "not a declared")
