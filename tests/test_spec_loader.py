@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 
 from chainsym.errors import SpecError
 from chainsym.specfile import load_spec, load_spec_text, parse_expr_safe
-from chainsym.model.spec import T_SYM, FormA, FormB, sym
+from chainsym.model.spec import FormA, FormB
+from chainsym.model.symbols import T_SYM, sym
 from chainsym.specfile.yamlsafe import read_yaml_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,7 +133,9 @@ def test_chained4_loads() -> None:
     assert spec.graph.leader == _pins(raw, names)
     (unc,) = spec.model.uncertainty
     assert unc.index == 2 and unc.bound == sp.Abs(sym("x2")) / 10
-    assert spec.simulation.method == "rk4"
+    # the method (rk4, the only one) is validated, not stored
+    assert raw["simulation"].get("method", "rk4") == "rk4"
+    assert not hasattr(spec.simulation, "method")
     assert spec.simulation.initial_velocity == raw["simulation"].get("initial_velocity",
                                                                      "rest")
 
@@ -519,6 +522,78 @@ def test_reserved_and_duplicate_names() -> None:
                  "model.velocities[1]", "not a valid name")
 
 
+def _rename_track_width(name: str) -> Callable[[dict[str, Any]], None]:
+    """The unicycle with its parameter L renamed."""
+    def edit(d: dict[str, Any]) -> None:
+        params = d["model"]["parameters"]
+        d["model"]["parameters"] = {(name if k == "L" else k): v for k, v in params.items()}
+        d["model"]["dynamics"]["input_matrix"] = [["1/R", "1/R"],
+                                                  [f"{name}/R", f"-{name}/R"]]
+    return edit
+
+
+def test_rate_names_of_the_configuration_are_reserved() -> None:
+    """d<q> is chainsym's symbol for q' (the derivation's measured rates): a parameter named
+    dtheta would become theta' and make B~ look singular."""
+    err = expect_error(edited(unicycle, _rename_track_width("dtheta")),
+                       "model.parameters.dtheta", "reserved")
+    assert "theta'" in err.message and "rate of configuration theta" in err.message
+    assert "k_dtheta" in err.hint
+    expect_error(edited(unicycle, lambda d: d["model"]["parameters"].update(dX=1.0)),
+                 "model.parameters.dX", "X', the rate of configuration X")
+    expect_error(edited(unicycle, lambda d: d["model"].update(
+        configuration=["X", "Y", "dY"])), "model.configuration[2]", "rate of configuration Y")
+    expect_error(edited(unicycle, lambda d: d["model"].update(velocities=["u1", "dtheta"])),
+                 "model.velocities[1]", "rate of configuration theta")
+    for name, path in (("z1", "model.parameters.z1"), ("dbeta1", "model.parameters.dbeta1"),
+                       ("y2", "model.parameters.y2"), ("t", "model.parameters.t"),
+                       ("sin", "model.parameters.sin")):
+        expect_error(edited(unicycle, lambda d: d["model"]["parameters"].update({name: 1.0})),
+                     path, "reserved")
+    # a form B model has no configuration: a d-name is free there
+    spec = load_spec_text(edited(chained, lambda d: d["model"]["chained_form"].update(
+        parameters={"dtheta": 1.0})))
+    assert spec.model.parameters == (("dtheta", 1.0),)
+
+
+def test_renamed_parameter_loads_and_derives() -> None:
+    """The spec refused with dtheta loads and derives with the name kappa."""
+    from chainsym.derivation.derive import derive
+    spec = load_spec_text(edited(unicycle, _rename_track_width("kappa")))
+    assert [p for p, _ in spec.model.parameters] == ["m", "I", "R", "kappa"]
+    d = derive(spec, transversality=False)
+    assert d.passed, [c for c in d.checks if not c.passed]
+    assert sym("kappa") in d.dynamics.det_B_tilde.free_symbols
+    assert not d.dynamics.det_B_tilde.free_symbols & set(d.dynamics.dq)
+
+
+def test_symbol_registry_reserves_what_it_makes() -> None:
+    """Every symbol a family makes is a name the family takes (so the loader refuses it)."""
+    from chainsym.model import symbols
+    for n in (3, 4, 7):
+        for family in symbols.FAMILIES:
+            for s in family.make(n):
+                assert family.takes(str(s)), (family.shown, s)
+                assert symbols.reserved_by(str(s)) is not None
+    assert symbols.reserved_by("dtheta", ["theta"]) is not None
+    assert symbols.reserved_by("dtheta") is None and symbols.reserved_by("kappa") is None
+    assert [str(s) for s in symbols.rate_symbols(["X", "theta"])] == ["dX", "dtheta"]
+
+
+def test_loader_does_not_import_the_derivation() -> None:
+    """The layers point down: loading a spec (with its physical checks of M and B) needs
+    neither chainsym.derivation nor the code generator."""
+    import subprocess
+    import sys
+    code = ("import sys; from chainsym.specfile import load_spec; "
+            f"load_spec({str(UNICYCLE)!r}); "
+            "print(sorted(m for m in sys.modules if m.startswith(('chainsym.derivation', "
+            "'chainsym.codegen'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
 def test_inertia_parameters_checked() -> None:
     err = expect_error(edited(unicycle, lambda d: d["model"].update(
         inertia_parameters=["m", "Ii"])), "model.inertia_parameters[1]", "not a declared")
@@ -688,7 +763,8 @@ def test_count_team_with_generated_graphs(kind: str) -> None:
     assert np.array_equal(np.array([a.init for a in spec.agents]), expected)
     eps = _eps(data["controller"]["eps"])
     assert all(a.eps == eps and a.parameters == (10.0, 5.0, 0.05, 0.25) for a in spec.agents)
-    assert spec.graph.kind == kind and not spec.graph.directed
+    # the kind is how the edges are made; the spec keeps the edges (and the document)
+    assert spec.document["graph"]["kind"] == kind and not spec.graph.directed
     pairs = {(a, b) for a, b, _ in spec.graph.edges}
     if kind == "path":
         assert pairs == {(i, i + 1) for i in range(6)}
@@ -876,6 +952,19 @@ def test_controller_defaults() -> None:
 def test_simulation_checks() -> None:
     expect_error(edited(unicycle, lambda d: d["simulation"].update(method="euler")),
                  "simulation.method", "not one of")
+    # method: rk4 (the only method) and no method give the same spec
+    with_method = load_spec_text(edited(unicycle, lambda d: d["simulation"].update(
+        method="rk4")))
+    without = load_spec_text(edited(unicycle, lambda d: d["simulation"].pop("method")))
+    assert with_method.hash == without.hash
+    # a generated graph and the same edges written out give the same spec
+    ring = load_spec_text(edited(unicycle, lambda d: d.update(graph={
+        "kind": "ring", "leader": {"r1": 1.0}})))
+    names = [a.name for a in ring.agents]
+    written = load_spec_text(edited(unicycle, lambda d: d.update(graph={
+        "edges": [[names[a], names[b]] for a, b, _ in ring.graph.edges],
+        "leader": {"r1": 1.0}})))
+    assert written.graph == ring.graph and written.hash == ring.hash
     err = expect_error(edited(unicycle, lambda d: d["simulation"].update(
         initial_velocity="match")), "simulation.initial_velocity", "not one of")
     assert "did you mean 'matched'" in err.hint

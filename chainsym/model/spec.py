@@ -16,19 +16,6 @@ from typing import Any, Union
 
 import sympy as sp
 
-#: Symbol for time in every expression.
-T_SYM = sp.Symbol("t", real=True)
-
-
-def sym(name: str) -> sp.Symbol:
-    """The one way chainsym makes a symbol: real-valued, named as in the spec."""
-    return sp.Symbol(name, real=True)
-
-
-def chained_symbols(n: int, prefix: str = "x") -> tuple[sp.Symbol, ...]:
-    return tuple(sym(f"{prefix}{i}") for i in range(1, n + 1))
-
-
 @dataclass(frozen=True)
 class Disturbance:
     """A signal entering the kinematics (form A), with a known bound on its magnitude."""
@@ -111,7 +98,6 @@ class Graph:
     directed: bool
     edges: tuple[tuple[int, int, float], ...]   # (from, to, weight): a_{to,from} = weight
     leader: tuple[tuple[int, float], ...]       # (agent, b_j)
-    kind: str | None = None                     # how the edges were made, if generated
 
 
 @dataclass(frozen=True)
@@ -135,8 +121,7 @@ class Controller:
 @dataclass(frozen=True)
 class Simulation:
     t_final: float
-    dt: float
-    method: str
+    dt: float                                      # the RK4 step (the only method)
     record_every: int
     initial_velocity: str                          # rest | matched
 
