@@ -5,7 +5,7 @@
     derive    Spec -> Derivation: chained form, Lie group, transverse function, dynamics,
               and their checks (derivation)
     emit      Derivation -> per-agent CasADi functions and layouts (codegen.functions)
-    compile   CasADi functions -> C kernels + driver -> shared library (codegen.kernel,
+    compile   CasADi functions -> C kernels + driver -> shared library (codegen.kernel, cprint,
               artifacts.compiler); or serialized functions for the vm backend
     cache     the artifact under its content key (artifacts.cache)
     simulate  artifact + Spec -> recorded trajectories and a summary (runtime)

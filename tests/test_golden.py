@@ -71,7 +71,8 @@ def kernel_sources(spec) -> dict[str, str]:
     from chainsym import __version__
     from chainsym.artifacts.cache import LAW_TAGS
     from chainsym.codegen.functions import emit
-    from chainsym.codegen.kernel import kernel_source, plan
+    from chainsym.codegen.cprint import kernel_source
+    from chainsym.codegen.kernel import plan
     from chainsym.derivation.derive import derive, require_transverse
     d = derive(spec)
     require_transverse(d)

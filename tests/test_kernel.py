@@ -1,4 +1,4 @@
-"""The hot loop's kernels (codegen/kernel.py, codegen/c/driver.c).
+"""The hot loop's kernels (codegen/kernel.py, codegen/cprint.py, codegen/c/driver.c).
 
 * the split stage functions (hoist, pre, mid, post) recompose to the stage functions they
   were cut from, for every law of n = 3 (form A) and n = 4 (form B);
@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from chainsym.codegen.kernel import AGENT_INPUTS, KernelError, c_body, plan
+from chainsym.codegen.cprint import c_body
+from chainsym.codegen.kernel import AGENT_INPUTS, KernelError, plan
 from chainsym.runtime.simulate import simulate
 from chainsym.specfile import load_spec_text
 from conftest import PAPER

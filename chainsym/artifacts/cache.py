@@ -623,7 +623,8 @@ def _build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp
     kernels: dict[str, dict] = {}
     t0 = time.perf_counter()
     if backend == "compiled":
-        from ..codegen.kernel import kernel_source, plan
+        from ..codegen.cprint import kernel_source
+        from ..codegen.kernel import plan
         cg = ca.CodeGenerator(GEN_C, {"with_header": True})
         for f in fns.values():
             cg.add(f)
