@@ -1,4 +1,4 @@
-"""Self-checks of the independent reference implementation (tests/reference.py).
+"""Self-checks of the independent reference implementation (tests/reference/).
 
 These pin the reference to MATH.md by independent routes (closed forms, ODE flows, complex
 steps, finite differences, closed-loop identities), so that comparisons of chainsym against
@@ -16,7 +16,14 @@ import yaml
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import reference as R  # noqa: E402
+from reference.expr import compile_expr  # noqa: E402
+from reference.group import (  # noqa: E402
+    Mz_matrix, dilation, g1_field, group_exp, group_exp_jvp, group_inverse, group_product,
+    right_jacobian_inv, shift_exp_matrix)
+from reference.laws import KinematicLaw, dynamic_rhs, kinematic_rhs  # noqa: E402
+from reference.scenario import Scenario  # noqa: E402
+from reference.simulate import simulate  # noqa: E402
+from reference.transverse import G_matrix, transverse, transverse_factor, z_of, z_rate  # noqa: E402
 
 SPECS = pathlib.Path(__file__).resolve().parents[1] / "specs"
 
@@ -35,7 +42,7 @@ def test_group_axioms(n):
     rng = np.random.default_rng(n)
     x, y, w = rng.normal(size=(3, 50, n))
     zero = np.zeros((50, n))
-    P, inv = R.group_product, R.group_inverse
+    P, inv = group_product, group_inverse
     assert np.allclose(P(P(x, y), w), P(x, P(y, w)), atol=1e-12)
     assert np.allclose(P(x, zero), x, atol=0) and np.allclose(P(zero, x), x, atol=0)
     assert np.allclose(P(x, inv(x)), 0, atol=1e-12)
@@ -47,7 +54,7 @@ def test_group_axioms(n):
         assert np.allclose(P(x, y), expect, atol=1e-14)
     # dilation is an automorphism
     s = 1.7
-    assert np.allclose(R.dilation(s, P(x, y)), P(R.dilation(s, x), R.dilation(s, y)),
+    assert np.allclose(dilation(s, P(x, y)), P(dilation(s, x), dilation(s, y)),
                        atol=1e-11)
     # dl_x(0) = [g1(x), e2, ..., en], by complex step of y -> x.y at y = 0
     h = 1e-30
@@ -55,12 +62,12 @@ def test_group_axioms(n):
         dy = np.zeros(n)
         dy[k] = 1.0
         col = P(x.astype(complex), 1j * h * dy[None, :]).imag / h
-        expect = R.g1_field(x) if k == 0 else np.broadcast_to(dy, x.shape)
+        expect = g1_field(x) if k == 0 else np.broadcast_to(dy, x.shape)
         assert np.allclose(col, expect, atol=1e-13)
     # dr_y(x) = d(x.y)/dx = blockdiag(1, e^{y1 N}); right_jacobian_inv(f) = dr_{f^-1}, so
     # dr_y = right_jacobian_inv(y^{-1})
-    D = R.right_jacobian_inv(inv(y))
-    assert np.allclose(D[:, 1:, 1:], R.shift_exp_matrix(y[:, 0], n - 1), atol=1e-14)
+    D = right_jacobian_inv(inv(y))
+    assert np.allclose(D[:, 1:, 1:], shift_exp_matrix(y[:, 0], n - 1), atol=1e-14)
     for k in range(n):
         dx = np.zeros(n)
         dx[k] = 1.0
@@ -75,19 +82,19 @@ def test_exp_is_flow_of_left_invariant_field(n):
     c = rng.normal(size=n)
     const = c.copy()
     const[0] = 0.0
-    sol = solve_ivp(lambda t, x: c[0] * R.g1_field(x) + const, (0, 1), np.zeros(n),
+    sol = solve_ivp(lambda t, x: c[0] * g1_field(x) + const, (0, 1), np.zeros(n),
                     rtol=1e-12, atol=1e-13)
-    assert np.allclose(R.group_exp(c), sol.y[:, -1], atol=1e-10)
+    assert np.allclose(group_exp(c), sol.y[:, -1], atol=1e-10)
     # the specialised factor used by transverse() is the same exp
     for k in range(n - 2):
         b, e = rng.normal(), 0.3 + rng.random()
         cc = np.zeros(n)
         cc[0], cc[k + 1] = e * math.sin(b), e * math.cos(b)
-        F, dF = R.transverse_factor(np.array(b), np.array(e), k, n)
-        assert np.allclose(F, R.group_exp(cc), atol=1e-14)
+        F, dF = transverse_factor(np.array(b), np.array(e), k, n)
+        assert np.allclose(F, group_exp(cc), atol=1e-14)
         dcc = np.zeros(n)
         dcc[0], dcc[k + 1] = e * math.cos(b), -e * math.sin(b)
-        assert np.allclose(dF, R.group_exp_jvp(cc, dcc), atol=1e-14)
+        assert np.allclose(dF, group_exp_jvp(cc, dcc), atol=1e-14)
 
 
 # --------------------------------------------------------------------------------------------
@@ -98,7 +105,7 @@ def test_transverse_n4_closed_form():
     rng = np.random.default_rng(4)
     b = rng.uniform(-4, 4, size=(200, 2))
     e1, e2 = 0.15, 0.3
-    f, _ = R.transverse(b, np.array([e1, e2]))
+    f, _ = transverse(b, np.array([e1, e2]))
     s1, c1, s2, c2 = np.sin(b[:, 0]), np.cos(b[:, 0]), np.sin(b[:, 1]), np.cos(b[:, 1])
     expect = np.stack([
         e1 * s1 + e2 * s2,
@@ -107,8 +114,8 @@ def test_transverse_n4_closed_form():
         e2 ** 2 / 4 * np.sin(2 * b[:, 1]) + e1 * e2 * s1 * c2 + e1 ** 3 / 6 * s1 ** 2 * c1,
     ], axis=-1)
     assert np.allclose(f, expect, atol=1e-15)
-    _, dfdb = R.transverse(b, np.array([e1, e2]))
-    detG = np.linalg.det(R.G_matrix(f, dfdb))
+    _, dfdb = transverse(b, np.array([e1, e2]))
+    detG = np.linalg.det(G_matrix(f, dfdb))
     expect_det = (e1 ** 2 * e2 / 4) * (e2 + 4 / 3 * e1 * s1 * s2 + 1 / 3 * e1 ** 2 * s1 * c1 * c2)
     assert np.allclose(detG, expect_det, atol=1e-14)
 
@@ -116,16 +123,16 @@ def test_transverse_n4_closed_form():
 def test_transverse_n3_eq40_and_det():
     b = np.linspace(-7, 7, 301)[:, None]
     eps = 0.2
-    f, dfdb = R.transverse(b, np.array([eps]))
+    f, dfdb = transverse(b, np.array([eps]))
     bb = b[:, 0]
     assert np.allclose(f, np.stack([eps * np.sin(bb), eps * np.cos(bb),
                                     eps ** 2 / 4 * np.sin(2 * bb)], -1), atol=1e-15)
     assert np.allclose(dfdb[:, :, 0], np.stack([eps * np.cos(bb), -eps * np.sin(bb),
                                                 eps ** 2 / 2 * np.cos(2 * bb)], -1), atol=1e-15)
-    assert np.allclose(np.linalg.det(R.G_matrix(f, dfdb)), -eps ** 2 / 2, atol=1e-15)
+    assert np.allclose(np.linalg.det(G_matrix(f, dfdb)), -eps ** 2 / 2, atol=1e-15)
     # and M_z for n = 3 as printed: [[1,0,0],[0,1,0],[z2,-f1,1]]
     z = np.random.default_rng(3).normal(size=(301, 3))
-    M = R.Mz_matrix(z, f)
+    M = Mz_matrix(z, f)
     expect = np.zeros((301, 3, 3))
     expect[:, 0, 0] = expect[:, 1, 1] = expect[:, 2, 2] = 1
     expect[:, 2, 0], expect[:, 2, 1] = z[:, 1], -f[:, 0]
@@ -137,12 +144,12 @@ def test_dfdbeta_matches_complex_step(n):
     rng = np.random.default_rng(20 + n)
     beta = rng.uniform(-3, 3, size=(20, n - 2))
     eps = 0.1 * 2.0 ** np.arange(n - 2)
-    _, dfdb = R.transverse(beta, eps)
+    _, dfdb = transverse(beta, eps)
     h = 1e-30
     for k in range(n - 2):
         bc = beta.astype(complex)
         bc[:, k] += 1j * h
-        fc, _ = R.transverse(bc, eps)
+        fc, _ = transverse(bc, eps)
         assert np.allclose(dfdb[:, :, k], fc.imag / h, atol=1e-14)
 
 
@@ -163,14 +170,14 @@ def test_z_rate_chain_rule_vs_central_difference_on_a_curve(n):
     bd = lambda t: -Bb * wb * np.sin(wb * t) + 1.0
 
     def z(t):
-        f, _ = R.transverse(b(t)[None], eps)
-        return R.z_of(x(t)[None], f)[0]
+        f, _ = transverse(b(t)[None], eps)
+        return z_of(x(t)[None], f)[0]
 
     h = 1e-5
     for t in (0.0, 0.37, 1.9):
-        f, dfdb = R.transverse(b(t)[None], eps)
-        zt = R.z_of(x(t)[None], f)
-        chain = R.z_rate(xd(t)[None], bd(t)[None], zt, f, dfdb)[0]
+        f, dfdb = transverse(b(t)[None], eps)
+        zt = z_of(x(t)[None], f)
+        chain = z_rate(xd(t)[None], bd(t)[None], zt, f, dfdb)[0]
         fd = (z(t + h) - z(t - h)) / (2 * h)
         assert np.allclose(chain, fd, rtol=1e-7, atol=1e-8)
 
@@ -180,11 +187,11 @@ def test_z_rate_along_simulated_trajectory(name):
     """Along the RK4 closed loop: chain-rule z' vs central difference of the recorded z, and
     the closed-loop identity z' = -(e + Delta) + dr_{f^-1} phi of Theorem 1."""
     spec = load(name)
-    sc = R.Scenario(spec)
+    sc = Scenario(spec)
     delta = [1.2, 2.3, 1.9, 1.0][:sc.n]
     dt, steps = 1e-5, 6
-    out = R.simulate(spec, "kinematic", steps * dt, dt, delta=delta)
-    law = R.KinematicLaw(sc, None, delta)
+    out = simulate(spec, "kinematic", steps * dt, dt, delta=delta)
+    law = KinematicLaw(sc, None, delta)
     for i in (2, 3):
         s = {"beta": out["beta"][i], "L": out["qd"][i] if sc.form == "A" else out["xd"][i]}
         if sc.form == "A":
@@ -192,8 +199,8 @@ def test_z_rate_along_simulated_trajectory(name):
         else:
             s["x"] = out["x"][i]
         t = out["t"][i]
-        _, dg = R.kinematic_rhs(sc, law, t, s, diagnostics=True)
-        chain = R.z_rate(dg["x_dot"], dg["beta_dot"], dg["z"], dg["f"], dg["dfdb"])
+        _, dg = kinematic_rhs(sc, law, t, s, diagnostics=True)
+        chain = z_rate(dg["x_dot"], dg["beta_dot"], dg["z"], dg["f"], dg["dfdb"])
         fd = (out["z"][i + 1] - out["z"][i - 1]) / (2 * dt)
         scale = np.abs(chain).max()
         assert np.abs(chain - fd).max() < 1e-6 * scale
@@ -222,14 +229,14 @@ def test_dynamic_closed_loop_identities(kind):
     M~ v~' + C~ v~ = -K v~ + Y (a_hat - a) - Lambda (adaptive; robust: Y a_bar - gamma_a ...);
     eta' by complex step agrees with a central difference."""
     spec = load("paper-unicycle")
-    sc = R.Scenario(spec)
+    sc = Scenario(spec)
     delta = [1.2024, 2.33, 1.87]
-    law = R.KinematicLaw(sc, None, delta)
+    law = KinematicLaw(sc, None, delta)
     gains = {"K": np.array([20.0, 20.0]), "Gamma": np.array([0.1, 0.1]), "gamma_a": 3.0,
              "a_bar": np.array([[10.0, 5.0]] * sc.m)}
     s = _dyn_state(sc, np.random.default_rng(7))
     t = 0.7
-    d, tau, dg = R.dynamic_rhs(sc, law, kind, t, s, gains)
+    d, tau, dg = dynamic_rhs(sc, law, kind, t, s, gains)
     x, xdot, u, udot = dg["x"], dg["x_dot"], s["u"], d["u"]
     x3, x3d = x[:, 2], xdot[:, 2]
     m, I = sc.params["m"], sc.params["I"]
@@ -262,25 +269,25 @@ def test_dynamic_closed_loop_identities(kind):
 def test_outputs_shapes_and_recording():
     spec = load("paper-unicycle")
     spec["simulation"]["initial_velocity"] = "rest"
-    out = R.simulate(spec, "robust", 0.004, 1e-4, record_every=10)
+    out = simulate(spec, "robust", 0.004, 1e-4, record_every=10)
     assert out["t"].shape == (5,) and np.allclose(out["t"], [0, 1e-3, 2e-3, 3e-3, 4e-3])
     for key, shape in [("x", (5, 5, 3)), ("xd", (5, 3)), ("z", (5, 5, 3)), ("beta", (5, 5, 1)),
                        ("q", (5, 5, 3)), ("qd", (5, 3)), ("u", (5, 5, 2)), ("tau", (5, 5, 2)),
                        ("a_hat", (5, 5, 2))]:
         assert out[key].shape == shape, key
     assert np.all(out["u"][0] == 0)                      # initial_velocity: rest
-    out4 = R.simulate(load("chained4"), "kinematic", 0.002, 1e-3)
+    out4 = simulate(load("chained4"), "kinematic", 0.002, 1e-3)
     assert out4["x"].shape == (3, 4, 4) and out4["beta"].shape == (3, 4, 2)
     assert np.allclose(out4["beta"][0, 3], [0.5, -0.5])  # beta0 override
 
 
 def test_expression_compiler_is_restricted():
-    f = R.compile_expr("1.2024*cos(0.5*t) + Abs(-x2)**2 - pi", ["t", "x2"])
+    f = compile_expr("1.2024*cos(0.5*t) + Abs(-x2)**2 - pi", ["t", "x2"])
     assert math.isclose(f({"t": 1.0, "x2": 3.0}), 1.2024 * math.cos(0.5) + 9 - math.pi)
     for bad in ["__import__('os')", "t.real", "x[0]", "lambda: 1", "foo(t)", "y + 1",
                 "sin(t, key=1)", "'a'"]:
         with pytest.raises((ValueError, SyntaxError)):
-            R.compile_expr(bad, ["t", "x"])
+            compile_expr(bad, ["t", "x"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -296,7 +303,7 @@ def test_paper_unicycle_kinematic_tracking():
     leader's period over [0, 20]; t = 10 is near a minimum. x - x_d stays O(eps) = O(0.2).
     """
     spec = load("paper-unicycle")
-    out = R.simulate(spec, "kinematic", 10.0, 1e-3, record_every=1000)
+    out = simulate(spec, "kinematic", 10.0, 1e-3, record_every=1000)
     ez = np.linalg.norm(out["z"] - out["xd"][:, None, :], axis=-1).max(axis=1)
     ex = np.linalg.norm(out["x"] - out["xd"][:, None, :], axis=-1).max(axis=1)
     assert np.isfinite(out["x"]).all()

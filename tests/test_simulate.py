@@ -1,5 +1,5 @@
 """Simulation: convergence of the three laws, agreement with the independent numpy
-implementation in tests/reference.py, backends, and partial results."""
+implementation in tests/reference/, backends, and partial results."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-import reference
+from reference.simulate import simulate as simulate_reference
 from chainsym.runtime.simulate import simulate
 from conftest import CHAINED4, PAPER, ROOT
 
@@ -50,7 +50,7 @@ def _ref_compare(spec, spec_dict, build, law, t_final, dt, backend="compiled", i
         spec = spec.with_simulation(initial_velocity=init)
         spec_dict["simulation"]["initial_velocity"] = init
     ours = simulate(spec, law, artifact=build(spec, backend))
-    ref = reference.simulate(spec_dict, law, t_final, dt, record_every=10)
+    ref = simulate_reference(spec_dict, law, t_final, dt, record_every=10)
     assert ours.complete
     np.testing.assert_allclose(ours.data["t"], ref["t"], rtol=0, atol=1e-12)
     keys = ["x", "xd", "z", "beta"] + (["q", "qd"] if "q" in ref else []) \
