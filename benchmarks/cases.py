@@ -1,9 +1,9 @@
-"""Shared set-up for the benchmark: specs for m agents, chainsym engines, the plain inputs
-(graph, initial state, constants) that the NumPy and hand-C implementations take."""
+"""The workloads: specs for m agents, chainsym's engines set up from them, the plain inputs
+(graph, initial state, constants) that the NumPy and hand-C implementations take, and the
+uniform reset/run/state wrappers the timing loop drives."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,9 +53,36 @@ def team_dict(m: int | None, graph: str = "ring", eps: float = 0.3, law: str = "
     return d
 
 
+def spec_of(d: dict):
+    """The validated Spec of a spec document (chainsym's public loader, given YAML text)."""
+    from chainsym.pipeline import load_spec
+    return load_spec(yaml.safe_dump(d))
+
+
 def make_spec(*args, **kwargs):
-    from chainsym.specfile import load_spec_text
-    return load_spec_text(yaml.safe_dump(team_dict(*args, **kwargs)), source="<benchmark>")
+    return spec_of(team_dict(*args, **kwargs))
+
+
+def cache_root(root: str | None = None) -> Path:
+    """chainsym's artifact cache: ``root``, else $CHAINSYM_GENERATED or generated/, relative
+    paths taken from the checkout's top."""
+    from chainsym.artifacts.cache import default_root
+    r = Path(root) if root else default_root()
+    return r if r.is_absolute() else ROOT / r
+
+
+def layout(artifact, law: str):
+    """The positional layout of ``law``'s vectors in ``artifact`` (named entries:
+    ``Layout.slot(part, name)``)."""
+    from chainsym.codegen.layout import Layout
+    return Layout(**artifact.manifest["layouts"][law])
+
+
+def leader_only_graph():
+    """The graph of a team of no agents: a run that integrates the leader alone."""
+    from chainsym.runtime.graph import CSRGraph
+    z = np.zeros(0, dtype=np.int64)
+    return CSRGraph(0, np.zeros(1, dtype=np.int64), z, np.zeros(0), np.zeros(0))
 
 
 @dataclass
@@ -117,14 +144,11 @@ def ring_case(m: int, delta, eps: float = 0.3, seed: int = 1) -> Case:
 def leader_delta(artifact, t_final: float = 20.0, dt: float = 1e-3) -> np.ndarray:
     """delta: auto of the paper scenario (max |x_d'| over the grid), computed once by chainsym
     and then given explicitly so that every implementation and every dt solves one ODE."""
-    from chainsym.codegen.layout import Layout
-    from chainsym.runtime.simulate import leader_velocity_bound
+    from chainsym.runtime.simulate import globals_vector, leader_velocity_bound
     spec = make_spec(None)
-    L = Layout(**artifact.manifest["layouts"]["kinematic"])
-    glob = np.zeros(L.ng)
-    glob[0], glob[1] = spec.controller.decay, spec.controller.floor
+    L = layout(artifact, "kinematic")
     return leader_velocity_bound(artifact, "kinematic", L, spec, int(round(t_final / dt)), dt,
-                                 glob)
+                                 globals_vector(spec, L))
 
 
 class ChainsymRun:
@@ -132,17 +156,14 @@ class ChainsymRun:
 
     def __init__(self, spec, artifact, law: str, delta, threads: int = 1,
                  dt: float | None = None):
-        from chainsym.codegen.layout import Layout
         from chainsym.runtime.engine import make_engine
         from chainsym.runtime.graph import build_csr
-        from chainsym.runtime.simulate import constants, initial_state
-        L = Layout(**artifact.manifest["layouts"][law])
+        from chainsym.runtime.simulate import constants, globals_vector, initial_state
+        L = layout(artifact, law)
         self.L, self.m, self.n = L, spec.m, spec.n
         graph = build_csr(spec.graph, spec.m)
         C = constants(spec, L)
-        glob = np.zeros(L.ng)
-        glob[0], glob[1] = spec.controller.decay, spec.controller.floor
-        glob[2:2 + spec.n] = delta
+        glob = globals_vector(spec, L, np.asarray(delta, dtype=float))
         self.S = initial_state(spec, L)
         self.sd = np.array(spec.leader.init, dtype=float)
         self.dt = spec.simulation.dt if dt is None else dt
@@ -152,7 +173,7 @@ class ChainsymRun:
         self.xd_max = np.zeros(spec.n)
         res = self.run(0, 0)
         if L.dynamic and spec.simulation.initial_velocity == "matched":
-            self.S[:, L.off_u:L.off_u + 2] = self.out[:, 2 * spec.n + 2:2 * spec.n + 4]
+            self.S[:, L.slot("state", "u")] = self.out[:, L.slot("out", "u_cmd")]
             res = self.run(0, 0)
         if res.status != 0:
             raise RuntimeError(f"chainsym engine failed at set-up: {res}")
@@ -163,16 +184,70 @@ class ChainsymRun:
     def kin_state(self) -> np.ndarray:
         """m x 4: X, Y, theta, beta."""
         L = self.L
-        return np.concatenate([self.S[:, :L.nq], self.S[:, L.off_beta:L.off_beta + 1]], axis=1)
+        return np.concatenate([self.S[:, L.slot("state", "q")],
+                               self.S[:, L.slot("state", "beta")]], axis=1)
 
 
 def rel_err(a: np.ndarray, ref: np.ndarray) -> float:
     return float(np.max(np.abs(a - ref)) / max(np.max(np.abs(ref)), 1e-300))
 
 
-def fmt_ns(x: float) -> str:
-    if x is None or not math.isfinite(x):
-        return "-"
-    if x >= 1e4:
-        return f"{x:,.0f}"
-    return f"{x:.0f}" if x >= 100 else f"{x:.1f}"
+# ---- uniform wrappers for the timing loop: reset() to the initial state, run(n) to advance
+# n steps from step 0, state() as m x 4 (X, Y, theta, beta)
+
+class EngineImpl:
+    """chainsym's CompiledEngine or VMEngine: one run() call advances n steps."""
+
+    def __init__(self, cr):
+        self.cr = cr
+        self.m = cr.m
+        self.S0, self.sd0 = cr.S.copy(), cr.sd.copy()
+
+    def reset(self) -> None:
+        self.cr.S[:] = self.S0
+        self.cr.sd[:] = self.sd0
+        self.cr.xd_max[:] = 0.0
+
+    def run(self, n: int) -> None:
+        res = self.cr.run(0, n)
+        if res.status != 0:
+            raise RuntimeError(f"chainsym engine stopped: {res}")
+
+    def state(self) -> np.ndarray:
+        return self.cr.kin_state()
+
+
+class HandImpl:
+    def __init__(self, h):
+        self.h = h
+        self.m = h.m
+        self.S0, self.sd0 = h.S.copy(), h.sd.copy()
+
+    def reset(self) -> None:
+        self.h.S[:] = self.S0
+        self.h.sd[:] = self.sd0
+
+    def run(self, n: int) -> None:
+        if self.h.run(0, n) != 0:
+            raise RuntimeError("hand C: non-finite state")
+
+    def state(self) -> np.ndarray:
+        return self.h.state()
+
+
+class NumpyImpl:
+    def __init__(self, nk, dt: float):
+        self.nk, self.dt = nk, dt
+        self.m = nk.case.m
+
+    def reset(self) -> None:
+        self.nk.S = self.nk.case.S0.T.copy()
+        self.nk.sd = self.nk.case.sd0.copy()
+
+    def run(self, n: int) -> None:
+        self.nk.run(0, n, self.dt)
+        if not np.all(np.isfinite(self.nk.S)):
+            raise RuntimeError("numpy: non-finite state")
+
+    def state(self) -> np.ndarray:
+        return self.nk.state()

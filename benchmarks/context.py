@@ -1,0 +1,105 @@
+"""What every part shares: the machine's description, and the run context (chainsym's
+artifacts built through the public API, the hand-C libraries, the fixed delta) that makes
+specs, engines and the comparators for a part."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import cases, handc, npkin
+from .timing import log
+
+HERE = Path(__file__).resolve().parent
+
+
+def machine_info() -> dict:
+    import casadi
+    import scipy
+    import sympy
+    import chainsym
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    flags = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                f = line.split(":", 1)[1].split()
+                flags = " ".join(x for x in ("avx2", "fma", "avx512f") if x in f)
+                break
+    except OSError:
+        pass
+    from chainsym.artifacts.compiler import find_compiler
+    comp = find_compiler()
+    return {
+        "nproc": os.cpu_count(),
+        "cpu_model": cpu,
+        "cpu_simd": flags,
+        "compiler": handc.compiler_version(),
+        "compiler_target": comp.target,
+        "openmp": comp.openmp,
+        "python": platform.python_version(),
+        "numpy": np.__version__, "scipy": scipy.__version__, "casadi": casadi.__version__,
+        "sympy": sympy.__version__, "chainsym": chainsym.__version__,
+        "platform": platform.platform(),
+        "loadavg_start": os.getloadavg(),
+    }
+
+
+class Ctx:
+    """Artifacts, hand-C libraries and the fixed delta shared by every part."""
+
+    def __init__(self, args):
+        from chainsym.pipeline import build
+        self.args = args
+        self.root = cases.cache_root(args.root)
+        spec10 = cases.make_spec(10, t_final=1.0, record_every=1000)
+        self.gen_times = {}
+        t0 = time.perf_counter()
+        self.art = build(spec10, root=self.root)
+        self.gen_times["compiled"] = (time.perf_counter() - t0, self.art.hit)
+        t0 = time.perf_counter()
+        self.art_fast = build(spec10, root=self.root, fast_math=True)
+        self.gen_times["compiled_fast"] = (time.perf_counter() - t0, self.art_fast.hit)
+        t0 = time.perf_counter()
+        self.art_vm = build(spec10, root=self.root, backend="vm")
+        self.gen_times["vm"] = (time.perf_counter() - t0, self.art_vm.hit)
+        self.delta = cases.leader_delta(self.art)
+        self.build_dir = HERE / ".build"
+        self.libs, self.lib_cmds = {}, {}
+        for v in handc.VARIANTS:
+            lib, _, cmd = handc.build(v, self.build_dir)
+            self.libs[v], self.lib_cmds[v] = lib, " ".join(cmd)
+        self.libmvec = handc.uses_libmvec(self.libs["simd"])
+        if not self.libmvec:
+            log("WARNING: the simd hand-C build does not call libmvec (_ZGV* symbols)")
+
+    def spec(self, m, law="kinematic", graph=None, t_final=1.0, record_every=1000):
+        d = cases.team_dict(m, graph=graph or self.args.graph, law=law, delta=self.delta,
+                            t_final=t_final, record_every=record_every)
+        if law != "kinematic":
+            # the adaptive law diverges within ~10 steps from the +-2 m box (MATH.md 9:
+            # Gamma against a fast transient); the dynamic laws start from a +-1 m box
+            d["team"]["initial"]["box"] = [[-1, 1], [-1, 1], [-0.5, 0.5]]
+        return cases.spec_of(d)
+
+    def engine(self, spec, law="kinematic", backend="compiled", threads=1, fast=False):
+        art = {"compiled": self.art_fast if fast else self.art, "vm": self.art_vm}[backend]
+        return cases.EngineImpl(cases.ChainsymRun(spec, art, law, self.delta, threads=threads))
+
+    def hand(self, case, variant="scalar", threads=1, dt=1e-3):
+        return cases.HandImpl(handc.HandC(self.libs[variant], case, dt, threads=threads))
+
+    def numpy(self, case, dt=1e-3):
+        return cases.NumpyImpl(npkin.NumpyKinematic(case), dt)
+
