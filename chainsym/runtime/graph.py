@@ -40,6 +40,23 @@ class CSRGraph:
             np.add.at(d, rows, self.w)
         return float(np.max(2 * d + self.b)) if self.m else 0.0
 
+    def reachable(self) -> np.ndarray:
+        """Which agents the leader's state reaches, directly (b_j > 0) or through agents
+        they hear (a breadth-first search from the leader along sender -> receiver links)."""
+        import scipy.sparse as sps
+        from scipy.sparse.csgraph import breadth_first_order
+        m = self.m
+        pinned = np.flatnonzero(self.b > 0)
+        rows = np.repeat(np.arange(m), np.diff(self.rowptr))
+        # node m is the leader: leader -> pinned agents, sender i -> receiver j
+        src = np.concatenate([np.full(pinned.size, m), self.col])
+        dst = np.concatenate([pinned, rows])
+        G = sps.csr_matrix((np.ones(src.size), (src, dst)), shape=(m + 1, m + 1))
+        order = breadth_first_order(G, m, directed=True, return_predecessors=False)
+        seen = np.zeros(m + 1, dtype=bool)
+        seen[order] = True
+        return seen[:m]
+
     def scipy(self):
         import scipy.sparse as sps
         return sps.csr_matrix((self.w, self.col, self.rowptr), shape=(self.m, self.m))
