@@ -8,7 +8,7 @@ compiled C -> fixed-step multi-agent integrator -> results, plots, LaTeX
     spec = chainsym.load_spec("specs/paper-unicycle.yaml")
     spec = spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5})
     result = chainsym.simulate(spec, law="kinematic")
-    result.summary["max_final_z_error"], result.data["x"].shape
+    result.summary.max_final_z_error, result.data["x"].shape
     result.save("results/eps-0.4")
 
 Every error chainsym raises is a ``ChainsymError`` (``SpecError``, ``BuildError``,

@@ -20,9 +20,13 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import SpecError
+
+if TYPE_CHECKING:
+    from .report.summary import Summary
+    from .runtime.outcome import Advice, StopReason
 
 BACKENDS = ("compiled", "vm")
 
@@ -69,15 +73,28 @@ def build(spec, backend: str = "compiled", fast_math: bool = False, force: bool 
 
 @dataclass
 class Result:
-    """One simulation: the recorded arrays, the agents' names and the summary."""
+    """One simulation: the recorded arrays, the summary, why it stopped and the advice
+    given before it ran."""
 
     spec: Any
     law: str
     data: dict                      # the arrays of trajectory.npz (see docs/spec.md)
-    summary: dict                   # what summary.json holds
-    complete: bool
-    reason: str | None = None
-    warnings: list[str] = field(default_factory=list)
+    summary: Summary                # .to_dict() is what summary.json holds
+    stop: StopReason                # why the run stopped: kind, t, agent
+    advice: list[Advice] = field(default_factory=list)   # the warnings, with their figures
+
+    @property
+    def complete(self) -> bool:
+        return self.stop.complete
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run stopped (None when complete), as summary.json says it."""
+        return self.stop.text
+
+    @property
+    def warnings(self) -> list[str]:
+        return [a.text for a in self.advice]
 
     @property
     def agents(self) -> list[str]:
@@ -86,8 +103,8 @@ class Result:
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
         """Write the PNG plots into ``folder``; returns their paths."""
         from .report.plots import write_plots
-        return write_plots(self.data, self.summary, Path(folder), self.agents, self.law,
-                           self.spec.form)
+        return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
+                           self.agents, self.law, self.spec.form)
 
     def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
         """Write trajectory.npz, summary.json (and plots) into ``folder``, atomically."""
@@ -110,5 +127,4 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     if artifact is None:
         artifact = build(spec, backend=backend, fast_math=fast_math)
     res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
-    return Result(spec, law, res.data, res.summary, res.complete, res.reason,
-                  list(res.warnings))
+    return Result(spec, law, res.data, res.summary, res.stop, list(res.advice))

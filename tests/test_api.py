@@ -123,3 +123,54 @@ def test_api_run_equals_the_cli_run(paper_spec, gen_root, tmp_path, monkeypatch)
             assert np.array_equal(data[k], res.data[k]), k
     saved = res.save(tmp_path / "api", plots=False)
     assert (saved / "summary.json").is_file()
+
+
+def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_path):
+    """Result.summary has attributes; summary.json holds its to_dict() plus ``files``, with
+    the keys docs/spec.md lists."""
+    import json
+    spec = paper_spec.with_values(SHORT)
+    res = chainsym.simulate(spec, law="kinematic", artifact=build(spec))
+    s = res.summary
+    assert s.complete and s.reason is None and s.law == "kinematic" and s.m == 5
+    assert s.max_final_z_error == max(a.final_z_error for a in s.agents)
+    saved = json.loads((res.save(tmp_path / "r", plots=False) / "summary.json").read_text())
+    assert saved == {**s.to_dict(), "files": saved["files"]}
+    doc = (ROOT / "docs" / "spec.md").read_text()
+    listed = re.search(r"\*\*`summary.json`\*\* keys:(.*?)Errors are", doc, re.S).group(1)
+    per_agent = {"name", "final_x_error", "peak_x_error", "final_z_error", "peak_z_error",
+                 "peak_input"}
+    top = set(re.findall(r"`(\w+)`", listed)) - per_agent - {"dt_rate", "rate", "ok"}
+    assert set(saved) == top
+    assert set(saved["agents"][0]) == per_agent
+
+
+def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spec, build,
+                                                                      gen_root, tmp_path,
+                                                                      monkeypatch):
+    """parameters.png names the spec's inertia parameters (m, I), not a_1, a_2: the summary
+    carries them and both the API and the CLI pass them to the plots."""
+    from chainsym import cli
+    from chainsym.report import plots
+    spec = paper_spec.with_values(SHORT)
+    res = chainsym.simulate(spec, law="adaptive", artifact=build(spec))
+    assert res.summary.inertia_parameters == ("m", "I")
+    assert res.summary.to_dict()["inertia_parameters"] == ["m", "I"]
+    figs = plots.make_figures(res.data, res.summary.inertia_parameters, res.agents,
+                              "adaptive", "A")
+    labels = [ax.get_ylabel() for ax in figs["parameters.png"].axes]
+    assert labels == ["estimate of m", "estimate of I"]
+    seen = []
+    real = plots.write_plots
+
+    def spy(data, names, *a, **k):
+        seen.append(list(names))
+        return real(data, names, *a, **k)
+    monkeypatch.setattr(plots, "write_plots", spy)
+    res.plot(tmp_path / "api-plots")
+    spec_file = tmp_path / "short.yaml"
+    spec_file.write_text(re.sub(r"(?m)^(  t_final:) .*$", r"\1 0.2", PAPER.read_text()))
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    assert cli.main(["simulate", str(spec_file), "--law", "adaptive", "--quiet",
+                     "--out", str(tmp_path / "cli")]) == 0
+    assert seen == [["m", "I"], ["m", "I"]]

@@ -163,7 +163,7 @@ def test_two_threads_give_the_serial_numbers(build, law):
     one = simulate(spec, artifact=art, threads=1)
     two = simulate(spec, artifact=art, threads=2)
     assert one.complete and two.complete
-    assert (one.summary["threads"], two.summary["threads"]) == (1, 2)
+    assert (one.summary.threads, two.summary.threads) == (1, 2)
     for k in ("x", "z", "eta"):
         np.testing.assert_array_equal(one.data[k], two.data[k])
 
@@ -187,7 +187,7 @@ def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
     fast_art = generate(spec, root=gen_root, fast_math=True)
     assert "-ffast-math" in fast_art.manifest["flags"]
     fast = simulate(spec, artifact=fast_art)
-    assert "-ffast-math" in fast.summary["flags"] and "-ffast-math" not in strict.summary["flags"]
+    assert "-ffast-math" in fast.summary.flags and "-ffast-math" not in strict.summary.flags
     ref = np.max(np.abs(strict.data["x"]))
     assert np.max(np.abs(fast.data["x"] - strict.data["x"])) <= 1e-9 * ref
     # what `chainsym doctor` says about vectorisation holds for the real artifact

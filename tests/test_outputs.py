@@ -66,28 +66,28 @@ def assert_pngs(paths: list[Path], expected: list[str], out: Path) -> None:
 
 def test_plots_form_a_kinematic(tmp_path: Path) -> None:
     out = tmp_path / "results" / "kinematic"
-    paths = write_plots(synthetic(3, 3, "A", "kinematic"), {}, out, names(3), "kinematic", "A")
+    paths = write_plots(synthetic(3, 3, "A", "kinematic"), (), out, names(3), "kinematic", "A")
     assert_pngs(paths, ["chained_x1.png", "chained_x2.png", "chained_x3.png", "paths.png",
                         "errors.png", "inputs.png"], out)
 
 
 def test_plots_form_a_adaptive(tmp_path: Path) -> None:
     data = synthetic(5, 3, "A", "adaptive")
-    paths = write_plots(data, {"inertia_parameters": ["m", "I"]}, tmp_path, names(5),
+    paths = write_plots(data, ["m", "I"], tmp_path, names(5),
                         "adaptive", "A")
     assert_pngs(paths, ["chained_x1.png", "chained_x2.png", "chained_x3.png", "paths.png",
                         "errors.png", "inputs.png", "parameters.png"], tmp_path)
-    figs = make_figures(data, {"inertia_parameters": ["m", "I"]}, names(5), "adaptive", "A")
+    figs = make_figures(data, ["m", "I"], names(5), "adaptive", "A")
     assert "tau" in figs["inputs.png"].axes[0].get_title()
     assert "estimate of m" == figs["parameters.png"].axes[0].get_ylabel()
 
 
 def test_plots_form_b_n4(tmp_path: Path) -> None:
     data = synthetic(4, 4, "B", "kinematic")
-    paths = write_plots(data, {}, tmp_path, names(4), "kinematic", "B")
+    paths = write_plots(data, (), tmp_path, names(4), "kinematic", "B")
     assert_pngs(paths, [f"chained_x{i}.png" for i in range(1, 5)]
                 + ["paths.png", "errors.png", "inputs.png"], tmp_path)
-    fig = make_figures(data, {}, names(4), "kinematic", "B")["chained_x1.png"]
+    fig = make_figures(data, (), names(4), "kinematic", "B")["chained_x1.png"]
     ax = fig.axes[0]
     assert ax.get_title() == "x_1 of every agent and the leader (kinematic law)"
     assert len(ax.get_lines()) == 4 + 1
@@ -99,7 +99,7 @@ def test_plots_form_b_n4(tmp_path: Path) -> None:
 def test_plots_large_team_draws_at_most_50(tmp_path: Path) -> None:
     m = 200
     data = synthetic(m, 3, "A", "kinematic", N=20)
-    figs = make_figures(data, {}, names(m), "kinematic", "A")
+    figs = make_figures(data, (), names(m), "kinematic", "A")
     ax = figs["chained_x2.png"].axes[0]
     assert len(ax.get_lines()) == MAX_AGENTS + 1
     assert "50 of 200 agents (evenly chosen)" in ax.get_title()
@@ -107,7 +107,7 @@ def test_plots_large_team_draws_at_most_50(tmp_path: Path) -> None:
         assert "50 of 200 agents" in figs[name].axes[0].get_title()
     # errors: 50 agents plus the max over all 200
     assert len(figs["errors.png"].axes[0].get_lines()) == MAX_AGENTS + 1
-    paths = write_plots(data, {}, tmp_path, names(m), "kinematic", "A")
+    paths = write_plots(data, (), tmp_path, names(m), "kinematic", "A")
     assert len(paths) == 6
     idx = select_agents(m)
     assert len(idx) == 50 and idx[0] == 0 and idx[-1] == m - 1 and len(set(idx)) == 50
@@ -117,12 +117,12 @@ def test_plots_large_team_draws_at_most_50(tmp_path: Path) -> None:
 def test_plots_reject_bad_input(tmp_path: Path) -> None:
     data = synthetic(3, 3, "A", "kinematic")
     with pytest.raises(OutputError, match="agent names"):
-        write_plots(data, {}, tmp_path, names(2), "kinematic", "A")
+        write_plots(data, (), tmp_path, names(2), "kinematic", "A")
     with pytest.raises(OutputError, match="'tau'"):
-        write_plots(data, {}, tmp_path, names(3), "adaptive", "A")
+        write_plots(data, (), tmp_path, names(3), "adaptive", "A")
     del data["q"]
     with pytest.raises(OutputError, match="'q'"):
-        write_plots(data, {}, tmp_path, names(3), "kinematic", "A")
+        write_plots(data, (), tmp_path, names(3), "kinematic", "A")
 
 
 def test_plots_do_not_touch_pyplot() -> None:
@@ -131,7 +131,7 @@ def test_plots_do_not_touch_pyplot() -> None:
             "from test_outputs import synthetic\n"
             "from chainsym.report.plots import write_plots\n"
             "d = tempfile.mkdtemp()\n"
-            "write_plots(synthetic(2, 3, 'B', 'kinematic'), {}, pathlib.Path(d), ['a', 'b'],"
+            "write_plots(synthetic(2, 3, 'B', 'kinematic'), (), pathlib.Path(d), ['a', 'b'],"
             " 'kinematic', 'B')\n"
             "assert 'matplotlib.pyplot' not in sys.modules\n")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,

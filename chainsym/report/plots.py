@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator, Mapping
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -137,9 +137,12 @@ def _panels(team, t, arr, ylabels, title, size) -> Figure:
     return fig
 
 
-def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
-                 law: str, form: str) -> Iterator[tuple[str, Figure]]:
-    """Yield (file name, figure) one at a time, so only one figure is alive while saving."""
+def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
+                 agent_names: list[str], law: str, form: str) -> Iterator[tuple[str, Figure]]:
+    """Yield (file name, figure) one at a time, so only one figure is alive while saving.
+
+    ``parameter_names`` label the estimates of a_hat (Summary.inertia_parameters); without
+    one name per estimate they are called a_1, a_2, ..."""
     form = _form(form)
     t = _require(data, "t", 1)
     x = _require(data, "x", 3)
@@ -232,18 +235,18 @@ def iter_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: lis
     if "a_hat" in data:
         a_hat = sub(_require(data, "a_hat", 3))
         p = a_hat.shape[2]
-        pnames = (summary or {}).get("inertia_parameters")
-        if not (isinstance(pnames, (list, tuple)) and len(pnames) == p):
+        pnames = list(parameter_names or ())
+        if len(pnames) != p:
             pnames = [f"a_{k + 1}" for k in range(p)]
         yield "parameters.png", _panels(
             team, t, a_hat, [f"estimate of {name}" for name in pnames],
             f"parameter estimates a_hat of {team.who}, {law} law", (8.0, max(3.0, 2.2 * p + 1.0)))
 
 
-def make_figures(data: Mapping[str, np.ndarray], summary: dict, agent_names: list[str],
-                 law: str, form: str) -> dict[str, Figure]:
+def make_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
+                 agent_names: list[str], law: str, form: str) -> dict[str, Figure]:
     """All figures at once, by file name (for tests and notebooks; write_plots streams)."""
-    return dict(iter_figures(data, summary, agent_names, law, form))
+    return dict(iter_figures(data, parameter_names, agent_names, law, form))
 
 
 def _save_atomic(fig: Figure, path: Path) -> None:
@@ -261,12 +264,12 @@ def _save_atomic(fig: Figure, path: Path) -> None:
         raise
 
 
-def write_plots(data: dict[str, np.ndarray], summary: dict, out_dir: Path,
+def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out_dir: Path,
                 agent_names: list[str], law: str, form: str) -> list[Path]:
     """Write the PNG plots of one results folder and return their paths, in order.
 
     ``data`` holds the arrays of ``trajectory.npz``; at most ``MAX_AGENTS`` agents are drawn
-    (evenly chosen, said in each title). ``summary`` may give ``inertia_parameters`` names.
+    (evenly chosen, said in each title); ``parameter_names`` label the estimates a_hat.
     """
     out_dir = Path(out_dir)
     try:
@@ -274,7 +277,7 @@ def write_plots(data: dict[str, np.ndarray], summary: dict, out_dir: Path,
     except OSError as exc:
         raise OutputError(f"cannot create the plot folder {out_dir}: {exc.strerror}") from exc
     written: list[Path] = []
-    for name, fig in iter_figures(data, summary, agent_names, law, form):
+    for name, fig in iter_figures(data, parameter_names, agent_names, law, form):
         path = out_dir / name
         try:
             _save_atomic(fig, path)

@@ -41,6 +41,7 @@ import numpy as np
 from .. import __version__
 from ..errors import OutputError
 from ..runtime.signals import SignalLatch
+from .summary import Summary
 
 #: rename errors that mean "the destination exists (and is not empty)"
 _EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
@@ -56,8 +57,12 @@ _REFUSE_HINT = ("give --out a new folder, or an existing chainsym results folder
                 "one away yourself if it should be replaced")
 
 
-def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: dict,
+def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary | dict,
                   plots: Callable[[Path], list] | None = None) -> Path:
+    """Write trajectory.npz, summary.json (``summary.to_dict()`` for a Summary, else the
+    document given, plus ``files``), the plots ``plots(folder)`` makes and the marker file
+    into ``out_dir``, replacing it only as a whole."""
+    doc = summary.to_dict() if isinstance(summary, Summary) else dict(summary)
     out_dir = Path(out_dir)
     parent = out_dir.parent
     with SignalLatch():
@@ -73,8 +78,8 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: dict,
             if plots is not None:
                 made = plots(tmp)
                 files += [Path(p).name for p in made]
-            summary = dict(summary, files=sorted(files))
-            (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True)
+            doc["files"] = sorted(files)
+            (tmp / "summary.json").write_text(json.dumps(doc, indent=2, sort_keys=True)
                                               + "\n")
             (tmp / MARKER).write_text(f"results of a chainsym {__version__} run; chainsym "
                                       "simulate may replace this folder\n")

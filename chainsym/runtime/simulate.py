@@ -1,5 +1,10 @@
 """The multi-agent simulation: set-up, the recorded loop over the engine, partial results.
 
+``simulate`` runs named steps: ``_set_up`` (artifact, invertibility check, delta, engine),
+``_stiffness`` and the turn-rate check (preflight.py: Advice), ``_first_outputs`` (t = 0),
+a ``Record`` (record.py), ``_loop`` (which returns a StopReason, outcome.py) and the
+Summary (report/summary.py).
+
 The plant is the spec's own physical model (form A: kinematics and dynamics with each agent's
 true parameters and the disturbance signals) or the chained system with phi (form B); the
 controller sees the plant's true chained velocity. The leader is integrated in the same RK4.
@@ -7,7 +12,6 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -19,10 +23,14 @@ from ..artifacts.cache import Artifact, generate
 from ..codegen import abi
 from ..codegen.layout import Layout
 from ..errors import Interruption, SimulationError, SpecError
-from ..model.spec import FormA, Spec
+from ..model.spec import Spec
 from ..model.vocabulary import require_law
+from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
+from .outcome import Advice, StopKind, StopReason
+from .preflight import Stiffness, check_invertible, stiffness_estimate, turn_rate_advice
+from .record import Record
 from .signals import SignalLatch
 
 #: seconds of work per engine call: SIGINT and SIGTERM are acted on between two calls
@@ -52,30 +60,28 @@ class _Pacer:
 
 
 @dataclass
-class Stiffness:
-    rate: float                 # estimated fastest closed-loop rate (1/s)
-    dt_rate: float              # dt * rate; RK4's real-axis limit is about 2.785
-    suggested_dt: float
-    suggested_floor: float | None
-    ok: bool
-
-    def message(self, dt: float) -> str:
-        text = (f"stiffness: dt * rate = {self.dt_rate:.2f} (rate {self.rate:.3g}/s) is beyond "
-                f"RK4's stable range (~2.5); try --dt {self.suggested_dt:.2g}")
-        if self.suggested_floor is not None:
-            text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
-        return text
-
-
-@dataclass
 class SimulationResult:
+    """A run's recorded arrays, its summary, why it stopped and the advice given before it."""
+
     data: dict[str, np.ndarray]
-    summary: dict
-    complete: bool
-    reason: str | None = None
+    summary: Summary
+    stop: StopReason
     stiffness: Stiffness | None = None
     artifact: Artifact | None = None
-    warnings: list[str] = field(default_factory=list)
+    advice: list[Advice] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return self.stop.complete
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run stopped (None when complete), as summary.json says it."""
+        return self.stop.text
+
+    @property
+    def warnings(self) -> list[str]:
+        return [a.text for a in self.advice]
 
 
 def initial_state(spec: Spec, L: Layout) -> np.ndarray:
@@ -151,122 +157,6 @@ def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, s
     return mx
 
 
-#: configurations sampled per parameter set by ``check_invertible`` (q in [-2, 2], seed 0)
-INVERTIBILITY_SAMPLES = 256
-
-
-def check_invertible(artifact: Artifact, spec: Spec, L: Layout, C: np.ndarray,
-                     fns: dict) -> None:
-    """The dynamic laws solve with M~(q) and B~(q): refuse a team for which either is singular
-    somewhere in the sampled configurations (q in [-2, 2] and the agents' initial states,
-    with every agent's own parameters). A determinant that changes sign between samples
-    vanishes in between, where the law would divide by zero (e.g. a B(q) with a cos(theta)
-    row is singular at theta = pi/2)."""
-    f = fns.get("matrices")
-    if not L.dynamic or f is None or spec.m == 0:
-        return
-    P = C[:, :L.n_params]
-    if np.all(P == P[0]):
-        params, first = P[:1], np.array([0])
-    else:
-        params, first = np.unique(P, axis=0, return_index=True)
-    K = INVERTIBILITY_SAMPLES
-    rng = np.random.default_rng(0)
-    Q = rng.uniform(-2.0, 2.0, (L.nq, K))
-    Q[:, 0] = spec.agents[0].init[:L.nq]
-    names = spec.model.configuration
-    for k, j in sorted(enumerate(first), key=lambda kj: kj[1]):
-        Qj = Q.copy()
-        Qj[:, 0] = spec.agents[j].init[:L.nq]
-        z2, zq = np.zeros((2, K)), np.zeros((L.nq, K))
-        out = f.map(K)(Qj, z2, zq, z2, z2, np.tile(params[k][:, None], (1, K)))
-        for label, idx, path in (("B~", 3, "model.dynamics.input_matrix"),
-                                 ("M~", 0, "model.dynamics.mass_matrix")):
-            A = np.asarray(out[idx])
-            with np.errstate(all="ignore"):
-                # det / (|row 1| |row 2|), without products that could overflow
-                r1, r2 = np.hypot(A[0], A[2]), np.hypot(A[1], A[3])
-                sine = (A[0] / r1) * (A[3] / r2) - (A[2] / r1) * (A[1] / r2)
-            who = f"agent {spec.agents[j].name}'s parameters"
-            where = lambda i: ", ".join(f"{n} = {Qj[a, i]:.3g}"          # noqa: E731
-                                        for a, n in enumerate(names))
-            hint = ("give dynamics whose M and B are invertible for every configuration "
-                    "(`chainsym check` shows min |det B~| and |det M~|), or simulate with "
-                    "--law kinematic, which does not use them")
-            finite = np.all(np.isfinite(A), axis=0)
-            if not finite.all():
-                i = int(np.argmin(finite))
-                raise SpecError(path, f"{label} is not finite at {where(i)} with {who}; the "
-                                f"{L.law} law needs its inverse", hint)
-            tiny = ~(np.abs(sine) > 1e-12)
-            flip = np.flatnonzero(np.sign(sine) != np.sign(sine[0]))
-            if tiny.any() or flip.size:
-                i = int(np.argmax(tiny)) if tiny.any() else int(flip[0])
-                what = (f"is singular at {where(i)}" if tiny.any() else
-                        f"is singular somewhere in the state space: det {label} changes sign "
-                        f"between {where(0)} and {where(i)}")
-                raise SpecError(path, f"{label} {what} (with {who}); the {L.law} law "
-                                f"divides by it", hint)
-
-
-def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, decay: float,
-                       floor: float, t_final: float, dt: float) -> Stiffness:
-    """MATH.md section 9: in z the kinematic closed loop is z_j' = -(e_j + Delta_j) + phi~_j,
-    whose slope at e = 0 is (gamma + delta) / sqrt(exp(-decay t) + floor), largest at t_final;
-    times the coupling bound max_j (2 d_j + b_j)."""
-    lam = max(graph.gershgorin_bound(), 1e-12)
-    smooth = math.exp(-decay * t_final) + floor
-    slope = float(np.max(gamma + delta)) / math.sqrt(smooth) if smooth > 0 else math.inf
-    rate = lam * (1.0 + slope)
-    dt_rate = dt * rate
-    suggested_dt = 2.0 / rate if rate > 0 else dt
-    denom = 2.0 / (dt * lam) - 1.0
-    floor_needed = (float(np.max(gamma + delta)) / denom) ** 2 if denom > 0 else None
-    return Stiffness(rate, dt_rate, suggested_dt, floor_needed, dt_rate <= 2.5)
-
-
-def _summary(spec: Spec, law: str, data: dict, steps_done: int, wall: float, complete: bool,
-             reason: str | None, artifact: Artifact, delta: np.ndarray, extra: dict) -> dict:
-    ex = np.linalg.norm(data["x"] - data["xd"][:, None, :], axis=2)      # N x m
-    ez = np.linalg.norm(data["z"] - data["xd"][:, None, :], axis=2)
-    inputs = data["tau"] if "tau" in data else data["eta"]
-    peak_in = np.max(np.abs(inputs), axis=(0, 2)) if inputs.shape[0] else np.zeros(spec.m)
-    agents = []
-    for j, a in enumerate(spec.agents):
-        agents.append({
-            "name": a.name,
-            "final_x_error": float(ex[-1, j]) if ex.shape[0] else None,
-            "peak_x_error": float(np.max(ex[:, j])) if ex.shape[0] else None,
-            "final_z_error": float(ez[-1, j]) if ez.shape[0] else None,
-            "peak_z_error": float(np.max(ez[:, j])) if ez.shape[0] else None,
-            "peak_input": float(peak_in[j]),
-        })
-    out = {
-        "spec_name": spec.name,
-        "spec_hash": spec.hash,
-        "law": law,
-        "form": spec.form,
-        "n": spec.n,
-        "m": spec.m,
-        "dt": spec.simulation.dt,
-        "t_final": spec.simulation.t_final,
-        "t_reached": float(data["t"][-1]) if data["t"].size else 0.0,
-        "steps": steps_done,
-        "record_every": spec.simulation.record_every,
-        "wall_time_s": wall,
-        "complete": complete,
-        "reason": reason,
-        "backend": artifact.backend,
-        "artifact": str(artifact.path),
-        "delta": [float(v) for v in delta],
-        "max_final_x_error": float(np.max(ex[-1])) if ex.shape[0] and spec.m else None,
-        "max_final_z_error": float(np.max(ez[-1])) if ez.shape[0] and spec.m else None,
-        "agents": agents,
-    }
-    out.update(extra)
-    return out
-
-
 def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
              artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
              progress_stream=None) -> SimulationResult:
@@ -289,8 +179,67 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                         "give e.g. threads = 2")
     law = law or spec.controller.law
     require_law(spec.form, law, "law")
+    run = _set_up(spec, law, backend, artifact, threads, latch)
+    stiff = _stiffness(run)
+    advice = [a for a in (stiff.advice(),) if a is not None]
+    res = _first_outputs(run)
+    if res.status == OK and spec.m:
+        turn = _beta_rate(run.artifact, run.fns, spec, run.L, run.graph, run.S, run.C,
+                          run.glob, run.out, run.xd_out)
+        advice += [a for a in (turn_rate_advice(turn, run.dt),) if a is not None]
+    rec = Record(run)
+    if res.status != OK:
+        raise SimulationError("the initial state gives a non-finite control",
+                              "check the initial states and eps")
+    rec.take(0, 0)
+    stop, wall = _loop(run, rec, latch, _progress(spec.simulation.steps, quiet,
+                                                  progress_stream))
+    data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
+    artifact = run.artifact
+    try:
+        summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
+                            artifact.backend, str(artifact.path), run.delta, stiff,
+                            [a.text for a in advice], int(threads),
+                            artifact.manifest.get("flags", []))
+    except MemoryError:
+        raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
+                              f"{spec.m} agents", "raise --record-every or "
+                              "simulation.record_every, or lower --t-final") from None
+    return SimulationResult(data, summary, stop, stiff, artifact, advice)
+
+
+@dataclass
+class _Run:
+    """A run set up: the layout, graph, constants, globals, engine and its buffers; ``S``
+    (and ``out``, ``xd_out``) are at step ``step``."""
+
+    spec: Spec
+    law: str
+    artifact: Artifact
+    L: Layout
+    graph: CSRGraph
+    C: np.ndarray
+    fns: dict
+    glob: np.ndarray
+    delta: np.ndarray
+    S: np.ndarray
+    sd: np.ndarray
+    eng: object
+    out: np.ndarray
+    xd_out: np.ndarray
+    xd_max: np.ndarray
+    step: int = 0
+
+    @property
+    def dt(self) -> float:
+        return self.spec.simulation.dt
+
+
+def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threads: int,
+            latch: SignalLatch) -> _Run:
+    """Build or take the artifact, refuse singular dynamics, find delta and make the engine."""
     sim = spec.simulation
-    dt, steps, rec = sim.dt, sim.steps, sim.record_every
+    dt, steps = sim.dt, sim.steps
     artifact = artifact or generate(spec, backend=backend)
     L = Layout(**artifact.manifest["layouts"][law])
     n, m = spec.n, spec.m
@@ -298,7 +247,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     C = constants(spec, L)
     stages = artifact.manifest["stages"]
     fns = load_functions(artifact, ["matrices", stages[law]["gam"], stages["kinematic"]["mid"]])
-    check_invertible(artifact, spec, L, C, fns)
+    check_invertible(spec, L, C, fns)
     glob = globals_vector(spec, L)
     _stop_early(latch, "while the run was set up")
     if spec.controller.delta is not None:
@@ -309,75 +258,51 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     S = initial_state(spec, L)
     sd = np.array(spec.leader.init, dtype=float)
     eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads)
-    out = np.zeros((m, L.nout))
-    xd_out = np.zeros(2 * n)
-    xd_max = np.zeros(n)
-    warnings: list[str] = []
+    return _Run(spec, law, artifact, L, graph, C, fns, glob, delta, S, sd, eng,
+                np.zeros((m, L.nout)), np.zeros(2 * n), np.zeros(n))
 
-    # gamma at the initial state, for the stiffness estimate
-    gam_f = fns[artifact.manifest["stages"][law]["gam"]]
+
+def _stiffness(run: _Run) -> Stiffness:
+    """The stiffness estimate, with gamma at the initial state."""
+    spec, law, artifact, L = run.spec, run.law, run.artifact, run.L
+    n, m = spec.n, spec.m
+    gam_f = run.fns[artifact.manifest["stages"][law]["gam"]]
     zeros = np.zeros((n, m))
     gam0 = np.asarray(gam_f.map(m)(*abi.stage_args(
-        s=S.T, e=zeros, ed=zeros, t=np.zeros((1, m)), c=C.T,
-        g=np.tile(glob[:, None], (1, m))))) if m else np.zeros((n, 1))
-    stiff = stiffness_estimate(graph, np.max(gam0, axis=1), delta, spec.controller.decay,
-                               spec.controller.floor, sim.t_final, dt)
-    if not stiff.ok:
-        warnings.append(stiff.message(dt))
+        s=run.S.T, e=zeros, ed=zeros, t=np.zeros((1, m)), c=run.C.T,
+        g=np.tile(run.glob[:, None], (1, m))))) if m else np.zeros((n, 1))
+    return stiffness_estimate(run.graph, np.max(gam0, axis=1), run.delta,
+                              spec.controller.decay, spec.controller.floor,
+                              spec.simulation.t_final, run.dt)
 
-    res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
-    if spec.simulation.initial_velocity == "matched" and L.dynamic:
-        S[:, L.slot("state", "u")] = out[:, L.slot("out", "u_cmd")]
-        res = eng.run(0, 0, S, sd, out, xd_out, xd_max)
-    if res.status == OK and m:
-        turn = _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out)
-        if turn * dt > 0.5:
-            warnings.append(f"stiffness: beta' reaches {turn:.3g} rad/s at t = 0, "
-                            f"{turn * dt:.2g} rad per step; try --dt {0.2 / turn:.2g} or a "
-                            "larger eps (G^-1 grows like 1/eps^2)")
-    samples = list(range(0, steps + 1, rec))
-    if samples[-1] != steps:
-        samples.append(steps)
-    N = len(samples)
-    form_a = isinstance(spec.model, FormA)
-    shapes = {"t": (N,), "xd": (N, n), "xd_dot": (N, n)}
-    if form_a:
-        shapes["qd"] = (N, L.nq)
-    recorded = [(name, part, L.slot(part, entry)) for name, part, entry in L.recorded()]
-    shapes.update({name: (N, m, sl.stop - sl.start) for name, _, sl in recorded})
-    try:
-        data = {k: np.zeros(s) for k, s in shapes.items()}
-    except MemoryError:
-        need = sum(math.prod(s) for s in shapes.values()) * 8
-        raise SimulationError(f"cannot allocate the recorded data ({need / 1024 ** 3:.3g} GiB "
-                              f"for {N} samples of {m} agents)", "raise --record-every or "
-                              "simulation.record_every, or lower --t-final") from None
 
-    source = {"out": out, "state": S, "consts": C}
+def _first_outputs(run: _Run):
+    """The outputs at t = 0 (a call of no steps); with initial_velocity: matched the
+    dynamic laws start at the commanded velocity."""
+    L = run.L
+    res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
+    if run.spec.simulation.initial_velocity == "matched" and L.dynamic:
+        run.S[:, L.slot("state", "u")] = run.out[:, L.slot("out", "u_cmd")]
+        res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
+    return res
 
-    def record(k: int, step: int) -> None:
-        data["t"][k] = step * dt
-        data["xd"][k] = xd_out[:n]
-        data["xd_dot"][k] = xd_out[n:]
-        if form_a:
-            data["qd"][k] = sd
-        for name, part, sl in recorded:
-            data[name][k] = source[part][:, sl]
 
-    if res.status != OK:
-        raise SimulationError("the initial state gives a non-finite control",
-                              "check the initial states and eps")
-    record(0, 0)
-    done_k, steps_done, reason = 0, 0, None
+def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, float]:
+    """Integrate from sample to sample; returns why the loop stopped and its wall time.
+
+    Python is entered between engine calls only: one call per recorded sample, a long gap
+    between samples cut into calls of about CALL_SECONDS each (see _Pacer). A signal stops
+    the loop at the step reached, which is recorded."""
+    spec, eng, dt, m = run.spec, run.eng, run.dt, run.spec.m
+    S, sd, out, xd_out, xd_max = run.S, run.sd, run.out, run.xd_out, run.xd_max
+    samples = rec.samples
+    stop = StopReason(StopKind.COMPLETE, samples[-1] * dt)
     step = 0                  # the step the state S (and out, xd_out) is at
-    complete = True
-    bar = _progress(steps, quiet, progress_stream)
-    # Python is entered between engine calls only: one call per recorded sample, a long
-    # gap between samples cut into calls of about CALL_SECONDS each (see _Pacer)
+    res = None
     pace = _Pacer(20_000 // max(1, m))
     t0 = time.perf_counter()
     try:
-        for k in range(1, N):
+        for k in range(1, len(samples)):
             target = samples[k]
             while step < target and not latch.pending:
                 nst = min(pace.n, target - step)
@@ -389,40 +314,24 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                 step += nst
                 if bar is not None:
                     bar.update(nst)
-            if res.status != OK:
+            if res is not None and res.status != OK:
                 who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
                 tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
-                what = "non-finite state" if res.status == NONFINITE else "evaluation failure"
-                reason = f"{what} at t = {tbad:.6g} s in agent {who}"
-                complete = False
+                kind = StopKind.NONFINITE if res.status == NONFINITE else StopKind.EVALUATION
+                stop = StopReason(kind, tbad, who)
                 break
             if step < target:                     # a signal: stop at the step reached
-                signame = latch.take()
-                reason = f"interrupted by {signame} at t = {step * dt:.6g} s"
-                complete = False
-                if step > samples[done_k]:        # out, xd_out hold the outputs at `step`
-                    record(k, step)
-                    done_k, steps_done = k, step
+                stop = StopReason(StopKind(latch.take()), step * dt)
+                if step > samples[rec.done_k]:    # out, xd_out hold the outputs at `step`
+                    rec.take(k, step)
                 break
-            record(k, target)
-            done_k, steps_done = k, target
+            rec.take(k, target)
     finally:
         wall = time.perf_counter() - t0
         if bar is not None:
             bar.close()
-    if not complete:
-        data = {k: v[:done_k + 1] for k, v in data.items()}
-    try:
-        summary = _summary(spec, law, data, steps_done, wall, complete, reason, artifact,
-                           delta, {"stiffness": {"dt_rate": stiff.dt_rate, "rate": stiff.rate,
-                                                 "ok": stiff.ok}, "warnings": warnings,
-                                   "threads": int(threads),
-                                   "flags": artifact.manifest.get("flags", [])})
-    except MemoryError:
-        raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
-                              f"{m} agents", "raise --record-every or simulation.record_every, "
-                              "or lower --t-final") from None
-    return SimulationResult(data, summary, complete, reason, stiff, artifact, warnings)
+    run.step = step
+    return stop, wall
 
 
 def _stop_early(latch: SignalLatch, when: str) -> None:

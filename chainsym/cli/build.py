@@ -1,0 +1,139 @@
+"""``chainsym generate``, ``doctor`` and ``prune``: the generated code, the environment
+that builds it, and the cache that keeps it."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .. import __version__
+from ..errors import BuildError
+from .common import load, table
+
+
+def build_artifact(spec, backend: str, force: bool = False, fast_math: bool = False):
+    """The artifact; when a cached entry had to be rebuilt because it no longer loaded,
+    a warning on stderr says so."""
+    from ..artifacts.cache import generate
+    if fast_math and backend != "compiled":
+        raise BuildError("--fast-math applies to the compiled backend only",
+                         "drop --fast-math or use --backend compiled")
+    try:
+        art = generate(spec, backend=backend, force=force, fast_math=fast_math)
+    except BuildError as exc:
+        if backend == "compiled" and "no C compiler" in exc.message:
+            raise BuildError(exc.message, "install a C compiler, or pass --backend vm to use "
+                             "CasADi's interpreter (much slower)") from exc
+        raise
+    if art.note:
+        print(f"warning: {art.note}", file=sys.stderr)
+    return art
+
+
+def cmd_generate(args) -> int:
+    spec = load(args.spec)
+    t0 = time.perf_counter()
+    art = build_artifact(spec, args.backend, args.force, args.fast_math)
+    wall = time.perf_counter() - t0
+    man = art.manifest
+    print(f"{spec.name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
+          f"backend {man['backend']}")
+    print(f"hash      {man['key'][:12]}  (model {man['model_hash'][:12]})")
+    print(f"artifact  {art.path}")
+    rows = []
+    for name, info in man["functions"].items():
+        ins = ", ".join(f"{i['name']}[{i['size']}]" for i in info["inputs"])
+        outs = ", ".join(f"{o['name']}[{o['size']}]" for o in info["outputs"])
+        rows.append([name, info["ops"], ins, outs])
+    print(table(rows, ["function", "ops", "inputs", "outputs"]))
+    t = man["times"]
+    print(f"times     derive {t['derive_s']:.2f} s, emit {t['emit_s']:.2f} s, codegen "
+          f"{t['codegen_s']:.2f} s, compile {t['compile_s']:.2f} s (at build)")
+    return 0
+
+
+def _doctor_import(name: str) -> tuple[str, bool]:
+    """'<name> <version>' for an importable library, else a MISSING or BROKEN report."""
+    import importlib
+    from ..artifacts.cache import brief
+    try:
+        mod = importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:
+            return f"{name} MISSING (fix: pip install {name})", False
+        return f"{name} BROKEN: {type(exc).__name__}: {brief(exc)}", False
+    except Exception as exc:       # a broken or shadowed install raises anything
+        return (f"{name} BROKEN: {type(exc).__name__}: {brief(exc)} (fix: reinstall it, or "
+                f"remove what shadows it on PYTHONPATH)"), False
+    return f"{name} {getattr(mod, '__version__', 'unknown version')}", True
+
+
+def cmd_doctor(args) -> int:
+    """Report the environment item by item; every missing or broken item is reported (no
+    item stops the others) and makes the exit status 4."""
+    import platform
+    from ..artifacts.compiler import STRICT_FLAGS, compile_shared, find_compiler, vector_libm
+    ok = True
+    print(f"chainsym {__version__}, Python {platform.python_version()} on {platform.machine()}")
+    reports = []
+    for name in ("sympy", "casadi", "numpy", "scipy", "matplotlib"):
+        text, good = _doctor_import(name)
+        ok &= good
+        reports.append(text)
+    if all("MISSING" not in r and "BROKEN" not in r for r in reports):
+        print(", ".join(reports))
+    else:
+        for r in reports:
+            print(f"library:  {r}")
+    try:
+        comp = find_compiler()
+    except BuildError as exc:
+        print(f"compiler: MISSING: {exc}")
+        comp, ok = None, False
+    if comp is not None:
+        print(f"compiler: {comp.path}: {comp.version}")
+        print(f"target:   -march=native resolves to {comp.target}; OpenMP "
+              f"{'available' if comp.openmp else 'not available'}")
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                src = Path(tmp) / "probe.c"
+                src.write_text("#include <math.h>\n"
+                               "double chainsym_probe(double x){return sin(x);}\n")
+                secs = compile_shared(comp, [str(src)], str(Path(tmp) / "probe.so"),
+                                      STRICT_FLAGS)
+            print(f"test compile: ok ({secs:.2f} s, flags {' '.join(STRICT_FLAGS)})")
+        except (BuildError, OSError) as exc:
+            message = exc.message if isinstance(exc, BuildError) else str(exc)
+            print(f"test compile: BROKEN: {' '.join(message.split())}")
+            ok = False
+        else:
+            vec = vector_libm(comp)
+            print("vector libm: " + (f"yes ({vec}): --fast-math builds vectorise across "
+                                     "agents" if vec else "no: --fast-math builds stay scalar"))
+    print(f"cores:    {len(os.sched_getaffinity(0))} usable (--threads; used from 256 agents)")
+    if not ok:
+        print("some items are MISSING or BROKEN (see above)")
+    return 0 if ok else 4
+
+
+def cmd_prune(args) -> int:
+    """Remove what this chainsym can never use; with --dry-run also list what is kept
+    because it is not chainsym's."""
+    from ..artifacts.cache import default_root, prune
+    root = Path(args.root) if args.root else default_root()
+    kept: list = []
+    removed = prune(root, dry_run=args.dry_run, kept=kept)
+    verb = "would remove" if args.dry_run else "removed"
+    for p in removed:
+        print(f"{verb} {p.path} ({p.bytes / 1e6:.1f} MB): {p.reason}")
+    if args.dry_run:
+        for path, why in kept:
+            print(f"kept {path}: {why}")
+    total = sum(p.bytes for p in removed)
+    print(f"{root}: {verb} {len(removed)} entr{'y' if len(removed) == 1 else 'ies'}, "
+          f"{total / 1e6:.1f} MB" + (f"; {len(kept)} other item(s) kept, not chainsym's"
+                                     if kept else ""))
+    return 0

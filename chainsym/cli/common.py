@@ -1,0 +1,96 @@
+"""What the commands share: loading the spec named on the command line, plain-text tables,
+and writing a file named by -o without replacing anything but a regular file."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from ..errors import OutputError, SpecError
+
+
+def load(path: str):
+    """The validated spec at ``path`` (SpecError naming SPEC when there is no such file)."""
+    from ..specfile import load_spec
+    if not os.path.exists(path):
+        raise SpecError("SPEC", f"no such file: {path}", "give the path of a chainsym YAML spec")
+    return load_spec(path)
+
+
+def table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[i])) for r in rows + [header]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt.format(*header), fmt.format(*["-" * w for w in widths])]
+    lines += [fmt.format(*[str(c) for c in r]) for r in rows]
+    return "\n".join(lines)
+
+
+def atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place.
+
+    Only a regular file is ever replaced, or a new one created. A symbolic link to a regular
+    file is kept and its target is replaced (the link is the user's, the file is what -o
+    names); a device, FIFO, socket, folder, or a link to one of them or to nothing, is
+    refused with an OutputError and left as it was."""
+    target = write_target(path)
+    tmp = None
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        mode = target.stat().st_mode & 0o7777 if target.exists() else 0o644
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{_short(target.name)}.",
+                                   suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+        tmp = None
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}",
+                          "choose a writable location with -o") from exc
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def write_target(path: Path) -> Path:
+    """The file that writing ``path`` replaces (a link's target), or OutputError when that
+    is not a regular file or a new one."""
+    target = path
+    kind = _special_kind(path)
+    if kind is None and path.is_symlink():
+        target = Path(os.path.realpath(path))
+        kind = _special_kind(target) if target.exists() else "a symbolic link to nothing"
+    if kind is not None:
+        raise OutputError(f"cannot write {path}: it is {kind}, not a regular file",
+                          "give -o a new file or a regular file to replace")
+    return target
+
+
+def _special_kind(path: Path) -> str | None:
+    """What stands at ``path`` when it is neither missing, a regular file nor a link."""
+    import stat
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
+def _short(name: str, keep: int = 200) -> str:
+    """``name``, or for a long one its start and a hash (temporary names fit NAME_MAX)."""
+    import hashlib
+    if len(name.encode()) <= keep:
+        return name
+    return name.encode()[:180].decode(errors="ignore") + "~" + \
+        hashlib.sha256(name.encode()).hexdigest()[:16]

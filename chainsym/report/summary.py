@@ -1,0 +1,114 @@
+"""The summary of one run: a typed record, and the summary.json it writes.
+
+``Summary`` and ``AgentSummary`` are what the CLI prints, the plots label and the API
+returns; ``Summary.to_dict()`` is the content of summary.json (docs/spec.md lists its keys).
+``summarise`` makes one from the recorded data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.spec import FormA, Spec
+from ..runtime.preflight import Stiffness
+
+
+@dataclass(frozen=True)
+class AgentSummary:
+    """One agent's error norms over the recorded samples (None without samples) and its
+    largest input (|tau| for the dynamic laws, |eta| for the kinematic law)."""
+
+    name: str
+    final_x_error: float | None
+    peak_x_error: float | None
+    final_z_error: float | None
+    peak_z_error: float | None
+    peak_input: float
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "final_x_error": self.final_x_error,
+                "peak_x_error": self.peak_x_error, "final_z_error": self.final_z_error,
+                "peak_z_error": self.peak_z_error, "peak_input": self.peak_input}
+
+
+@dataclass(frozen=True)
+class Summary:
+    """One run: what ran, how far it got, the errors reached and the checks' figures."""
+
+    spec_name: str
+    spec_hash: str
+    law: str
+    form: str
+    n: int
+    m: int
+    dt: float
+    t_final: float
+    t_reached: float
+    steps: int                          # steps done
+    record_every: int
+    wall_time_s: float
+    complete: bool
+    reason: str | None                  # why the run stopped (StopReason.text)
+    backend: str
+    artifact: str                       # the generated-code folder
+    delta: tuple[float, ...]            # the bounds on |x_d'| used
+    max_final_x_error: float | None
+    max_final_z_error: float | None
+    agents: tuple[AgentSummary, ...]
+    stiffness: Stiffness                # the estimate (summary.json: dt_rate, rate, ok)
+    warnings: tuple[str, ...]
+    threads: int
+    flags: tuple[str, ...]              # compiler flags of the artifact
+    inertia_parameters: tuple[str, ...]  # form A: the names of a (estimated by adaptive)
+
+    def to_dict(self) -> dict:
+        """The content of summary.json (without ``files``, which write_results adds)."""
+        return {
+            "spec_name": self.spec_name, "spec_hash": self.spec_hash, "law": self.law,
+            "form": self.form, "n": self.n, "m": self.m, "dt": self.dt,
+            "t_final": self.t_final, "t_reached": self.t_reached, "steps": self.steps,
+            "record_every": self.record_every, "wall_time_s": self.wall_time_s,
+            "complete": self.complete, "reason": self.reason, "backend": self.backend,
+            "artifact": self.artifact, "delta": list(self.delta),
+            "max_final_x_error": self.max_final_x_error,
+            "max_final_z_error": self.max_final_z_error,
+            "agents": [a.to_dict() for a in self.agents],
+            "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
+            "threads": self.threads, "flags": list(self.flags),
+            "inertia_parameters": list(self.inertia_parameters),
+        }
+
+
+def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
+              complete: bool, reason: str | None, backend: str, artifact: str,
+              delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
+              flags: list[str]) -> Summary:
+    """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``)."""
+    ex = np.linalg.norm(data["x"] - data["xd"][:, None, :], axis=2)      # N x m
+    ez = np.linalg.norm(data["z"] - data["xd"][:, None, :], axis=2)
+    inputs = data["tau"] if "tau" in data else data["eta"]
+    peak_in = np.max(np.abs(inputs), axis=(0, 2)) if inputs.shape[0] else np.zeros(spec.m)
+    some = ex.shape[0] > 0
+    agents = tuple(AgentSummary(
+        name=a.name,
+        final_x_error=float(ex[-1, j]) if some else None,
+        peak_x_error=float(np.max(ex[:, j])) if some else None,
+        final_z_error=float(ez[-1, j]) if some else None,
+        peak_z_error=float(np.max(ez[:, j])) if some else None,
+        peak_input=float(peak_in[j])) for j, a in enumerate(spec.agents))
+    sim = spec.simulation
+    return Summary(
+        spec_name=spec.name, spec_hash=spec.hash, law=law, form=spec.form, n=spec.n,
+        m=spec.m, dt=sim.dt, t_final=sim.t_final,
+        t_reached=float(data["t"][-1]) if data["t"].size else 0.0,
+        steps=steps_done, record_every=sim.record_every, wall_time_s=wall,
+        complete=complete, reason=reason, backend=backend, artifact=artifact,
+        delta=tuple(float(v) for v in delta),
+        max_final_x_error=float(np.max(ex[-1])) if some and spec.m else None,
+        max_final_z_error=float(np.max(ez[-1])) if some and spec.m else None,
+        agents=agents, stiffness=stiffness, warnings=tuple(warnings),
+        threads=int(threads), flags=tuple(flags),
+        inertia_parameters=tuple(spec.model.inertia_parameters)
+        if isinstance(spec.model, FormA) else ())

@@ -1,0 +1,91 @@
+"""How a run ended and what to try next, as records the runtime makes and the CLI renders.
+
+``StopReason`` says why the loop stopped (its ``kind``, the time, the agent); ``Advice`` is
+a pre-run warning with its figures (a step to try, a smoothing floor to try). Their
+``text`` is what summary.json's ``reason`` and ``warnings`` hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+
+class StopKind(str, Enum):
+    """Why the main loop stopped."""
+
+    COMPLETE = "complete"
+    NONFINITE = "non-finite state"
+    EVALUATION = "evaluation failure"
+    SIGINT = "SIGINT"
+    SIGTERM = "SIGTERM"
+
+    @property
+    def failure(self) -> bool:
+        """The state or the law went wrong (as against a complete run or a signal)."""
+        return self in (StopKind.NONFINITE, StopKind.EVALUATION)
+
+    @property
+    def signal(self) -> bool:
+        return self in (StopKind.SIGINT, StopKind.SIGTERM)
+
+
+@dataclass(frozen=True)
+class StopReason:
+    """Why a run stopped: ``kind``, the time ``t`` (s) it stopped at, and for a failure the
+    agent whose state went wrong (``"leader"`` for the leader)."""
+
+    kind: StopKind
+    t: float
+    agent: str | None = None
+
+    @property
+    def complete(self) -> bool:
+        return self.kind is StopKind.COMPLETE
+
+    @property
+    def text(self) -> str | None:
+        """summary.json's ``reason``: None for a complete run."""
+        if self.kind.failure:
+            return f"{self.kind.value} at t = {self.t:.6g} s in agent {self.agent}"
+        if self.kind.signal:
+            return f"interrupted by {self.kind.value} at t = {self.t:.6g} s"
+        return None
+
+    def __str__(self) -> str:
+        return self.text or "complete"
+
+
+@dataclass(frozen=True)
+class Advice:
+    """A warning from the checks before the loop, with the figures behind it.
+
+    ``cause`` is ``"stiffness"`` (dt times the estimated closed-loop rate is beyond RK4's
+    stable range) or ``"turn rate"`` (beta' at t = 0 turns too far per step); ``figure`` is
+    dt * rate or the radians per step, ``rate`` the rate (1/s or rad/s)."""
+
+    cause: str
+    figure: float
+    rate: float
+    suggested_dt: float
+    suggested_floor: float | None = None
+
+    @property
+    def shown_dt(self) -> float:
+        """The suggested step as the text shows it (two significant digits)."""
+        return float(f"{self.suggested_dt:.2g}")
+
+    @property
+    def text(self) -> str:
+        if self.cause == "stiffness":
+            text = (f"stiffness: dt * rate = {self.figure:.2f} (rate {self.rate:.3g}/s) is "
+                    f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.2g}")
+            if self.suggested_floor is not None:
+                text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
+            return text
+        return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = 0, {self.figure:.2g} "
+                f"rad per step; try --dt {self.suggested_dt:.2g} or a larger eps (G^-1 grows "
+                "like 1/eps^2)")
+
+    def __str__(self) -> str:
+        return self.text
