@@ -66,7 +66,7 @@ def make_spec(*args, **kwargs):
 def cache_root(root: str | None = None) -> Path:
     """chainsym's artifact cache: ``root``, else $CHAINSYM_GENERATED or generated/, relative
     paths taken from the checkout's top."""
-    from chainsym.artifacts.cache import default_root
+    from chainsym.artifacts.names import default_root
     r = Path(root) if root else default_root()
     return r if r.is_absolute() else ROOT / r
 

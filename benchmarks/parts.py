@@ -144,10 +144,10 @@ def part_big(ctx: Ctx, res: dict) -> None:
         wall = time.perf_counter() - t0
         res["big"] = {"m": m, "steps": steps, "threads": threads, "via": "simulate()",
                       "wall_s": wall,
-                      "engine_wall_s": r.summary["wall_time_s"], "complete": r.complete,
+                      "engine_wall_s": r.summary.wall_time_s, "complete": r.complete,
                       "finite": bool(np.all(np.isfinite(r.data["x"]))),
-                      "ns_per_agent_step": r.summary["wall_time_s"] / (m * steps) * 1e9,
-                      "max_final_x_error": r.summary["max_final_x_error"]}
+                      "ns_per_agent_step": r.summary.wall_time_s / (m * steps) * 1e9,
+                      "max_final_x_error": r.summary.max_final_x_error}
     b = res["big"]
     log(f"100k x {steps} via {b['via']} (threads={threads}): {wall:.1f}s (loop {b['engine_wall_s']:.1f}s,"
         f" {b['ns_per_agent_step']:.0f} ns/agent-step), complete={b['complete']}, "

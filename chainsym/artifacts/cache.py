@@ -28,11 +28,9 @@ from .faults import fs_build_error, write_limit
 from .keys import cache_key
 from .manifest import Manifest, validate
 from .names import LIB, default_root, tag_root
-from .prune import prune
-from .verify import brief, import_casadi, verify
+from .verify import import_casadi, verify
 
 #: names the command line and the runtime import from here
-__all__ = ["Artifact", "generate", "default_root", "prune", "brief"]
 
 
 @dataclass(frozen=True)

@@ -179,8 +179,8 @@ def prune(root: Path | None = None, dry_run: bool = False,
     if not is_tagged(root):
         raise OutputError(f"{root} is not a chainsym cache root (it has no CACHEDIR.TAG "
                           "written by chainsym); nothing removed",
-                          f"give the cache root with --root; a root made by an earlier "
-                          f"chainsym is marked by running chainsym generate with it once")
+                          "give the cache root with --root; a root made by an earlier "
+                          "chainsym is marked by running chainsym generate with it once")
     current = builder()
     out: list[Pruned] = []
     try:
