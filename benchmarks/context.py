@@ -88,7 +88,7 @@ class Ctx:
         d = cases.team_dict(m, graph=graph or self.args.graph, law=law, delta=self.delta,
                             t_final=t_final, record_every=record_every)
         if law != "kinematic":
-            # the adaptive law diverges within ~10 steps from the +-2 m box (MATH.md 9:
+            # the adaptive law diverges within ~10 steps from the +-2 m box (docs/math.md, section 12:
             # Gamma against a fast transient); the dynamic laws start from a +-1 m box
             d["team"]["initial"]["box"] = [[-1, 1], [-1, 1], [-0.5, 0.5]]
         return cases.spec_of(d)

@@ -1,6 +1,6 @@
 """Self-checks of the independent reference implementation (tests/reference/).
 
-These pin the reference to MATH.md by independent routes (closed forms, ODE flows, complex
+These pin the reference to docs/math.md by independent routes (closed forms, ODE flows, complex
 steps, finite differences, closed-loop identities), so that comparisons of chainsym against
 it mean something. They do not touch chainsym.
 """
@@ -34,7 +34,7 @@ def load(name):
 
 
 # --------------------------------------------------------------------------------------------
-# group (MATH.md section 2)
+# group (docs/math.md, section 2)
 # --------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("n", [3, 4, 5])

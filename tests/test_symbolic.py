@@ -92,7 +92,7 @@ def test_f_n4_closed_form_and_threshold():
 
 
 def test_reversed_product_is_not_transverse_for_n4():
-    """MATH.md: the order matters; F_1 . F_2 is not transverse where F_2 . F_1 is."""
+    """docs/math.md, section 3: the order matters; F_1 . F_2 is not transverse where F_2 . F_1 is."""
     from chainsym.derivation.transverse import factor
     tr = derive_transverse(4)
     (b1, b2), (e1, e2) = tr.beta, tr.eps
@@ -114,7 +114,7 @@ def test_n5_transversality_figure():
 
 @pytest.mark.parametrize("n", [3, 4, 5])
 def test_z_dot_identity_against_finite_differences(n):
-    """z' = M_z G [v1, v2, -beta'] along the chained system (MATH.md section 4)."""
+    """z' = M_z G [v1, v2, -beta'] along the chained system (docs/math.md, section 4)."""
     tr = derive_transverse(n)
     x = chained_symbols(n)
     z = z_map(x, tr.f)

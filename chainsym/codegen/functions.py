@@ -38,7 +38,7 @@ class Emitted:
 
 def _trig_expanded(m) -> sp.Matrix:
     """sin 2b -> 2 sin b cos b etc.: CasADi shares sin b, cos b but not sin 2b (fewer libm
-    calls in the hot loop; PERF-NOTES)."""
+    calls in the hot loop)."""
     return sp.Matrix(m).applyfunc(sp.expand_trig)
 
 
@@ -57,7 +57,7 @@ class _Builder:
     # ---- the kinematic law core -------------------------------------------------------
     def law_core(self) -> ca.Function:
         """(x, beta, e, t, gamma_t, eps, delta, decay, floor) -> (eta, beta', z, chi, Lambda).
-        [eta, -beta'] = -chi^{-1} (e + Delta), chi^{-1} = G^{-1} M_z^{-1} (MATH.md 4-5)."""
+        [eta, -beta'] = -chi^{-1} (e + Delta), chi^{-1} = G^{-1} M_z^{-1} (docs/math.md, sections 4-5)."""
         n, tr = self.n, self.tr
         x, beta, e = ca.SX.sym("x", n), ca.SX.sym("beta", n - 2), ca.SX.sym("e", n)
         t, gam, eps = ca.SX.sym("t"), ca.SX.sym("gamma", n), ca.SX.sym("eps", n - 2)
@@ -117,7 +117,7 @@ class _Builder:
 
 def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
     """The bound on |phi~| used in Delta: explicit controller.gamma (in x, t) or the derived
-    |blockdiag(1, e^{-f1 N})| gamma_raw (MATH.md section 4)."""
+    |blockdiag(1, e^{-f1 N})| gamma_raw (docs/math.md, section 4)."""
     n = b.n
     ctl = b.spec.controller
     if ctl.gamma is not None:

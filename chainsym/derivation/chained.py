@@ -1,4 +1,4 @@
-"""Form A: the map of a physical robot to chained form (MATH.md sections 1, 6, 8).
+"""Form A: the map of a physical robot to chained form (docs/math.md, sections 1, 6, 8).
 
 Given q' = h(q, u, d), a chained state map x = c(q) and a chained input map v = S(q, x) u,
 verify that x' = g1(x) v1 + g2 v2 + phi(q, d) holds identically, extract phi, and form the

@@ -223,7 +223,7 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
 
 
 def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:
-    """z' = chi [v1, v2, -beta'] along the unperturbed chained system (MATH.md section 4)."""
+    """z' = chi [v1, v2, -beta'] along the unperturbed chained system (docs/math.md, section 4)."""
     x = chained_symbols(n)
     v = input_symbols()
     db = list(beta_rate_symbols(n))

@@ -1,4 +1,4 @@
-"""Dynamics in chained velocities (MATH.md section 6, Properties 1-2).
+"""Dynamics in chained velocities (docs/math.md, section 6, Properties 1-2).
 
 M(q) u' + C(q, u) u + G(q) + D = B(q) tau with u = T v gives
     M~ = T^T M T,  C~ = T^T (M T' + C T),  G~ = T^T G,  B~ = T^T B.

@@ -1,4 +1,4 @@
-"""The Lie group of the n-dimensional chained system (MATH.md section 2).
+"""The Lie group of the n-dimensional chained system (docs/math.md, section 2).
 
 Coordinates x = (x1, xbar), xbar = (x2..xn); N is the (n-1)x(n-1) lower shift matrix and
 (e^{sN})_{ij} = s^{i-j}/(i-j)!. The product x.y = (x1 + y1, e^{y1 N} xbar + ybar) makes the

@@ -1,4 +1,4 @@
-"""Transverse functions f(beta) for the chained system (MATH.md section 3, Lemma 1).
+"""Transverse functions f(beta) for the chained system (docs/math.md, section 3, Lemma 1).
 
 n = 3: f = exp(eps (sin b X1 + cos b X2)) = (eps sin b, eps cos b, eps^2/4 sin 2b), eq. (40).
 n > 3: f = F_{n-2}(b_{n-2}) . ... . F_1(b_1) with F_k = exp(eps_k (sin b_k X1 + cos b_k X_{k+1})).
@@ -76,7 +76,7 @@ def z_map(x, f) -> sp.Matrix:
 
 
 def M_z(z, f) -> sp.Matrix:
-    """M_z = dr_{f^{-1}}(x) dl_z(f) = [[1, 0], [N zbar, e^{-f1 N}]] (MATH.md section 4)."""
+    """M_z = dr_{f^{-1}}(x) dl_z(f) = [[1, 0], [N zbar, e^{-f1 N}]] (docs/math.md, section 4)."""
     n = len(z)
     return group.dr(group.inverse(f), n) * group.dl(z, f)
 

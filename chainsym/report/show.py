@@ -33,7 +33,7 @@ def as_sympy(obj: object) -> sp.Basic | sp.MatrixBase:
         return obj
     if isinstance(obj, (list, tuple)):
         return sp.ImmutableMatrix(obj)
-    # strict: never parse raw text (SPEC-FORMAT: expressions are not sympified)
+    # strict: never parse raw text (docs/spec.md: expressions are never sympified)
     return sp.sympify(obj, strict=True)
 
 

@@ -1,7 +1,7 @@
 """The checks made before a run's loop: invertible dynamics and the stiffness estimate.
 
 ``check_invertible`` refuses a team whose M~(q) or B~(q) is singular somewhere it samples;
-``stiffness_estimate`` bounds the fastest closed-loop rate (MATH.md section 9) and, when dt
+``stiffness_estimate`` bounds the fastest closed-loop rate (docs/math.md, section 12) and, when dt
 times that rate is beyond RK4's stable range, gives the step and smoothing floor to try.
 """
 
@@ -46,7 +46,7 @@ class Stiffness:
 
 def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, decay: float,
                        floor: float, t_final: float, dt: float) -> Stiffness:
-    """MATH.md section 9: in z the kinematic closed loop is z_j' = -(e_j + Delta_j) + phi~_j,
+    """docs/math.md, section 12: in z the kinematic closed loop is z_j' = -(e_j + Delta_j) + phi~_j,
     whose slope at e = 0 is (gamma + delta) / sqrt(exp(-decay t) + floor), largest at t_final;
     times the coupling bound max_j (2 d_j + b_j)."""
     lam = max(graph.gershgorin_bound(), 1e-12)

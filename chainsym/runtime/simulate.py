@@ -343,7 +343,7 @@ def _stop_early(latch: SignalLatch, when: str) -> None:
 
 
 def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
-    """max |beta'| over the agents at t = 0, from the kinematic law (MATH.md section 9: G^-1
+    """max |beta'| over the agents at t = 0, from the kinematic law (docs/math.md, section 12: G^-1
     scales like 1/eps^2, so small eps or large initial errors make beta spin fast)."""
     n, m = spec.n, spec.m
     Lk = artifact.manifest.layout("kinematic")

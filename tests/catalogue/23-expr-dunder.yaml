@@ -2,15 +2,15 @@
 format: chainsym/1
 name: paper-unicycle
 description: >
-  Section IV of the seed report: five wheeled robots (36)-(38) with slip P = 0.2 sin t along
+  Section IV of the report "Distributed Tracking Control of Multiple Nonholonomic Mechanical Systems with Non-ideal Nonholonomic Constraints": five wheeled robots (36)-(38) with slip P = 0.2 sin t along
   the wheel axis, tracking a leader over a communication graph. The report leaves the graph,
   initial states, leader path, eps, gains and robot parameters open; chainsym's choices are:
   an undirected graph r1-r2-r3-r4-r5 with a chord r1-r4 (weight 0.5), the leader heard by
   r1, r3 and r5 (r2 and r4 only hear neighbours); a leader at 0.3 m/s whose heading
   theta_d = 2.405 sin(0.3 t) traces a closed figure-eight through the origin (2.405 is the
   first zero of the Bessel function J0, so the mean drift vanishes and the chained
-  coordinates x_d stay bounded); eps = 0.3; smoothing decay 1 with floor 1e-4 (MATH.md
-  section 9: with floor 0 a fixed step of 1 ms loses stability late in the run); gains
+  coordinates x_d stay bounded); eps = 0.3; smoothing decay 1 with floor 1e-4 (docs/math.md,
+  section 12: with floor 0 a fixed step of 1 ms loses stability late in the run); gains
   K = 50, Gamma = 0.1; velocities matched to the kinematic law at t = 0 (from rest, the
   dynamic laws start with eta' of order 1e4); robot parameters spread by up to 20 % around
   m = 10 kg, I = 5 kg m^2, R = 0.05 m, L = 0.25 m.

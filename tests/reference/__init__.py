@@ -1,12 +1,12 @@
 """Independent pure-NumPy reference for chainsym's mathematics (tests only).
 
-This package re-derives, from /work/shared/MATH.md alone, everything the test suite compares
+This package re-derives, from docs/math.md alone, everything the test suite compares
 chainsym's compiled simulation against. It imports nothing from chainsym, SymPy or CasADi.
 It is deliberately plain: clarity over speed, vectorised over agents where that is easy.
 
 Array conventions: a leading axis runs over agents, so a chained state is (m, n), a
 transverse-function Jacobian (m, n, n-2), the matrix chi (m, n, n). Indices in code are
-0-based; comments quote MATH.md's 1-based names (x1 = x[..., 0]).
+0-based; comments quote docs/math.md's 1-based names (x1 = x[..., 0]).
 
 Derivatives: df/dbeta is analytic (closed-form dF_k/db_k of each factor, pushed through the
 group product as forward-mode tangents, so it stays complex-analytic); eta' for the dynamic
@@ -16,15 +16,15 @@ rounding (no subtraction), so it can be compared with chainsym's symbolic deriva
 Modules (each imports only NumPy, the standard library and its siblings):
 
   expr        complex-step safe helpers (cabs) and the restricted expression compiler
-  group       the Lie group of MATH.md section 2
+  group       the Lie group of docs/math.md, section 2
   transverse  the transverse function, its frame (z, M_z, chi) and z'
-  plant       the wheeled robot of MATH.md section 8 (form A)
+  plant       the wheeled robot of docs/math.md, section 8 (form A)
   scenario    the spec's numbers as arrays (Scenario), RK4 on dicts, delta: auto
   laws        Theorem 1 and the closed-loop right-hand sides (kinematic, adaptive, robust)
   simulate    simulate(spec, law, t_final, dt, record_every=1, gamma=None, delta=None), the
               public entry point
 
-Conventions chosen where MATH.md leaves room (tests relying on them should know):
+Conventions chosen where docs/math.md leaves room (tests relying on them should know):
 * delta=None and controller.delta "auto": delta_k = max |x_dk'| over the grid of THIS call
   (i = 0..round(t_final/dt)), so it depends on the horizon; a numeric list in
   controller.delta / controller.gamma is used when the caller passes None.

@@ -1,4 +1,4 @@
-"""The Lie group of MATH.md section 2 (any n >= 3), vectorised over leading axes."""
+"""The Lie group of docs/math.md, section 2 (any n >= 3), vectorised over leading axes."""
 
 from __future__ import annotations
 

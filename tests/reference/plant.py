@@ -1,4 +1,4 @@
-"""The wheeled robot of MATH.md section 8 (form A): chained coordinates, their Jacobian, the
+"""The wheeled robot of docs/math.md, section 8 (form A): chained coordinates, their Jacobian, the
 kinematics with slip, and the velocity transforms u <-> v."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The transverse function f(beta) of MATH.md section 3, its frame (z = x . f^{-1}, M_z,
+"""The transverse function f(beta) of docs/math.md, section 3, its frame (z = x . f^{-1}, M_z,
 chi) and the rate z'."""
 
 from __future__ import annotations
