@@ -208,7 +208,8 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             u = s[L.slot("state", "u")]
         else:
             T = matrix_to_casadi(sp.Matrix(ct.T), env)
-            u = ca.mtimes(T, eta)
+            # the commanded velocities, saturated by model.velocity_limits before the robot
+            u = _clip(ca.mtimes(T, eta), spec.model.velocity_limits, g, L, "u_lim")
         for k, us in enumerate(ct.u):
             envh[us] = u[k]
         qdot = ca.vertcat(*[to_casadi(e_, envh, {}) for e_ in ct.h])
@@ -216,7 +217,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
         u_cmd = ca.mtimes(T, eta)
         if not L.dynamic:
             sdot = _pack(L, "state", q=qdot, beta=betadot)
-            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, v=eta)   # tau: none
+            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, v=eta, u=u)   # tau: none
         else:
             dyn = d.dynamics
             S = matrix_to_casadi(sp.Matrix(ct.S), envh)
@@ -233,19 +234,28 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             rho = to_casadi(spec.model.disturbance_bound, envh, {})
             K = c[L.slot("consts", "K")]
             vt = v - eta
+            if L.phi:      # controller.boundary_layer: sat(s / phi), continuous
+                phi_bl = g[L.slot("globals", "phi")]
+
+                def sgn(w):
+                    return ca.fmin(ca.fmax(w / phi_bl, -1), 1)
+            else:
+                sgn = ca.sign
             if L.law == "adaptive":
                 a_hat = s[L.slot("state", "a_hat")]
                 Gam = c[L.slot("consts", "Gamma")]
-                rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * ca.sign(vt) - Lam
+                rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * sgn(vt) - Lam
                 ahat_dot = -Gam * ca.mtimes(Y.T, vt)
             else:
                 a_bar = c[L.slot("consts", "a_bar")]
                 gamma_a = c[L.slot("consts", "gamma_a")]
                 rhs = (-K * vt + ca.mtimes(Y, a_bar)
-                       - gamma_a * ca.mtimes(Y, ca.sign(ca.mtimes(Y.T, vt)))
-                       - rho * ca.sign(vt) - Lam)
+                       - gamma_a * ca.mtimes(Y, sgn(ca.mtimes(Y.T, vt)))
+                       - rho * sgn(vt) - Lam)
                 ahat_dot = ca.SX.zeros(0)
-            tau = ca.mtimes(Bt_inv, rhs)
+            tau_cmd = ca.mtimes(Bt_inv, rhs)
+            # what the actuators deliver: saturated by model.input_limits (the law unchanged)
+            tau = _clip(tau_cmd, spec.model.input_limits, g, L, "tau_lim")
             # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau with the agent's own parameters
             Minv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.M).inv()), envh)
             Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
@@ -253,14 +263,17 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
             Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
             udot = ca.mtimes(Minv, ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm)
             sdot = _pack(L, "state", q=qdot, u=udot, beta=betadot, a_hat=ahat_dot)
-            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, tau=tau, v=v)
+            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, tau=tau, v=v,
+                         tau_cmd=tau_cmd)
             fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])
     else:
         phi = ca.vertcat(*[to_casadi(p_, env, memo) for p_ in d.phi])
         xdot = ca.vertcat(eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]) + phi
         sdot = _pack(L, "state", q=xdot, beta=betadot)
         outv = _pack(L, "out", x=x, z=z, eta=eta)
-    fns[f"pre_{tag}"] = ca.Function(f"pre_{tag}", args, [z], argn, ["z"])
+    # the exchanged quantity: z - c_j with a formation offset c_j (docs/math.md, section 10)
+    z_ex = z - c[L.slot("consts", "offset")] if L.offsets else z
+    fns[f"pre_{tag}"] = ca.Function(f"pre_{tag}", args, [z_ex], argn, ["z"])
     if L.dynamic:
         fns[f"post_{tag}"] = ca.Function(f"post_{tag}", args, [sdot], argn, ["sdot"])
         names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}", "post": f"post_{tag}"}
@@ -272,6 +285,19 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
     names["out"] = f"out_{tag}"
     names["gam"] = f"gam_{tag}"
     return names
+
+
+def _clip(w: ca.SX, limits, g: ca.SX, L: Layout, entry: str) -> ca.SX:
+    """w with the limited components clipped to [lo, hi] read from the globals ``entry``
+    (lo, hi of each limited component in order); without limits w itself, so that a spec
+    without them emits no clip at all (and no infinity ever reaches the C code)."""
+    if not limits:
+        return w
+    lim = g[L.slot("globals", entry)]
+    parts = [w[i] for i in range(w.numel())]
+    for k, (i, _, _) in enumerate(limits):
+        parts[i] = ca.fmin(ca.fmax(w[i], lim[2 * k]), lim[2 * k + 1])
+    return ca.vertcat(*parts)
 
 
 def _leader(b: _Builder, L: Layout) -> ca.Function:

@@ -4,9 +4,13 @@ No user name reaches C: every input is an array, and this module is the one plac
 what sits where in each of them:
 
   state    s = [q | x, u (dynamic laws), beta, a_hat (adaptive)]
-  consts   c = [model parameters, eps, K, Gamma, a_bar, gamma_a]
-  globals  g = [decay, floor, delta]
-  outputs  o = [x, z, eta, (form A:) u_cmd, tau, v]
+  consts   c = [model parameters, eps, K, Gamma, a_bar, gamma_a, (offsets:) offset]
+  globals  g = [decay, floor, delta, (with limits:) tau_lim | u_lim, (boundary layer:) phi]
+  outputs  o = [x, z, eta, (form A:) u_cmd, tau, v, u (kinematic) | tau_cmd (dynamic)]
+
+The entries in parentheses have size 0 unless the spec uses the feature, so a spec without
+limits, offsets or boundary layer has the layout (and the emitted code) it always had.
+``tau_lim`` / ``u_lim`` hold [lo, hi] of each limited input / velocity in model order.
 
 ``Layout.slot(part, name)`` gives the slice of a named entry (e.g. ``L.slot("out", "tau")``);
 the emitted functions build their vectors in ``Layout.names(part)`` order and the runtime
@@ -23,19 +27,24 @@ from ..model.spec import FormA, Spec
 PARTS = ("state", "consts", "globals", "out")
 
 
-def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int
+def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim: int = 0,
+             n_u_lim: int = 0, phi: bool = False, offsets: bool = False
              ) -> dict[str, tuple[tuple[str, int], ...]]:
     """(name, size) of every entry of every part, in order: the one description."""
     dynamic = law != "kinematic"
     out = [("x", n), ("z", n), ("eta", 2)]
     if form == "A":
-        out += [("u_cmd", 2), ("tau", 2), ("v", 2)]
+        out += [("u_cmd", 2), ("tau", 2), ("v", 2), ("u", 0 if dynamic else 2),
+                ("tau_cmd", 2 if dynamic else 0)]
     return {
         "state": (("q", nq), ("u", 2 if dynamic else 0), ("beta", n - 2),
                   ("a_hat", p if law == "adaptive" else 0)),
         "consts": (("params", npar), ("eps", n - 2), ("K", 2), ("Gamma", p), ("a_bar", p),
-                   ("gamma_a", 1)),
-        "globals": (("decay", 1), ("floor", 1), ("delta", n)),
+                   ("gamma_a", 1), ("offset", n if offsets else 0)),
+        "globals": (("decay", 1), ("floor", 1), ("delta", n),
+                    ("tau_lim", 2 * n_tau_lim if dynamic else 0),
+                    ("u_lim", 0 if dynamic else 2 * n_u_lim),
+                    ("phi", 1 if phi and dynamic else 0)),
         "out": tuple(out),
     }
 
@@ -62,6 +71,10 @@ class Layout:
     nc: int
     ng: int            # globals
     nout: int          # recorded outputs
+    n_tau_lim: int = 0     # inputs with limits (model.input_limits)
+    n_u_lim: int = 0       # velocities with limits (model.velocity_limits)
+    phi: bool = False      # controller.boundary_layer > 0
+    offsets: bool = False  # some agent has a formation offset
 
     @property
     def dynamic(self) -> bool:
@@ -73,7 +86,8 @@ class Layout:
         return self.nq
 
     def entries(self, part: str) -> tuple[tuple[str, int], ...]:
-        return _entries(self.form, self.law, self.n, self.nq, self.n_params, self.p)[part]
+        return _entries(self.form, self.law, self.n, self.nq, self.n_params, self.p,
+                        self.n_tau_lim, self.n_u_lim, self.phi, self.offsets)[part]
 
     def names(self, part: str) -> tuple[str, ...]:
         """The entries of ``part`` with a nonzero size, in order."""
@@ -96,8 +110,10 @@ class Layout:
                ("beta", "state", "beta")]
         if self.form == "A":
             rec.append(("q", "state", "q"))
+            if not self.dynamic:
+                rec += [("u", "out", "u"), ("u_cmd", "out", "u_cmd")]
         if self.dynamic:
-            rec += [("u", "state", "u"), ("tau", "out", "tau"),
+            rec += [("u", "state", "u"), ("tau", "out", "tau"), ("tau_cmd", "out", "tau_cmd"),
                     ("a_hat", "state", "a_hat") if self.law == "adaptive"
                     else ("a_hat", "consts", "a_bar")]
         return tuple(rec)
@@ -112,10 +128,14 @@ def make_layout(spec: Spec, law: str) -> Layout:
     if isinstance(model, FormA):
         nq, npar, p = len(model.configuration), len(model.parameters), len(model.inertia_parameters)
         form = "A"
+        n_tau_lim = len(model.input_limits or ())
+        n_u_lim = len(model.velocity_limits or ())
     else:
         nq, npar, p = n, len(model.parameters), 0
         form = "B"
-    parts = _entries(form, law, n, nq, npar, p)
+        n_tau_lim = n_u_lim = 0
+    flags = (n_tau_lim, n_u_lim, spec.controller.boundary_layer > 0, spec.has_offsets)
+    parts = _entries(form, law, n, nq, npar, p, *flags)
 
     def offsets(part: str) -> tuple[dict[str, int], int]:
         at, where = 0, {}
@@ -129,4 +149,4 @@ def make_layout(spec: Spec, law: str) -> Layout:
     _, ng = offsets("globals")
     _, nout = offsets("out")
     return Layout(form, law, n, nq, npar, p, st["u"], st["beta"], st["a_hat"], ns, co["eps"],
-                  co["K"], co["Gamma"], co["a_bar"], co["gamma_a"], nc, ng, nout)
+                  co["K"], co["Gamma"], co["a_bar"], co["gamma_a"], nc, ng, nout, *flags)

@@ -16,6 +16,12 @@ from typing import Any, Union
 
 import sympy as sp
 
+
+def _optional(default: Any = None) -> Any:
+    """A field added after chainsym/1's first fields: left out of the canonical form (and so
+    of every hash) while it has its default, so that a spec without it keeps its hashes."""
+    return field(default=default, metadata={"omit_default": True, "default": default})
+
 @dataclass(frozen=True)
 class Disturbance:
     """A signal entering the kinematics (form A), with a known bound on its magnitude."""
@@ -43,6 +49,13 @@ class FormA:
     disturbance_bound: sp.Expr                      # rho >= ||D||
     chained_state: tuple[sp.Expr, ...]              # x1..xn as functions of q
     chained_input: tuple[sp.Expr, ...]              # v1, v2 as functions of q, u, x
+    #: actuator saturation (input index, lo, hi) of the inputs listed in model.input_limits
+    input_limits: tuple[tuple[int, float, float], ...] | None = _optional()
+    #: saturation of the kinematic law's commanded velocities (velocity index, lo, hi)
+    velocity_limits: tuple[tuple[int, float, float], ...] | None = _optional()
+    #: configuration indices of the planar position (X, Y) and of the heading
+    position: tuple[int, int] | None = _optional()
+    heading: int | None = _optional()
 
     form = "A"
 
@@ -91,6 +104,7 @@ class Agent:
     eps: tuple[float, ...]               # n - 2 values, eps_1 < ... < eps_{n-2}
     a_hat0: tuple[float, ...] | None     # adaptive law: initial estimate (form A)
     a_bar: tuple[float, ...] | None      # robust law: nominal parameters (form A)
+    offset: tuple[float, ...] | None = _optional()   # formation offset c_j (chained, n)
 
 
 @dataclass(frozen=True)
@@ -116,6 +130,7 @@ class Controller:
     K: tuple[float, ...]
     Gamma: tuple[float, ...]
     gamma_a: float
+    boundary_layer: float = _optional(0.0)         # phi: sat(s/phi) for sign(s) when > 0
 
 
 @dataclass(frozen=True)
@@ -141,6 +156,7 @@ class Spec:
     leader: Leader
     controller: Controller
     simulation: Simulation
+    safety_distance: float | None = _optional()      # team.safety_distance (m)
     source: str = field(default="", compare=False)   # file it came from, for messages
     #: the plain YAML document it was built from (``with_values`` edits a copy of it)
     document: Any = field(default=None, compare=False, repr=False)
@@ -156,6 +172,11 @@ class Spec:
     @property
     def form(self) -> str:
         return self.model.form
+
+    @functools.cached_property
+    def has_offsets(self) -> bool:
+        """Whether any agent has a formation offset (the exchanged quantity is z - c)."""
+        return any(a.offset is not None for a in self.agents)
 
     def canonical(self) -> dict[str, Any]:
         """JSON-ready form with sorted keys; expressions as ``srepr``."""
@@ -182,6 +203,12 @@ class Spec:
             "gamma": _canon(self.controller.gamma),
             "leader_velocities": _canon(self.leader.velocities),
         }
+        # what changes the emitted code beyond the model (values stay data): the continuous
+        # robust term and the formation offsets in the exchanged z
+        if self.controller.boundary_layer > 0:
+            payload["boundary_layer"] = True
+        if self.has_offsets:
+            payload["offsets"] = True
         text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -205,7 +232,9 @@ class Spec:
 
 def _canon(obj: Any) -> Any:
     if is_dataclass(obj):
-        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare}
+        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare
+               and not (f.metadata.get("omit_default")
+                        and getattr(obj, f.name) == f.metadata["default"])}
         form = getattr(type(obj), "form", None)
         if isinstance(form, str):          # FormA/FormB tag, not Spec.form (a property)
             out["form"] = form

@@ -107,6 +107,8 @@ def constants(spec: Spec, L: Layout) -> np.ndarray:
             C[j, slot["Gamma"]] = ctl.Gamma
             C[j, slot["a_bar"]] = a.a_bar
         C[j, slot["gamma_a"]] = ctl.gamma_a
+        if L.offsets:
+            C[j, slot["offset"]] = a.offset if a.offset is not None else 0.0
     return C
 
 
@@ -117,6 +119,14 @@ def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np
     g[L.slot("globals", "floor")] = spec.controller.floor
     if delta is not None:
         g[L.slot("globals", "delta")] = delta
+    model = spec.model
+    for entry, limits in (("tau_lim", getattr(model, "input_limits", None)),
+                          ("u_lim", getattr(model, "velocity_limits", None))):
+        sl = L.slot("globals", entry)
+        if sl.stop > sl.start:
+            g[sl] = [v for _, lo, hi in limits for v in (lo, hi)]
+    if L.phi:
+        g[L.slot("globals", "phi")] = spec.controller.boundary_layer
     return g
 
 
@@ -353,11 +363,15 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     Ck = np.zeros((m, Lk.nc))
     for name in Lk.names("consts"):
         Ck[:, Lk.slot("consts", name)] = C[:, L.slot("consts", name)]
-    E = graph.exchange(out[:, L.slot("out", "z")], xd_out[:n])
+    z = out[:, L.slot("out", "z")]
+    if L.offsets:                       # the exchanged quantity is z - c (formation offsets)
+        z = z - C[:, L.slot("consts", "offset")]
+    E = graph.exchange(z, xd_out[:n])
+    gk = globals_vector(spec, Lk, glob[L.slot("globals", "delta")])
     mid = fns[artifact.manifest.stage_functions("kinematic")["mid"]].map(m)
     sdot = np.asarray(mid(*abi.stage_args(s=Sk.T, e=E.T, ed=np.zeros((n, m)),
                                           t=np.zeros((1, m)), c=Ck.T,
-                                          g=np.tile(glob[:, None], (1, m)))))
+                                          g=np.tile(gk[:, None], (1, m)))))
     rate = np.abs(sdot[Lk.slot("state", "beta")])
     return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
 

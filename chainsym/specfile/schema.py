@@ -71,4 +71,5 @@ class _Builder(ModelReader, RunReader, TeamReader):
         simulation = self.simulation(top["simulation"], "simulation", model, len(agents))
         return Spec(format=FORMAT, name=name, description=description, model=model,
                     agents=agents, graph=graph, leader=leader, controller=controller,
-                    simulation=simulation, source=source, document=top)
+                    simulation=simulation, safety_distance=self.safety_distance,
+                    source=source, document=top)

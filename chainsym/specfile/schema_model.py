@@ -26,7 +26,8 @@ IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 
 _FORM_A_REQUIRED = ("parameters", "inertia_parameters", "configuration", "velocities",
                     "inputs", "kinematics", "dynamics", "chained")
-_FORM_A_KEYS = _FORM_A_REQUIRED + ("disturbances",)
+_FORM_A_KEYS = _FORM_A_REQUIRED + ("disturbances", "input_limits", "velocity_limits",
+                                    "position", "heading")
 
 
 def reserved_problem(name: str, configuration: Sequence[str] = ()) -> tuple[str, str] | None:
@@ -218,12 +219,77 @@ class ModelReader(Reader):
         inputs_raw = self.seq(chained["input"], in_path, length=2, what="expressions (v1, v2)")
         chained_input = tuple(self.expr(v, index_path(in_path, i), {**qup, **x_syms})
                               for i, v in enumerate(inputs_raw))
+        input_limits = self.limits(data.get("input_limits"), child_path(path, "input_limits"),
+                                   inputs, "inputs")
+        velocity_limits = self.limits(data.get("velocity_limits"),
+                                      child_path(path, "velocity_limits"), velocities,
+                                      "velocities")
+        position, heading = self.pose(data, path, configuration)
         return FormA(parameters=parameters, inertia_parameters=tuple(inertia),
                      configuration=configuration, velocities=velocities, inputs=inputs,
                      disturbances=tuple(disturbances), kinematics=tuple(kinematics),
                      mass_matrix=mass, input_matrix=input_matrix, coriolis_matrix=coriolis,
                      gravity=gravity, disturbance_bound=rho, chained_state=chained_state,
-                     chained_input=chained_input)
+                     chained_input=chained_input, input_limits=input_limits,
+                     velocity_limits=velocity_limits, position=position, heading=heading)
+
+    def limits(self, value: Any, path: str, names: Sequence[str], what: str
+               ) -> tuple[tuple[int, float, float], ...] | None:
+        """model.input_limits / velocity_limits: {name: [lo, hi]} with finite lo < hi, for
+        some of ``names``; (index, lo, hi) in the model's order, None when left out."""
+        if value is None:
+            return None
+        data = self.names_mapping(value, path, f"{what} to [lo, hi]")
+        if not data:
+            raise self.error(path, f"no {what} listed",
+                             f"give e.g. {{{names[0]}: [-1, 1]}}, or leave the field out")
+        out = []
+        for key, pair in data.items():
+            sub = child_path(path, key)
+            if key not in names:
+                raise self.error(sub, f"{key!r} is not one of the model's {what}",
+                                 did_you_mean(key, names, what))
+            lo, hi = self.numbers(pair, sub, 2, what="numbers [lo, hi]")
+            if not lo < hi:
+                raise self.error(sub, f"limits [{lo!r}, {hi!r}] are empty or a single point",
+                                 "write [lo, hi] with lo < hi (e.g. [-20, 20])")
+            if lo > 0 or hi < 0:
+                raise self.error(sub, f"limits [{lo!r}, {hi!r}] exclude 0",
+                                 "give limits with lo <= 0 <= hi: a robot at rest must be "
+                                 "within them")
+            out.append((names.index(key), lo, hi))
+        return tuple(sorted(out))
+
+    def pose(self, data: dict[str, Any], path: str, configuration: Sequence[str]
+             ) -> tuple[tuple[int, int] | None, int | None]:
+        """model.position [X, Y] and model.heading theta: configuration names."""
+        position = heading = None
+        if data.get("position") is not None:
+            ppath = child_path(path, "position")
+            items = self.seq(data["position"], ppath, length=2, what="configuration names")
+            idx = []
+            for i, item in enumerate(items):
+                sub = index_path(ppath, i)
+                self.string(item, sub)
+                if item not in configuration:
+                    raise self.error(sub, f"{item!r} is not a configuration name",
+                                     did_you_mean(item, configuration, "configuration"))
+                idx.append(configuration.index(item))
+            if idx[0] == idx[1]:
+                raise self.error(ppath, f"position names {items[0]!r} twice",
+                                 "give two different configuration names, e.g. [X, Y]")
+            position = (idx[0], idx[1])
+        if data.get("heading") is not None:
+            hpath = child_path(path, "heading")
+            item = self.string(data["heading"], hpath)
+            if item not in configuration:
+                raise self.error(hpath, f"{item!r} is not a configuration name",
+                                 did_you_mean(item, configuration, "configuration"))
+            heading = configuration.index(item)
+            if position is not None and heading in position:
+                raise self.error(hpath, f"{item!r} is also a position coordinate",
+                                 "the heading is the configuration angle, e.g. theta")
+        return position, heading
 
     def matrix(self, value: Any, path: str, allowed: Symbols) -> sp.ImmutableMatrix:
         """A 2x2 matrix of expressions, [[a, b], [c, d]]."""

@@ -17,7 +17,7 @@ INITIAL_VELOCITIES = ("rest", "matched")
 METHODS = ("rk4",)
 
 _CONTROLLER_KEYS = ("law", "eps", "gamma", "delta", "smoothing", "K", "Gamma", "a_hat0",
-                    "a_bar", "gamma_a")
+                    "a_bar", "gamma_a", "boundary_layer")
 _FORM_A_ONLY_CONTROLLER = ("Gamma", "a_hat0", "a_bar")
 
 
@@ -73,6 +73,9 @@ class RunReader(Reader):
              self.numbers(data["K"], child_path(path, "K"), 2, positive=True, what="gains"))
         gamma_a = (0.0 if data.get("gamma_a") is None else
                    self.number(data["gamma_a"], child_path(path, "gamma_a"), nonneg=True))
+        boundary_layer = (0.0 if data.get("boundary_layer") is None else
+                          self.number(data["boundary_layer"], child_path(path, "boundary_layer"),
+                                      nonneg=True))
         Gamma: tuple[float, ...] = ()
         defaults: dict[str, Any] = {"eps": eps, "a_hat0": None, "a_bar": None}
         if isinstance(model, FormA):
@@ -85,7 +88,8 @@ class RunReader(Reader):
                     defaults[key] = self.numbers(data[key], child_path(path, key), p,
                                                  what="values (one per inertia parameter)")
         controller = Controller(law=law, gamma=gamma, delta=delta, decay=decay, floor=floor,
-                                K=K, Gamma=Gamma, gamma_a=gamma_a)
+                                K=K, Gamma=Gamma, gamma_a=gamma_a,
+                                boundary_layer=boundary_layer)
         return controller, defaults
 
     def simulation(self, value: Any, path: str, model: Model, m: int) -> Simulation:

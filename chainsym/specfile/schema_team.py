@@ -7,6 +7,7 @@ meaning ``a_{to,from} = a_{from,to} = w``; leader pins are sorted by agent index
 
 from __future__ import annotations
 
+import math
 import re
 from collections import deque
 from typing import Any, Mapping, Sequence
@@ -16,11 +17,32 @@ import numpy as np
 from ..errors import SpecError
 from ..model.physical import check_mass_and_input
 from ..model.spec import Agent, FormA, Graph, Leader, Model
-from ..model.symbols import T_SYM
+from dataclasses import replace
+
+from ..model.symbols import T_SYM, sym
 from .schema_base import Reader, describe, did_you_mean
 from .yamlsafe import child_path, index_path
 
 GRAPH_KINDS = ("ring", "path", "complete", "star", "random")
+FORMATION_KINDS = ("line", "grid", "circle")
+
+
+def formation_offsets(kind: str, spacing: float, m: int) -> list[tuple[float, float]]:
+    """Body-frame offsets (a ahead, b to the left) of m robots, centred on the leader:
+    line abreast, a grid of ceil(sqrt(m)) columns, or a circle whose neighbours are
+    ``spacing`` apart."""
+    if kind == "line":
+        return [(0.0, (k - (m - 1) / 2) * spacing) for k in range(m)]
+    if kind == "grid":
+        cols = int(math.ceil(math.sqrt(m)))
+        rows = (m + cols - 1) // cols
+        return [(-((k // cols) - (rows - 1) / 2) * spacing,
+                 ((k % cols) - (cols - 1) / 2) * spacing) for k in range(m)]
+    if m == 1:
+        return [(0.0, 0.0)]
+    r = spacing / (2 * math.sin(math.pi / m))
+    return [(r * math.cos(2 * math.pi * k / m), r * math.sin(2 * math.pi * k / m))
+            for k in range(m)]
 MAX_AGENTS = 1_000_000
 MAX_EDGES = 10_000_000
 
@@ -34,6 +56,19 @@ class TeamReader(Reader):
     def team(self, value: Any, path: str, model: Model,
              defaults: dict[str, Any]) -> tuple[Agent, ...]:
         data = self.names_mapping(value, path, "team fields")
+        data = dict(data)
+        self.safety_distance = None
+        if data.get("safety_distance") is not None:
+            self.safety_distance = self.number(data["safety_distance"],
+                                               child_path(path, "safety_distance"),
+                                               positive=True)
+        data.pop("safety_distance", None)
+        formation = data.pop("formation", None)
+        if formation is not None and "count" not in data:
+            raise self.error(child_path(path, "formation"),
+                             "formation generates the offsets of a count team",
+                             "use team.count + team.initial with it, or give each listed "
+                             "agent its own offset")
         if "agents" in data and ("count" in data or "initial" in data):
             extra = "count" if "count" in data else "initial"
             raise self.error(child_path(path, extra), f"team gives both agents and {extra}",
@@ -44,7 +79,38 @@ class TeamReader(Reader):
             return self.agent_list(data["agents"], child_path(path, "agents"), model,
                                    defaults)
         self.mapping(data, path, required=("count", "initial"))
-        return self.counted_agents(data, path, model, defaults)
+        agents = self.counted_agents(data, path, model, defaults)
+        if formation is not None:
+            offsets = self.formation(formation, child_path(path, "formation"), model,
+                                     len(agents))
+            agents = tuple(replace(a, offset=c) for a, c in zip(agents, offsets))
+        return agents
+
+    def formation(self, value: Any, path: str, model: Model, m: int
+                  ) -> list[tuple[float, ...]]:
+        """team.formation {kind, spacing}: body-frame offsets (a, b) of the leader, mapped
+        to chained offsets c = x(q_ab) - x(0), q_ab the configuration at position (a, b),
+        heading 0 and every other coordinate 0 (docs/math.md, section 10)."""
+        data = self.mapping(value, path, required=("kind", "spacing"))
+        kind = self.choice(data["kind"], child_path(path, "kind"), FORMATION_KINDS)
+        s = self.number(data["spacing"], child_path(path, "spacing"), positive=True)
+        if not isinstance(model, FormA) or model.position is None or model.heading is None:
+            raise self.error(path, "formation needs the model's position and heading",
+                             "declare model.position: [X, Y] and model.heading: theta (form "
+                             "A), or give each agent an offset in chained coordinates")
+        body = formation_offsets(kind, s, m)
+        subs0 = {sym(q): 0 for q in model.configuration}
+        subs0.update({sym(p): v for p, v in model.parameters})
+        x0 = [float(e.subs(subs0)) for e in model.chained_state]
+        ix, iy = model.position
+        out = []
+        for a, b in body:
+            subs = dict(subs0)
+            subs[sym(model.configuration[ix])] = a
+            subs[sym(model.configuration[iy])] = b
+            out.append(tuple(float(e.subs(subs)) - x0[k]
+                             for k, e in enumerate(model.chained_state)))
+        return out
 
     def default_eps(self, defaults: dict[str, Any], where: str) -> tuple[float, ...]:
         """controller.eps, required when an agent (at ``where``) gives none."""
@@ -78,7 +144,8 @@ class TeamReader(Reader):
         form_a = isinstance(model, FormA)
         init_key, other_key = ("q0", "x0") if form_a else ("x0", "q0")
         dim = len(model.configuration) if isinstance(model, FormA) else model.n
-        optional = ["parameters", "eps", "beta0"] + (["a_hat0", "a_bar"] if form_a else [])
+        optional = (["parameters", "eps", "beta0", "offset"]
+                    + (["a_hat0", "a_bar"] if form_a else []))
         hints = {other_key: f"form {model.form} agents give {init_key}"}
         if not form_a:
             hints.update({k: f"{k} applies to form A models only" for k in ("a_hat0", "a_bar")})
@@ -119,9 +186,12 @@ class TeamReader(Reader):
             beta0 = ((0.0,) * (model.n - 2) if data.get("beta0") is None else
                      self.numbers(data["beta0"], child_path(apath, "beta0"), model.n - 2))
             a_hat0, a_bar = self.inertia_values(model, defaults, data, apath)
+            offset = (None if data.get("offset") is None else
+                      self.numbers(data["offset"], child_path(apath, "offset"), model.n,
+                                   what="numbers (one per chained state)"))
             agents.append(Agent(name=name, init=init, beta0=beta0,
                                 parameters=tuple(params[p] for p in param_names), eps=eps,
-                                a_hat0=a_hat0, a_bar=a_bar))
+                                a_hat0=a_hat0, a_bar=a_bar, offset=offset))
         return tuple(agents)
 
     def counted_agents(self, data: dict[str, Any], path: str, model: Model,
