@@ -92,6 +92,8 @@ def cmd_simulate(args) -> int:
         res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet)
         for advice in res.advice:
             print(f"warning: {advice.text}", file=sys.stderr)
+        for text in res.summary.warnings[len(res.advice):]:   # found by the run itself
+            print(f"warning: {text}", file=sys.stderr)
         plots = None
         if not args.no_plots and res.data["t"].size > 1:
             from ..report.plots import write_plots

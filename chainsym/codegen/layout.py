@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 from ..model.spec import FormA, Spec
 
 PARTS = ("state", "consts", "globals", "out")
+_FLAG_DEFAULTS = {"n_tau_lim": 0, "n_u_lim": 0, "phi": False, "offsets": False}
 
 
 def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim: int = 0,
@@ -34,8 +35,8 @@ def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim:
     dynamic = law != "kinematic"
     out = [("x", n), ("z", n), ("eta", 2)]
     if form == "A":
-        out += [("u_cmd", 2), ("tau", 2), ("v", 2), ("u", 0 if dynamic else 2),
-                ("tau_cmd", 2 if dynamic else 0)]
+        out += [("u_cmd", 2), ("tau", 2), ("v", 2), ("u", 2 if n_u_lim and not dynamic else 0),
+                ("tau_cmd", 2 if n_tau_lim and dynamic else 0)]
     return {
         "state": (("q", nq), ("u", 2 if dynamic else 0), ("beta", n - 2),
                   ("a_hat", p if law == "adaptive" else 0)),
@@ -110,16 +111,24 @@ class Layout:
                ("beta", "state", "beta")]
         if self.form == "A":
             rec.append(("q", "state", "q"))
-            if not self.dynamic:
+            if not self.dynamic and self.n_u_lim:       # saturated: received and asked
                 rec += [("u", "out", "u"), ("u_cmd", "out", "u_cmd")]
+        if self.dynamic and self.n_tau_lim:
+            rec.append(("tau_cmd", "out", "tau_cmd"))
         if self.dynamic:
-            rec += [("u", "state", "u"), ("tau", "out", "tau"), ("tau_cmd", "out", "tau_cmd"),
+            rec += [("u", "state", "u"), ("tau", "out", "tau"),
                     ("a_hat", "state", "a_hat") if self.law == "adaptive"
                     else ("a_hat", "consts", "a_bar")]
         return tuple(rec)
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        """The fields; the feature flags only when set (a spec without limits, offsets or
+        boundary layer keeps the manifest it always had)."""
+        d = asdict(self)
+        for key, default in _FLAG_DEFAULTS.items():
+            if d[key] == default:
+                del d[key]
+        return d
 
 
 def make_layout(spec: Spec, law: str) -> Layout:

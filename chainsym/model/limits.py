@@ -34,6 +34,8 @@ def recorded_doubles(model: Model) -> tuple[int, int]:
     if isinstance(model, FormA):
         nq = len(model.configuration)
         per_agent += nq + 4 + len(model.inertia_parameters)
+        if model.input_limits or model.velocity_limits:   # tau_cmd, or u and u_cmd
+            per_agent += 4
         team += nq
     return per_agent, team
 

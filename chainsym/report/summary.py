@@ -26,11 +26,28 @@ class AgentSummary:
     final_z_error: float | None
     peak_z_error: float | None
     peak_input: float
+    #: with model.input_limits / velocity_limits: per limited input, the fraction of the
+    #: recorded samples at which the command was outside its limits, and the largest |command|
+    saturated_fraction: dict[str, float] | None = None
+    peak_demand: dict[str, float] | None = None
+    #: with model.position / model.heading: physical errors (m, rad; heading wrapped)
+    final_position_error: float | None = None
+    peak_position_error: float | None = None
+    final_heading_error: float | None = None
+    peak_heading_error: float | None = None
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "final_x_error": self.final_x_error,
-                "peak_x_error": self.peak_x_error, "final_z_error": self.final_z_error,
-                "peak_z_error": self.peak_z_error, "peak_input": self.peak_input}
+        d = {"name": self.name, "final_x_error": self.final_x_error,
+             "peak_x_error": self.peak_x_error, "final_z_error": self.final_z_error,
+             "peak_z_error": self.peak_z_error, "peak_input": self.peak_input}
+        if self.saturated_fraction is not None:
+            d["saturated_fraction"] = dict(self.saturated_fraction)
+            d["peak_demand"] = dict(self.peak_demand or {})
+        for key in ("final_position_error", "peak_position_error", "final_heading_error",
+                    "peak_heading_error"):
+            if getattr(self, key) is not None:
+                d[key] = getattr(self, key)
+        return d
 
 
 @dataclass(frozen=True)
@@ -62,6 +79,12 @@ class Summary:
     threads: int
     flags: tuple[str, ...]              # compiler flags of the artifact
     inertia_parameters: tuple[str, ...]  # form A: the names of a (estimated by adaptive)
+    #: with model.position: the smallest distance between two robots over the samples (m),
+    #: the pair's names and the time
+    min_distance: float | None = None
+    min_distance_pair: tuple[str, str] | None = None
+    min_distance_t: float | None = None
+    has_position: bool = False
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -78,6 +101,10 @@ class Summary:
             "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
+            **({"min_distance": self.min_distance,
+                "min_distance_pair": (list(self.min_distance_pair)
+                                      if self.min_distance_pair else None),
+                "min_distance_t": self.min_distance_t} if self.has_position else {}),
         }
 
 
@@ -86,18 +113,34 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
               delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
               flags: list[str]) -> Summary:
     """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``)."""
-    ex = np.linalg.norm(data["x"] - data["xd"][:, None, :], axis=2)      # N x m
-    ez = np.linalg.norm(data["z"] - data["xd"][:, None, :], axis=2)
+    target = data["xd"][:, None, :]
+    if spec.has_offsets:                 # z_j tracks x_d + c_j (docs/math.md, section 10)
+        target = target + offsets(spec)[None]
+    ex = np.linalg.norm(data["x"] - target, axis=2)                     # N x m
+    ez = np.linalg.norm(data["z"] - target, axis=2)
     inputs = data["tau"] if "tau" in data else data["eta"]
     peak_in = np.max(np.abs(inputs), axis=(0, 2)) if inputs.shape[0] else np.zeros(spec.m)
     some = ex.shape[0] > 0
+    warnings = list(warnings)
+    sat = _saturation(spec, law, data, ez, warnings)
+    phys = _physical(spec, data) if some else {}
     agents = tuple(AgentSummary(
         name=a.name,
         final_x_error=float(ex[-1, j]) if some else None,
         peak_x_error=float(np.max(ex[:, j])) if some else None,
         final_z_error=float(ez[-1, j]) if some else None,
         peak_z_error=float(np.max(ez[:, j])) if some else None,
-        peak_input=float(peak_in[j])) for j, a in enumerate(spec.agents))
+        peak_input=float(peak_in[j]),
+        saturated_fraction=sat[0][j] if sat else None,
+        peak_demand=sat[1][j] if sat else None,
+        **{k: (None if v is None else float(v[j])) for k, v in phys.get("agents", {}).items()})
+        for j, a in enumerate(spec.agents))
+    closest = phys.get("closest")
+    if closest is not None and spec.safety_distance is not None \
+            and closest[0] < spec.safety_distance:
+        warnings.append(f"safety: robots {closest[1][0]} and {closest[1][1]} come within "
+                        f"{closest[0]:.3g} m of each other at t = {closest[2]:.6g} s, closer "
+                        f"than team.safety_distance = {spec.safety_distance:g} m")
     sim = spec.simulation
     return Summary(
         spec_name=spec.name, spec_hash=spec.hash, law=law, form=spec.form, n=spec.n,
@@ -111,4 +154,120 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         agents=agents, stiffness=stiffness, warnings=tuple(warnings),
         threads=int(threads), flags=tuple(flags),
         inertia_parameters=tuple(spec.model.inertia_parameters)
-        if isinstance(spec.model, FormA) else ())
+        if isinstance(spec.model, FormA) else (),
+        min_distance=None if closest is None else float(closest[0]),
+        min_distance_pair=None if closest is None else closest[1],
+        min_distance_t=None if closest is None else float(closest[2]),
+        has_position=isinstance(spec.model, FormA) and spec.model.position is not None)
+
+
+def offsets(spec: Spec) -> np.ndarray:
+    """The agents' formation offsets c_j (m x n, zeros where an agent has none)."""
+    c = np.zeros((spec.m, spec.n))
+    for j, a in enumerate(spec.agents):
+        if a.offset is not None:
+            c[j] = a.offset
+    return c
+
+
+def wrap_angle(a):
+    """a mapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
+
+
+def _saturation(spec: Spec, law: str, data: dict, ez: np.ndarray, warnings: list[str]):
+    """Per agent {input: fraction of samples saturated} and {input: peak |command|} for the
+    limited inputs of this law (input_limits for the dynamic laws, velocity_limits for the
+    kinematic law); adds a warning when an agent's error grows while it is saturated."""
+    model = spec.model
+    if not isinstance(model, FormA):
+        return None
+    if law == "kinematic":
+        limits, names, cmd = model.velocity_limits, model.velocities, data.get("u_cmd")
+    else:
+        limits, names, cmd = model.input_limits, model.inputs, data.get("tau_cmd")
+    if not limits or cmd is None:
+        return None
+    N = cmd.shape[0]
+    fracs = [dict() for _ in range(spec.m)]
+    peaks = [dict() for _ in range(spec.m)]
+    any_sat = np.zeros(cmd.shape[:2], dtype=bool)                      # N x m
+    for i, lo, hi in limits:
+        out = (cmd[:, :, i] < lo) | (cmd[:, :, i] > hi)
+        any_sat |= out
+        frac = out.mean(axis=0) if N else np.zeros(spec.m)
+        peak = np.abs(cmd[:, :, i]).max(axis=0) if N else np.zeros(spec.m)
+        for j in range(spec.m):
+            fracs[j][names[i]] = float(frac[j])
+            peaks[j][names[i]] = float(peak[j])
+    if N > 1:
+        # the error grows over a saturated stretch: compare ||z - x_d - c|| across
+        # consecutive saturated samples
+        grows = any_sat[1:] & any_sat[:-1] & (ez[1:] > ez[:-1])
+        gain = np.where(grows, ez[1:] - ez[:-1], 0.0).sum(axis=0)
+        bad = [j for j in range(spec.m) if gain[j] > max(0.1 * ez[0, j], 1e-9)]
+        if bad:
+            what = "input_limits" if law != "kinematic" else "velocity_limits"
+            names_bad = ", ".join(spec.agents[j].name for j in bad[:5])
+            more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+            warnings.append(f"saturation: the tracking error of {names_bad}{more} grows while "
+                            f"saturated (by up to {float(gain[bad].max()):.3g}; the theorems do "
+                            f"not cover saturation): widen model.{what}, or ask for less "
+                            f"(smaller gains, larger eps, matched initial velocities)")
+    return fracs, peaks
+
+
+def _physical(spec: Spec, data: dict) -> dict:
+    """Physical errors per agent and the closest pair of robots (form A with model.position
+    and/or model.heading)."""
+    model = spec.model
+    if not isinstance(model, FormA) or "q" not in data or spec.m == 0:
+        return {}
+    q, qd = data["q"], data["qd"]
+    out: dict = {"agents": {}}
+    heading_d = qd[:, model.heading] if model.heading is not None else None
+    if model.position is not None:
+        ix, iy = model.position
+        P = np.stack([q[:, :, ix], q[:, :, iy]], axis=-1)                # N x m x 2
+        target = np.stack([qd[:, ix], qd[:, iy]], axis=-1)[:, None, :]    # N x 1 x 2
+        if spec.has_offsets and heading_d is not None:
+            # (c2, c3) is the offset in the leader's body frame (docs/math.md, section 10)
+            c = offsets(spec)
+            ca_, sa_ = np.cos(heading_d)[:, None], np.sin(heading_d)[:, None]
+            a, b = c[None, :, 1], c[None, :, 2]
+            target = target + np.stack([ca_ * a - sa_ * b, sa_ * a + ca_ * b], axis=-1)
+        ep = np.linalg.norm(P - target, axis=2)
+        out["agents"]["final_position_error"] = ep[-1]
+        out["agents"]["peak_position_error"] = ep.max(axis=0)
+        out["closest"] = closest_pair(P, data["t"], [a.name for a in spec.agents])
+    if heading_d is not None:
+        eh = np.abs(wrap_angle(q[:, :, model.heading] - heading_d[:, None]))
+        out["agents"]["final_heading_error"] = eh[-1]
+        out["agents"]["peak_heading_error"] = eh.max(axis=0)
+    return out
+
+
+def closest_pair(P: np.ndarray, t: np.ndarray, names: list[str]):
+    """(distance, (name_i, name_j), time) of the two robots closest to each other over the
+    samples of P (N x m x 2), or None with fewer than two robots."""
+    N, m = P.shape[:2]
+    if m < 2 or N == 0:
+        return None
+    best = (np.inf, (0, 1), 0)
+    if m <= 256:
+        iu, ju = np.triu_indices(m, 1)
+        for k in range(N):
+            d = np.hypot(P[k, iu, 0] - P[k, ju, 0], P[k, iu, 1] - P[k, ju, 1])
+            p = int(np.argmin(d))
+            if d[p] < best[0]:
+                best = (float(d[p]), (int(iu[p]), int(ju[p])), k)
+    else:
+        from scipy.spatial import cKDTree
+        for k in range(N):
+            dist, idx = cKDTree(P[k]).query(P[k], k=2)
+            j = int(np.argmin(dist[:, 1]))
+            if dist[j, 1] < best[0]:
+                i2 = int(idx[j, 1])
+                best = (float(dist[j, 1]), (min(j, i2), max(j, i2)), k)
+    i, j = best[1]
+    return best[0], (names[i], names[j]), float(t[best[2]])

@@ -12,8 +12,10 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 
 from __future__ import annotations
 
+import math
 import os
 import sys
+
 import time
 from dataclasses import dataclass, field
 
@@ -39,11 +41,9 @@ CALL_SECONDS = 0.2
 #: tens of thousands of threads, and more threads than cores only slow a run down)
 THREADS_PER_CORE = 4
 
-
 def max_threads() -> int:
     """The largest thread count a run accepts: the usable cores times THREADS_PER_CORE."""
     return max(1, len(os.sched_getaffinity(0))) * THREADS_PER_CORE
-
 
 class _Pacer:
     """Step counts for engine calls that each take about CALL_SECONDS: the first call is
@@ -57,7 +57,6 @@ class _Pacer:
     def update(self, nsteps: int, elapsed: float) -> None:
         want = nsteps * self.seconds / max(elapsed, 1e-6)
         self.n = max(1, int(min(want, max(self.n, nsteps) * 8)))
-
 
 @dataclass
 class SimulationResult:
@@ -83,17 +82,45 @@ class SimulationResult:
     def warnings(self) -> list[str]:
         return [a.text for a in self.advice]
 
+def heading_wraps(spec: Spec) -> list[tuple[int, float, float]]:
+    """(agent, given, equivalent) for every agent whose initial heading (model.heading) lies
+    outside (-pi, pi]: the run starts it at the equivalent angle, the same pose, so that the
+    law does not unwind whole turns."""
+    model = spec.model
+    k = getattr(model, "heading", None)
+    if k is None:
+        return []
+    out = []
+    for j, a in enumerate(spec.agents):
+        th = a.init[k]
+        if not -math.pi < th <= math.pi:
+            out.append((j, th, th - 2 * math.pi * math.ceil((th - math.pi) / (2 * math.pi))))
+    return out
+
+def heading_notes(spec: Spec) -> list[str]:
+    wraps = heading_wraps(spec)
+    if not wraps:
+        return []
+    name = spec.model.configuration[spec.model.heading]
+    shown = ", ".join(f"{spec.agents[j].name} {name} = {th:.6g} -> {eq:.6g}"
+                      for j, th, eq in wraps[:5])
+    more = f" and {len(wraps) - 5} more" if len(wraps) > 5 else ""
+    return [f"heading: {len(wraps)} agent(s) start outside (-pi, pi]: {shown}{more}; they "
+            f"start at the equivalent angle (the same pose) so that the law does not unwind "
+            f"whole turns"]
 
 def initial_state(spec: Spec, L: Layout) -> np.ndarray:
     S = np.zeros((spec.m, L.ns))
     q, beta = L.slot("state", "q"), L.slot("state", "beta")
     for j, a in enumerate(spec.agents):
         S[j, q] = a.init
+    for j, _, eq in heading_wraps(spec):
+        S[j, spec.model.heading] = eq
+    for j, a in enumerate(spec.agents):
         S[j, beta] = a.beta0
         if L.law == "adaptive":
             S[j, L.slot("state", "a_hat")] = a.a_hat0
     return S
-
 
 def constants(spec: Spec, L: Layout) -> np.ndarray:
     C = np.zeros((spec.m, L.nc))
@@ -110,7 +137,6 @@ def constants(spec: Spec, L: Layout) -> np.ndarray:
         if L.offsets:
             C[j, slot["offset"]] = a.offset if a.offset is not None else 0.0
     return C
-
 
 def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np.ndarray:
     """g = [decay, floor, delta] (delta 0 until known)."""
@@ -129,11 +155,9 @@ def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np
         g[L.slot("globals", "phi")] = spec.controller.boundary_layer
     return g
 
-
 def _empty_graph() -> CSRGraph:
     z = np.zeros(0, dtype=np.int64)
     return CSRGraph(0, np.zeros(1, dtype=np.int64), z, np.zeros(0), np.zeros(0))
-
 
 def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, steps: int,
                           dt: float, glob: np.ndarray,
@@ -166,7 +190,6 @@ def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, s
                               "check leader.velocities and simulation.t_final")
     return mx
 
-
 def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
              artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
              progress_stream=None) -> SimulationResult:
@@ -179,7 +202,6 @@ def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
     the data up to the step reached, that step's state included."""
     with SignalLatch() as latch:
         return _simulate(spec, law, backend, artifact, threads, quiet, progress_stream, latch)
-
 
 def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
               latch: SignalLatch) -> SimulationResult:
@@ -209,14 +231,13 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     try:
         summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
                             artifact.backend, str(artifact.path), run.delta, stiff,
-                            [a.text for a in advice], int(threads),
+                            [a.text for a in advice] + heading_notes(spec), int(threads),
                             list(artifact.manifest.flags))
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
                               "simulation.record_every, or lower --t-final") from None
     return SimulationResult(data, summary, stop, stiff, artifact, advice)
-
 
 @dataclass
 class _Run:
@@ -243,7 +264,6 @@ class _Run:
     @property
     def dt(self) -> float:
         return self.spec.simulation.dt
-
 
 def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threads: int,
             latch: SignalLatch) -> _Run:
@@ -272,7 +292,6 @@ def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threa
     return _Run(spec, law, artifact, L, graph, C, fns, glob, delta, S, sd, eng,
                 np.zeros((m, L.nout)), np.zeros(2 * n), np.zeros(n))
 
-
 def _stiffness(run: _Run) -> Stiffness:
     """The stiffness estimate, with gamma at the initial state."""
     spec, law, artifact = run.spec, run.law, run.artifact
@@ -286,7 +305,6 @@ def _stiffness(run: _Run) -> Stiffness:
                               spec.controller.decay, spec.controller.floor,
                               spec.simulation.t_final, run.dt)
 
-
 def _first_outputs(run: _Run):
     """The outputs at t = 0 (a call of no steps); with initial_velocity: matched the
     dynamic laws start at the commanded velocity."""
@@ -296,7 +314,6 @@ def _first_outputs(run: _Run):
         run.S[:, L.slot("state", "u")] = run.out[:, L.slot("out", "u_cmd")]
         res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
     return res
-
 
 def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, float]:
     """Integrate from sample to sample; returns why the loop stopped and its wall time.
@@ -344,13 +361,11 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
     run.step = step
     return stop, wall
 
-
 def _stop_early(latch: SignalLatch, when: str) -> None:
     """Raise Interruption for a signal recorded before anything was recorded."""
     if latch.pending:
         name = latch.take()
         raise Interruption(name, f"interrupted by {name} {when}; nothing was written")
-
 
 def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     """max |beta'| over the agents at t = 0, from the kinematic law (docs/math.md, section 12: G^-1
@@ -374,7 +389,6 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
                                           g=np.tile(gk[:, None], (1, m)))))
     rate = np.abs(sdot[Lk.slot("state", "beta")])
     return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
-
 
 def _progress(total: int, quiet: bool, stream):
     stream = stream or sys.stderr

@@ -61,12 +61,14 @@ def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False):
     else:
         q, x = None, s["x"]
     fr = frame(x, s["beta"], sc.eps)
-    e = _exchange(sc, fr["z"], xd)
+    e = _exchange(sc, fr["z"] - sc.offset, xd)            # formation offsets: z_i - c_i
     out = law(x, s["beta"], e, t, q, fr)
     eta = out["eta"]
     d = {"beta": out["beta_dot"], "L": sc.leader_rate(s["L"], t)}
+    u = u_cmd = None
     if sc.form == "A":
-        u = u_from_v(x, eta)
+        u_cmd = u_from_v(x, eta)
+        u = np.clip(u_cmd, sc.u_lo, sc.u_hi)              # model.velocity_limits
         d["q"] = robot_kinematics(q, u, sc.slip(q, t))
     else:
         d["x"] = g1_field(x) * eta[:, :1] + g2_field(x) * eta[:, 1:2] + sc.phi(x, t)
@@ -74,7 +76,7 @@ def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False):
         return d, None
     x_dot = (np.einsum("mij,mj->mi", chained_jacobian(q), d["q"]) if sc.form == "A"
              else d["x"])
-    return d, dict(out, x=x, x_dot=x_dot, e=e, xd=xd)
+    return d, dict(out, x=x, x_dot=x_dot, e=e, xd=xd, u=u, u_cmd=u_cmd)
 
 
 def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
@@ -89,7 +91,7 @@ def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
     xd_dot = chained_jacobian(s["L"]) @ L_dot
 
     fr = frame(x, beta, sc.eps)
-    e = _exchange(sc, fr["z"], xd)                                  # exchange 1
+    e = _exchange(sc, fr["z"] - sc.offset, xd)                      # exchange 1
     out = law(x, beta, e, t, q, fr)
     eta, beta_dot, chi = out["eta"], out["beta_dot"], out["chi"]
     z_dot = z_rate(x_dot, beta_dot, out["z"], out["f"], out["dfdb"], out["D"], out["Mz"])
@@ -121,15 +123,16 @@ def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
         d["a_hat"] = -gains["Gamma"] * YTv
     else:
         rhs = (-K * vt + np.einsum("mij,mj->mi", Y, gains["a_bar"])
-               - gains["gamma_a"] * np.einsum("mij,mj->mi", Y, np.sign(YTv)) - Lam)
+               - gains["gamma_a"] * np.einsum("mij,mj->mi", Y, sc.sgn(YTv)) - Lam)
         d["a_hat"] = np.zeros_like(s["a_hat"])
     if sc.rho != 0.0:
-        rhs = rhs - sc.rho * np.sign(vt)
-    tau = np.linalg.solve(Bt, rhs[..., None])[..., 0]
+        rhs = rhs - sc.rho * sc.sgn(vt)
+    tau_cmd = np.linalg.solve(Bt, rhs[..., None])[..., 0]
+    tau = np.clip(tau_cmd, sc.tau_lo, sc.tau_hi)                    # model.input_limits
     # plant with the agent's true parameters: m u1' = (tau1 + tau2)/R, I u2' = L (tau1 - tau2)/R
     u_dot = np.stack([(tau[:, 0] + tau[:, 1]) / (R * m_true),
                       Lh * (tau[:, 0] - tau[:, 1]) / (R * I_true)], axis=-1)
     d.update(q=q_dot, u=u_dot, beta=beta_dot, L=L_dot)
     diag = dict(out, x=x, x_dot=x_dot, z_dot=z_dot, e=e, e_dot=e_dot, eta_dot=eta_dot,
-                v=v, Y=Y, Lambda=Lam)
+                v=v, Y=Y, Lambda=Lam, tau_cmd=tau_cmd)
     return d, tau, diag

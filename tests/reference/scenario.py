@@ -102,9 +102,32 @@ class Scenario:
         # e = H z - b x_d with H = diag(row sums of A) - A + diag(b)
         self.H = np.diag(A.sum(axis=1)) - A + np.diag(self.b)
 
+        # formation offsets c_j (docs/math.md, section 10): e uses z_i - c_i
+        self.offset = np.array([a.get("offset") or [0.0] * self.n for a in agents],
+                               dtype=float)
+        # saturation: [lo, hi] per input / velocity (+-inf where none is given)
+        self.tau_lo, self.tau_hi = self._limits(model.get("input_limits"),
+                                                list(model.get("inputs", ["tau1", "tau2"])))
+        self.u_lo, self.u_hi = self._limits(model.get("velocity_limits"),
+                                            list(model.get("velocities", ["u1", "u2"])))
+        self.boundary_layer = float(ctrl.get("boundary_layer") or 0.0)
+
         sm = ctrl.get("smoothing") or {}
         self.decay = float(sm.get("decay", 1.0))
         self.floor = float(sm.get("floor", 0.0))
+
+    @staticmethod
+    def _limits(spec_limits, names):
+        lo, hi = np.full(2, -np.inf), np.full(2, np.inf)
+        for name, (a, b) in (spec_limits or {}).items():
+            lo[names.index(name)], hi[names.index(name)] = float(a), float(b)
+        return lo, hi
+
+    def sgn(self, w):
+        """sign(w), or sat(w / phi) with a boundary layer phi > 0."""
+        if self.boundary_layer > 0:
+            return np.clip(w / self.boundary_layer, -1.0, 1.0)
+        return np.sign(w)
 
     # ---- signals ----------------------------------------------------------------------------
     def leader_velocity(self, t):

@@ -65,7 +65,9 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
     if sc.form == "A":
         rec.update(q=[], qd=[])
     if dynamic:
-        rec.update(u=[], tau=[], a_hat=[])
+        rec.update(u=[], tau=[], tau_cmd=[], a_hat=[])
+    elif sc.form == "A":
+        rec.update(u=[], u_cmd=[])
 
     def record(i, s):
         t = i * dt
@@ -80,10 +82,15 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
             rec["q"].append(s["q"].copy())
             rec["qd"].append(s["L"].copy())
         if dynamic:
-            _, tau, _ = dynamic_rhs(sc, klaw, law, t, s, gains)
+            _, tau, diag = dynamic_rhs(sc, klaw, law, t, s, gains)
             rec["u"].append(s["u"].copy())
             rec["tau"].append(tau)
+            rec["tau_cmd"].append(diag["tau_cmd"])
             rec["a_hat"].append(s["a_hat"].copy())
+        elif sc.form == "A":
+            _, diag = kinematic_rhs(sc, klaw, t, s, diagnostics=True)
+            rec["u"].append(diag["u"])
+            rec["u_cmd"].append(diag["u_cmd"])
 
     for i in range(steps + 1):
         if i % record_every == 0:
