@@ -102,9 +102,10 @@ class Result:
 
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
         """Write the PNG plots into ``folder``; returns their paths."""
-        from .report.plots import write_plots
+        from .report.plots import plot_info, write_plots
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
-                           self.agents, self.law, self.spec.form)
+                           self.agents, self.law, self.spec.form,
+                           plot_info(self.spec, self.law))
 
     def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
         """Write trajectory.npz, summary.json (and plots) into ``folder``, atomically."""

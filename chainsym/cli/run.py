@@ -96,11 +96,12 @@ def cmd_simulate(args) -> int:
             print(f"warning: {text}", file=sys.stderr)
         plots = None
         if not args.no_plots and res.data["t"].size > 1:
-            from ..report.plots import write_plots
+            from ..report.plots import plot_info, write_plots
             names = [a.name for a in spec.agents]
             params = res.summary.inertia_parameters
+            info = plot_info(spec, law)
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
-                                          spec.form)
+                                          spec.form, info)
         write_results(out_dir, res.data, res.summary, plots)
         late = latch.take()
     s = res.summary

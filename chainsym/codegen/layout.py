@@ -43,9 +43,8 @@ def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim:
         "consts": (("params", npar), ("eps", n - 2), ("K", 2), ("Gamma", p), ("a_bar", p),
                    ("gamma_a", 1), ("offset", n if offsets else 0)),
         "globals": (("decay", 1), ("floor", 1), ("delta", n),
-                    ("tau_lim", 2 * n_tau_lim if dynamic else 0),
-                    ("u_lim", 0 if dynamic else 2 * n_u_lim),
-                    ("phi", 1 if phi and dynamic else 0)),
+                    # the same for every law (the leader function reads g too)
+                    ("tau_lim", 2 * n_tau_lim), ("u_lim", 2 * n_u_lim), ("phi", 1 if phi else 0)),
         "out": tuple(out),
     }
 

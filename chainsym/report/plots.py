@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Mapping, Sequence
 
@@ -137,12 +138,40 @@ def _panels(team, t, arr, ylabels, title, size) -> Figure:
     return fig
 
 
+@dataclass(frozen=True)
+class PlotInfo:
+    """What the spec says about the plotted quantities: the configuration names and
+    indices of the planar position (model.position; drawn in metres), and the limits of
+    the plotted inputs (model.input_limits for tau, model.velocity_limits for u) with
+    their names."""
+
+    position: tuple[tuple[str, int], tuple[str, int]] | None = None
+    input_names: tuple[str, ...] = ()
+    limits: tuple[tuple[int, float, float], ...] = ()
+
+
+def plot_info(spec, law: str) -> PlotInfo:
+    """The PlotInfo of a run of ``spec`` under ``law``."""
+    model = spec.model
+    if getattr(model, "configuration", None) is None:
+        return PlotInfo()
+    pos = None
+    if model.position is not None:
+        pos = tuple((model.configuration[i], i) for i in model.position)
+    if law == "kinematic":
+        return PlotInfo(pos, tuple(model.velocities), tuple(model.velocity_limits or ()))
+    return PlotInfo(pos, tuple(model.inputs), tuple(model.input_limits or ()))
+
+
 def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
-                 agent_names: list[str], law: str, form: str) -> Iterator[tuple[str, Figure]]:
+                 agent_names: list[str], law: str, form: str,
+                 info: PlotInfo | None = None) -> Iterator[tuple[str, Figure]]:
     """Yield (file name, figure) one at a time, so only one figure is alive while saving.
 
     ``parameter_names`` label the estimates of a_hat (Summary.inertia_parameters); without
-    one name per estimate they are called a_1, a_2, ..."""
+    one name per estimate they are called a_1, a_2, ...; ``info`` (plot_info) names the
+    position axes and draws the input limits."""
+    info = info or PlotInfo()
     form = _form(form)
     t = _require(data, "t", 1)
     x = _require(data, "x", 3)
@@ -158,6 +187,8 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     # check every array before drawing anything, so a bad file writes no plot at all
     key, in_what = ("eta", "chained velocity command eta") if law == "kinematic" else \
         ("tau", "actuator inputs tau")
+    if law == "kinematic" and info.limits and "u" in data:
+        key, in_what = "u", "velocities u the robots received"
     more = [(key, 3)] + ([("q", 3), ("qd", 2)] if form == "A" else [])
     more += [("a_hat", 3)] if "a_hat" in data else []
     for k, nd in more:
@@ -186,8 +217,10 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     if form == "A":
         q = _require(data, "q", 3)
         qd = _require(data, "qd", 2)
-        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, 0], sub(q)[:, :, 1], qd[:, 0], qd[:, 1],
-                                        "plane paths", "q_1", "q_2")
+        (xn, ix), (yn, iy) = info.position or (("q_1", 0), ("q_2", 1))
+        unit = " [m]" if info.position else ""
+        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, ix], sub(q)[:, :, iy], qd[:, ix],
+                                        qd[:, iy], "plane paths", xn + unit, yn + unit)
     else:
         px, py, lx, ly, what, xl, yl = (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1],
                                         "paths in (x_1, x_2)", "x_1", "x_2")
@@ -228,8 +261,14 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
 
     # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
     inp = sub(_require(data, key, 3))
-    yield "inputs.png", _panels(team, t, inp, [f"{key}_{k + 1}" for k in range(inp.shape[2])],
-                                f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
+    names = (list(info.input_names) if key != "eta" and len(info.input_names) == inp.shape[2]
+             else [f"{key}_{k + 1}" for k in range(inp.shape[2])])
+    fig = _panels(team, t, inp, names, f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
+    if key != "eta":
+        for i, lo, hi in info.limits:         # the saturation limits, dashed
+            for v in (lo, hi):
+                fig.axes[i].axhline(v, color="red", linestyle="--", linewidth=0.9)
+    yield "inputs.png", fig
 
     # parameter estimates (adaptive law)
     if "a_hat" in data:
@@ -244,9 +283,10 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
 
 
 def make_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
-                 agent_names: list[str], law: str, form: str) -> dict[str, Figure]:
+                 agent_names: list[str], law: str, form: str,
+                 info: PlotInfo | None = None) -> dict[str, Figure]:
     """All figures at once, by file name (for tests and notebooks; write_plots streams)."""
-    return dict(iter_figures(data, parameter_names, agent_names, law, form))
+    return dict(iter_figures(data, parameter_names, agent_names, law, form, info))
 
 
 def _save_atomic(fig: Figure, path: Path) -> None:
@@ -265,7 +305,8 @@ def _save_atomic(fig: Figure, path: Path) -> None:
 
 
 def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out_dir: Path,
-                agent_names: list[str], law: str, form: str) -> list[Path]:
+                agent_names: list[str], law: str, form: str,
+                info: PlotInfo | None = None) -> list[Path]:
     """Write the PNG plots of one results folder and return their paths, in order.
 
     ``data`` holds the arrays of ``trajectory.npz``; at most ``MAX_AGENTS`` agents are drawn
@@ -277,7 +318,7 @@ def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out
     except OSError as exc:
         raise OutputError(f"cannot create the plot folder {out_dir}: {exc.strerror}") from exc
     written: list[Path] = []
-    for name, fig in iter_figures(data, parameter_names, agent_names, law, form):
+    for name, fig in iter_figures(data, parameter_names, agent_names, law, form, info):
         path = out_dir / name
         try:
             _save_atomic(fig, path)
