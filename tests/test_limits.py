@@ -180,7 +180,8 @@ def test_boundary_layer_robust_agrees_across_backends_and_with_the_reference(bui
             assert np.max(np.abs(runs[name].data[k] - base[k])) <= 1e-9, (name, k)
     short = copy.deepcopy(doc)
     short["simulation"]["t_final"] = 1.0
-    ref = simulate_reference(short, "robust", 1.0, DT, record_every=EVERY)
+    ref = simulate_reference(short, "robust", 1.0, DT, record_every=EVERY,     # delta: auto
+                             delta=runs["compiled"].summary.delta)             # of 10 s
     head = {k: v[:ref["t"].size] for k, v in base.items()}
     worst = _worst(head, ref, ["q", "z", "beta", "u", "tau"])
     assert max(worst.values()) <= 1e-8, worst
