@@ -6,7 +6,11 @@ Stage functions (the hot loop calls these; every one takes (s, e, ed, t, c, g)):
   mid   -> s' (kinematic) | z'    after the first exchange (e)
   post  -> s'                     dynamic laws, after the second exchange (e')
   out   -> recorded outputs       [x, z, eta, (u_cmd, tau, v)]
-and leader(sd, t, g) -> (sd', x_d, x_d'). Named building blocks (transverse, law_core,
+and leader(sd, t, g) -> (sd', x_d, x_d'). What a spec's optional fields add is emitted only
+when the spec uses them: pre outputs z - c (formation offsets, consts "offset"), the plant
+receives clip(tau_cmd) and the kinematic law's robot clip(T eta) (model.input_limits /
+velocity_limits, bounds in the globals), and sat(s/phi) replaces sign(s) in the dynamic laws
+(controller.boundary_layer, phi in the globals). Named building blocks (transverse, law_core,
 eta_dot, matrices, regressor, plant) are emitted too, for inspection and tests.
 """
 
