@@ -10,6 +10,7 @@ compiled C -> fixed-step multi-agent integrator -> results, plots, LaTeX
     result = chainsym.simulate(spec, law="kinematic")
     result.summary.max_final_z_error, result.data["x"].shape
     result.save("results/eps-0.4")
+    table = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5]}, seeds=4)   # on Dask
 
 Every error chainsym raises is a ``ChainsymError`` (``SpecError``, ``BuildError``,
 ``SimulationError``, ``OutputError``). Attributes are imported on first use, so the command
@@ -28,6 +29,7 @@ _LAZY = {
     "load_spec": "pipeline", "derive": "pipeline", "build": "pipeline",
     "simulate": "pipeline", "Result": "pipeline",
     "Spec": "model.spec", "LAWS": "model.vocabulary",
+    "sweep": "sweeps.execute", "as_columns": "sweeps.store",
 }
 
 __all__ = sorted([*_LAZY, "ChainsymError", "SpecError", "BuildError", "SimulationError",

@@ -9,6 +9,7 @@ from ..model.vocabulary import LAWS
 from .build import cmd_doctor, cmd_generate, cmd_prune
 from .derivation import cmd_check, cmd_latex, cmd_show
 from .run import cmd_simulate
+from .sweep import add_parser as add_sweep
 
 FAST_HELP = ("compile with -ffast-math: agent loops vectorised with the vector libm; results "
              "differ from the strict build in the last digits")
@@ -68,4 +69,6 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--no-plots", action="store_true")
     sm.add_argument("--quiet", action="store_true")
     sm.set_defaults(func=cmd_simulate)
+
+    add_sweep(sub)
     return p

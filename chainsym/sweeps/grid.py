@@ -1,0 +1,178 @@
+"""The combinations of a sweep: ``--set PATH=V1,V2,...`` values, ``--seeds``, and the
+validated Spec of every (values, seed) pair.
+
+A seed sets ``team.initial.seed`` of a counted team. For a team of listed agents it
+perturbs every agent's initial state (``q0`` in form A, ``x0`` in form B): each component
+gets an independent uniform offset in [-PERTURBATION, PERTURBATION] drawn with NumPy's
+``default_rng(seed)``, agent after agent in the team's order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+from ..errors import SpecError
+
+#: half-width of the uniform offset a seed adds to each initial-state component of listed
+#: agents
+PERTURBATION = 0.05
+
+
+def split_values(text: str) -> list[str]:
+    """``text`` split on commas outside brackets and quotes: ``[20,20],[50,50]`` gives
+    ``['[20,20]', '[50,50]']``."""
+    parts, depth, quote, cur = [], 0, None, []
+    for ch in text:
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{(":
+            depth += 1
+        elif ch in "]})":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+            continue
+        cur.append(ch)
+    parts.append("".join(cur))
+    return [p.strip() for p in parts]
+
+
+def parse_set(arg: str) -> tuple[str, list[Any]]:
+    """``PATH=V1,V2,...`` -> (path, values), each value read as YAML."""
+    import yaml
+    path, eq, rest = arg.partition("=")
+    path = path.strip()
+    if not eq or not path or not rest.strip():
+        raise SpecError("--set", f"expected PATH=V1,V2,..., got '{arg}'",
+                        "write e.g. --set controller.eps=0.3,0.5")
+    values = []
+    for text in split_values(rest):
+        if not text:
+            raise SpecError("--set", f"an empty value in '{arg}'",
+                            "separate values by single commas")
+        try:
+            values.append(yaml.safe_load(text))
+        except yaml.YAMLError as exc:
+            problem = str(exc).splitlines()[0]
+            raise SpecError("--set", f"{path}: '{text}' is not a YAML value ({problem})",
+                            "write values in YAML syntax, e.g. [20, 20] or 0.5") from None
+    return path, values
+
+
+def parse_seeds(text: str | int | Sequence[int] | None) -> list[int] | None:
+    """``N`` -> 0..N-1, ``A..B`` -> A..B inclusive, a list as given; None stays None."""
+    if text is None:
+        return None
+    if isinstance(text, int) and not isinstance(text, bool):
+        text = str(text)
+    if not isinstance(text, str):
+        seeds = list(text)
+        if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0
+                            for s in seeds):
+            raise SpecError("seeds", f"expected whole numbers >= 0, got {seeds!r}",
+                            "pass e.g. seeds=4 or seeds=range(4)")
+        return seeds
+    hint = "give --seeds N (0..N-1) or --seeds A..B (inclusive)"
+    try:
+        if ".." in text:
+            a, b = (int(v) for v in text.split("..", 1))
+        else:
+            a, b = 0, int(text) - 1
+    except ValueError:
+        raise SpecError("--seeds", f"expected N or A..B, got '{text}'", hint) from None
+    if a < 0 or b < a:
+        raise SpecError("--seeds", f"no seeds in '{text}' (whole numbers >= 0, A <= B)", hint)
+    return list(range(a, b + 1))
+
+
+def yaml_text(value: Any) -> str:
+    """``value`` in YAML flow syntax on one line (the table's cells for --set paths)."""
+    import yaml
+    text = yaml.safe_dump(value, default_flow_style=True, width=10 ** 9).strip()
+    return text[:-4].strip() if text.endswith("\n...") else text
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: the values set (path -> value), the seed (or None) and its
+    validated spec."""
+
+    values: tuple[tuple[str, Any], ...]
+    seed: int | None
+    spec: Any
+
+    @property
+    def run_id(self) -> str:
+        """12 hex digits of the values (as YAML) and the seed: the key of a row."""
+        body = json.dumps([[p, yaml_text(v)] for p, v in self.values] + [self.seed])
+        return hashlib.sha256(body.encode()).hexdigest()[:12]
+
+    @property
+    def label(self) -> str:
+        parts = [f"{p}={yaml_text(v)}" for p, v in self.values]
+        if self.seed is not None:
+            parts.append(f"seed={self.seed}")
+        return ", ".join(parts) or "(the spec as given)"
+
+
+def with_seed(spec, seed: int | None):
+    """``spec`` for one seed (see the module docstring); None leaves it as it is."""
+    if seed is None:
+        return spec
+    doc = spec.document or {}
+    team = doc.get("team") or {}
+    if "count" in team:
+        return spec.with_values({"team.initial.seed": seed})
+    import numpy as np
+    key = "q0" if spec.form == "A" else "x0"
+    rng = np.random.default_rng(seed)
+    changes = {}
+    for i, agent in enumerate(team.get("agents") or []):
+        q0 = agent.get(key)
+        if not isinstance(q0, list):
+            continue
+        offs = rng.uniform(-PERTURBATION, PERTURBATION, size=len(q0))
+        changes[f"team.agents.{i}.{key}"] = [float(v) + float(o) for v, o in zip(q0, offs)]
+    return spec.with_values(changes)
+
+
+def combinations(spec, values: Mapping[str, Sequence[Any]],
+                 seeds: list[int] | None) -> list[Run]:
+    """Every (values, seed) combination as a validated Run, in grid order (the first path
+    slowest, seeds fastest). A combination the schema refuses is a SpecError naming it."""
+    import itertools
+    paths = list(values)
+    for p in paths:
+        vs = values[p]
+        if isinstance(vs, (str, bytes)) or not hasattr(vs, "__iter__"):
+            raise SpecError(p, f"expected a list of values, got {vs!r}",
+                            "pass {path: [v1, v2, ...]}")
+    lists = [list(values[p]) for p in paths]
+    for p, vs in zip(paths, lists):
+        if not vs:
+            raise SpecError(p, "no values to sweep", "give at least one value")
+    runs = []
+    for combo in itertools.product(*lists):
+        pairs = tuple(zip(paths, combo))
+        try:
+            base = spec.with_values(dict(pairs)) if pairs else spec
+        except SpecError as exc:
+            raise _naming(exc, Run(pairs, None, None).label) from None
+        for seed in (seeds if seeds is not None else [None]):
+            try:
+                runs.append(Run(pairs, seed, with_seed(base, seed)))
+            except SpecError as exc:
+                raise _naming(exc, Run(pairs, seed, None).label) from None
+    return runs
+
+
+def _naming(exc: SpecError, label: str) -> SpecError:
+    return SpecError(exc.path, f"in the combination {label}: {exc.message}", exc.hint,
+                     exc.line)
