@@ -1,0 +1,263 @@
+"""chainsym sweep: --set/--seeds parsing, validation before any run, a LocalCluster sweep
+whose rows equal the same runs done alone, resume after an interruption, and (slow) a real
+`dask scheduler` with two `dask worker` processes on their own cache folder, one killed
+mid-sweep."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import PAPER, ROOT
+
+from chainsym.errors import OutputError, SpecError
+from chainsym.sweeps.grid import combinations, parse_seeds, parse_set, split_values
+
+SETS = {"controller.eps": [0.3, 0.5], "controller.K": [[20, 20], [50, 50], [80, 80]]}
+CLI_SETS = ["--set", "controller.eps=0.3,0.5", "--set", "controller.K=[20,20],[50,50],[80,80]"]
+#: metrics that must be bitwise equal between a sweep's row and the run done alone
+EXACT = ("max_final_z_error", "max_final_x_error", "t_reached", "steps")
+
+
+def _cli(*args, env=None, **kw):
+    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
+                          text=True, cwd=ROOT, env=env, timeout=600, **kw)
+
+
+def _env(gen_root, **extra):
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root),
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env.update(extra)
+    return env
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture
+def short(paper_spec):
+    return paper_spec.with_values({"simulation.t_final": 0.2})
+
+
+def test_values_split_at_bracket_depth_zero_and_parse_as_yaml():
+    assert split_values("[20,20],[50,50]") == ["[20,20]", "[50,50]"]
+    assert split_values("{a: 1, b: 2},'x,y',3") == ["{a: 1, b: 2}", "'x,y'", "3"]
+    assert parse_set("controller.K=[20,20],[50,50]") == ("controller.K", [[20, 20], [50, 50]])
+    assert parse_set("controller.eps=0.3, 0.5") == ("controller.eps", [0.3, 0.5])
+    assert parse_seeds("4") == [0, 1, 2, 3]
+    assert parse_seeds("3..5") == [3, 4, 5]
+    for bad in ("x", "5..3", "0", "-1..2"):
+        with pytest.raises(SpecError, match="--seeds"):
+            parse_seeds(bad)
+    for bad in ("controller.eps", "=1,2", "controller.eps=1,,2", "controller.K=[1,2"):
+        with pytest.raises(SpecError, match="--set"):
+            parse_set(bad)
+
+
+def test_seed_perturbs_listed_agents_and_sets_a_counted_teams_seed(short):
+    import copy
+
+    from chainsym.specfile import build_document
+    runs = combinations(short, {}, [0, 1])
+    q = [[a["q0"] for a in r.spec.document["team"]["agents"]] for r in runs]
+    base = [a["q0"] for a in short.document["team"]["agents"]]
+    assert q[0] != q[1] and q[0] != base
+    for qs in q:
+        for a, b in zip(qs, base):
+            assert all(abs(x - y) <= 0.05 for x, y in zip(a, b))
+    again = combinations(short, {}, [0])
+    assert again[0].spec.document["team"]["agents"][0]["q0"] == q[0][0]
+    doc = copy.deepcopy(short.document)
+    doc["team"] = {"count": 5, "initial": {"seed": 9, "box": [[-1, 1]] * 3}}
+    counted = build_document(doc)
+    runs = combinations(counted, {}, [3, 4])
+    assert [r.spec.document["team"]["initial"]["seed"] for r in runs] == [3, 4]
+
+
+def test_a_bad_combination_is_one_line_exit_2_and_nothing_runs(tmp_path, gen_root):
+    out = tmp_path / "sw"
+    r = _cli("sweep", str(PAPER), "--set", "controller.eps=0.3,-1", "--out", str(out),
+             env=_env(gen_root))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("chainsym: spec error: ")
+    assert "controller.eps=-1" in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists()
+    r = _cli("sweep", str(PAPER), "--seeds", "2..1", env=_env(gen_root))
+    assert r.returncode == 2 and "--seeds" in r.stderr
+
+
+def test_local_cluster_sweep_rows_equal_the_runs_done_alone(short, tmp_path, gen_root,
+                                                           monkeypatch):
+    import chainsym
+    from dask.distributed import Client, LocalCluster
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    out = tmp_path / "sweep"
+    with LocalCluster(n_workers=2, processes=False, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        table = chainsym.sweep(short, SETS, seeds=4, client=client, law="kinematic", out=out)
+    assert len(table) == 24 and len({r["run_id"] for r in table}) == 24
+    assert all(r["status"] == "complete" for r in table)
+    rows = _rows(out / "runs.csv")
+    assert len(rows) == 24 and {r["run_id"] for r in rows} == {r["run_id"] for r in table}
+    assert {r["controller.K"] for r in rows} == {"[20, 20]", "[50, 50]", "[80, 80]"}
+    settings = json.loads((out / "sweep.json").read_text())
+    assert settings["runs"] == 24 and settings["seeds"] == [0, 1, 2, 3]
+    assert (out / "heatmap.png").stat().st_size > 0 and (out / "errors.png").exists()
+    # each row against the same run done alone (bitwise), through the API
+    for run, row in zip(combinations(short, SETS, [0, 1, 2, 3]), table):
+        res = chainsym.simulate(run.spec, law="kinematic")
+        for k in EXACT:
+            assert row[k] == getattr(res.summary, k), (run.label, k)
+    csv_row = next(r for r in rows if r["run_id"] == table[5]["run_id"])
+    assert float(csv_row["max_final_z_error"]) == table[5]["max_final_z_error"]
+    # and one through `chainsym simulate` on the combination written as YAML
+    run = combinations(short, SETS, [0, 1, 2, 3])[5]
+    (tmp_path / "one.yaml").write_text(yaml.safe_dump(run.spec.document))
+    r = _cli("simulate", str(tmp_path / "one.yaml"), "--law", "kinematic", "--no-plots",
+             "--quiet", "--out", str(tmp_path / "one"), env=_env(gen_root))
+    assert r.returncode == 0, r.stderr
+    alone = json.loads((tmp_path / "one" / "summary.json").read_text())
+    for k in EXACT:
+        assert alone[k] == table[5][k]
+
+
+def test_resume_runs_only_the_missing_rows_and_never_duplicates(short, tmp_path, gen_root,
+                                                                monkeypatch):
+    import chainsym
+    from dask.distributed import Client, LocalCluster
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    out = tmp_path / "sweep"
+    sets = {"controller.eps": [0.3, 0.5]}
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        full = chainsym.sweep(short, sets, seeds=3, client=client, out=out)
+        text = (out / "runs.csv").read_text().splitlines(keepends=True)
+        # an interrupted sweep: 2 rows written, the third cut in the middle of its line
+        (out / "runs.csv").write_text("".join(text[:3]) + text[3][:20])
+        with pytest.raises(OutputError, match="--resume"):
+            chainsym.sweep(short, sets, seeds=3, client=client, out=out)
+        calls = []
+        import chainsym.sweeps.execute as ex
+        real = ex._row
+        monkeypatch.setattr(ex, "_row", lambda run, res: calls.append(run) or real(run, res))
+        again = chainsym.sweep(short, sets, seeds=3, client=client, out=out, resume=True)
+    assert len(calls) == 4
+    rows = _rows(out / "runs.csv")
+    assert len(rows) == 6 and len({r["run_id"] for r in rows}) == 6
+    assert [r["run_id"] for r in again] == [r["run_id"] for r in full]
+    assert [r["max_final_z_error"] for r in again] == [r["max_final_z_error"] for r in full]
+
+
+def test_sweep_help_shows_the_worked_example():
+    r = _cli("sweep", "--help")
+    assert r.returncode == 0
+    assert "--set" in r.stdout and "--resume" in r.stdout and "controller.K=" in r.stdout
+
+
+# ---- a real scheduler and two worker processes ---------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_rows(path: Path, n: int, proc, timeout: float = 120) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists() and len(path.read_text().splitlines()) - 1 >= n:
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"the sweep ended early: {proc.communicate()}")
+        time.sleep(0.05)
+    raise AssertionError(f"fewer than {n} rows in {path} after {timeout} s")
+
+
+@pytest.mark.slow
+def test_real_cluster_with_its_own_cache_a_killed_worker_and_resume(tmp_path, gen_root):
+    dask = Path(sys.executable).with_name("dask")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    wcache = tmp_path / "worker-cache"
+    procs = []
+    spec_args = [str(PAPER), *CLI_SETS, "--set", "simulation.t_final=3", "--seeds", "4",
+                 "--law", "kinematic", "--quiet"]
+    try:
+        procs.append(subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1",
+                                       "--port", str(port), "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        workers = []
+        for i in range(2):
+            w = subprocess.Popen([str(dask), "worker", address, "--nthreads", "1",
+                                  "--nworkers", "1", "--no-nanny", "--no-dashboard"],
+                                 env=_env(wcache / str(i)), cwd=tmp_path,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            workers.append(w)
+            procs.append(w)
+        local = tmp_path / "local"
+        r = _cli("sweep", *spec_args, "--workers", "2", "--out", str(local),
+                 env=_env(gen_root))
+        assert r.returncode == 0, r.stderr
+        remote = tmp_path / "remote"
+        client = subprocess.Popen([sys.executable, "-m", "chainsym", "sweep", *spec_args,
+                                   "--scheduler", address, "--out", str(remote)],
+                                  env=_env(gen_root), cwd=ROOT, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        procs.append(client)
+        _wait_rows(remote / "runs.csv", 3, client)
+        workers[0].kill()                              # a worker dies mid-sweep
+        out, err = client.communicate(timeout=300)
+        assert client.returncode == 0, err
+        # the artifact reached the workers' own cache folders (not the client's)
+        assert list(wcache.glob("1/paper-unicycle/*/manifest.json"))
+        _same_table(local / "runs.csv", remote / "runs.csv")
+        # interrupt the client, then --resume
+        again = tmp_path / "again"
+        client = subprocess.Popen([sys.executable, "-m", "chainsym", "sweep", *spec_args,
+                                   "--scheduler", address, "--out", str(again)],
+                                  env=_env(gen_root), cwd=ROOT, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        procs.append(client)
+        _wait_rows(again / "runs.csv", 2, client)
+        client.send_signal(signal.SIGINT)
+        out, err = client.communicate(timeout=120)
+        assert client.returncode == 130, err
+        assert "--resume" in err and len(err.strip().splitlines()) == 1
+        kept = len(_rows(again / "runs.csv"))
+        assert 2 <= kept < 24
+        r = _cli("sweep", *spec_args, "--scheduler", address, "--out", str(again),
+                 "--resume", env=_env(gen_root))
+        assert r.returncode == 0, r.stderr
+        _same_table(local / "runs.csv", again / "runs.csv")
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+def _same_table(a: Path, b: Path) -> None:
+    ra, rb = _rows(a), _rows(b)
+    assert len(ra) == len(rb) == 24
+    assert len({r["run_id"] for r in rb}) == 24
+    by_id = {r["run_id"]: r for r in rb}
+    for row in ra:
+        other = by_id[row["run_id"]]
+        for k, v in row.items():
+            if k != "wall_time_s":
+                assert other[k] == v, (row["run_id"], k)
