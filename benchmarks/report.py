@@ -130,6 +130,17 @@ def build_table(res: dict) -> list[dict]:
             big["m"], st,
             "s", None, "runs", big["complete"] and big["finite"] and big["steps"] >= 1000,
             f"loop {big['engine_wall_s']:.1f} s = {big['ns_per_agent_step']:.0f} ns/agent-step")
+    sw = res.get("sweep")
+    if sw:
+        def one(x):
+            return {"median": x, "min": x, "max": x}
+        add(f"sweep: one run in a loop (t_final {sw['t_final']:g})", 5, one(sw["per_run_s"]),
+            "s/run")
+        add("sweep: overhead per run, 1 worker", 5, one(sw["overhead_per_run_s"]), "s/run",
+            note=f"{sw['runs']} runs; start-up {sw['workers_1']['startup_s']:.1f} s apart")
+        add("sweep: speed-up 2 workers / loop", 5, one(sw["speedup_2"]), "x", None,
+            ">= 1.7x", sw["speedup_2"] >= 1.7,
+            "rows equal to the loop" if sw["workers_2"]["same_as_loop"] else "ROWS DIFFER")
     return rows
 
 

@@ -42,7 +42,7 @@ def main() -> int:
                          "benchmarks/results-quick.json)")
     ap.add_argument("--only", default=None,
                     help="comma list of parts: correctness,per_step,diagnose,tts,codegen,"
-                         "memory,big (correctness always runs)")
+                         "memory,big,sweep (correctness always runs)")
     ap.add_argument("--child", choices=("cold", "mem"), help=argparse.SUPPRESS)
     ap.add_argument("--m", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--impl", help=argparse.SUPPRESS)
@@ -66,6 +66,7 @@ def main() -> int:
     from benchmarks.diagnose import part_diagnose
     from benchmarks.parts import part_big, part_correctness, part_per_step
     from benchmarks.report import build_table, print_table, write_results
+    from benchmarks.sweep import part_sweep
     from benchmarks.tts import part_tts
 
     res: dict = {"mode": "quick" if args.quick else "full", "machine": machine_info(),
@@ -86,7 +87,8 @@ def main() -> int:
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
              ("diagnose", part_diagnose), ("tts", part_tts), ("codegen", part_codegen),
-             ("memory", part_memory), ("big", part_big)]
+             ("memory", part_memory), ("big", part_big),
+             ("sweep", part_sweep)]
     only = set(args.only.split(",")) if args.only else None
     for name, fn in parts:
         if only and name not in only and name != "correctness":
