@@ -13,8 +13,8 @@ import time
 from .context import Ctx
 from .timing import log
 
-RUNS = 24
-T_FINAL = 8.0          # about 0.12-0.2 s of kinematic law per run on the paper robot
+RUNS = 40
+T_FINAL = 40.0         # about 0.14 s of kinematic law per run on the paper robot
 
 
 def part_sweep(ctx: Ctx, res: dict) -> None:
@@ -30,11 +30,16 @@ def part_sweep(ctx: Ctx, res: dict) -> None:
     seeds = runs // 2
     specs = [r.spec for r in combinations(base, values, list(range(seeds)))]
     art = chainsym.build(specs[0])
-    t0 = time.perf_counter()
-    loop = [chainsym.simulate(s, law="kinematic", artifact=art).summary for s in specs]
-    loop_s = time.perf_counter() - t0
-    out = {"runs": len(specs), "t_final": T_FINAL, "loop_s": loop_s,
-           "per_run_s": loop_s / len(specs)}
+    loops = []
+
+    def in_loop():
+        t0 = time.perf_counter()
+        got = [chainsym.simulate(s, law="kinematic", artifact=art).summary for s in specs]
+        loops.append(time.perf_counter() - t0)
+        return got
+
+    loop = in_loop()
+    out = {"runs": len(specs), "t_final": T_FINAL}
     for n in (1, 2):
         t0 = time.perf_counter()
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -50,8 +55,11 @@ def part_sweep(ctx: Ctx, res: dict) -> None:
         cluster.close()
         same = [r["max_final_z_error"] for r in table] == [s.max_final_z_error for s in loop]
         out[f"workers_{n}"] = {"wall_s": wall, "startup_s": start_s, "same_as_loop": same}
-        log(f"sweep {len(specs)} runs of {loop_s / len(specs):.3f} s: loop {loop_s:.2f} s, "
+        in_loop()          # the loop again after each sweep: the host's speed drifts
+        log(f"sweep {len(specs)} runs: loops {', '.join(f'{x:.2f}' for x in loops)} s, "
             f"{n} worker(s) {wall:.2f} s (start-up {start_s:.1f} s), rows equal: {same}")
+    loop_s = sorted(loops)[len(loops) // 2]          # the median of the three loops
+    out.update(loop_s=loop_s, loops_s=loops, per_run_s=loop_s / len(specs))
     out["overhead_per_run_s"] = (out["workers_1"]["wall_s"] - loop_s) / len(specs)
     out["speedup_2"] = loop_s / out["workers_2"]["wall_s"]
     log(f"sweep overhead per run {out['overhead_per_run_s'] * 1e3:.1f} ms, speed-up with 2 "

@@ -20,16 +20,13 @@ from ..errors import ChainsymError, OutputError, SpecError
 RETRIES = 3
 
 
-def run_task(document: dict, law: str, backend: str, spec_name: str, key: str,
-             blob: bytes) -> dict:
+def run_task(spec, law: str, backend: str, spec_name: str, key: str, blob: bytes) -> dict:
     """On a worker: the status, reason and metrics of one run (never raises for a run that
     fails: a chainsym error is a 'failed' row with its message)."""
     from ..pipeline import simulate
-    from ..specfile import build_document
     from .ship import install
     from .store import metric_names
     try:
-        spec = build_document(document)
         art = install(spec_name, key, blob)
         res = simulate(spec, law=law, backend=backend, artifact=art)
     except ChainsymError as exc:
@@ -143,7 +140,7 @@ def _submit_all(cl, todo, law, backend, arts, blobs, store, rows, progress, tota
     by_key = {}
     for r in todo:
         art = arts[r.spec.model_hash()]
-        fut = cl.submit(run_task, r.spec.document, law, backend, r.spec.name,
+        fut = cl.submit(run_task, r.spec, law, backend, r.spec.name,
                         art.manifest.key, scattered[art.manifest.key], pure=False,
                         retries=RETRIES, key=f"chainsym-run-{r.run_id}-{os.getpid()}-"
                                              f"{time.time_ns()}")
