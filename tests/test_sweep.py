@@ -97,6 +97,13 @@ def test_a_bad_combination_is_one_line_exit_2_and_nothing_runs(tmp_path, gen_roo
     assert not out.exists()
     r = _cli("sweep", str(PAPER), "--seeds", "2..1", env=_env(gen_root))
     assert r.returncode == 2 and "--seeds" in r.stderr
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep")
+    r = _cli("sweep", str(PAPER), "--set", "controller.eps=0.3", "--out", str(other),
+             env=_env(gen_root))
+    assert r.returncode == 5 and r.stderr.startswith("chainsym: output error: ")
+    assert sorted(os.listdir(other)) == ["notes.txt"]
 
 
 def test_local_cluster_sweep_rows_equal_the_runs_done_alone(short, tmp_path, gen_root,

@@ -47,11 +47,13 @@ def write_plots(folder: Path, table: list[dict], paths: list[str], seeds) -> lis
         ax.set_yticks(range(len(xs)), [str(x) for x in xs])
         ax.set_xlabel(b)
         ax.set_ylabel(a)
+        finite = [v for row in grid for v in row if math.isfinite(v)]
+        mid = (min(finite) + max(finite)) / 2 if finite else 0.0
         for i in range(len(xs)):
             for j in range(len(ys)):
                 if math.isfinite(grid[i][j]):
-                    ax.text(j, i, f"{grid[i][j]:.2e}", ha="center", va="center",
-                            color="w", fontsize=8)
+                    ax.text(j, i, f"{grid[i][j]:.3e}", ha="center", va="center",
+                            color="k" if grid[i][j] > mid else "w", fontsize=8)
         fig.colorbar(im, ax=ax, label=f"{METRIC}" + (" (mean over seeds)" if seeds else ""))
         ax.set_title("sweep: final tracking error")
         fig.tight_layout()

@@ -24,6 +24,7 @@ CSV = "runs.csv"
 PARQUET = "runs.parquet"
 SETTINGS = "sweep.json"
 STATUSES = ("complete", "incomplete", "failed")
+_OWN = {CSV, PARQUET, SETTINGS, "heatmap.png", "errors.png", "failures.txt"}
 _NUMERIC = {"float", "int", "float | None", "int | None"}
 
 
@@ -69,6 +70,13 @@ class RunsFile:
         self.cols = columns(paths)
         self.path = self.folder / CSV
         self.rows: list[dict] = []
+        if self.folder.is_dir() and not self.path.exists() and any(
+                n not in _OWN for n in os.listdir(self.folder)):
+            raise OutputError(f"cannot write the sweep to {self.folder}: it exists and holds "
+                              "no sweep (no runs.csv)", "give --out a new folder or a sweep's")
+        if self.folder.exists() and not self.folder.is_dir():
+            raise OutputError(f"cannot write the sweep to {self.folder}: it is a file",
+                              "give --out a folder")
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
