@@ -56,6 +56,7 @@ def test_values_split_at_bracket_depth_zero_and_parse_as_yaml():
     assert split_values("{a: 1, b: 2},'x,y',3") == ["{a: 1, b: 2}", "'x,y'", "3"]
     assert parse_set("controller.K=[20,20],[50,50]") == ("controller.K", [[20, 20], [50, 50]])
     assert parse_set("controller.eps=0.3, 0.5") == ("controller.eps", [0.3, 0.5])
+    assert parse_set("simulation.dt=1e-3,[2E+1, 'x']") == ("simulation.dt", [1e-3, [20.0, "x"]])
     assert parse_seeds("4") == [0, 1, 2, 3]
     assert parse_seeds("3..5") == [3, 4, 5]
     for bad in ("x", "5..3", "0", "-1..2"):
@@ -268,3 +269,32 @@ def _same_table(a: Path, b: Path) -> None:
         for k, v in row.items():
             if k != "wall_time_s":
                 assert other[k] == v, (row["run_id"], k)
+
+
+def test_a_diverging_run_is_a_failed_row_not_an_aborted_sweep(short, tmp_path, gen_root):
+    out = tmp_path / "sw"
+    r = _cli("sweep", str(PAPER), "--set", "simulation.t_final=1", "--set",
+             "simulation.dt=1e-3,0.05", "--law", "kinematic", "--workers", "1", "--quiet",
+             "--out", str(out), env=_env(gen_root))
+    assert r.returncode == 3, r.stderr
+    assert r.stderr.strip().startswith("chainsym: simulation error: 1 of 2 runs")
+    rows = {row["simulation.dt"]: row for row in _rows(out / "runs.csv")}
+    assert set(rows) == {"0.001", "0.05"}
+    assert rows["0.001"]["status"] == "complete" and rows["0.001"]["reason"] == ""
+    assert rows["0.05"]["status"] == "failed"
+    assert rows["0.05"]["reason"].startswith("non-finite state at t = ")
+    assert "simulation.dt=0.05" in (out / "failures.txt").read_text()
+
+
+def test_runs_parquet_holds_the_table_where_pyarrow_is_installed(short, tmp_path, gen_root,
+                                                                monkeypatch):
+    pq = pytest.importorskip("pyarrow.parquet")
+    import chainsym
+    from dask.distributed import Client, LocalCluster
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        table = chainsym.sweep(short, {"controller.eps": [0.3, 0.5]}, client=client,
+                               out=tmp_path / "sw")
+    got = pq.read_table(tmp_path / "sw" / "runs.parquet").to_pydict()
+    assert sorted(got["run_id"]) == sorted(r["run_id"] for r in table)

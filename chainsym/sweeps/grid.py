@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -45,7 +46,9 @@ def split_values(text: str) -> list[str]:
 
 
 def parse_set(arg: str) -> tuple[str, list[Any]]:
-    """``PATH=V1,V2,...`` -> (path, values), each value read as YAML."""
+    """``PATH=V1,V2,...`` -> (path, values), each value read as YAML (``yaml.safe_load``;
+    a number with an exponent such as ``1e-3``, which YAML 1.1 reads as a string, is a
+    float)."""
     import yaml
     path, eq, rest = arg.partition("=")
     path = path.strip()
@@ -58,12 +61,26 @@ def parse_set(arg: str) -> tuple[str, list[Any]]:
             raise SpecError("--set", f"an empty value in '{arg}'",
                             "separate values by single commas")
         try:
-            values.append(yaml.safe_load(text))
+            values.append(_numbers(yaml.safe_load(text)))
         except yaml.YAMLError as exc:
             problem = str(exc).splitlines()[0]
             raise SpecError("--set", f"{path}: '{text}' is not a YAML value ({problem})",
                             "write values in YAML syntax, e.g. [20, 20] or 0.5") from None
     return path, values
+
+
+_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def _numbers(value: Any) -> Any:
+    """``value`` with exponent numbers YAML 1.1 reads as strings (``1e-3``) made floats."""
+    if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
+        return float(value)
+    if isinstance(value, list):
+        return [_numbers(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _numbers(v) for k, v in value.items()}
+    return value
 
 
 def parse_seeds(text: str | int | Sequence[int] | None) -> list[int] | None:
