@@ -3,8 +3,8 @@
 Every error a user can cause is printed as one line, ``chainsym: <kind>: ... (fix: ...)``,
 with a distinct exit status (2 spec, 3 simulation, 4 build, 5 output; 130/143 on
 SIGINT/SIGTERM; 1 an internal error); ``--debug`` shows the traceback. The commands live in
-``derivation`` (check, show, latex), ``build`` (generate, doctor, prune) and ``run``
-(simulate); ``parser`` builds the argument parser.
+``derivation`` (check, show, latex), ``build`` (generate, doctor, prune), ``run``
+(simulate) and ``sweep`` (sweep, on Dask); ``parser`` builds the argument parser.
 """
 
 from __future__ import annotations
