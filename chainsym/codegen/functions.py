@@ -246,12 +246,17 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
                        - rho * ca.sign(vt) - Lam)
                 ahat_dot = ca.SX.zeros(0)
             tau = ca.mtimes(Bt_inv, rhs)
-            # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau with the agent's own parameters
+            # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau + d with the agent's own
+            # parameters (d = model.dynamics.disturbance_force, absent: 0)
             Minv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.M).inv()), envh)
             Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
             Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
             Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
-            udot = ca.mtimes(Minv, ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm)
+            force = ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm
+            if spec.model.disturbance_force is not None:
+                # + d(q, u, t, disturbances): the constraint's own force (the laws see rho)
+                force = force + matrix_to_casadi(sp.Matrix(spec.model.disturbance_force), envh)
+            udot = ca.mtimes(Minv, force)
             sdot = _pack(L, "state", q=qdot, u=udot, beta=betadot, a_hat=ahat_dot)
             outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, tau=tau, v=v)
             fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])

@@ -17,7 +17,8 @@ from ..model.spec import FormA
 from ..model.symbols import chained_symbols, input_symbols, sym
 from . import group
 from ..model.budget import count, expansion_estimate, tree_size
-from .numeric import is_zero, max_abs_at_random, simplify_matrix, simplify_quick
+from .numeric import (REL_TOL, is_zero, max_abs_at_random, max_rel_at_random,
+                      simplify_matrix, simplify_quick, symbolic_zero)
 
 #: Largest estimated expansion (nodes) of one row of the Jacobian of the chained state map,
 #: and of one component of x' = J h: beyond it the derivation would spend minutes in SymPy
@@ -72,7 +73,9 @@ class ChainedTransform:
     T: sp.ImmutableMatrix                    # u = T v, T = S^{-1}, in q
     phi: sp.ImmutableMatrix                  # uncertainty, in q and d
     inverse_map: sp.ImmutableMatrix | None   # q = c^{-1}(x), when found
-    residual: float                          # max |x' - g1 v1 - g2 v2 - phi| at random points
+    residual: float                          # max |d/dv r| / (1 + sum |terms|), 0 if symbolic
+    residual_figure: str = ""                # how the chained-form check was decided
+    domain: tuple = ()                       # ((symbol, lo, hi), ...) of model.domain
 
     def to_chained(self, expr):
         """Rewrite an expression of q in chained coordinates x, where the inverse map allows."""
@@ -88,6 +91,27 @@ def _fixed_params(model: FormA) -> dict:
     return {sym(p): float(v) for p, v in model.parameters}
 
 
+def model_domain(model) -> dict:
+    """model.domain as {symbol: (lo, hi)} for the sampled checks (empty: unbounded)."""
+    return {sym(name): (lo, hi) for name, lo, hi in getattr(model, "domain", ())}
+
+
+def where(point: dict) -> str:
+    """A sampled point, 'theta = 1.2, phi = -0.3', for messages."""
+    return ", ".join(f"{k} = {float(v):.4g}" for k, v in sorted(point.items(), key=lambda kv:
+                                                                  str(kv[0])))
+
+
+def identity_check(expr, symbols, fixed, domain) -> tuple[float, str, dict]:
+    """(ratio, figure, worst point) of the identity expr == 0: 0 when it simplifies to zero
+    symbolically, else the scale-aware sampled ratio |r| / (1 + sum |terms|) in the domain."""
+    if symbolic_zero(expr):
+        return 0.0, "0 (symbolically)", {}
+    ratio, worst, point = max_rel_at_random(expr, symbols, fixed, domain=domain)
+    return ratio, (f"max |r|/(1 + sum|terms|) = {ratio:.1e} (tolerance {REL_TOL:.0e}; "
+                   f"max |r| = {worst:.1e})"), point
+
+
 def derive_chained(model: FormA) -> ChainedTransform:
     n = model.n
     q = tuple(sym(s) for s in model.configuration)
@@ -97,6 +121,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
     x = chained_symbols(n)
     v = input_symbols()
     fixed = _fixed_params(model)
+    dom = model_domain(model)
 
     h = sp.Matrix(model.kinematics)
     c = sp.Matrix(model.chained_state)
@@ -106,13 +131,13 @@ def derive_chained(model: FormA) -> ChainedTransform:
                 "its derivative along the kinematics")
     vin = sp.Matrix(model.chained_input).subs(dict(zip(x, c)))
     S = vin.jacobian(u)
-    lin = max_abs_at_random(vin - S * sp.Matrix(u), q + u, fixed)
-    if lin > 1e-9:
+    lin = identity_check(vin - S * sp.Matrix(u), q + u, fixed, dom)[0]
+    if lin > REL_TOL:
         raise SpecError("model.chained.input", f"the chained input map is not linear in the "
                         f"velocities {list(model.velocities)} (residual {lin:.3g})",
                         "write v1, v2 as linear combinations of the velocities")
     detS = simplify_quick(S.det())
-    if is_zero(detS, q, fixed):
+    if detS == 0 or is_zero(detS, q, fixed, domain=dom):
         raise SpecError("model.chained.input", f"the chained input map S = dv/du is singular "
                         f"(det S = {brief(detS)})", "choose v1, v2 that determine the velocities")
     T = S.inv()
@@ -121,19 +146,25 @@ def derive_chained(model: FormA) -> ChainedTransform:
     r = xdot - target
     # the residual must not depend on v: chained form up to an additive uncertainty phi
     dr = r.jacobian(v)
-    residual = max_abs_at_random(dr, q + d + v, fixed)
-    if residual > 1e-9:
+    residual, figure, point = identity_check(dr, q + d + v, fixed, dom)
+    if residual == float("inf"):
+        raise SpecError("model.chained.state", "the transform is singular inside the model's "
+                        f"domain: x' is not finite at {where(point)}",
+                        "give model.domain the range where the transform is valid, e.g. "
+                        "theta: [-1.4, 1.4] for a map with tan(theta)")
+    if residual > REL_TOL:
         shown = simplify_matrix(dr)
-        bad = [i + 1 for i in range(n) if not is_zero(dr[i, :], q + d, fixed)]
+        bad = [i + 1 for i in range(n) if not is_zero(dr[i, :], q + d, fixed, domain=dom)]
+        bad = bad or [1]
         raise SpecError("model.chained.state", f"the transform is not of chained form: "
                         f"x{bad[0]}' - (g1 v1 + g2 v2)_{bad[0]} depends on the inputs, "
                         f"d/dv of the residual = {brief(shown[bad[0] - 1, :].tolist())} "
-                        f"(max {residual:.3g})",
+                        f"({figure} at {where(point)})",
                         "check model.chained.state and model.chained.input against the "
                         "kinematics; x1' = v1, x2' = v2, xi' = v1 x(i-1)")
     phi = simplify_matrix(r.subs({vv: 0 for vv in v}))
-    drift = max_abs_at_random(phi.subs({dd: 0 for dd in d}), q, fixed)
-    if drift > 1e-9:
+    drift = identity_check(phi.subs({dd: 0 for dd in d}), q, fixed, dom)[0]
+    if drift > REL_TOL:
         raise SpecError("model.chained.state", "the transform leaves a drift not explained by "
                         f"the disturbances: phi(d = 0) = {brief(list(phi.subs({dd: 0 for dd in d})))}",
                         "the chained form must hold exactly when the disturbances vanish")
@@ -142,7 +173,7 @@ def derive_chained(model: FormA) -> ChainedTransform:
     T_q = simplify_matrix(T)
     return ChainedTransform(n, q, u, d, params, x, v, sp.ImmutableMatrix(h),
                             sp.ImmutableMatrix(c), sp.ImmutableMatrix(J), S_q, T_q, phi, inv,
-                            residual)
+                            residual, figure, tuple((k, lo, hi) for k, (lo, hi) in dom.items()))
 
 
 def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
@@ -181,7 +212,7 @@ def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
         return None
     # confirm c(q(x)) = x
     back = c.subs(dict(zip(q, inv))) - sp.Matrix(x)
-    if max_abs_at_random(back, x, fixed, box=1.0) > 1e-9:
+    if max_rel_at_random(back, x, fixed, box=1.0)[0] > REL_TOL:
         return None
     return sp.ImmutableMatrix(inv)
 
@@ -197,9 +228,10 @@ def uncertainty_bounds(model: FormA, ct: ChainedTransform) -> sp.ImmutableMatrix
         for i in range(n):
             if coef[i] != 0:
                 bounds[i] += sp.Abs(simplify_quick(coef[i])) * dd.bound
-    nonlin = max_abs_at_random(ct.phi - ct.phi.jacobian(ct.d) * sp.Matrix(ct.d),
-                               ct.q + ct.d, _fixed_params(model)) if ct.d else 0.0
-    if nonlin > 1e-9:
+    nonlin = identity_check(ct.phi - ct.phi.jacobian(ct.d) * sp.Matrix(ct.d),
+                            ct.q + ct.d, _fixed_params(model), model_domain(model))[0] \
+        if ct.d else 0.0
+    if nonlin > REL_TOL:
         raise SpecError("controller.gamma", "gamma: auto needs the uncertainty phi to be linear "
                         "in the disturbances", "give controller.gamma explicitly (n bounds)")
     return sp.ImmutableMatrix(bounds)

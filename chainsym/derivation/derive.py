@@ -18,7 +18,7 @@ from . import group
 from .quantities import DYNAMIC_QUANTITIES, QUANTITIES
 from .chained import ChainedTransform, derive_chained, uncertainty_bounds
 from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained
-from .numeric import max_abs_at_random, numpy_function, simplify_matrix
+from .numeric import REL_TOL, max_abs_at_random, numpy_function, simplify_matrix
 from .transversality import TransversalityResult, check_transversality
 from .transverse import M_z, Transverse, derive_transverse, z_map
 
@@ -127,7 +127,7 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     model = spec.model
     if isinstance(model, FormA):
         ct = derive_chained(model)
-        checks.append(Check("chained form", True, f"residual {ct.residual:.1e}",
+        checks.append(Check("chained form", True, f"residual {ct.residual_figure}",
                             "x' - g1 v1 - g2 v2 does not depend on v"))
         checks.append(Check("inverse transform", True,
                             "found" if ct.inverse_map is not None
@@ -137,10 +137,12 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
         gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
             else sp.ImmutableMatrix.zeros(n, 1)
         dyn = derive_dynamics(model, ct)
-        checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual < 1e-8,
-                            f"max |N + N^T| = {dyn.property1_residual:.1e}"))
-        checks.append(Check("Property 2 (linear in a)", dyn.property2_residual < 1e-8,
-                            f"max |M~xi' + C~xi + G~ - Y a| = {dyn.property2_residual:.1e}"))
+        checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual <= REL_TOL,
+                            f"N + N^T: {dyn.property1_figure}"))
+        checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
+                            f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}"))
+        if dyn.disturbance_sup is not None:
+            checks.append(_disturbance_check(spec, dyn))
         checks.append(_invertibility(spec, ct, dyn))
         if _is_unicycle_like(dyn):
             errata += ERRATA_UNICYCLE
@@ -179,6 +181,19 @@ def require_transverse(d: Derivation) -> None:
                             + (", det G changes sign" if r.sign_change else ""), hint)
 
 
+def domain_box(model, box: float):
+    """(lo, hi) arrays over the configuration (form A) or x (form B): model.domain where
+    it bounds a variable (an unbounded side cut at +-box), else [-box, box]."""
+    import numpy as np
+    names = (list(model.configuration) if isinstance(model, FormA) else
+             [f"x{i}" for i in range(1, model.n + 1)])
+    lo, hi = np.full(len(names), -box), np.full(len(names), box)
+    for name, a, b in model.domain:
+        k = names.index(name)
+        lo[k], hi[k] = max(a, -box) if b > -box else a, min(b, box) if a < box else b
+    return lo, hi
+
+
 def _is_unicycle_like(dyn: ChainedDynamics) -> bool:
     return dyn.B.shape == (2, 2) and dyn.B[0, 0] == dyn.B[0, 1] and dyn.B[1, 0] == -dyn.B[1, 1]
 
@@ -195,7 +210,8 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
     fB = numpy_function(list(ct.q) + names, dyn.det_B_tilde)
     fM = numpy_function(list(ct.q) + names, dyn.det_M_tilde)
     rng = np.random.default_rng(0)
-    Q = rng.uniform(-2, 2, (len(ct.q), 256))
+    lo, hi = domain_box(spec.model, 2.0)
+    Q = rng.uniform(lo[:, None], hi[:, None], (len(ct.q), 256))
     for params in sorted({a.parameters for a in spec.agents}):
         args = [np.float64(v) for v in params]
         for label, fn in (("B~", fB), ("M~", fM)):
@@ -220,6 +236,28 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
                                                           " change") + \
             " sign over the sampled states (singular in between)"
     return Check("B~, M~ invertible", bool(ok), figure, detail)
+
+
+def _disturbance_check(spec: Spec, dyn: ChainedDynamics) -> Check:
+    """sup |d~| of model.dynamics.disturbance_force beside rho (a warning, never a failure:
+    the laws are designed with rho; a smaller rho voids the robustness guarantee)."""
+    import numpy as np
+    rho_expr = spec.model.disturbance_bound
+    sup = dyn.disturbance_sup
+    fixed = {sym(p): v for p, v in spec.model.parameters}
+    rho = None
+    try:
+        rho = float(rho_expr.subs(fixed)) if not (rho_expr.free_symbols - set(fixed)) else None
+    except (TypeError, ValueError):
+        rho = None
+    figure = f"sup |d~| = {sup:.3g} over the domain"
+    if rho is not None:
+        figure += f", rho = {rho:.3g}"
+    detail = ""
+    if rho is not None and np.isfinite(sup) and rho < sup:
+        detail = (f"warning: rho = {rho:.3g} is smaller than sup |d~| = {sup:.3g}; the "
+                  "dynamic laws assume |d~| <= rho")
+    return Check("disturbance force vs rho", True, figure, detail)
 
 
 def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:

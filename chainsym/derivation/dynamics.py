@@ -17,8 +17,9 @@ from ..errors import SpecError
 from ..model.spec import FormA
 from ..model.symbols import (chained_rate_symbols, rate_symbols, sym, xi_rate_symbols,
                              xi_symbols)
-from .chained import ChainedTransform, _fixed_params, brief
-from .numeric import max_abs_at_random, simplify_matrix, simplify_quick
+from .chained import (ChainedTransform, _fixed_params, brief, identity_check, model_domain,
+                      where)
+from .numeric import REL_TOL, max_abs_at_random, simplify_matrix, simplify_quick
 
 
 @dataclass(frozen=True)
@@ -38,12 +39,16 @@ class ChainedDynamics:
     Y: sp.ImmutableMatrix                  # (q, u, dq, xi, dxi)
     det_B_tilde: sp.Expr
     det_M_tilde: sp.Expr
-    property1_residual: float              # max |N + N^T|, N = dM~/dt - 2 C~
-    property2_residual: float              # max |M~ xi' + C~ xi + G~ - Y a|
+    property1_residual: float              # max |N + N^T| / (1 + sum |terms|), N = dM~/dt - 2 C~
+    property2_residual: float              # max |M~ xi' + C~ xi + G~ - Y a| / (1 + ...)
+    property1_figure: str = ""
+    property2_figure: str = ""
+    disturbance_sup: float | None = None   # sup over the domain of |d~| = |T^T d|
 
 
 def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     fixed = _fixed_params(model)
+    dom = model_domain(model)
     dq = rate_symbols(model.configuration)
     xi = xi_symbols()
     dxi = xi_rate_symbols()
@@ -60,11 +65,11 @@ def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     Bt = simplify_matrix(T.T * B)
 
     detM = simplify_quick(M.det())
-    if max_abs_at_random(1 / detM if detM != 0 else sp.oo, ct.q, fixed) == float("inf") or detM == 0:
+    if detM == 0 or max_abs_at_random(1 / detM, ct.q, fixed, domain=dom) == float("inf"):
         raise SpecError("model.dynamics.mass_matrix", f"the mass matrix is singular "
                         f"(det M = {brief(detM)})", "give a positive definite mass matrix")
     detB = simplify_quick(B.det())
-    if detB == 0 or max_abs_at_random(1 / detB, ct.q, fixed) == float("inf"):
+    if detB == 0 or max_abs_at_random(1 / detB, ct.q, fixed, domain=dom) == float("inf"):
         raise SpecError("model.dynamics.input_matrix", f"the input matrix is singular "
                         f"(det B = {brief(detB)})", "the two inputs must act independently")
 
@@ -73,21 +78,58 @@ def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
     Y = simplify_matrix(lhs.jacobian(a))
     no_a = {p: v for p, v in fixed.items() if p not in a}
     point = ct.q + ct.u + dq + xi + dxi + a
-    p2 = max_abs_at_random(lhs - Y * sp.Matrix(a), point, no_a)
-    if p2 > 1e-9:
+    p2, fig2, pt2 = identity_check(lhs - Y * sp.Matrix(a), point, no_a, dom)
+    if p2 > REL_TOL:
         raise SpecError("model.inertia_parameters", "the dynamics are not linear in the inertia "
-                        f"parameters {list(model.inertia_parameters)} (residual {p2:.3g})",
+                        f"parameters {list(model.inertia_parameters)} ({fig2}"
+                        + (f" at {where(pt2)})" if pt2 else ")"),
                         "list as inertia parameters the coefficients that enter M, C, G linearly")
 
     # Property 1 along the motion: dq = h(q, u, d)
     h_sub = dict(zip(dq, ct.h))
     dMt = sum((Mt.diff(qi) * dqi for qi, dqi in zip(ct.q, dq)), sp.zeros(2, 2))
     N = (dMt - 2 * Ct).subs(h_sub)
-    p1 = max_abs_at_random(N + N.T, ct.q + ct.u + ct.d, fixed)
+    p1, fig1, pt1 = identity_check(N + N.T, ct.q + ct.u + ct.d, fixed, dom)
+    if pt1 and p1 > REL_TOL:
+        fig1 += f" at {where(pt1)}"
+    sup = disturbance_sup(model, ct, fixed, dom)
     return ChainedDynamics(dq, xi, dxi, a, sp.ImmutableMatrix(M), sp.ImmutableMatrix(B),
                            sp.ImmutableMatrix(C), sp.ImmutableMatrix(Gv), Mt, Ct, Gt, Bt, Y,
                            simplify_quick(Bt.det()), simplify_quick(Mt.det()),
-                           p1, p2)
+                           p1, p2, fig1, fig2, sup)
+
+
+def disturbance_sup(model: FormA, ct: ChainedTransform, fixed, dom) -> float | None:
+    """max over random (q, u, t, disturbances) in the domain of the 2-norm of the
+    chained-coordinate force d~ = T^T d (None without model.dynamics.disturbance_force);
+    the disturbances are drawn within their bounds."""
+    if model.disturbance_force is None:
+        return None
+    import numpy as np
+    from ..model.symbols import T_SYM
+    from .numeric import numpy_function
+    T = sp.Matrix(ct.T)
+    dt = T.T * sp.Matrix(model.disturbance_force)
+    sub_d = {}
+    for dd in model.disturbances:
+        sub_d[sym(dd.name)] = sp.Symbol("_w_" + dd.name) * dd.bound
+    e = (dt[0] ** 2 + dt[1] ** 2).subs(sub_d)
+    free = sorted(e.free_symbols - set(fixed), key=str)
+    fn = numpy_function(free + list(fixed), e)
+    rng = np.random.default_rng(1)
+    box = {s: dom.get(s, (-1.5, 1.5)) for s in free}
+    for s in free:
+        if s == T_SYM:
+            box[s] = (0.0, 10.0)
+        elif s.name.startswith("_w_"):
+            box[s] = (-1.0, 1.0)
+    K = 512
+    vals = [rng.uniform(*box[s], K) for s in free] + [np.float64(v) for v in fixed.values()]
+    with np.errstate(all="ignore"):
+        out = np.asarray(fn(*vals), dtype=float) * np.ones(K)
+    if not np.all(np.isfinite(out)):
+        return float("inf")
+    return float(np.sqrt(np.max(out)))
 
 
 def velocity_to_chained(ct: ChainedTransform, dyn: ChainedDynamics) -> dict:

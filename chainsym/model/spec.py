@@ -43,6 +43,12 @@ class FormA:
     disturbance_bound: sp.Expr                      # rho >= ||D||
     chained_state: tuple[sp.Expr, ...]              # x1..xn as functions of q
     chained_input: tuple[sp.Expr, ...]              # v1, v2 as functions of q, u, x
+    #: model.domain: (configuration name, lo, hi) for the bounded variables, spec order
+    domain: tuple[tuple[str, float, float], ...] = field(default=(),
+                                                         metadata={"omit_empty": True})
+    #: d(q, u, t, disturbances) of M u' + C u + G = B tau + d, simulated in the plant only
+    disturbance_force: sp.ImmutableMatrix | None = field(default=None,
+                                                         metadata={"omit_empty": True})
 
     form = "A"
 
@@ -71,6 +77,9 @@ class FormB:
     n: int
     uncertainty: tuple[Uncertainty, ...]
     parameters: tuple[tuple[str, float], ...] = ()
+    #: model.domain: (x name, lo, hi) for the bounded chained states
+    domain: tuple[tuple[str, float, float], ...] = field(default=(),
+                                                         metadata={"omit_empty": True})
 
     form = "B"
 
@@ -205,7 +214,9 @@ class Spec:
 
 def _canon(obj: Any) -> Any:
     if is_dataclass(obj):
-        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare}
+        # fields added later are left out while empty, so older specs keep their hash
+        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare
+               and not (f.metadata.get("omit_empty") and not getattr(obj, f.name))}
         form = getattr(type(obj), "form", None)
         if isinstance(form, str):          # FormA/FormB tag, not Spec.form (a property)
             out["form"] = form

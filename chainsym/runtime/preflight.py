@@ -69,7 +69,8 @@ def turn_rate_advice(turn: float, dt: float) -> Advice | None:
 
 def check_invertible(spec: Spec, L: Layout, C: np.ndarray, fns: dict) -> None:
     """The dynamic laws solve with M~(q) and B~(q): refuse a team for which either is singular
-    somewhere in the sampled configurations (q in [-2, 2] and the agents' initial states,
+    somewhere in the sampled configurations (q in [-2, 2] cut to model.domain, and the
+    agents' initial states,
     with every agent's own parameters). A determinant that changes sign between samples
     vanishes in between, where the law would divide by zero (e.g. a B(q) with a cos(theta)
     row is singular at theta = pi/2)."""
@@ -83,7 +84,9 @@ def check_invertible(spec: Spec, L: Layout, C: np.ndarray, fns: dict) -> None:
         params, first = np.unique(P, axis=0, return_index=True)
     K = INVERTIBILITY_SAMPLES
     rng = np.random.default_rng(0)
-    Q = rng.uniform(-2.0, 2.0, (L.nq, K))
+    from ..derivation.derive import domain_box
+    lo, hi = domain_box(spec.model, 2.0)
+    Q = rng.uniform(lo[:, None], hi[:, None], (L.nq, K))
     Q[:, 0] = spec.agents[0].init[:L.nq]
     names = spec.model.configuration
     for k, j in sorted(enumerate(first), key=lambda kj: kj[1]):

@@ -26,7 +26,7 @@ IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 
 _FORM_A_REQUIRED = ("parameters", "inertia_parameters", "configuration", "velocities",
                     "inputs", "kinematics", "dynamics", "chained")
-_FORM_A_KEYS = _FORM_A_REQUIRED + ("disturbances",)
+_FORM_A_KEYS = _FORM_A_REQUIRED + ("disturbances", "domain")
 
 
 def reserved_problem(name: str, configuration: Sequence[str] = ()) -> tuple[str, str] | None:
@@ -62,12 +62,18 @@ class ModelReader(Reader):
     def model(self, value: Any, path: str) -> Model:
         data = self.names_mapping(value, path, "model fields")
         if "chained_form" in data:
-            mixed = [k for k in data if k != "chained_form"]
+            mixed = [k for k in data if k not in ("chained_form", "domain")]
             if mixed:
                 raise self.error(child_path(path, mixed[0]),
                                  f"model mixes chained_form with {mixed[0]!r}",
                                  "use either the form A fields or chained_form, not both")
-            return self.form_b(data["chained_form"], child_path(path, "chained_form"))
+            fb = self.form_b(data["chained_form"], child_path(path, "chained_form"))
+            if data.get("domain") is None:
+                return fb
+            from dataclasses import replace
+            names = [f"x{i}" for i in range(1, fb.n + 1)]
+            return replace(fb, domain=self.domain(data["domain"], child_path(path, "domain"),
+                                                  names, "chained state"))
         if not any(k in data for k in _FORM_A_KEYS):
             unknown = [k for k in data if k not in _FORM_A_KEYS]
             if unknown:
@@ -186,7 +192,8 @@ class ModelReader(Reader):
         dyn_path = child_path(path, "dynamics")
         dyn = self.mapping(data["dynamics"], dyn_path,
                            required=("mass_matrix", "input_matrix"),
-                           optional=("coriolis_matrix", "gravity", "disturbance_bound"))
+                           optional=("coriolis_matrix", "gravity", "disturbance_bound",
+                                     "disturbance_force"))
         qp = {**q_syms, **p_syms}
         qup = {**q_syms, **u_syms, **p_syms}
         mass = self.matrix(dyn["mass_matrix"], child_path(dyn_path, "mass_matrix"), qp)
@@ -218,12 +225,43 @@ class ModelReader(Reader):
         inputs_raw = self.seq(chained["input"], in_path, length=2, what="expressions (v1, v2)")
         chained_input = tuple(self.expr(v, index_path(in_path, i), {**qup, **x_syms})
                               for i, v in enumerate(inputs_raw))
+        domain = (() if data.get("domain") is None else
+                  self.domain(data["domain"], child_path(path, "domain"), configuration,
+                              "configuration"))
+        fpath = child_path(dyn_path, "disturbance_force")
+        force = None
+        if dyn.get("disturbance_force") is not None:
+            rows = self.seq(dyn["disturbance_force"], fpath, length=2, what="entries")
+            force = sp.ImmutableMatrix(
+                [[self.expr(v, index_path(fpath, i), {**qup, **d_syms, **t_sym})]
+                 for i, v in enumerate(rows)])
+            if force.is_zero_matrix:
+                force = None
         return FormA(parameters=parameters, inertia_parameters=tuple(inertia),
                      configuration=configuration, velocities=velocities, inputs=inputs,
                      disturbances=tuple(disturbances), kinematics=tuple(kinematics),
                      mass_matrix=mass, input_matrix=input_matrix, coriolis_matrix=coriolis,
                      gravity=gravity, disturbance_bound=rho, chained_state=chained_state,
-                     chained_input=chained_input)
+                     chained_input=chained_input, domain=domain, disturbance_force=force)
+
+    def domain(self, value: Any, path: str, names: Sequence[str],
+               what: str) -> tuple[tuple[str, float, float], ...]:
+        """model.domain: {name: [lo, hi]} with lo < hi, for some of ``names``."""
+        data = self.names_mapping(value, path, f"{what} names to [lo, hi]")
+        out = []
+        for key, val in data.items():
+            sub = child_path(path, key)
+            if key not in names:
+                raise self.error(sub, f"{key!r} is not a {what} name",
+                                 did_you_mean(key, names, what))
+            lo, hi = self.numbers(val, sub, 2, what="bounds [lo, hi]")
+            if not lo < hi:
+                raise self.error(sub, f"the domain of {key} is empty: lo = {lo:g} is not "
+                                 f"below hi = {hi:g}", "write [lo, hi] with lo < hi, e.g. "
+                                 "[-1.4, 1.4]")
+            out.append((key, lo, hi))
+        order = list(names)
+        return tuple(sorted(out, key=lambda e: order.index(e[0])))
 
     def matrix(self, value: Any, path: str, allowed: Symbols) -> sp.ImmutableMatrix:
         """A 2x2 matrix of expressions, [[a, b], [c, d]]."""

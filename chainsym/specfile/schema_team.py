@@ -102,6 +102,7 @@ class TeamReader(Reader):
             seen[name] = npath
             init = self.numbers(data[init_key], child_path(apath, init_key), dim,
                                 what="initial values")
+            self.check_in_domain(model, name, init, child_path(apath, init_key))
             params = dict(base)
             ppath = child_path(apath, "parameters")
             if data.get("parameters") is not None:
@@ -123,6 +124,19 @@ class TeamReader(Reader):
                                 parameters=tuple(params[p] for p in param_names), eps=eps,
                                 a_hat0=a_hat0, a_bar=a_bar))
         return tuple(agents)
+
+    def check_in_domain(self, model: Model, who: str, init: Sequence[float],
+                        path: str) -> None:
+        """An initial state outside model.domain is an input error naming the variable."""
+        names = (list(model.configuration) if isinstance(model, FormA) else
+                 [f"x{i}" for i in range(1, model.n + 1)])
+        for var, lo, hi in model.domain:
+            k = names.index(var)
+            if not lo <= init[k] <= hi:
+                raise self.error(index_path(path, k), f"agent {who} starts outside the "
+                                 f"model's domain: {var} = {init[k]:g} is not in "
+                                 f"[{lo:g}, {hi:g}]", f"start {who} inside model.domain or "
+                                 "widen the domain where the model holds")
 
     def counted_agents(self, data: dict[str, Any], path: str, model: Model,
                        defaults: dict[str, Any]) -> tuple[Agent, ...]:
@@ -151,6 +165,8 @@ class TeamReader(Reader):
         params = tuple(v for _, v in model.parameters)
         a_hat0, a_bar = self.inertia_values(model, defaults, {}, path)
         beta0 = (0.0,) * (model.n - 2)
+        for i in range(count):
+            self.check_in_domain(model, f"r{i + 1}", states[i], bpath)
         return tuple(Agent(name=f"r{i + 1}", init=tuple(float(v) for v in states[i]),
                            beta0=beta0, parameters=params, eps=eps, a_hat0=a_hat0,
                            a_bar=a_bar)
