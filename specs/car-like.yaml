@@ -39,14 +39,14 @@ leader:
   velocities: {u1: "0.5", u2: "-0.3*sin(t)"}
 controller:
   law: kinematic
-  eps: [0.1, 0.2]
+  eps: [0.3, 0.6]
   smoothing: {decay: 1.0, floor: 1.0e-4}
-  K: [20.0, 20.0]
+  K: [10.0, 1.0]
   Gamma: [0.05, 0.05, 0.05]
   a_bar: [4.0, 0.5, 0.05]
   gamma_a: 1.0
 simulation:
-  t_final: 10.0
-  dt: 1.0e-3
-  record_every: 20
+  t_final: 5.0
+  dt: 1.0e-4
+  record_every: 100
   initial_velocity: matched
