@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from pathlib import Path
 
 from .common import atomic_write, load, table, write_target
@@ -19,6 +21,9 @@ def cmd_check(args) -> int:
     print(f"{spec.name}: form {spec.form}, n = {spec.n}, {spec.m} agents "
           f"(derivation {d.seconds:.2f} s)")
     print(table(rows, ["check", "result", "figure"]))
+    for c in d.checks:
+        if c.detail.startswith("warning: "):
+            print(c.detail, file=sys.stderr)
     ok = d.passed and graph_ok
     print("all checks pass" if ok else "some checks FAIL")
     return 0 if ok else 2

@@ -127,8 +127,11 @@ def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
         rhs = rhs - sc.rho * np.sign(vt)
     tau = np.linalg.solve(Bt, rhs[..., None])[..., 0]
     # plant with the agent's true parameters: m u1' = (tau1 + tau2)/R, I u2' = L (tau1 - tau2)/R
-    u_dot = np.stack([(tau[:, 0] + tau[:, 1]) / (R * m_true),
-                      Lh * (tau[:, 0] - tau[:, 1]) / (R * I_true)], axis=-1)
+    # (with the slip force: m u1' + m P u2 = (tau1 + tau2)/R)
+    u1_dot = (tau[:, 0] + tau[:, 1]) / (R * m_true)
+    if sc.slip_force:
+        u1_dot = u1_dot - sc.slip(q, t) * u[:, 1]
+    u_dot = np.stack([u1_dot, Lh * (tau[:, 0] - tau[:, 1]) / (R * I_true)], axis=-1)
     d.update(q=q_dot, u=u_dot, beta=beta_dot, L=L_dot)
     diag = dict(out, x=x, x_dot=x_dot, z_dot=z_dot, e=e, e_dot=e_dot, eta_dot=eta_dot,
                 v=v, Y=Y, Lambda=Lam)

@@ -47,6 +47,14 @@ class Scenario:
                 self._P_bound = compile_expr(0.0, env_names)
             dyn = model.get("dynamics", {}) or {}
             self.rho = float(dyn.get("disturbance_bound", 0.0))
+            # the slipping robot's reduced dynamics (docs/math.md, section 9): the slip's own
+            # force on the wheels' axis, m u1' + m P u2 = (tau1 + tau2)/R; the reference knows
+            # this one physical force and nothing else
+            force = dyn.get("disturbance_force")
+            if force is not None and [str(f).replace(" ", "") for f in force] != ["-m*P*u2",
+                                                                                  "0"]:
+                raise NotImplementedError("the reference knows the slip force (-m P u2, 0) only")
+            self.slip_force = force is not None
             self.inertia = list(model.get("inertia_parameters", ["m", "I"]))
             if self.inertia != ["m", "I"]:
                 raise NotImplementedError("wheeled robot reference expects a = (m, I)")
