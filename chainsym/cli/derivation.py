@@ -24,6 +24,8 @@ def cmd_check(args) -> int:
     for c in d.checks:
         if c.detail.startswith("warning: "):
             print(c.detail, file=sys.stderr)
+        elif not c.passed and "changes sign between" in c.detail:
+            print(f"{c.name}: {c.detail.split('; ', 1)[-1]}")
     ok = d.passed and graph_ok
     print("all checks pass" if ok else "some checks FAIL")
     return 0 if ok else 2

@@ -206,6 +206,7 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
     import numpy as np
     worst_b, worst_m = float("inf"), float("inf")
     flips: list[str] = []
+    where: list[str] = []
     names = [sym(p) for p in spec.model.parameter_names]
     fB = numpy_function(list(ct.q) + names, dyn.det_B_tilde)
     fM = numpy_function(list(ct.q) + names, dyn.det_M_tilde)
@@ -227,9 +228,13 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
                 worst_m = worst if np.isnan(worst) else min(worst_m, worst)
             if np.any(det > 0) and np.any(det < 0) and label not in flips:
                 flips.append(label)
+                i = int(np.flatnonzero(np.sign(det) != np.sign(det[0]))[0])
+                pts = [", ".join(f"{qn} = {Q[a, k]:.3g}" for a, qn in enumerate(ct.q))
+                       for k in (0, i)]
+                where.append(f"det {label} changes sign between {pts[0]} and {pts[1]}")
     ok = worst_b > 1e-12 and worst_m > 1e-12 and np.isfinite(worst_b) and np.isfinite(worst_m) \
         and not flips
-    detail = f"det B~ = {dyn.det_B_tilde}"
+    detail = f"det B~ = {dyn.det_B_tilde}" + (f"; {where[0]}" if where else "")
     figure = f"min |det B~| = {worst_b:.3g}, min |det M~| = {worst_m:.3g}"
     if flips:
         figure += "; det " + " and det ".join(flips) + (" changes" if len(flips) == 1 else
