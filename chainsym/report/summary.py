@@ -62,6 +62,7 @@ class Summary:
     threads: int
     flags: tuple[str, ...]              # compiler flags of the artifact
     inertia_parameters: tuple[str, ...]  # form A: the names of a (estimated by adaptive)
+    max_beta_step: float | None = None  # max over recorded samples of |beta'| dt (rad per step)
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -78,13 +79,14 @@ class Summary:
             "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
+            "max_beta_step": self.max_beta_step,
         }
 
 
 def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
               complete: bool, reason: str | None, backend: str, artifact: str,
               delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
-              flags: list[str]) -> Summary:
+              flags: list[str], max_beta_step: float | None = None) -> Summary:
     """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``)."""
     ex = np.linalg.norm(data["x"] - data["xd"][:, None, :], axis=2)      # N x m
     ez = np.linalg.norm(data["z"] - data["xd"][:, None, :], axis=2)
@@ -111,4 +113,4 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         agents=agents, stiffness=stiffness, warnings=tuple(warnings),
         threads=int(threads), flags=tuple(flags),
         inertia_parameters=tuple(spec.model.inertia_parameters)
-        if isinstance(spec.model, FormA) else ())
+        if isinstance(spec.model, FormA) else (), max_beta_step=max_beta_step)

@@ -69,6 +69,7 @@ class Advice:
     rate: float
     suggested_dt: float
     suggested_floor: float | None = None
+    t: float = 0.0                      # turn rate: when beta' was that fast
 
     @property
     def shown_dt(self) -> float:
@@ -83,7 +84,8 @@ class Advice:
             if self.suggested_floor is not None:
                 text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
             return text
-        return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = 0, {self.figure:.2g} "
+        when = "0" if self.t == 0 else f"{self.t:.4g} s"
+        return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = {when}, {self.figure:.2g} "
                 f"rad per step; try --dt {self.suggested_dt:.2g} or a larger eps (G^-1 grows "
                 "like 1/eps^2)")
 

@@ -67,6 +67,18 @@ def turn_rate_advice(turn: float, dt: float) -> Advice | None:
     return None
 
 
+#: radians per step of beta beyond which a run's later transient is reported
+LATE_TURN_PER_STEP = 1.0
+
+
+def turn_step_advice(turn: float, dt: float, t: float) -> Advice | None:
+    """The warning when beta' at a recorded sample (time t) turns beta more than
+    LATE_TURN_PER_STEP rad per step."""
+    if turn * dt > LATE_TURN_PER_STEP:
+        return Advice("turn rate", turn * dt, turn, 0.2 / turn, t=t)
+    return None
+
+
 def check_invertible(spec: Spec, L: Layout, C: np.ndarray, fns: dict) -> None:
     """The dynamic laws solve with M~(q) and B~(q): refuse a team for which either is singular
     somewhere in the sampled configurations (q in [-2, 2] cut to model.domain, and the

@@ -29,7 +29,8 @@ from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 from .outcome import Advice, StopKind, StopReason
-from .preflight import Stiffness, check_invertible, stiffness_estimate, turn_rate_advice
+from .preflight import (Stiffness, check_invertible, stiffness_estimate, turn_rate_advice,
+                        turn_step_advice)
 from .record import Record
 from .signals import SignalLatch
 
@@ -196,11 +197,15 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                                                   progress_stream))
     data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
     artifact = run.artifact
+    beta_step, beta_t = _beta_steps(run, data) if spec.m else (0.0, 0.0)
+    late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
+    if late is not None and not any(a.cause == "turn rate" for a in advice):
+        advice.append(late)
     try:
         summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
                             artifact.backend, str(artifact.path), run.delta, stiff,
                             [a.text for a in advice], int(threads),
-                            list(artifact.manifest.flags))
+                            list(artifact.manifest.flags), max_beta_step=beta_step)
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
@@ -360,6 +365,50 @@ def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
                                           g=np.tile(glob[:, None], (1, m)))))
     rate = np.abs(sdot[Lk.slot("state", "beta")])
     return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
+
+
+#: samples per CasADi call of ``_beta_steps`` (bounds the arrays of one call)
+BETA_CHUNK_VALUES = 1 << 20
+
+
+def _beta_steps(run: _Run, data: dict) -> tuple[float, float]:
+    """(max |beta'| dt, the time it occurs) over every recorded sample: beta' of the
+    kinematic law at the recorded (q or x, beta) with the recorded z and x_d exchanged over
+    the graph (the same stage function as the check at t = 0). Non-finite samples (the
+    last of a run that blew up) are skipped."""
+    spec, artifact, L = run.spec, run.artifact, run.L
+    n, m = spec.n, spec.m
+    t = data["t"]
+    if t.size == 0:
+        return 0.0, 0.0
+    Lk = artifact.manifest.layout("kinematic")
+    N = t.size
+    Sk = np.zeros((N, m, Lk.ns))
+    Sk[:, :, Lk.slot("state", "q")] = data["q"] if spec.form == "A" else data["x"]
+    Sk[:, :, Lk.slot("state", "beta")] = data["beta"]
+    Ck = np.zeros((m, Lk.nc))
+    for name in Lk.names("consts"):
+        Ck[:, Lk.slot("consts", name)] = run.C[:, L.slot("consts", name)]
+    E = np.stack([run.graph.exchange(data["z"][k], data["xd"][k]) for k in range(N)])
+    mid_f = run.fns[artifact.manifest.stage_functions("kinematic")["mid"]]
+    beta = Lk.slot("state", "beta")
+    per = max(1, BETA_CHUNK_VALUES // max(1, m * (Lk.ns + Lk.nc + 2 * n)))
+    best, when = 0.0, 0.0
+    for k0 in range(0, N, per):
+        k1 = min(N, k0 + per)
+        K = (k1 - k0) * m
+        mid = mid_f.map(K)
+        with np.errstate(all="ignore"):
+            sdot = np.asarray(mid(*abi.stage_args(
+                s=Sk[k0:k1].reshape(K, -1).T, e=E[k0:k1].reshape(K, -1).T,
+                ed=np.zeros((n, K)), t=np.repeat(t[k0:k1], m)[None, :],
+                c=np.tile(Ck, (k1 - k0, 1)).T, g=np.tile(run.glob[:, None], (1, K)))))
+        rate = np.abs(sdot[beta]).reshape(-1, k1 - k0, m)
+        rate = np.where(np.isfinite(rate), rate, 0.0).max(axis=(0, 2))
+        i = int(np.argmax(rate))
+        if rate[i] > best:
+            best, when = float(rate[i]), float(t[k0 + i])
+    return best * run.dt, when
 
 
 def _progress(total: int, quiet: bool, stream):
