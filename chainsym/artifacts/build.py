@@ -67,6 +67,7 @@ def build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp:
     kernels: dict[str, KernelInfo] = {}
     t0 = time.perf_counter()
     if backend == "compiled":
+        from ..codegen.abi import domain_checks
         from ..codegen.cprint import kernel_source
         from ..codegen.kernel import plan
         cg = ca.CodeGenerator(GEN_C, {"with_header": True})
@@ -86,7 +87,8 @@ def build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp:
             src = kernel_file(law)
             dims = {"ns": L.ns, "n": L.n, "nc": L.nc, "ng": L.ng, "nd": L.nd, "nout": L.nout}
             (tmp / src).write_text(kernel_source(p, em.functions["leader"], dims,
-                                                 f"{prefix}{tag}", header))
+                                                 f"{prefix}{tag}", header,
+                                                 domain_checks(spec.model, L)))
             kernels[law] = KernelInfo(src, f"{prefix}{tag}_run", f"{prefix}{tag}_work_size",
                                       f"{prefix}{tag}_info", p.nh, p.nk1, p.nk2, p.nq)
             sources.append(src)

@@ -1,7 +1,8 @@
 """``chainsym simulate``: the run's flags, the run, its results folder and what it says.
 
 The exit status follows the run's StopReason: 0 complete, 3 a failure (non-finite state,
-evaluation failure, with advice built from the runtime's figures), 130/143 a signal.
+evaluation failure, an agent outside model.domain, with advice built from the runtime's
+figures), 130/143 a signal.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from ..errors import SimulationError, SpecError
 from ..model.vocabulary import require_law
+from ..runtime.outcome import StopKind
 from .build import build_artifact
 from .common import load, table
 
@@ -111,6 +113,11 @@ def cmd_simulate(args) -> int:
                    "(summary.json says complete: false)")
         if res.stop.kind.signal:
             raise Interruption(res.stop.kind.value, message)
+        if res.stop.kind is StopKind.OUTSIDE:
+            raise SimulationError(message, "the model holds inside model.domain only: start "
+                                  "the agents nearer the leader, keep the leader inside the "
+                                  "domain, or use gains and eps that keep the transient "
+                                  "smaller")
         raise SimulationError(message, divergence_hint(res.advice, law, spec.simulation.dt))
     if late:
         # the signal came in the run's last engine call or while its results were written

@@ -96,8 +96,32 @@ RUN_ARGS: tuple[tuple[str, str, object], ...] = (
     ("bad_agent", "cs_int *", _IP),
 )
 
-#: run's status codes
-STATUS = {"OK": 0, "NONFINITE": 1}
+#: run's status codes (OUTSIDE: an agent's state left model.domain)
+STATUS = {"OK": 0, "NONFINITE": 1, "OUTSIDE": 2}
+
+
+def domain_checks(model, layout: "Layout") -> tuple[tuple[int, float, float, str], ...]:
+    """model.domain as (state index, lo, hi, variable name) in ``layout``'s agent state:
+    the bounds the RK4 loop tests after every step (the configuration q in form A, the
+    chained x in form B; both sit in the state's "q" slot). Empty without a domain."""
+    names = (list(model.configuration) if model.form == "A" else
+             [f"x{i}" for i in range(1, model.n + 1)])
+    q0 = layout.slot("state", "q").start
+    return tuple((q0 + names.index(v), float(lo), float(hi), v) for v, lo, hi in model.domain)
+
+
+def c_domain(checks) -> list[str]:
+    """The kernel file's domain table (nothing without a domain: the driver then compiles
+    exactly as before)."""
+    if not checks:
+        return []
+    k = ", ".join(str(c[0]) for c in checks)
+    lo = ", ".join(f"{c[1]!r}" for c in checks)
+    hi = ", ".join(f"{c[2]!r}" for c in checks)
+    return [f"#define CS_NDOM {len(checks)}",
+            f"static const cs_int cs_dom_k[CS_NDOM] = {{{k}}};",
+            f"static const double cs_dom_lo[CS_NDOM] = {{{lo}}};",
+            f"static const double cs_dom_hi[CS_NDOM] = {{{hi}}};", ""]
 
 #: the sizes the info entry point reports, in order: layout sizes, then the kernel plan's
 INFO = ("ns", "n", "nc", "ng", "nd", "nout", "nh", "nk1", "nk2", "dynamic", "nq")

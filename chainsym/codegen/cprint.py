@@ -149,7 +149,7 @@ def _rk_loop(name: str, f: ca.Function, kind: str) -> list[str]:
 
 
 def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbol: str,
-                  header: str) -> str:
+                  header: str, domain=()) -> str:
     """The C translation unit of one law: constants, the kernels, then the driver template
     (driver.c, included by the caller's build) is compiled against them."""
     lines = [header.rstrip(), f"/* law: {p.law} */", "#include \"kernel_common.h\"", ""]
@@ -161,6 +161,7 @@ def kernel_source(p: StagePlan, leader: ca.Function, dims: dict[str, int], symbo
               f"#define CS_RUN {symbol}_run", f"#define CS_WORK {symbol}_work_size",
               f"#define CS_INFO {symbol}_info", ""]
     lines += [abi.c_interface()]
+    lines += abi.c_domain(domain)
     # leader and hoisted terms: one scalar function per stage
     g_in = ["SD[{k}]", "t", "G[{k}]"]
     lines += ["static void cs_glob(const double *restrict SD, double t, const double *restrict G,"

@@ -26,6 +26,7 @@ from ..errors import BuildError
 from .graph import CSRGraph
 
 OK, NONFINITE = abi.STATUS["OK"], abi.STATUS["NONFINITE"]   # run's status codes
+OUTSIDE = abi.STATUS["OUTSIDE"]                              # left model.domain
 
 _int = C.c_longlong
 _dp = C.POINTER(C.c_double)
@@ -89,7 +90,9 @@ class CompiledEngine:
     """The law's compiled run function (codegen/c/driver.c with the law's kernels)."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
-                 consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
+                 consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
+                 domain=()):
+        # model.domain is compiled into the kernels (abi.c_domain); ``domain`` is unused here
         lib = artifact.path / LIB
         problem = elf_problem(lib)           # a truncated library would crash the process
         if problem:
@@ -147,8 +150,13 @@ class VMEngine:
     as sparse products with the graph Laplacian), so Python is entered once per step."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
-                 consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1):
+                 consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
+                 domain=()):
         ca = import_casadi()
+        # model.domain as (state index, lo, hi): tested after every step, as in the driver
+        self.dom = (np.array([d[0] for d in domain], dtype=int),
+                    np.array([d[1] for d in domain])[:, None],
+                    np.array([d[2] for d in domain])[:, None]) if domain else None
         stages = artifact.manifest.stage_functions(law)
         fns = load_functions(artifact, ["leader", *stages.values()])
         m, L = graph.m, layout
@@ -213,6 +221,14 @@ class VMEngine:
                 sd[:] = y
                 bad = np.where(~np.all(np.isfinite(X), axis=0))[0]
                 return RunResult(NONFINITE, step0 + it + 1, int(bad[0]) if bad.size else -1)
+            if self.dom is not None:
+                k, lo, hi = self.dom
+                Xk = X[k]
+                outside = np.any((Xk < lo) | (Xk > hi), axis=0)
+                if outside.any():
+                    S[:] = X.T
+                    sd[:] = y
+                    return RunResult(OUTSIDE, step0 + it + 1, int(np.argmax(outside)))
         S[:] = X.T
         sd[:] = y
         res = self.outputs(X, y, (step0 + nsteps) * dt)

@@ -17,13 +17,14 @@ class StopKind(str, Enum):
     COMPLETE = "complete"
     NONFINITE = "non-finite state"
     EVALUATION = "evaluation failure"
+    OUTSIDE = "left the model's domain"
     SIGINT = "SIGINT"
     SIGTERM = "SIGTERM"
 
     @property
     def failure(self) -> bool:
         """The state or the law went wrong (as against a complete run or a signal)."""
-        return self in (StopKind.NONFINITE, StopKind.EVALUATION)
+        return self in (StopKind.NONFINITE, StopKind.EVALUATION, StopKind.OUTSIDE)
 
     @property
     def signal(self) -> bool:
@@ -38,6 +39,7 @@ class StopReason:
     kind: StopKind
     t: float
     agent: str | None = None
+    detail: str | None = None        # OUTSIDE: "theta = 1.41 is not in [-1.4, 1.4]"
 
     @property
     def complete(self) -> bool:
@@ -46,6 +48,9 @@ class StopReason:
     @property
     def text(self) -> str | None:
         """summary.json's ``reason``: None for a complete run."""
+        if self.kind is StopKind.OUTSIDE:
+            return (f"agent {self.agent} left the model's domain at t = {self.t:.6g} s: "
+                    f"{self.detail}")
         if self.kind.failure:
             return f"{self.kind.value} at t = {self.t:.6g} s in agent {self.agent}"
         if self.kind.signal:

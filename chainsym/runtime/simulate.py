@@ -26,7 +26,7 @@ from ..errors import Interruption, SimulationError, SpecError
 from ..model.spec import Spec
 from ..model.vocabulary import require_law
 from ..report.summary import Summary, summarise
-from .engine import NONFINITE, OK, load_functions, make_engine
+from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 from .outcome import Advice, StopKind, StopReason
 from .preflight import (Stiffness, check_invertible, stiffness_estimate, turn_rate_advice,
@@ -263,7 +263,8 @@ def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threa
     glob[L.slot("globals", "delta")] = delta
     S = initial_state(spec, L)
     sd = np.array(spec.leader.init, dtype=float)
-    eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads)
+    eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads,
+                      domain=abi.domain_checks(spec.model, L))
     return _Run(spec, law, artifact, L, graph, C, fns, glob, delta, S, sd, eng,
                 np.zeros((m, L.nout)), np.zeros(2 * n), np.zeros(n))
 
@@ -323,6 +324,10 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
             if res is not None and res.status != OK:
                 who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
                 tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
+                if res.status == OUTSIDE:
+                    stop = StopReason(StopKind.OUTSIDE, tbad, who,
+                                      _outside(run, S, res.bad_agent))
+                    break
                 kind = StopKind.NONFINITE if res.status == NONFINITE else StopKind.EVALUATION
                 stop = StopReason(kind, tbad, who)
                 break
@@ -338,6 +343,15 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
             bar.close()
     run.step = step
     return stop, wall
+
+
+def _outside(run: _Run, S: np.ndarray, j: int) -> str:
+    """Which variable of agent j's state S[j] is outside model.domain, for the message."""
+    for k, lo, hi, name in abi.domain_checks(run.spec.model, run.L):
+        v = S[j, k]
+        if not lo <= v <= hi:
+            return f"{name} = {v:.6g} is not in [{lo:g}, {hi:g}]"
+    return "a variable outside model.domain"
 
 
 def _stop_early(latch: SignalLatch, when: str) -> None:

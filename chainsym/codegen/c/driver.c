@@ -29,6 +29,9 @@
  */
 
 /* agents at which more than one thread is used (below, the barriers cost more) */
+#ifndef CS_NDOM
+#define CS_NDOM 0
+#endif
 #ifndef CS_OMP_MIN_AGENTS
 #define CS_OMP_MIN_AGENTS 256
 #endif
@@ -176,6 +179,27 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
         }
       }
     }
+#if CS_NDOM
+    /* model.domain: an own agent outside [lo, hi] after the step stops the run (read by
+       every thread at the next step's first stage, like the non-finite flag) */
+    {
+      int outside = 0;
+      for (cs_int j = j0; j < j1 && !outside; ++j)
+        for (int d = 0; d < CS_NDOM; ++d) {
+          const double v = X->S0[cs_dom_k[d] * m + j];
+          if (v < cs_dom_lo[d] || v > cs_dom_hi[d]) { outside = 1; break; }
+        }
+      if (outside && !stop) {
+        if (par) {
+#pragma omp critical(cs_flag)
+          { if (!X->nonfinite) { X->nonfinite = 2; X->bad_it = it; } }
+        } else if (!X->nonfinite) {
+          X->nonfinite = 2;
+          X->bad_it = it;
+        }
+      }
+    }
+#endif
     if (stop) break;        /* the same decision in every thread (see above) */
     if (!par && X->nonfinite) break;
   }
@@ -235,13 +259,25 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   } else {
     cs_steps(X, 0, 0, m);
   }
+#if CS_NDOM
+  int status = X->nonfinite == 2 ? CS_OUTSIDE : X->nonfinite ? CS_NONFINITE : CS_OK;
+  if (status == CS_OUTSIDE) {
+    *bad_step = step0 + X->bad_it + 1;
+    for (cs_int j = 0; j < m && *bad_agent < 0; ++j)
+      for (int d = 0; d < CS_NDOM; ++d) {
+        const double v = X->S0[cs_dom_k[d] * m + j];
+        if (v < cs_dom_lo[d] || v > cs_dom_hi[d]) { *bad_agent = j; break; }
+      }
+  } else
+#else
   int status = X->nonfinite ? CS_NONFINITE : CS_OK;
+#endif
   if (status == CS_NONFINITE) {
     *bad_step = step0 + X->bad_it + 1;
     for (cs_int j = 0; j < m && *bad_agent < 0; ++j)
       for (cs_int k = 0; k < CS_NS; ++k)
         if (cs_nonfinite(X->S0[k * m + j])) { *bad_agent = j; break; }
-  } else {
+  } else if (status == CS_OK) {
     /* outputs at the final time */
     double *xd = X->xdb[0], *xdd = X->xddb[0], *H = X->Hb[0];
     const double t = (double)(step0 + nsteps) * dt;
