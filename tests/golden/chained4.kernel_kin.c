@@ -32,6 +32,7 @@ typedef struct {
 
 #define CS_OK 0
 #define CS_NONFINITE 1
+#define CS_OUTSIDE 2
 
 /* the kernels' inputs by name; a field left out is NULL (or 0 for t) */
 typedef struct {
