@@ -211,3 +211,78 @@ def test_wrong_model_still_refused_at_scale_1e3():
     text = "\n".join((CATALOGUE / "34-not-chained-form.yaml").read_text().splitlines()[1:])
     with pytest.raises(SpecError, match="not of chained form"):
         derive(load_spec_text(_scaled(text, 1e3, {"m", "I", "R", "L"})))
+
+
+# ---- model.domain at run time --------------------------------------------------------------
+
+def _tight_domain_car():
+    text = _car_text().replace("theta: [-1.4, 1.4]", "theta: [-0.8, 1.4]")
+    return load_spec_text(text).with_simulation(t_final=0.5)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "vm"])
+def test_leaving_the_domain_stops_the_run(build, backend):
+    """c2's heading passes -0.8 at t ~ 0.15 s: the run stops there, naming the agent, the
+    variable and the time, with the data up to the last sample inside."""
+    spec = _tight_domain_car()
+    res = simulate(spec, "kinematic", artifact=build(spec, backend))
+    assert not res.complete
+    assert res.stop.kind.value == "left the model's domain"
+    assert res.stop.agent == "c2"
+    assert 0.1 < res.stop.t < 0.2
+    assert "theta = -0.80" in res.reason and "[-0.8, 1.4]" in res.reason
+    assert res.data["t"][-1] <= res.stop.t
+    assert np.all(res.data["q"][:, :, 2] >= -0.8)
+
+
+def test_domain_stop_same_in_both_backends(build):
+    spec = _tight_domain_car()
+    a = simulate(spec, "kinematic", artifact=build(spec, "compiled"))
+    b = simulate(spec, "kinematic", artifact=build(spec, "vm"))
+    assert a.stop == b.stop
+    np.testing.assert_allclose(a.data["q"], b.data["q"], rtol=0, atol=1e-12)
+
+
+def test_domain_stop_exits_3(tmp_path):
+    import subprocess
+    import sys
+    import os
+    text = _car_text().replace("theta: [-1.4, 1.4]", "theta: [-0.8, 1.4]").replace(
+        "t_final: 5.0", "t_final: 0.5")
+    p = tmp_path / "car.yaml"
+    p.write_text(text)
+    env = dict(os.environ, CHAINSYM_GENERATED=str(tmp_path / "gen"),
+               PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-m", "chainsym", "simulate", str(p), "--no-plots",
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert r.returncode == 3, r.stderr
+    lines = [l for l in r.stderr.splitlines() if l.startswith("chainsym:")]
+    assert len(lines) == 1 and "agent c2 left the model's domain at t = 0.1" in lines[0]
+    assert "Traceback" not in r.stderr
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+# ---- beta' over the whole run ----------------------------------------------------------------
+
+def test_max_beta_step_in_summary(paper_spec, build):
+    spec = paper_spec.with_simulation(t_final=2.0)
+    res = simulate(spec, "kinematic", artifact=build(spec))
+    step = res.summary.to_dict()["max_beta_step"]
+    assert 0 < step < 1.0
+    # at least as large as the steps between recorded samples
+    db = np.abs(np.diff(res.data["beta"], axis=0)).max() / spec.simulation.record_every
+    assert step >= 0.5 * db
+
+
+def test_late_beta_transient_is_warned(build):
+    """eps (0.1, 0.2) and dt 1e-3 on the car: beta' is modest at t = 0 and far beyond 1 rad
+    per step later; the warning gives the time."""
+    text = _car_text().replace("eps: [0.3, 0.6]", "eps: [0.1, 0.2]").replace(
+        "dt: 1.0e-4", "dt: 1.0e-3").replace("t_final: 5.0", "t_final: 0.5")
+    spec = load_spec_text(text)
+    res = simulate(spec, "kinematic", artifact=build(spec))
+    s = res.summary.to_dict()
+    assert s["max_beta_step"] > 1.0
+    late = [w for w in s["warnings"] if "beta' reaches" in w]
+    assert late and " at t = " in late[0]

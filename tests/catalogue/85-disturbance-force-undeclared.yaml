@@ -1,4 +1,4 @@
-# expect: model.dynamics.disturbance_force[0]
+# expect: model.dynamics.disturbance_force[0] | undeclared name 'Q'
 format: chainsym/1
 name: paper-unicycle
 description: >

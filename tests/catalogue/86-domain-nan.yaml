@@ -1,4 +1,4 @@
-# expect: model.domain.theta[0]
+# expect: model.domain.theta[0] | expected a finite number, got nan
 format: chainsym/1
 name: paper-unicycle
 description: >
