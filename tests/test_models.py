@@ -177,8 +177,8 @@ def test_slip_force_matches_independent_reference(build, law, backend):
 def test_slip_check_reports_sup_beside_rho(capsys):
     from chainsym import cli
     text = SLIP.read_text().replace("disturbance_bound: 6.0", "disturbance_bound: 1.0")
-    path = ROOT / ".." / "f11-slip-rho1.yaml"
-    import tempfile, pathlib
+    import pathlib
+    import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         p = pathlib.Path(tmp) / "s.yaml"
         p.write_text(text)
@@ -286,3 +286,22 @@ def test_late_beta_transient_is_warned(build):
     assert s["max_beta_step"] > 1.0
     late = [w for w in s["warnings"] if "beta' reaches" in w]
     assert late and " at t = " in late[0]
+
+
+def test_domain_stop_same_with_two_threads(build):
+    """300 agents (the driver's threads start at 256): the domain stop is the same step,
+    agent and state with 1 and 2 threads."""
+    text = _car_text().replace("theta: [-1.4, 1.4]", "theta: [-0.8, 1.4]")
+    doc = yaml.safe_load(text)
+    doc["team"] = {"count": 300, "initial": {"seed": 3, "box": [[-1.0, 1.0], [-1.0, 1.0],
+                                                                 [-0.3, 0.3], [-0.1, 0.1]]}}
+    doc["graph"] = {"edges": [[f"r{i}", f"r{i + 1}"] for i in range(1, 300)],
+                    "leader": {"r1": 1.0}}
+    doc["simulation"]["t_final"] = 0.5
+    spec = load_spec_text(yaml.safe_dump(doc))
+    art = build(spec)
+    a = simulate(spec, "kinematic", artifact=art, threads=1)
+    b = simulate(spec, "kinematic", artifact=art, threads=2)
+    assert a.stop == b.stop
+    assert a.stop.kind.value == "left the model's domain", a.reason
+    np.testing.assert_array_equal(a.data["q"], b.data["q"])

@@ -17,7 +17,7 @@ from ..model.spec import FormA
 from ..model.symbols import chained_symbols, input_symbols, sym
 from . import group
 from ..model.budget import count, expansion_estimate, tree_size
-from .numeric import (REL_TOL, is_zero, max_abs_at_random, max_rel_at_random,
+from .numeric import (REL_TOL, is_zero, max_rel_at_random,
                       simplify_matrix, simplify_quick, symbolic_zero)
 
 #: Largest estimated expansion (nodes) of one row of the Jacobian of the chained state map,

@@ -124,7 +124,8 @@ def _draw(rng, free: Sequence[sp.Symbol], box: float, domain: Domain | None) -> 
     return out
 
 
-def _points(mat: sp.Matrix, symbols, fixed, box, domain):
+def _points(mat: sp.Matrix, symbols, fixed):
+    """The fixed values and the free symbols to draw, sorted by name."""
     fixed = dict(fixed or {})
     free = sorted((mat.free_symbols - set(fixed)) | set(symbols) - set(fixed), key=str)
     return fixed, free
@@ -156,7 +157,7 @@ def max_rel_at_random(expr: sp.Expr | sp.MatrixBase, symbols: Sequence[sp.Symbol
 
 def _max_at_random(expr, scale, symbols, fixed, samples, seed, box, domain):
     mat = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else sp.Matrix([expr])
-    fixed, free = _points(mat, symbols, fixed, box, domain)
+    fixed, free = _points(mat, symbols, fixed)
     fn = numpy_function(free + list(fixed), mat)
     fs = numpy_function(free + list(fixed), scale) if scale is not None else None
     rng = np.random.default_rng(seed)
