@@ -106,6 +106,19 @@ class Result:
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
                            self.agents, self.law, self.spec.form)
 
+    def animate(self, out: str | os.PathLike[str], fps: int = 15, trail: float = 3.0,
+                frames: int = 150, size: tuple[float, float] = (6.0, 6.0)) -> Path:
+        """Write the animation of this run (``chainsym animate``) to ``out`` (.gif through
+        Pillow, .mp4 through ffmpeg); returns its path."""
+        import tempfile
+
+        from .report.animate import animate
+        with tempfile.TemporaryDirectory(prefix="chainsym-animate-") as tmp:
+            folder = self.save(Path(tmp) / "results", plots=False)
+            path, _, _ = animate(folder, Path(out).resolve(), fps=fps, trail=trail,
+                                 frames=frames, size=size)
+        return path
+
     def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
         """Write trajectory.npz, summary.json (and plots) into ``folder``, atomically."""
         from .report.results import write_results

@@ -22,6 +22,7 @@ __all__ = ["main", "build_parser"]
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args) or 0)
     except ChainsymError as exc:

@@ -138,3 +138,15 @@ def cmd_prune(args) -> int:
           f"{total / 1e6:.1f} MB" + (f"; {len(kept)} other item(s) kept, not chainsym's"
                                      if kept else ""))
     return 0
+
+
+def cmd_export(args) -> int:
+    """Write the kinematic law of one robot as a self-contained C folder (--out)."""
+    from ..artifacts.export import check_export_destination, export
+    spec = load(args.spec)
+    out = Path(args.out)
+    check_export_destination(out)       # refused before the derivation, not after it
+    r = export(spec, out, law=args.law)
+    print(f"wrote {out}: {r['name']}_law ({len(r['files'])} files, {r['vectors']} test "
+          f"vectors); build and check with: make -C {out} check")
+    return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import SpecError
 from .common import atomic_write, load, table, write_target
 
 
@@ -43,7 +44,10 @@ def cmd_show(args) -> int:
     from ..report.show import render
     spec = load(args.spec)
     d = derive(spec, transversality=False)
-    print(render(d.quantities(), args.quantity or None, args.format))
+    if getattr(args, "srepr", False) and args.format != "json":
+        raise SpecError("--srepr", "applies to --format json only", "add --format json")
+    print(render(d.quantities(), args.quantity or None, args.format,
+                 srepr=getattr(args, "srepr", False)))
     return 0
 
 

@@ -20,7 +20,7 @@ from .common import load, table
 def _overrides(spec, args):
     """The spec with --t-final, --dt and --record-every applied, held to the spec's own
     limits (steps, recorded memory): a SpecError names the flag."""
-    from ..model.limits import check_run_size
+    from ..model.limits import check_run_size, dividing_step, step_remainder
     flags = {"t_final": "--t-final", "dt": "--dt", "record_every": "--record-every"}
     changes = {}
     for key in ("t_final", "dt"):
@@ -28,7 +28,8 @@ def _overrides(spec, args):
         if val is not None:
             if not math.isfinite(val) or val <= 0:
                 raise SpecError(flags[key], f"must be a positive number, got {val}",
-                                "give e.g. --dt 1e-3")
+                                "give e.g. --dt 1e-3" if key == "dt" else
+                                "give e.g. --t-final 20")
             changes[key] = val
     if args.record_every is not None:
         if args.record_every < 1:
@@ -41,6 +42,14 @@ def _overrides(spec, args):
     dt = changes.get("dt", sim.dt)
     record_every = changes.get("record_every", sim.record_every)
     steps_flag = flags["t_final"] if "t_final" in changes else flags["dt"]
+    end = step_remainder(t_final, dt)
+    if end is not None:
+        flag = "--dt" if "dt" in changes else "--t-final"
+        raise SpecError(flag, f"dt = {dt:g} s does not divide t_final = {t_final:g} s (a "
+                        f"whole number of steps ends at t = {end:.6g} s)",
+                        f"give --dt {dividing_step(t_final, dt):.6g}, which divides it"
+                        if flag == "--dt" else f"give a --t-final that is a multiple of "
+                        f"dt = {dt:g}, e.g. {max(1, round(t_final / dt)) * dt:g}")
     if dt > t_final:
         raise SpecError("--dt" if "dt" in changes else "--t-final",
                         "the step is longer than the run", "give a smaller --dt")
@@ -99,7 +108,12 @@ def cmd_simulate(args) -> int:
             params = res.summary.inertia_parameters
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
                                           spec.form)
-        write_results(out_dir, res.data, res.summary, plots)
+        doc = res.summary.to_dict()
+        doc["options"] = {"law": law, "t_final": args.t_final, "dt": args.dt,
+                          "record_every": args.record_every, "backend": args.backend,
+                          "threads": args.threads, "fast_math": bool(args.fast_math),
+                          "no_plots": bool(args.no_plots)}
+        write_results(out_dir, res.data, doc, plots)
         late = latch.take()
     s = res.summary
     if not args.quiet:
@@ -143,3 +157,13 @@ def divergence_hint(advice, law: str, dt: float) -> str:
                  "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
     return text
 
+
+
+def cmd_animate(args) -> int:
+    """Write the animation of a results folder (GIF through Pillow, MP4 through ffmpeg)."""
+    from ..report.animate import animate
+    out, kind, frames = animate(args.results, args.out, fps=args.fps, trail=args.trail,
+                                frames=args.frames, size=tuple(args.size))
+    what = "GIF written with Pillow" if kind == "pillow" else "MP4 written with ffmpeg"
+    print(f"wrote {out}: {frames} frames at {args.fps} fps ({what})")
+    return 0

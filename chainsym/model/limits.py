@@ -70,3 +70,18 @@ def check_run_size(t_final: float, dt: float, record_every: int, model: Model, m
                     "raise record_every (--record-every) or dt, lower t_final, or use "
                     "fewer agents")
     return steps
+
+
+def step_remainder(t_final: float, dt: float) -> float | None:
+    """None when the fixed step ``dt`` divides ``t_final`` (within 1e-9 of a step), else
+    where the nearest whole number of steps would end the run instead of t_final."""
+    steps = max(1, round(t_final / dt))
+    end = steps * dt
+    if abs(end - t_final) <= 1e-9 * dt + 1e-12 * t_final:
+        return None
+    return end
+
+
+def dividing_step(t_final: float, dt: float) -> float:
+    """The largest step <= ``dt`` that divides ``t_final`` (t_final / ceil(t_final / dt))."""
+    return t_final / math.ceil(t_final / dt - 1e-9)

@@ -1,4 +1,9 @@
-"""``chainsym show``: print derived quantities as text, LaTeX or JSON (SymPy ``srepr``).
+"""``chainsym show``: print derived quantities as text, LaTeX or JSON.
+
+JSON maps each name to SymPy's str form (``sympy.sstr``), which ``sympy.sympify`` parses
+back; pass the symbols as ``locals`` (``{name: Symbol(name)}``) where a spec uses a name
+SymPy gives a meaning (``I``, ``E``, ``beta``, ...). ``srepr=True`` (``--srepr``) gives
+SymPy's srepr instead, which parses without locals.
 
 ``render`` takes the mapping of ``Derivation.quantities()`` and never re-derives anything, so
 what is shown is exactly what the emitted code was built from.
@@ -88,8 +93,10 @@ def _text_block(name: str, expr) -> str:
     return head + "\n" + "\n".join("  " + line for line in body.splitlines())
 
 
-def render(quantities: dict[str, object], names: list[str] | None, fmt: str) -> str:
-    """Render the named quantities (all when ``names`` is None) as text, latex or json."""
+def render(quantities: dict[str, object], names: list[str] | None, fmt: str,
+           srepr: bool = False) -> str:
+    """Render the named quantities (all when ``names`` is None) as text, latex or json
+    (str form; ``srepr`` for SymPy's srepr)."""
     if fmt not in FORMATS:
         close = difflib.get_close_matches(str(fmt), FORMATS, n=1)
         hint = f"did you mean '{close[0]}'?" if close else "use one of: " + ", ".join(FORMATS)
@@ -97,7 +104,8 @@ def render(quantities: dict[str, object], names: list[str] | None, fmt: str) -> 
     chosen = select(quantities, names)
     exprs = {name: as_sympy(quantities[name]) for name in chosen}
     if fmt == "json":
-        return json.dumps({name: sp.srepr(e) for name, e in exprs.items()}, indent=2) + "\n"
+        form = sp.srepr if srepr else sp.sstr
+        return json.dumps({name: form(e) for name, e in exprs.items()}, indent=2) + "\n"
     if fmt == "latex":
         lines = []
         for name, e in exprs.items():

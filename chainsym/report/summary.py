@@ -62,6 +62,9 @@ class Summary:
     threads: int
     flags: tuple[str, ...]              # compiler flags of the artifact
     inertia_parameters: tuple[str, ...]  # form A: the names of a (estimated by adaptive)
+    #: what the run was made with and what ``chainsym animate`` reads (added keys; results
+    #: written before them lack them): see ``run_context``
+    context: dict | None = None
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -78,7 +81,49 @@ class Summary:
             "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
+            **(self.context or {}),
         }
+
+
+def run_context(spec: Spec, law: str) -> dict:
+    """The summary.json keys that describe the run's spec: chainsym's version, the agents'
+    names, eps and parameters, the gains and smoothing, the graph by agent names, and the
+    configuration names with the position and heading indices ``chainsym animate`` uses
+    (the model's ``position``/``heading`` when declared, else the first two configuration
+    variables and a variable named theta; form B: x1, x2 and no heading)."""
+    from .. import __version__
+    model, ctl = spec.model, spec.controller
+    names = [a.name for a in spec.agents]
+    if isinstance(model, FormA):
+        config = list(model.configuration)
+        pos = getattr(model, "position", None)
+        head = getattr(model, "heading", None)
+        position = [config.index(p) if isinstance(p, str) else int(p) for p in pos] \
+            if pos else [0, 1]
+        if head is not None:
+            heading = config.index(head) if isinstance(head, str) else int(head)
+        else:
+            heading = config.index("theta") if "theta" in config else None
+        params = {a.name: dict(zip(model.parameter_names, a.parameters)) for a in spec.agents}
+    else:
+        config = [f"x{i + 1}" for i in range(spec.n)]
+        position, heading, params = [0, 1], None, {}
+    return {
+        "chainsym_version": __version__,
+        "agent_names": names,
+        "eps": {a.name: list(a.eps) for a in spec.agents},
+        "agent_parameters": params,
+        "gains": {"K": list(ctl.K), "Gamma": list(ctl.Gamma), "gamma_a": ctl.gamma_a,
+                  "a_bar": {a.name: list(a.a_bar) for a in spec.agents if a.a_bar},
+                  "a_hat0": {a.name: list(a.a_hat0) for a in spec.agents if a.a_hat0}},
+        "smoothing": {"decay": ctl.decay, "floor": ctl.floor},
+        "graph": {"directed": spec.graph.directed,
+                  "edges": [[names[i], names[j], w] for i, j, w in spec.graph.edges],
+                  "leader": [[names[j], w] for j, w in spec.graph.leader]},
+        "configuration": config,
+        "position": position,
+        "heading": heading,
+    }
 
 
 def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
@@ -111,4 +156,5 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         agents=agents, stiffness=stiffness, warnings=tuple(warnings),
         threads=int(threads), flags=tuple(flags),
         inertia_parameters=tuple(spec.model.inertia_parameters)
-        if isinstance(spec.model, FormA) else ())
+        if isinstance(spec.model, FormA) else (),
+        context=run_context(spec, law))

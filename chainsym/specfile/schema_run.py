@@ -6,7 +6,7 @@ from typing import Any
 
 import sympy as sp
 
-from ..model.limits import check_run_size
+from ..model.limits import check_run_size, dividing_step as _dividing, step_remainder
 from ..model.spec import Controller, FormA, Model, Simulation
 from ..model.symbols import T_SYM, chained_symbols
 from ..model.vocabulary import law_problem
@@ -97,6 +97,11 @@ class RunReader(Reader):
         if dt > t_final:
             raise self.error(dt_path, f"dt = {dt!r} exceeds t_final = {t_final!r}",
                              "use dt <= t_final")
+        end = step_remainder(t_final, dt)
+        if end is not None:
+            raise self.error(dt_path, f"dt = {dt!r} does not divide t_final = {t_final!r} "
+                             f"(a whole number of steps ends at t = {end:.6g} s)",
+                             f"use a dt that divides t_final, e.g. {_dividing(t_final, dt):g}")
         if data.get("method") is not None:       # validated; rk4 is the only method
             self.choice(data["method"], child_path(path, "method"), METHODS)
         record_every = (1 if data.get("record_every") is None else

@@ -1,0 +1,187 @@
+"""``chainsym animate``: a results folder as a GIF (Pillow) or an MP4 (ffmpeg).
+
+Each frame shows the robots as oriented glyphs at their positions, the leader, the graph's
+links between the robots (and from the leader to the robots that hear it), a trail of the
+last ``trail`` seconds and the time. Positions and headings come from the summary's
+``position``/``heading`` (the model's ``position``/``heading`` when the spec declares them,
+else the first two configuration variables and, when the configuration has one named
+theta, that heading); without a heading a glyph points along its direction of motion.
+Results written before these keys existed are read with the same defaults.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError, SpecError
+
+#: dots per inch of the frames: a W x H inch figure gives frames of W*DPI x H*DPI pixels
+DPI = 80
+
+
+def _load(folder: Path) -> tuple[dict, dict]:
+    folder = Path(folder)
+    summ, traj = folder / "summary.json", folder / "trajectory.npz"
+    if not folder.is_dir() or not summ.is_file() or not traj.is_file():
+        raise SpecError("RESULTS", f"{folder} is not a chainsym results folder (it needs "
+                        "summary.json and trajectory.npz)", "give the folder chainsym "
+                        "simulate wrote, e.g. results/<spec>/<law>")
+    try:
+        doc = json.loads(summ.read_text())
+        with np.load(traj, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise SpecError("RESULTS", f"cannot read {folder}: {exc}", "simulate again to "
+                        "rewrite the results folder") from None
+    if "t" not in data or data["t"].size < 2:
+        raise SpecError("RESULTS", f"{folder} holds fewer than two recorded samples",
+                        "simulate with a smaller --record-every or a longer --t-final")
+    return doc, data
+
+
+def _geometry(doc: dict, data: dict):
+    """(positions N x m x 2, headings N x m or None, leader N x 2, leader heading or None,
+    axis labels)."""
+    names = doc.get("configuration") or []
+    if "q" in data and "qd" in data:
+        states, lead = data["q"], data["qd"]
+    else:
+        states, lead = data["x"], data["xd"]
+        names = doc.get("state_names") or [f"x{i + 1}" for i in range(states.shape[2])]
+    pos = doc.get("position")
+    head = doc.get("heading", "auto")
+    if not pos:
+        pos = [0, 1]
+    if head == "auto":
+        head = next((i for i, n in enumerate(names) if str(n).lower() in ("theta", "psi",
+                                                                           "phi")), None)
+    P = states[:, :, pos]
+    Pd = lead[:, pos]
+    H = states[:, :, head] if head is not None else None
+    Hd = lead[:, head] if head is not None else None
+    labels = [str(names[i]) if i < len(names) else f"q{i + 1}" for i in pos]
+    return P, H, Pd, Hd, labels
+
+
+def _motion_heading(P: np.ndarray) -> np.ndarray:
+    """Headings from the direction of motion (samples along axis 0)."""
+    d = np.gradient(P, axis=0)
+    return np.arctan2(d[..., 1], d[..., 0])
+
+
+def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
+            trail: float = 3.0, frames: int = 150, size: tuple[float, float] = (6.0, 6.0)
+            ) -> tuple[Path, str, int]:
+    """Write the animation of the results folder ``results``; returns (file, writer, frames)
+    where writer is "pillow" (GIF) or "ffmpeg" (MP4)."""
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+    from matplotlib.figure import Figure
+    from matplotlib.markers import MarkerStyle
+    from matplotlib.transforms import Affine2D
+    for name, val, low in (("--fps", fps, 1), ("--frames", frames, 2)):
+        if not isinstance(val, int) or val < low:
+            raise SpecError(name, f"must be a whole number >= {low}, got {val}",
+                            f"give e.g. {name} {15 if name == '--fps' else 100}")
+    if not np.isfinite(trail) or trail < 0:
+        raise SpecError("--trail", f"must be a number of seconds >= 0, got {trail}",
+                        "give e.g. --trail 3")
+    if len(size) != 2 or not all(np.isfinite(s) and 1 <= s <= 40 for s in size):
+        raise SpecError("--size", f"must be two sizes in inches between 1 and 40, got {size}",
+                        "give e.g. --size 6 6")
+    results = Path(results)
+    doc, data = _load(results)
+    out = Path(out) if out is not None else results / "animation.gif"
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise OutputError(f"cannot write {out}: the animation is a .gif or an .mp4",
+                          "give --out FILE.gif or FILE.mp4")
+    if suffix == ".mp4" and shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]) is None:
+        raise OutputError(f"cannot write {out}: ffmpeg is not installed", "give --out "
+                          "FILE.gif (written with Pillow), or install ffmpeg")
+    if out.exists() and not out.is_file():
+        raise OutputError(f"cannot write {out}: it is not a regular file",
+                          "give --out a new file or a regular file to replace")
+    t = data["t"]
+    P, H, Pd, Hd, labels = _geometry(doc, data)
+    if H is None:
+        H, Hd = _motion_heading(P), _motion_heading(Pd)
+    N, m = P.shape[0], P.shape[1]
+    idx = np.unique(np.linspace(0, N - 1, min(frames, N)).round().astype(int))
+    agent_names = doc.get("agent_names") or [a.get("name", f"agent {j + 1}") for j, a in
+                                            enumerate(doc.get("agents", []))]
+    edges = doc.get("graph", {}).get("edges", [])
+    pinned = doc.get("graph", {}).get("leader", [])
+    index = {n: j for j, n in enumerate(agent_names)}
+
+    fig = Figure(figsize=tuple(size), dpi=DPI)
+    ax = fig.add_axes((0.14, 0.1, 0.82, 0.82))
+    allp = np.concatenate([P.reshape(-1, 2), Pd])
+    lo, hi = np.nanmin(allp, axis=0), np.nanmax(allp, axis=0)
+    pad = 0.08 * max(float(np.max(hi - lo)), 1e-6)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    units = doc.get("position_units") or [None, None]
+    ax.set_xlabel(labels[0] + (f" [{units[0]}]" if units[0] else ""))
+    ax.set_ylabel(labels[1] + (f" [{units[1]}]" if units[1] else ""))
+    ax.set_title(f"{doc.get('spec_name', '')}: {doc.get('law', '')} law")
+    colors = [matplotlib.colormaps["tab10"](j % 10) for j in range(m)]
+    link_lines = [ax.plot([], [], color="0.7", lw=0.8, zorder=1)[0] for _ in edges]
+    lead_lines = [ax.plot([], [], color="0.6", lw=0.8, ls="--", zorder=1)[0] for _ in pinned]
+    trails = [ax.plot([], [], color=colors[j], lw=1.0, alpha=0.6, zorder=2)[0]
+              for j in range(m)]
+    lead_trail = ax.plot([], [], color="k", lw=1.0, alpha=0.5, zorder=2)[0]
+    glyphs = [ax.plot([], [], ls="none", marker=">", ms=14, color=colors[j], zorder=3,
+                      label=agent_names[j] if j < len(agent_names) and j < 10 else None)[0]
+              for j in range(m)]
+    lead_glyph = ax.plot([], [], ls="none", marker=">", ms=16, color="k", zorder=4, label="leader")[0]
+    stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
+    ax.legend(loc="lower right", fontsize="small", ncol=2)
+    dt_rec = float(t[1] - t[0]) if N > 1 else 1.0
+    back = int(round(trail / dt_rec)) if dt_rec > 0 else 0
+
+    def arrow(angle: float) -> MarkerStyle:
+        return MarkerStyle(">", transform=Affine2D().rotate(float(angle)))
+
+    def draw(k: int) -> None:
+        k0 = max(0, k - back)
+        for j in range(m):
+            trails[j].set_data(P[k0:k + 1, j, 0], P[k0:k + 1, j, 1])
+            glyphs[j].set_data([P[k, j, 0]], [P[k, j, 1]])
+            glyphs[j].set_marker(arrow(H[k, j]))
+        lead_trail.set_data(Pd[k0:k + 1, 0], Pd[k0:k + 1, 1])
+        lead_glyph.set_data([Pd[k, 0]], [Pd[k, 1]])
+        lead_glyph.set_marker(arrow(Hd[k]))
+        for line, (a, b, *_) in zip(link_lines, edges):
+            i, j = index.get(a), index.get(b)
+            if i is not None and j is not None:
+                line.set_data([P[k, i, 0], P[k, j, 0]], [P[k, i, 1], P[k, j, 1]])
+        for line, (a, *_) in zip(lead_lines, pinned):
+            j = index.get(a)
+            if j is not None:
+                line.set_data([Pd[k, 0], P[k, j, 0]], [Pd[k, 1], P[k, j, 1]])
+        stamp.set_text(f"t = {t[k]:7.2f} s")
+
+    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
+    kind = "pillow" if suffix == ".gif" else "ffmpeg"
+    tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with writer.saving(fig, str(tmp), DPI):
+            for k in idx:
+                draw(int(k))
+                writer.grab_frame()
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}",
+                          "choose a writable --out") from exc
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out, kind, int(idx.size)
