@@ -31,12 +31,21 @@ def test_check_passes_and_prints_figures(spec, expect):
     assert "min |det G| =" in r.stdout
 
 
+def _parse(text):
+    """The str form of chainsym show --format json, parsed with the spec's names as real
+    symbols (I, beta, ... would otherwise be SymPy's own)."""
+    names = ("I", "L", "P", "R", "X", "Y", "m", "theta", "eps", "beta1", "x1", "x2", "x3",
+             "xi1", "xi2", "dxi1", "dxi2", "dx3", "y1", "y2", "y3", "t")
+    return sp.sympify(text, locals={n: sp.Symbol(n, real=True) for n in names})
+
+
 def test_show_json_gives_the_corrected_B_tilde():
     r = _cli("show", str(PAPER), "B_tilde", "--format", "json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
     assert list(data) == ["B_tilde"]
-    B = sp.sympify(data["B_tilde"])
+    assert "Symbol(" not in data["B_tilde"]                  # str form, not srepr
+    B = _parse(data["B_tilde"])
     x3, L, R = (sp.Symbol(s, real=True) for s in ("x3", "L", "R"))
     assert sp.simplify(sp.Matrix(B) - sp.Matrix([[x3 - L, x3 + L], [1, 1]]) / R) == sp.zeros(2, 2)
 
@@ -49,11 +58,63 @@ def test_show_all_quantities_roundtrip():
                  "dl", "dr", "f", "df_dbeta", "G", "G_inv", "M_z", "chi", "M_tilde",
                  "C_tilde", "G_tilde", "B_tilde", "Y", "inertia_parameters"):
         assert name in data
-        sp.sympify(data[name])
+        _parse(data[name])
     # chained quantities are written in chained coordinates, not in q
     for name in ("T", "M_tilde", "C_tilde", "B_tilde", "Y", "chi"):
-        free = {str(s) for s in sp.sympify(data[name]).free_symbols}
+        free = {str(s) for s in _parse(data[name]).free_symbols}
         assert not free & {"X", "Y", "theta"}, (name, free)
+
+
+def test_show_json_srepr_flag_and_misuse():
+    r = _cli("show", str(CHAINED4), "f", "--format", "json", "--srepr")
+    assert r.returncode == 0, r.stderr
+    text = json.loads(r.stdout)["f"]
+    assert text.startswith("ImmutableDenseMatrix(") and "Symbol(" in text
+    plain = json.loads(_cli("show", str(CHAINED4), "f", "--format", "json").stdout)["f"]
+    assert sp.sympify(text) == sp.ImmutableMatrix(sp.sympify(plain).subs(
+        {s: sp.Symbol(str(s), real=True) for s in sp.sympify(plain).free_symbols}))
+    r = _cli("show", str(CHAINED4), "f", "--srepr")
+    assert r.returncode == 2 and r.stderr.startswith("chainsym: spec error: --srepr")
+
+
+def test_debug_after_the_subcommand_and_help_shows_defaults():
+    r = _cli("check", "no-such.yaml", "--debug")
+    assert r.returncode == 2 and "Traceback" in r.stderr
+    r = _cli("check", "no-such.yaml")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = _cli("simulate", "--help")
+    assert r.returncode == 0
+    assert "(default: compiled)" in r.stdout and "examples:" in r.stdout
+    import argparse
+
+    from chainsym.cli import build_parser
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        assert parser.epilog and "examples:" in parser.epilog, name
+        for action in parser._actions:
+            assert action.help, (name, action.dest)          # every option has a help text
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--t-final", "-1"], "--t-final: must be a positive number, got -1.0 (fix: give e.g. "
+                          "--t-final 20)"),
+    (["--dt", "0.007"], "does not divide t_final = 20 s"),
+    (["--t-final", "5.0005"], "fix: give a --t-final that is a multiple of dt")])
+def test_run_length_errors(args, expect, tmp_path):
+    import os
+    env = dict(os.environ, CHAINSYM_GENERATED=str(tmp_path / "gen"))
+    r = _cli("simulate", str(PAPER), *args, "--out", str(tmp_path / "res"), env=env)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and expect in lines[0], r.stderr
+    assert not (tmp_path / "res").exists() and not (tmp_path / "gen").exists()
+
+
+def test_spec_dt_must_divide_t_final():
+    from chainsym.errors import SpecError
+    from chainsym.pipeline import load_spec
+    text = PAPER.read_text().replace("dt: 1.0e-3", "dt: 0.007")
+    with pytest.raises(SpecError, match="does not divide"):
+        load_spec(text)
 
 
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")

@@ -161,11 +161,15 @@ def test_show_json_roundtrip() -> None:
     out = json.loads(render(q, None, "json"))
     assert set(out) == set(q)
     for name, text in out.items():
+        assert "Symbol(" not in text, name                  # SymPy's str form
+        names = {str(s): s for s in sp.ImmutableMatrix(q[name]).free_symbols}
+        assert sp.ImmutableMatrix(sp.sympify(text, locals=names)) == q[name], name
+    assert out["B_tilde"] == "Matrix([[(-L + x3)/R, (L + x3)/R], [1/R, 1/R]])"
+    # --srepr: the rebuilt symbols keep their assumptions (real=True), not just their names
+    exact = json.loads(render(q, None, "json", srepr=True))
+    for name, text in exact.items():
         assert sp.sympify(text) == q[name], name
-    M = q["B_tilde"]
-    assert sp.sympify(sp.srepr(M)) == M
-    # the rebuilt symbols keep their assumptions (real=True), not just their names
-    rebuilt = sp.sympify(out["B_tilde"])
+    rebuilt = sp.sympify(exact["B_tilde"])
     assert all(s.is_real for s in rebuilt.free_symbols)
 
 

@@ -93,6 +93,13 @@ def _text_block(name: str, expr) -> str:
     return head + "\n" + "\n".join("  " + line for line in body.splitlines())
 
 
+def str_form(expr) -> str:
+    """SymPy's str form on one line (a matrix as ``Matrix([[...], ...])``)."""
+    if isinstance(expr, sp.MatrixBase):
+        return f"Matrix({sp.sstr(expr.tolist())})"
+    return sp.sstr(expr)
+
+
 def render(quantities: dict[str, object], names: list[str] | None, fmt: str,
            srepr: bool = False) -> str:
     """Render the named quantities (all when ``names`` is None) as text, latex or json
@@ -104,7 +111,7 @@ def render(quantities: dict[str, object], names: list[str] | None, fmt: str,
     chosen = select(quantities, names)
     exprs = {name: as_sympy(quantities[name]) for name in chosen}
     if fmt == "json":
-        form = sp.srepr if srepr else sp.sstr
+        form = sp.srepr if srepr else str_form
         return json.dumps({name: form(e) for name, e in exprs.items()}, indent=2) + "\n"
     if fmt == "latex":
         lines = []
