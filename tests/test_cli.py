@@ -158,3 +158,32 @@ def test_bad_threads_is_one_line_before_anything_is_built(value, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("chainsym: spec error: --threads")
     assert "fix:" in lines[0] and "Traceback" not in r.stderr
     assert not gen.exists() and not (tmp_path / "res").exists()
+
+
+@pytest.mark.parametrize("spec", [PAPER, CHAINED4])
+def test_latex_has_the_laws_values_and_every_check(spec, tmp_path):
+    from chainsym.report.latex import PAPER_TITLE, prose
+    tex = tmp_path / "r.tex"
+    r = _cli("latex", str(spec), "-o", str(tex), *(["--pdf"] if shutil.which("pdflatex")
+                                                     else []))
+    assert r.returncode == 0, r.stdout + r.stderr
+    text = tex.read_text()
+    assert PAPER_TITLE in text
+    for section in ("The control laws", "Parameter values", "Agents", "Communication graph"):
+        assert "\\section{" + section + "}" in text
+    assert "\\varepsilon" in text and "e_j &= \\sum_i a_{ji}" in text
+    assert "(0.3,)" not in text and "B~" not in text and "T^T" not in text
+    check = _cli("check", str(spec)).stdout.splitlines()
+    rows = check[check.index(next(ln for ln in check if ln.startswith("-----"))) + 1:-1]
+    assert rows
+    for row in rows:                                    # every row chainsym check prints
+        name = row.split("  ")[0].strip()
+        assert prose(name) in text, name
+    if spec == PAPER:
+        assert "\\subsection*{Adaptive law}" in text and "\\subsection*{Robust law}" in text
+        assert "\\tilde B^{-1}" in text and "r1 & r2 & 1" in text
+        assert "K$ & (50, 50)" in text
+    else:
+        assert "do not apply" in text
+    if shutil.which("pdflatex"):
+        assert (tmp_path / "r.pdf").stat().st_size > 10_000

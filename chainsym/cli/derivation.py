@@ -55,7 +55,8 @@ def _spec_summary(spec) -> dict:
     return {
         "name": spec.name, "source": spec.source, "form": spec.form, "n": spec.n,
         "agents": spec.m, "law": spec.controller.law,
-        "eps": sorted({tuple(a.eps) for a in spec.agents})[:4],
+        "eps": ", ".join(sorted({", ".join(f"{v:g}" for v in a.eps)
+                                 for a in spec.agents})[:4]),
         "graph": f"{'directed' if spec.graph.directed else 'undirected'}, "
                  f"{len(spec.graph.edges)} edges, leader heard by {len(spec.graph.leader)}",
         "smoothing": f"decay {spec.controller.decay}, floor {spec.controller.floor}",
@@ -71,9 +72,15 @@ def cmd_latex(args) -> int:
     out = Path(args.output)
     write_target(out)                   # refused before the derivation, not after it
     d = derive(spec)
+    from ..report.latex import spec_sections
+    from ..runtime.graph import build_csr
     checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
+    graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
+    checks.append(("graph: every agent reachable from the leader", graph_ok, figure, ""))
+    preface, sections = spec_sections(spec, d)
     text = latex_document(f"chainsym derivation: {spec.name}", _spec_summary(spec),
-                          d.quantities(), checks, list(d.errata))
+                          d.quantities(), checks, list(d.errata), sections=sections,
+                          preface=preface)
     atomic_write(out, text)
     print(f"wrote {out}")
     if args.pdf:
