@@ -102,9 +102,10 @@ class Result:
 
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
         """Write the PNG plots into ``folder``; returns their paths."""
-        from .report.plots import write_plots
+        from .report.plots import plot_context, write_plots
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
-                           self.agents, self.law, self.spec.form)
+                           self.agents, self.law, self.spec.form,
+                           plot_context(self.spec, self.law))
 
     def animate(self, out: str | os.PathLike[str], fps: int = 15, trail: float = 3.0,
                 frames: int = 150, size: tuple[float, float] = (6.0, 6.0)) -> Path:

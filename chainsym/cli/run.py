@@ -106,8 +106,10 @@ def cmd_simulate(args) -> int:
             from ..report.plots import write_plots
             names = [a.name for a in spec.agents]
             params = res.summary.inertia_parameters
+            from ..report.plots import plot_context
+            ctx = plot_context(spec, law)
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
-                                          spec.form)
+                                          spec.form, ctx)
         doc = res.summary.to_dict()
         doc["options"] = {"law": law, "t_final": args.t_final, "dt": args.dt,
                           "record_every": args.record_every, "backend": args.backend,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Iterator, Mapping, Sequence
 
 import numpy as np
@@ -23,6 +24,56 @@ MAX_AGENTS = 50          # agents drawn per figure; larger teams are sampled eve
 DPI = 110
 _LEADER = dict(color="black", linestyle="--", linewidth=2.2, zorder=5)
 _NORM_CHUNK = 4_000_000  # elements per chunk when reducing over every agent
+
+
+@dataclass(frozen=True)
+class PlotContext:
+    """What the spec says about the plotted quantities (all optional; ``plot_context``
+    builds it from a spec): the configuration names and which are the position, the units
+    where the spec declares them, the agents' true inertia parameters (m x p, drawn with the
+    estimates), input limits ({input index: (lo, hi)}) and the recording step."""
+
+    configuration: tuple[str, ...] = ()
+    position: tuple[int, int] = (0, 1)
+    units: Mapping[str, str] = field(default_factory=dict)
+    true_parameters: np.ndarray | None = None
+    input_limits: Mapping[int, tuple[float, float]] = field(default_factory=dict)
+    record_every: int = 1
+    dt: float | None = None
+
+
+def plot_context(spec, law: str) -> PlotContext:
+    """The PlotContext of ``spec``: the model's ``position`` (when declared, else the first
+    two configuration variables), its ``units`` and ``input_limits`` when the spec has
+    them, and the agents' true inertia parameters."""
+    model = spec.model
+    sim = spec.simulation
+    config = tuple(getattr(model, "configuration", ()) or
+                   tuple(f"x{i + 1}" for i in range(spec.n)))
+    pos = getattr(model, "position", None)
+    position = tuple(config.index(p) if isinstance(p, str) else int(p) for p in pos) \
+        if pos else (0, 1)
+    units = dict(getattr(model, "units", None) or {})
+    true = None
+    inertia = tuple(getattr(model, "inertia_parameters", ()) or ())
+    if inertia:
+        names = list(model.parameter_names)
+        cols = [names.index(a) for a in inertia]
+        true = np.array([[a.parameters[c] for c in cols] for a in spec.agents])
+    limits = {}
+    raw = getattr(model, "input_limits", None)
+    if raw and law != "kinematic":
+        inputs = list(getattr(model, "inputs", ()))
+        items = raw.items() if isinstance(raw, Mapping) else raw
+        for name, bounds in items:
+            if name in inputs:
+                limits[inputs.index(name)] = (float(bounds[0]), float(bounds[1]))
+    return PlotContext(config, position, units, true, limits, sim.record_every, sim.dt)
+
+
+def _axis_name(name: str, units: Mapping[str, str]) -> str:
+    unit = units.get(name)
+    return f"{name} [{unit}]" if unit else name
 
 
 def select_agents(m: int, limit: int = MAX_AGENTS) -> np.ndarray:
@@ -137,13 +188,54 @@ def _panels(team, t, arr, ylabels, title, size) -> Figure:
     return fig
 
 
+def _decimation_note(beta: np.ndarray | None, ctx: PlotContext) -> str:
+    """A note when the samples are too far apart for the transverse oscillation: beta
+    moves by more than 0.5 rad between two samples."""
+    if beta is None or beta.shape[0] < 2 or beta.shape[2] == 0:
+        return ""
+    jump = float(np.nanmax(np.abs(np.diff(beta, axis=0))))
+    if not jump > 0.5:
+        return ""
+    every = f" (one sample every {ctx.record_every} steps)" if ctx.record_every > 1 else ""
+    return (f"\ndecimated{every}: beta moves up to {jump:.2g} rad between samples;\n"
+            "the fast oscillation is not resolved (lower record_every to draw it)")
+
+
+def _zoom_inputs(axes, t: np.ndarray, inp: np.ndarray) -> str:
+    """Clip the y-axes of the input panels to their values after the start-up transient
+    (the first 5 % of the run) when the start-up peak is over 3x larger; returns a note."""
+    if t.size < 20:
+        return ""
+    late = t >= t[0] + 0.05 * (t[-1] - t[0])
+    notes = []
+    for k, ax in enumerate(axes):
+        vals = inp[late, :, k]
+        peak = float(np.nanmax(np.abs(inp[:, :, k]))) if inp.size else 0.0
+        if not vals.size or not np.isfinite(vals).any():
+            continue
+        lo, hi = float(np.nanmin(vals)), float(np.nanmax(vals))
+        span = max(hi - lo, 1e-12)
+        if peak > 3 * max(abs(lo), abs(hi), 1e-300):
+            ax.set_ylim(lo - 0.1 * span, hi + 0.1 * span)
+            notes.append(f"{peak:.3g}")
+    if not notes:
+        return ""
+    return (f"\ny-axes show t >= {t[0] + 0.05 * (t[-1] - t[0]):.3g} s; start-up peaks |.| = "
+            + ", ".join(notes) + " are off the scale")
+
+
 def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
-                 agent_names: list[str], law: str, form: str) -> Iterator[tuple[str, Figure]]:
+                 agent_names: list[str], law: str, form: str,
+                 context: PlotContext | None = None) -> Iterator[tuple[str, Figure]]:
     """Yield (file name, figure) one at a time, so only one figure is alive while saving.
+
+    ``context`` (``plot_context(spec, law)``) names the axes after the spec's variables,
+    draws the agents' true parameters with the estimates and input limits with the inputs.
 
     ``parameter_names`` label the estimates of a_hat (Summary.inertia_parameters); without
     one name per estimate they are called a_1, a_2, ..."""
     form = _form(form)
+    ctx = context or PlotContext()
     t = _require(data, "t", 1)
     x = _require(data, "x", 3)
     xd = _require(data, "xd", 2)
@@ -186,8 +278,12 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     if form == "A":
         q = _require(data, "q", 3)
         qd = _require(data, "qd", 2)
-        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, 0], sub(q)[:, :, 1], qd[:, 0], qd[:, 1],
-                                        "plane paths", "q_1", "q_2")
+        i0, i1 = ctx.position
+        names = list(ctx.configuration) or [f"q_{k + 1}" for k in range(q.shape[2])]
+        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, i0], sub(q)[:, :, i1], qd[:, i0],
+                                        qd[:, i1], "plane paths",
+                                        _axis_name(names[i0], ctx.units),
+                                        _axis_name(names[i1], ctx.units))
     else:
         px, py, lx, ly, what, xl, yl = (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1],
                                         "paths in (x_1, x_2)", "x_1", "x_2")
@@ -196,8 +292,10 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         ax.plot(px[0, j], py[0, j], "o", color=c, markersize=4)
     ax.plot(lx, ly, label="leader", **_LEADER)
     ax.plot(lx[0], ly[0], "s", color="black", markersize=5, zorder=6)
+    beta = np.asarray(data["beta"])[:, idx, :] if "beta" in data else None
     ax.set_title(f"{what} of {team.who} and the leader {team.suffix()}\n"
-                 "(circles: start of each agent; square: leader start)", fontsize=10)
+                 "(circles: start of each agent; square: leader start)"
+                 + _decimation_note(beta, ctx), fontsize=9)
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
     ax.set_aspect("equal", adjustable="datalim")
@@ -228,8 +326,19 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
 
     # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
     inp = sub(_require(data, key, 3))
-    yield "inputs.png", _panels(team, t, inp, [f"{key}_{k + 1}" for k in range(inp.shape[2])],
-                                f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
+    fig = _panels(team, t, inp, [f"{key}_{k + 1}" for k in range(inp.shape[2])],
+                  f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
+    in_axes = fig.axes[:inp.shape[2]]
+    for k, (lo, hi) in ctx.input_limits.items():
+        if k < len(in_axes):
+            for v in (lo, hi):
+                in_axes[k].axhline(v, color="red", linestyle=":", linewidth=1.2)
+    note = _zoom_inputs(in_axes, t, inp)
+    if note or ctx.input_limits:
+        in_axes[0].set_title(f"{in_what} of {team.who}, {law} law" + note
+                             + ("\nred dotted: input limits" if ctx.input_limits else ""),
+                             fontsize=9)
+    yield "inputs.png", fig
 
     # parameter estimates (adaptive law)
     if "a_hat" in data:
@@ -238,15 +347,23 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         pnames = list(parameter_names or ())
         if len(pnames) != p:
             pnames = [f"a_{k + 1}" for k in range(p)]
-        yield "parameters.png", _panels(
-            team, t, a_hat, [f"estimate of {name}" for name in pnames],
-            f"parameter estimates a_hat of {team.who}, {law} law", (8.0, max(3.0, 2.2 * p + 1.0)))
+        fig = _panels(team, t, a_hat, [f"estimate of {name}" for name in pnames],
+                      f"parameter estimates a_hat of {team.who}, {law} law"
+                      + ("\ndotted: each agent's true value" if ctx.true_parameters is not None
+                         else ""), (8.0, max(3.0, 2.2 * p + 1.0)))
+        if ctx.true_parameters is not None and ctx.true_parameters.shape[1] == p:
+            true = ctx.true_parameters[idx]
+            for k, ax in enumerate(fig.axes[:p]):
+                for j, c in enumerate(team.colors()):
+                    ax.axhline(true[j, k], color=c, linestyle=":", linewidth=1.2)
+        yield "parameters.png", fig
 
 
 def make_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
-                 agent_names: list[str], law: str, form: str) -> dict[str, Figure]:
+                 agent_names: list[str], law: str, form: str,
+                 context: PlotContext | None = None) -> dict[str, Figure]:
     """All figures at once, by file name (for tests and notebooks; write_plots streams)."""
-    return dict(iter_figures(data, parameter_names, agent_names, law, form))
+    return dict(iter_figures(data, parameter_names, agent_names, law, form, context))
 
 
 def _save_atomic(fig: Figure, path: Path) -> None:
@@ -265,7 +382,8 @@ def _save_atomic(fig: Figure, path: Path) -> None:
 
 
 def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out_dir: Path,
-                agent_names: list[str], law: str, form: str) -> list[Path]:
+                agent_names: list[str], law: str, form: str,
+                context: PlotContext | None = None) -> list[Path]:
     """Write the PNG plots of one results folder and return their paths, in order.
 
     ``data`` holds the arrays of ``trajectory.npz``; at most ``MAX_AGENTS`` agents are drawn
@@ -277,7 +395,7 @@ def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out
     except OSError as exc:
         raise OutputError(f"cannot create the plot folder {out_dir}: {exc.strerror}") from exc
     written: list[Path] = []
-    for name, fig in iter_figures(data, parameter_names, agent_names, law, form):
+    for name, fig in iter_figures(data, parameter_names, agent_names, law, form, context):
         path = out_dir / name
         try:
             _save_atomic(fig, path)
