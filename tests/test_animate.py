@@ -79,3 +79,28 @@ def test_animate_user_errors_are_one_line(results, args, kind, tmp_path):
 def test_animate_not_a_results_folder(tmp_path):
     r = _animate(str(tmp_path))
     assert r.returncode == 2 and "not a chainsym results folder" in r.stderr
+
+
+def test_simulate_then_animate_from_the_command_line(tmp_path):
+    import os
+
+    from PIL import Image
+
+    from conftest import CHAINED4
+    env = dict(os.environ, CHAINSYM_GENERATED=str(tmp_path / "gen"))
+    out = tmp_path / "res"
+    r = subprocess.run([sys.executable, "-m", "chainsym", "simulate", str(CHAINED4),
+                        "--backend", "vm", "--t-final", "1", "--record-every", "25",
+                        "--no-plots", "--quiet", "--out", str(out)], capture_output=True,
+                       text=True, cwd=ROOT, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "summary.json").read_text())
+    from chainsym import __version__
+    assert doc["chainsym_version"] == __version__
+    assert doc["eps"]["c1"] == [0.15, 0.3] and doc["smoothing"]["floor"] == 1e-4
+    assert doc["options"]["t_final"] == 1.0 and doc["options"]["backend"] == "vm"
+    assert doc["graph"]["edges"][0] == ["c1", "c2", 1.0] and doc["heading"] is None
+    r = _animate(str(out), "--frames", "5", "--size", "3", "3", "--fps", "4")
+    assert r.returncode == 0, r.stderr
+    with Image.open(out / "animation.gif") as im:
+        assert im.n_frames == 5 and im.size == (240, 240) and im.info["duration"] == 250

@@ -139,7 +139,9 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     listed = re.search(r"\*\*`summary.json`\*\* keys:(.*?)Errors are", doc, re.S).group(1)
     per_agent = {"name", "final_x_error", "peak_x_error", "final_z_error", "peak_z_error",
                  "peak_input"}
-    top = set(re.findall(r"`(\w+)`", listed)) - per_agent - {"dt_rate", "rate", "ok"}
+    nested = {"dt_rate", "rate", "ok", "K", "Gamma", "gamma_a", "a_bar", "a_hat0", "decay",
+              "floor", "directed", "edges", "leader"}
+    top = set(re.findall(r"`(\w+)`", listed)) - per_agent - nested
     assert set(saved) == top
     assert set(saved["agents"][0]) == per_agent
 
