@@ -187,3 +187,11 @@ def test_latex_has_the_laws_values_and_every_check(spec, tmp_path):
         assert "do not apply" in text
     if shutil.which("pdflatex"):
         assert (tmp_path / "r.pdf").stat().st_size > 10_000
+
+
+def test_nice_step_divides():
+    from chainsym.model.limits import nice_step, step_remainder
+    for t_final, dt_max in ((2.0, 1.24e-3), (20.0, 7e-3), (1.7, 3e-3), (30.0, 0.0123)):
+        v = nice_step(t_final, dt_max)
+        assert 0 < v <= dt_max and step_remainder(t_final, v) is None, (t_final, dt_max, v)
+    assert nice_step(2.0, 1.24e-3) == 1e-3 and nice_step(20.0, 7e-3) == 5e-3

@@ -36,7 +36,7 @@ def test_advice_carries_its_numbers_and_renders_the_warning():
     adv = st.advice()
     assert (adv.suggested_dt, adv.suggested_floor) == (st.suggested_dt, st.suggested_floor)
     assert adv.text.startswith(f"stiffness: dt * rate = {st.dt_rate:.2f}")
-    assert f"try --dt {st.suggested_dt:.2g}" in adv.text
+    assert f"try --dt {st.suggested_dt:.6g}" in adv.text
     turn = turn_rate_advice(100.0, 0.01)
     assert turn.suggested_dt == pytest.approx(0.002) and "1 rad per step" in turn.text
     assert turn_rate_advice(1.0, 0.01) is None
@@ -47,7 +47,7 @@ def test_divergence_hint_uses_the_advice_numbers_not_its_text():
     assert divergence_hint(advice, "kinematic", 0.005).startswith(
         "try --dt 0.0025 (the stiffness estimate) or a larger controller.smoothing.floor")
     # a suggestion that shows as the current step is no suggestion
-    assert divergence_hint([Advice("stiffness", 2.6, 260.0, 0.00996)], "kinematic",
+    assert divergence_hint([Advice("stiffness", 2.6, 260.0, 0.0099999999)], "kinematic",
                            0.01).startswith("try a smaller --dt (e.g. 0.0025)")
     assert "B~ and M~" in divergence_hint([], "adaptive", 0.01)
 

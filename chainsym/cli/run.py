@@ -150,9 +150,9 @@ def divergence_hint(advice, law: str, dt: float) -> str:
     an invertible B~ and M~."""
     suggested = [a.shown_dt for a in advice if 0 < a.shown_dt < dt]
     if suggested:
-        text = f"try --dt {min(suggested):.2g} (the stiffness estimate)"
+        text = f"try --dt {min(suggested):.6g} (the stiffness estimate)"
     else:
-        text = f"try a smaller --dt (e.g. {dt / 4:.2g})"
+        text = f"try a smaller --dt (e.g. {dt / 4:.6g})"
     text += " or a larger controller.smoothing.floor"
     if law != "kinematic":
         text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "

@@ -85,3 +85,18 @@ def step_remainder(t_final: float, dt: float) -> float | None:
 def dividing_step(t_final: float, dt: float) -> float:
     """The largest step <= ``dt`` that divides ``t_final`` (t_final / ceil(t_final / dt))."""
     return t_final / math.ceil(t_final / dt - 1e-9)
+
+
+def nice_step(t_final: float, dt_max: float) -> float:
+    """A step <= ``dt_max`` that divides ``t_final``: the largest of 1, 2, 2.5 and 5 times a
+    power of ten that does (within six decades below dt_max), else t_final / ceil(t_final /
+    dt_max)."""
+    if not (dt_max > 0 and math.isfinite(dt_max)) or not t_final > 0:
+        return dt_max
+    top = math.floor(math.log10(dt_max))
+    for exp in range(top, top - 6, -1):
+        for mant in (5.0, 2.5, 2.0, 1.0):
+            v = float(f"{mant * 10.0 ** exp:.12g}")
+            if v <= dt_max and step_remainder(t_final, v) is None:
+                return v
+    return dividing_step(t_final, dt_max)

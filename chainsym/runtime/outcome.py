@@ -72,19 +72,20 @@ class Advice:
 
     @property
     def shown_dt(self) -> float:
-        """The suggested step as the text shows it (two significant digits)."""
-        return float(f"{self.suggested_dt:.2g}")
+        """The suggested step as the text shows it (six significant digits; the step
+        divides t_final)."""
+        return float(f"{self.suggested_dt:.6g}")
 
     @property
     def text(self) -> str:
         if self.cause == "stiffness":
             text = (f"stiffness: dt * rate = {self.figure:.2f} (rate {self.rate:.3g}/s) is "
-                    f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.2g}")
+                    f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.6g}")
             if self.suggested_floor is not None:
                 text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
             return text
         return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = 0, {self.figure:.2g} "
-                f"rad per step; try --dt {self.suggested_dt:.2g} or a larger eps (G^-1 grows "
+                f"rad per step; try --dt {self.suggested_dt:.6g} or a larger eps (G^-1 grows "
                 "like 1/eps^2)")
 
     def __str__(self) -> str:

@@ -54,16 +54,20 @@ def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, de
     slope = float(np.max(gamma + delta)) / math.sqrt(smooth) if smooth > 0 else math.inf
     rate = lam * (1.0 + slope)
     dt_rate = dt * rate
-    suggested_dt = 2.0 / rate if rate > 0 else dt
+    from ..model.limits import nice_step
+    suggested_dt = nice_step(t_final, 2.0 / rate) if rate > 0 else dt
     denom = 2.0 / (dt * lam) - 1.0
     floor_needed = (float(np.max(gamma + delta)) / denom) ** 2 if denom > 0 else None
     return Stiffness(rate, dt_rate, suggested_dt, floor_needed, dt_rate <= STABLE_DT_RATE)
 
 
-def turn_rate_advice(turn: float, dt: float) -> Advice | None:
-    """The warning when beta' at t = 0 turns beta more than 0.5 rad per step."""
+def turn_rate_advice(turn: float, dt: float, t_final: float | None = None) -> Advice | None:
+    """The warning when beta' at t = 0 turns beta more than 0.5 rad per step (the step
+    suggested divides ``t_final`` when given)."""
     if turn * dt > 0.5:
-        return Advice("turn rate", turn * dt, turn, 0.2 / turn)
+        from ..model.limits import nice_step
+        step = 0.2 / turn if t_final is None else nice_step(t_final, 0.2 / turn)
+        return Advice("turn rate", turn * dt, turn, step)
     return None
 
 

@@ -186,7 +186,8 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     if res.status == OK and spec.m:
         turn = _beta_rate(run.artifact, run.fns, spec, run.L, run.graph, run.S, run.C,
                           run.glob, run.out, run.xd_out)
-        advice += [a for a in (turn_rate_advice(turn, run.dt),) if a is not None]
+        advice += [a for a in (turn_rate_advice(turn, run.dt, spec.simulation.t_final),)
+                   if a is not None]
     rec = Record(run)
     if res.status != OK:
         raise SimulationError("the initial state gives a non-finite control",
