@@ -18,14 +18,21 @@ FAST_HELP = ("compile with -ffast-math: agent loops vectorised with the vector l
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults shown after each option's help; epilogs (the examples) kept as written."""
+    """Defaults shown after each option's help (unless the help states it, or the option is
+    a switch that is off unless given); epilogs (the examples) kept as written."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
 
 
 def _debug_parent() -> argparse.ArgumentParser:
     """--debug for every sub-command (SUPPRESS: given before the sub-command, it is kept)."""
     p = argparse.ArgumentParser(add_help=False)
     p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                   help="show tracebacks and the compiler's output (default: off)")
+                   help="show tracebacks and the compiler's output")
     return p
 
 
