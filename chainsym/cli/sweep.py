@@ -26,11 +26,13 @@ seed sets team.initial.seed of a counted team; for listed agents it adds a unifo
 [-0.05, 0.05] (default_rng(seed)) to every component of each agent's q0 / x0."""
 
 
-def add_parser(sub) -> None:
-    """Register ``sweep`` on the sub-command parsers ``sub``."""
+def add_parser(sub, parents=()) -> None:
+    """Register ``sweep`` on the sub-command parsers ``sub`` (``parents``: the options every
+    subcommand takes, such as --debug)."""
     from ..model.vocabulary import LAWS
     sw = sub.add_parser("sweep", help="run a grid of --set values x seeds on Dask workers",
-                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+                        parents=list(parents))
     sw.add_argument("spec")
     sw.add_argument("--set", action="append", default=[], dest="sets", metavar="PATH=V1,V2",
                     help="a dotted path (docs/spec.md) and its values in YAML syntax; "
