@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import Interruption, SimulationError, SpecError
 from .common import load
 
-EXAMPLE = """example:
+EXAMPLE = """examples:
   chainsym sweep specs/paper-unicycle.yaml --set controller.eps=0.3,0.5 \\
       --set 'controller.K=[20,20],[50,50],[80,80]' --seeds 4 --law kinematic \\
       --set simulation.t_final=2
