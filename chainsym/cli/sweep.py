@@ -33,17 +33,18 @@ def add_parser(sub, parents=()) -> None:
     sw = sub.add_parser("sweep", help="run a grid of --set values x seeds on Dask workers",
                         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
                         parents=list(parents))
-    sw.add_argument("spec")
+    sw.add_argument("spec", help="the chainsym YAML spec the runs start from")
     sw.add_argument("--set", action="append", default=[], dest="sets", metavar="PATH=V1,V2",
                     help="a dotted path (docs/spec.md) and its values in YAML syntax; "
                          "repeat for a grid")
     sw.add_argument("--seeds", help="N (seeds 0..N-1) or A..B (inclusive)")
-    sw.add_argument("--law", choices=LAWS)
+    sw.add_argument("--law", choices=LAWS, help="the law of every run (default: the spec's)")
     sw.add_argument("--scheduler", default="local",
                     help="local (a LocalCluster on this machine) or a scheduler address, "
-                         "e.g. tcp://10.0.0.5:8786")
+                         "e.g. tcp://10.0.0.5:8786 (default: local)")
     sw.add_argument("--workers", type=int, help="local workers (default: the usable cores)")
-    sw.add_argument("--backend", choices=["compiled", "vm"], default="compiled")
+    sw.add_argument("--backend", choices=["compiled", "vm"], default="compiled",
+                    help="compiled C or CasADi's interpreter (default: compiled)")
     sw.add_argument("--out", help="results folder (default results/<name>/sweep)")
     sw.add_argument("--resume", action="store_true",
                     help="keep the rows already in runs.csv and run only the others")
