@@ -102,10 +102,23 @@ class Result:
 
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
         """Write the PNG plots into ``folder``; returns their paths."""
-        from .report.plots import plot_info, write_plots
+        from .report.plots import plot_context, write_plots
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
                            self.agents, self.law, self.spec.form,
-                           plot_info(self.spec, self.law))
+                           plot_context(self.spec, self.law))
+
+    def animate(self, out: str | os.PathLike[str], fps: int = 15, trail: float = 3.0,
+                frames: int = 150, size: tuple[float, float] = (6.0, 6.0)) -> Path:
+        """Write the animation of this run (``chainsym animate``) to ``out`` (.gif through
+        Pillow, .mp4 through ffmpeg); returns its path."""
+        import tempfile
+
+        from .report.animate import animate
+        with tempfile.TemporaryDirectory(prefix="chainsym-animate-") as tmp:
+            folder = self.save(Path(tmp) / "results", plots=False)
+            path, _, _ = animate(folder, Path(out).resolve(), fps=fps, trail=trail,
+                                 frames=frames, size=size)
+        return path
 
     def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
         """Write trajectory.npz, summary.json (and plots) into ``folder``, atomically."""

@@ -1,7 +1,8 @@
 """``chainsym simulate``: the run's flags, the run, its results folder and what it says.
 
 The exit status follows the run's StopReason: 0 complete, 3 a failure (non-finite state,
-evaluation failure, with advice built from the runtime's figures), 130/143 a signal.
+evaluation failure, an agent outside model.domain, with advice built from the runtime's
+figures), 130/143 a signal.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from ..errors import SimulationError, SpecError
 from ..model.vocabulary import require_law
+from ..runtime.outcome import StopKind
 from .build import build_artifact
 from .common import load, table
 
@@ -20,7 +22,7 @@ from .common import load, table
 def _overrides(spec, args):
     """The spec with --t-final, --dt and --record-every applied, held to the spec's own
     limits (steps, recorded memory): a SpecError names the flag."""
-    from ..model.limits import check_run_size
+    from ..model.limits import check_run_size, dividing_step, step_remainder
     flags = {"t_final": "--t-final", "dt": "--dt", "record_every": "--record-every"}
     changes = {}
     for key in ("t_final", "dt"):
@@ -28,7 +30,8 @@ def _overrides(spec, args):
         if val is not None:
             if not math.isfinite(val) or val <= 0:
                 raise SpecError(flags[key], f"must be a positive number, got {val}",
-                                "give e.g. --dt 1e-3")
+                                "give e.g. --dt 1e-3" if key == "dt" else
+                                "give e.g. --t-final 20")
             changes[key] = val
     if args.record_every is not None:
         if args.record_every < 1:
@@ -41,6 +44,14 @@ def _overrides(spec, args):
     dt = changes.get("dt", sim.dt)
     record_every = changes.get("record_every", sim.record_every)
     steps_flag = flags["t_final"] if "t_final" in changes else flags["dt"]
+    end = step_remainder(t_final, dt)
+    if end is not None:
+        flag = "--dt" if "dt" in changes else "--t-final"
+        raise SpecError(flag, f"dt = {dt:g} s does not divide t_final = {t_final:g} s (a "
+                        f"whole number of steps ends at t = {end:.6g} s)",
+                        f"give --dt {dividing_step(t_final, dt):.6g}, which divides it"
+                        if flag == "--dt" else f"give a --t-final that is a multiple of "
+                        f"dt = {dt:g}, e.g. {max(1, round(t_final / dt)) * dt:g}")
     if dt > t_final:
         raise SpecError("--dt" if "dt" in changes else "--t-final",
                         "the step is longer than the run", "give a smaller --dt")
@@ -96,13 +107,18 @@ def cmd_simulate(args) -> int:
             print(f"warning: {text}", file=sys.stderr)
         plots = None
         if not args.no_plots and res.data["t"].size > 1:
-            from ..report.plots import plot_info, write_plots
+            from ..report.plots import plot_context, write_plots
             names = [a.name for a in spec.agents]
             params = res.summary.inertia_parameters
-            info = plot_info(spec, law)
+            ctx = plot_context(spec, law)
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
-                                          spec.form, info)
-        write_results(out_dir, res.data, res.summary, plots)
+                                          spec.form, ctx)
+        doc = res.summary.to_dict()
+        doc["options"] = {"law": law, "t_final": args.t_final, "dt": args.dt,
+                          "record_every": args.record_every, "backend": args.backend,
+                          "threads": args.threads, "fast_math": bool(args.fast_math),
+                          "no_plots": bool(args.no_plots)}
+        write_results(out_dir, res.data, doc, plots)
         late = latch.take()
     s = res.summary
     if not args.quiet:
@@ -114,6 +130,11 @@ def cmd_simulate(args) -> int:
                    "(summary.json says complete: false)")
         if res.stop.kind.signal:
             raise Interruption(res.stop.kind.value, message)
+        if res.stop.kind is StopKind.OUTSIDE:
+            raise SimulationError(message, "the model holds inside model.domain only: start "
+                                  "the agents nearer the leader, keep the leader inside the "
+                                  "domain, or use gains and eps that keep the transient "
+                                  "smaller")
         raise SimulationError(message, divergence_hint(res.advice, law, spec.simulation.dt))
     if late:
         # the signal came in the run's last engine call or while its results were written
@@ -137,12 +158,22 @@ def divergence_hint(advice, law: str, dt: float) -> str:
     an invertible B~ and M~."""
     suggested = [a.shown_dt for a in advice if 0 < a.shown_dt < dt]
     if suggested:
-        text = f"try --dt {min(suggested):.2g} (the stiffness estimate)"
+        text = f"try --dt {min(suggested):.6g} (the stiffness estimate)"
     else:
-        text = f"try a smaller --dt (e.g. {dt / 4:.2g})"
+        text = f"try a smaller --dt (e.g. {dt / 4:.6g})"
     text += " or a larger controller.smoothing.floor"
     if law != "kinematic":
         text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "
                  "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
     return text
 
+
+
+def cmd_animate(args) -> int:
+    """Write the animation of a results folder (GIF through Pillow, MP4 through ffmpeg)."""
+    from ..report.animate import animate
+    out, kind, frames = animate(args.results, args.out, fps=args.fps, trail=args.trail,
+                                frames=args.frames, size=tuple(args.size))
+    what = "GIF written with Pillow" if kind == "pillow" else "MP4 written with ffmpeg"
+    print(f"wrote {out}: {frames} frames at {args.fps} fps ({what})")
+    return 0

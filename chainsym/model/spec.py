@@ -56,6 +56,12 @@ class FormA:
     #: configuration indices of the planar position (X, Y) and of the heading
     position: tuple[int, int] | None = _optional()
     heading: int | None = _optional()
+    #: model.domain: (configuration name, lo, hi) for the bounded variables, spec order
+    domain: tuple[tuple[str, float, float], ...] = field(default=(),
+                                                         metadata={"omit_empty": True})
+    #: d(q, u, t, disturbances) of M u' + C u + G = B tau + d, simulated in the plant only
+    disturbance_force: sp.ImmutableMatrix | None = field(default=None,
+                                                         metadata={"omit_empty": True})
 
     form = "A"
 
@@ -84,6 +90,9 @@ class FormB:
     n: int
     uncertainty: tuple[Uncertainty, ...]
     parameters: tuple[tuple[str, float], ...] = ()
+    #: model.domain: (x name, lo, hi) for the bounded chained states
+    domain: tuple[tuple[str, float, float], ...] = field(default=(),
+                                                         metadata={"omit_empty": True})
 
     form = "B"
 
@@ -232,9 +241,12 @@ class Spec:
 
 def _canon(obj: Any) -> Any:
     if is_dataclass(obj):
+        # fields added later are left out while empty (omit_empty) or at their default
+        # (omit_default, _optional), so older specs keep their hash
         out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare
                and not (f.metadata.get("omit_default")
-                        and getattr(obj, f.name) == f.metadata["default"])}
+                        and getattr(obj, f.name) == f.metadata["default"])
+               and not (f.metadata.get("omit_empty") and not getattr(obj, f.name))}
         form = getattr(type(obj), "form", None)
         if isinstance(form, str):          # FormA/FormB tag, not Spec.form (a property)
             out["form"] = form

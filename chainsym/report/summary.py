@@ -85,6 +85,10 @@ class Summary:
     min_distance_pair: tuple[str, str] | None = None
     min_distance_t: float | None = None
     has_position: bool = False
+    max_beta_step: float | None = None  # max over recorded samples of |beta'| dt (rad per step)
+    #: what the run was made with and what ``chainsym animate`` reads (added keys; results
+    #: written before them lack them): see ``run_context``
+    context: dict | None = None
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -101,17 +105,60 @@ class Summary:
             "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
+            "max_beta_step": self.max_beta_step,
             **({"min_distance": self.min_distance,
                 "min_distance_pair": (list(self.min_distance_pair)
                                       if self.min_distance_pair else None),
                 "min_distance_t": self.min_distance_t} if self.has_position else {}),
+            **(self.context or {}),
         }
+
+
+def run_context(spec: Spec, law: str) -> dict:
+    """The summary.json keys that describe the run's spec: chainsym's version, the agents'
+    names, eps and parameters, the gains and smoothing, the graph by agent names, and the
+    configuration names with the position and heading indices ``chainsym animate`` uses
+    (the model's ``position``/``heading`` when declared, else the first two configuration
+    variables and a variable named theta; form B: x1, x2 and no heading)."""
+    from .. import __version__
+    model, ctl = spec.model, spec.controller
+    names = [a.name for a in spec.agents]
+    if isinstance(model, FormA):
+        config = list(model.configuration)
+        pos = getattr(model, "position", None)
+        head = getattr(model, "heading", None)
+        position = [config.index(p) if isinstance(p, str) else int(p) for p in pos] \
+            if pos else [0, 1]
+        if head is not None:
+            heading = config.index(head) if isinstance(head, str) else int(head)
+        else:
+            heading = config.index("theta") if "theta" in config else None
+        params = {a.name: dict(zip(model.parameter_names, a.parameters)) for a in spec.agents}
+    else:
+        config = [f"x{i + 1}" for i in range(spec.n)]
+        position, heading, params = [0, 1], None, {}
+    return {
+        "chainsym_version": __version__,
+        "agent_names": names,
+        "eps": {a.name: list(a.eps) for a in spec.agents},
+        "agent_parameters": params,
+        "gains": {"K": list(ctl.K), "Gamma": list(ctl.Gamma), "gamma_a": ctl.gamma_a,
+                  "a_bar": {a.name: list(a.a_bar) for a in spec.agents if a.a_bar},
+                  "a_hat0": {a.name: list(a.a_hat0) for a in spec.agents if a.a_hat0}},
+        "smoothing": {"decay": ctl.decay, "floor": ctl.floor},
+        "graph": {"directed": spec.graph.directed,
+                  "edges": [[names[i], names[j], w] for i, j, w in spec.graph.edges],
+                  "leader": [[names[j], w] for j, w in spec.graph.leader]},
+        "configuration": config,
+        "position": position,
+        "heading": heading,
+    }
 
 
 def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
               complete: bool, reason: str | None, backend: str, artifact: str,
               delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
-              flags: list[str]) -> Summary:
+              flags: list[str], max_beta_step: float | None = None) -> Summary:
     """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``)."""
     target = data["xd"][:, None, :]
     if spec.has_offsets:                 # z_j tracks x_d + c_j (docs/math.md, section 10)
@@ -154,7 +201,8 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         agents=agents, stiffness=stiffness, warnings=tuple(warnings),
         threads=int(threads), flags=tuple(flags),
         inertia_parameters=tuple(spec.model.inertia_parameters)
-        if isinstance(spec.model, FormA) else (),
+        if isinstance(spec.model, FormA) else (), max_beta_step=max_beta_step,
+        context=run_context(spec, law),
         min_distance=None if closest is None else float(closest[0]),
         min_distance_pair=None if closest is None else closest[1],
         min_distance_t=None if closest is None else float(closest[2]),

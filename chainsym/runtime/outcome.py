@@ -17,13 +17,14 @@ class StopKind(str, Enum):
     COMPLETE = "complete"
     NONFINITE = "non-finite state"
     EVALUATION = "evaluation failure"
+    OUTSIDE = "left the model's domain"
     SIGINT = "SIGINT"
     SIGTERM = "SIGTERM"
 
     @property
     def failure(self) -> bool:
         """The state or the law went wrong (as against a complete run or a signal)."""
-        return self in (StopKind.NONFINITE, StopKind.EVALUATION)
+        return self in (StopKind.NONFINITE, StopKind.EVALUATION, StopKind.OUTSIDE)
 
     @property
     def signal(self) -> bool:
@@ -38,6 +39,7 @@ class StopReason:
     kind: StopKind
     t: float
     agent: str | None = None
+    detail: str | None = None        # OUTSIDE: "theta = 1.41 is not in [-1.4, 1.4]"
 
     @property
     def complete(self) -> bool:
@@ -46,6 +48,9 @@ class StopReason:
     @property
     def text(self) -> str | None:
         """summary.json's ``reason``: None for a complete run."""
+        if self.kind is StopKind.OUTSIDE:
+            return (f"agent {self.agent} left the model's domain at t = {self.t:.6g} s: "
+                    f"{self.detail}")
         if self.kind.failure:
             return f"{self.kind.value} at t = {self.t:.6g} s in agent {self.agent}"
         if self.kind.signal:
@@ -69,22 +74,25 @@ class Advice:
     rate: float
     suggested_dt: float
     suggested_floor: float | None = None
+    t: float = 0.0                      # turn rate: when beta' was that fast
 
     @property
     def shown_dt(self) -> float:
-        """The suggested step as the text shows it (two significant digits)."""
-        return float(f"{self.suggested_dt:.2g}")
+        """The suggested step as the text shows it (six significant digits; the step
+        divides t_final)."""
+        return float(f"{self.suggested_dt:.6g}")
 
     @property
     def text(self) -> str:
         if self.cause == "stiffness":
             text = (f"stiffness: dt * rate = {self.figure:.2f} (rate {self.rate:.3g}/s) is "
-                    f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.2g}")
+                    f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.6g}")
             if self.suggested_floor is not None:
                 text += f" or controller.smoothing.floor >= {self.suggested_floor:.2g}"
             return text
-        return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = 0, {self.figure:.2g} "
-                f"rad per step; try --dt {self.suggested_dt:.2g} or a larger eps (G^-1 grows "
+        when = "0" if self.t == 0 else f"{self.t:.4g} s"
+        return (f"stiffness: beta' reaches {self.rate:.3g} rad/s at t = {when}, {self.figure:.2g} "
+                f"rad per step; try --dt {self.suggested_dt:.6g} or a larger eps (G^-1 grows "
                 "like 1/eps^2)")
 
     def __str__(self) -> str:

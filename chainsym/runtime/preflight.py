@@ -54,22 +54,39 @@ def stiffness_estimate(graph: CSRGraph, gamma: np.ndarray, delta: np.ndarray, de
     slope = float(np.max(gamma + delta)) / math.sqrt(smooth) if smooth > 0 else math.inf
     rate = lam * (1.0 + slope)
     dt_rate = dt * rate
-    suggested_dt = 2.0 / rate if rate > 0 else dt
+    from ..model.limits import nice_step
+    suggested_dt = nice_step(t_final, 2.0 / rate) if rate > 0 else dt
     denom = 2.0 / (dt * lam) - 1.0
     floor_needed = (float(np.max(gamma + delta)) / denom) ** 2 if denom > 0 else None
     return Stiffness(rate, dt_rate, suggested_dt, floor_needed, dt_rate <= STABLE_DT_RATE)
 
 
-def turn_rate_advice(turn: float, dt: float) -> Advice | None:
-    """The warning when beta' at t = 0 turns beta more than 0.5 rad per step."""
+def turn_rate_advice(turn: float, dt: float, t_final: float | None = None) -> Advice | None:
+    """The warning when beta' at t = 0 turns beta more than 0.5 rad per step (the step
+    suggested divides ``t_final`` when given)."""
     if turn * dt > 0.5:
-        return Advice("turn rate", turn * dt, turn, 0.2 / turn)
+        from ..model.limits import nice_step
+        step = 0.2 / turn if t_final is None else nice_step(t_final, 0.2 / turn)
+        return Advice("turn rate", turn * dt, turn, step)
+    return None
+
+
+#: radians per step of beta beyond which a run's later transient is reported
+LATE_TURN_PER_STEP = 1.0
+
+
+def turn_step_advice(turn: float, dt: float, t: float) -> Advice | None:
+    """The warning when beta' at a recorded sample (time t) turns beta more than
+    LATE_TURN_PER_STEP rad per step."""
+    if turn * dt > LATE_TURN_PER_STEP:
+        return Advice("turn rate", turn * dt, turn, 0.2 / turn, t=t)
     return None
 
 
 def check_invertible(spec: Spec, L: Layout, C: np.ndarray, fns: dict) -> None:
     """The dynamic laws solve with M~(q) and B~(q): refuse a team for which either is singular
-    somewhere in the sampled configurations (q in [-2, 2] and the agents' initial states,
+    somewhere in the sampled configurations (q in [-2, 2] cut to model.domain, and the
+    agents' initial states,
     with every agent's own parameters). A determinant that changes sign between samples
     vanishes in between, where the law would divide by zero (e.g. a B(q) with a cos(theta)
     row is singular at theta = pi/2)."""
@@ -83,7 +100,9 @@ def check_invertible(spec: Spec, L: Layout, C: np.ndarray, fns: dict) -> None:
         params, first = np.unique(P, axis=0, return_index=True)
     K = INVERTIBILITY_SAMPLES
     rng = np.random.default_rng(0)
-    Q = rng.uniform(-2.0, 2.0, (L.nq, K))
+    from ..derivation.derive import domain_box
+    lo, hi = domain_box(spec.model, 2.0)
+    Q = rng.uniform(lo[:, None], hi[:, None], (L.nq, K))
     Q[:, 0] = spec.agents[0].init[:L.nq]
     names = spec.model.configuration
     for k, j in sorted(enumerate(first), key=lambda kj: kj[1]):
