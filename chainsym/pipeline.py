@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import SpecError
+from .runtime.outcome import Outcome
 
 if TYPE_CHECKING:
     from .report.summary import Summary
@@ -72,7 +73,7 @@ def build(spec, backend: str = "compiled", fast_math: bool = False, force: bool 
 
 
 @dataclass
-class Result:
+class Result(Outcome):
     """One simulation: the recorded arrays, the summary, why it stopped and the advice
     given before it ran."""
 
@@ -83,18 +84,6 @@ class Result:
     stop: StopReason                # why the run stopped: kind, t, agent
     advice: list[Advice] = field(default_factory=list)   # the warnings, with their figures
 
-    @property
-    def complete(self) -> bool:
-        return self.stop.complete
-
-    @property
-    def reason(self) -> str | None:
-        """Why the run stopped (None when complete), as summary.json says it."""
-        return self.stop.text
-
-    @property
-    def warnings(self) -> list[str]:
-        return [a.text for a in self.advice]
 
     @property
     def agents(self) -> list[str]:

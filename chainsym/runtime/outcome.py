@@ -97,3 +97,21 @@ class Advice:
 
     def __str__(self) -> str:
         return self.text
+
+
+class Outcome:
+    """What a finished run says of itself, from its ``stop`` (a StopReason) and ``advice``
+    (a list of Advice): shared by the runtime's result and the API's Result."""
+
+    @property
+    def complete(self) -> bool:
+        return self.stop.complete
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run stopped (None when complete), as summary.json says it."""
+        return self.stop.text
+
+    @property
+    def warnings(self) -> list[str]:
+        return [a.text for a in self.advice]

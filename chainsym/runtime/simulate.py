@@ -29,7 +29,7 @@ from ..model.vocabulary import require_law
 from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .graph import CSRGraph, build_csr
-from .outcome import Advice, StopKind, StopReason
+from .outcome import Advice, Outcome, StopKind, StopReason
 from .preflight import (Stiffness, check_invertible, stiffness_estimate, turn_rate_advice,
                         turn_step_advice)
 from .record import Record
@@ -59,7 +59,7 @@ class _Pacer:
         self.n = max(1, int(min(want, max(self.n, nsteps) * 8)))
 
 @dataclass
-class SimulationResult:
+class SimulationResult(Outcome):
     """A run's recorded arrays, its summary, why it stopped and the advice given before it."""
 
     data: dict[str, np.ndarray]
@@ -69,18 +69,6 @@ class SimulationResult:
     artifact: Artifact | None = None
     advice: list[Advice] = field(default_factory=list)
 
-    @property
-    def complete(self) -> bool:
-        return self.stop.complete
-
-    @property
-    def reason(self) -> str | None:
-        """Why the run stopped (None when complete), as summary.json says it."""
-        return self.stop.text
-
-    @property
-    def warnings(self) -> list[str]:
-        return [a.text for a in self.advice]
 
 def heading_wraps(spec: Spec) -> list[tuple[int, float, float]]:
     """(agent, given, equivalent) for every agent whose initial heading (model.heading) lies
