@@ -32,7 +32,7 @@ from chainsym.specfile import load_spec, load_spec_text
 from chainsym.specfile.expr import parse_expr_safe
 from chainsym.model.symbols import sym
 from chainsym.derivation import numeric
-from chainsym.model import budget
+from chainsym.model import budget, evaluate
 from chainsym.derivation.derive import derive
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -223,7 +223,7 @@ def test_tree_function_agrees_with_lambdify():
     x, y = sp.symbols("x y")
     m = sp.Matrix([[sp.sin(x) * y ** 2 + sp.atan2(y, x), sp.exp(-x) / (1 + y ** 2)],
                    [sp.Abs(x - y) * sp.sign(y) + sp.pi, sp.tan(x) ** 3 * sp.sqrt(y ** 2 + 1)]])
-    f, g = numeric.tree_function([x, y], m), sp.lambdify([x, y], m, "numpy")
+    f, g = evaluate.tree_function([x, y], m), sp.lambdify([x, y], m, "numpy")
     for point in ((0.3, -0.7), (1.1, 0.4)):
         assert np.allclose(f(*point), g(*point), rtol=1e-13, atol=1e-13)
     assert f(0.3, np.array([0.1, 0.2, 0.3])).shape == (2, 2, 3)

@@ -13,6 +13,8 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 import sympy as sp
 
+from ..model.evaluate import tree_function
+
 from ..model.budget import expansion_estimate
 
 #: ``simplify_quick`` leaves an expression as it is when expanding it would give more terms
@@ -22,79 +24,6 @@ SIMPLIFY_MAX_NODES = 50_000
 #: ... and reduces modulo sin^2 + cos^2 = 1 only with at most this many distinct angles
 #: (a Groebner basis computation, in two variables per angle).
 SIMPLIFY_MAX_ANGLES = 8
-
-_TREE_FUNCS: dict[type, Callable[..., np.ndarray]] = {
-    sp.sin: np.sin, sp.cos: np.cos, sp.tan: np.tan, sp.exp: np.exp, sp.log: np.log,
-    sp.Abs: np.abs, sp.sign: np.sign, sp.tanh: np.tanh, sp.atan: np.arctan,
-    sp.atan2: np.arctan2, sp.sec: lambda v: 1 / np.cos(v), sp.csc: lambda v: 1 / np.sin(v),
-    sp.cot: lambda v: 1 / np.tan(v), sp.cosh: np.cosh, sp.sinh: np.sinh,
-}
-
-
-class Unsupported(ValueError):
-    """``tree_function`` met a node it cannot evaluate."""
-
-
-def tree_function(args: Sequence[sp.Symbol], expr) -> Callable[..., np.ndarray]:
-    """``expr`` (an expression or a matrix) as a function of ``args`` over NumPy values,
-    evaluated by an iterative post-order walk with one evaluation per distinct subtree (no
-    code is generated, no recursion). Raises ``Unsupported`` on calling for a node outside
-    the spec language's functions."""
-    mat = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else None
-    roots = list(mat) if mat is not None else [sp.sympify(expr)]
-    shape = mat.shape if mat is not None else None
-
-    def fn(*values):
-        env: dict[sp.Basic, np.ndarray] = dict(zip(args, (np.asarray(v, dtype=float)
-                                                           for v in values)))
-        memo: dict[sp.Basic, np.ndarray] = {}
-        for root in roots:
-            stack = [(root, False)]
-            while stack:
-                node, ready = stack.pop()
-                if node in memo:
-                    continue
-                if node in env:
-                    memo[node] = env[node]
-                    continue
-                if not ready and node.args:
-                    stack.append((node, True))
-                    stack.extend((a, False) for a in node.args if a not in memo)
-                    continue
-                memo[node] = _tree_node(node, [memo[a] for a in node.args])
-        out = np.broadcast_arrays(*(memo[r] for r in roots))
-        if shape is None:
-            return out[0]
-        return np.stack(out).reshape(shape + out[0].shape)
-
-    return fn
-
-
-def _tree_node(node: sp.Basic, vals: list) -> np.ndarray:
-    if node.is_Number:
-        if node is sp.nan or node.is_infinite:
-            return np.float64(np.nan)
-        return np.float64(float(node))
-    if node is sp.pi:
-        return np.float64(np.pi)
-    if node is sp.E:
-        return np.float64(np.e)
-    if node.is_Symbol:
-        raise Unsupported(f"no value for {node}")
-    if node.is_Add:
-        return sum(vals[1:], vals[0])
-    if node.is_Mul:
-        out = vals[0]
-        for v in vals[1:]:
-            out = out * v
-        return out
-    if node.is_Pow:
-        return np.power(vals[0], vals[1])
-    func = _TREE_FUNCS.get(type(node))
-    if func is None:
-        raise Unsupported(type(node).__name__)
-    return func(*vals)
-
 
 def numpy_function(args: Sequence[sp.Symbol], expr) -> Callable[..., np.ndarray]:
     """``lambdify(args, expr, "numpy")``, or ``tree_function`` when the expression is too

@@ -12,45 +12,17 @@ import numpy as np
 import sympy as sp
 
 from ..errors import SpecError
-from .functions import BY_SYMPY
+from .evaluate import Unsupported, tree_function
 from .spec import FormA
 from .symbols import sym
 
 #: Configurations at which M(q) and B(q) are evaluated (q drawn from [-1.5, 1.5], seed 0).
 PARAMETER_CHECK_SAMPLES = 8
 
-_NUMPY_FUNCS = {cls: f.numpy for cls, f in BY_SYMPY.items()}
-
-
-class _Unsupported(Exception):
-    pass
-
-
 def _evaluate(expr: sp.Expr, env: dict, shape: tuple[int, ...]) -> np.ndarray:
-    """``expr`` in floating point over arrays, walking the tree (no lambdify, no exec)."""
-    if expr.is_Symbol:
-        if expr not in env:
-            raise _Unsupported(str(expr))
-        return np.broadcast_to(env[expr], shape)
-    if expr.is_Rational:
-        return np.full(shape, expr.p / expr.q)
-    if expr is sp.pi:
-        return np.full(shape, np.pi)
-    if expr is sp.E:
-        return np.full(shape, np.e)
-    if expr.is_Float:
-        return np.full(shape, float(expr))
-    args = [_evaluate(a, env, shape) for a in expr.args]
-    if expr.is_Add:
-        return np.sum(args, axis=0)
-    if expr.is_Mul:
-        return np.prod(args, axis=0)
-    if expr.is_Pow:
-        return np.power(args[0], args[1])
-    func = _NUMPY_FUNCS.get(type(expr))
-    if func is None:
-        raise _Unsupported(type(expr).__name__)
-    return func(*args)
+    """``expr`` in floating point over arrays of the given shape (a tree walk)."""
+    args = list(env)
+    return np.broadcast_to(tree_function(args, expr)(*(env[a] for a in args)), shape)
 
 
 def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[float, ...], str]]
@@ -79,7 +51,7 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
                  for i in range(2)]
             B = [[_evaluate(model.input_matrix[i, j], env, shape) for j in range(2)]
                  for i in range(2)]
-    except (_Unsupported, TypeError, ValueError, OverflowError):
+    except (Unsupported, TypeError, ValueError, OverflowError):
         return                              # left to the symbolic checks of the derivation
     m11, m12, m21, m22 = M[0][0], M[0][1], M[1][0], M[1][1]
     b11, b12, b21, b22 = B[0][0], B[0][1], B[1][0], B[1][1]
