@@ -124,6 +124,38 @@ class Graph:
 
 
 @dataclass(frozen=True)
+class Switch:
+    """One entry of network.schedule: ``graph`` is in force from the first step that starts
+    at or after ``t`` (step index ``step``) until the next entry."""
+
+    t: float
+    step: int
+    graph: Graph
+
+
+@dataclass(frozen=True)
+class Network:
+    """The network block (docs/math.md, "Networks"). ``delay``, ``loss`` and ``noise`` are
+    None when not given: a network that gives none of them exchanges as the ideal one (only
+    its schedule switches graphs); one that gives any of them, even as 0, goes through the
+    network exchange (so that loss: 0, noise: 0 reproduce the ideal run bitwise)."""
+
+    delay: float | None = None        # s, a multiple of dt
+    loss: float | None = None         # probability in [0, 1]
+    noise: float | None = None        # standard deviation >= 0
+    seed: int = 0
+    schedule: tuple[Switch, ...] = ()  # sorted by t, every t > 0, steps strictly increasing
+
+    @property
+    def exchanges(self) -> bool:
+        """Whether the run uses the network exchange (delay, loss or noise given)."""
+        return any(v is not None for v in (self.delay, self.loss, self.noise))
+
+    def delay_steps(self, dt: float) -> int:
+        return int(round((self.delay or 0.0) / dt))
+
+
+@dataclass(frozen=True)
 class Leader:
     init: tuple[float, ...]              # q0 (form A) or x0 (form B)
     velocities: tuple[sp.Expr, ...]      # u (form A, velocities order) or (v1, v2), f(t)
@@ -166,6 +198,7 @@ class Spec:
     controller: Controller
     simulation: Simulation
     safety_distance: float | None = _optional()      # team.safety_distance (m)
+    network: Network | None = _optional()            # None: an ideal, fixed network
     source: str = field(default="", compare=False)   # file it came from, for messages
     #: the plain YAML document it was built from (``with_values`` edits a copy of it)
     document: Any = field(default=None, compare=False, repr=False)
