@@ -70,6 +70,25 @@ KERNEL_INPUT_NAMES = tuple(k.name for k in KERNEL_INPUTS)
 #: the problem struct: (field, C type, ctypes type)
 _INT, _DP = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
 _IP = ctypes.POINTER(_INT)
+
+#: the network exchange (docs/math.md, section 13); the problem's ``net`` is NULL for the
+#: ideal exchange. nv = n values per message (2n for the dynamic laws: z and z').
+NET: tuple[tuple[str, str, object], ...] = (
+    ("delay", "cs_int", _INT),               # D: senders' values D steps old
+    ("loss", "double", ctypes.c_double),     # probability a message is lost
+    ("noise", "double", ctypes.c_double),    # standard deviation of the received values
+    ("seed", "unsigned long long", ctypes.c_ulonglong),
+    ("reset_step", "cs_int", _INT),          # the graph in force holds from this step: the
+                                             # first exchange of its links is delivered
+    ("hist", "double *", _DP),               # D > 0: (D+1) x 4 x nv x m ring of agents' values
+    ("lhist", "double *", _DP),              # D > 0: (D+1) x 4 x 2n ring of the leader's
+    ("held", "double *", _DP),               # links x nv: the values each link last delivered
+    ("lheld", "double *", _DP),              # m x nv: the leader's, per receiver
+    ("dlv", "unsigned char *", ctypes.POINTER(ctypes.c_ubyte)),  # the stage's deliveries
+    ("lost", "cs_int", _INT),                # messages lost, accumulated by run
+)
+_NetStruct = type("cs_net", (ctypes.Structure,), {"_fields_": [(n, t) for n, _, t in NET]})
+
 PROBLEM: tuple[tuple[str, str, object], ...] = (
     ("m", "cs_int", _INT),                   # agents
     ("dt", "double", ctypes.c_double),       # step
@@ -80,6 +99,7 @@ PROBLEM: tuple[tuple[str, str, object], ...] = (
     ("c", "const double *", _DP),            # per-agent constants, nc x m (SoA)
     ("g", "const double *", _DP),            # globals, ng
     ("threads", "int", ctypes.c_int),        # OpenMP threads over agents
+    ("net", "cs_net *", ctypes.POINTER(_NetStruct)),   # NULL: the ideal exchange
 )
 
 #: the run entry point after the problem: (name, C type, ctypes type)
@@ -146,6 +166,8 @@ def c_interface() -> str:
     names the arguments it passes instead of relying on their order) and the prototypes
     of the three entry points."""
     lines = ["/* the team simulator's interface (chainsym/codegen/abi.py) */", "typedef struct {"]
+    lines += [f"  {_decl(ctype, name)};" for name, ctype, _ in NET]
+    lines += ["} cs_net;", "", "typedef struct {"]
     lines += [f"  {_decl(ctype, name)};" for name, ctype, _ in PROBLEM]
     lines += ["} cs_problem;", ""]
     lines += [f"#define CS_{k} {v}" for k, v in STATUS.items()]
@@ -165,6 +187,11 @@ def c_interface() -> str:
     lines += ["/* the sizes of this law's arrays, in the order of abi.INFO */",
               f"void CS_INFO(cs_int *dims) {{ {body} }}", ""]
     return "\n".join(lines)
+
+
+def ctypes_net() -> type:
+    """The network struct as a ctypes Structure."""
+    return _NetStruct
 
 
 def ctypes_problem() -> type:

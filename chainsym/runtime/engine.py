@@ -23,6 +23,7 @@ from ..artifacts.verify import brief, elf_problem, import_casadi
 from ..codegen import abi
 from ..codegen.layout import Layout
 from ..errors import BuildError
+from .exchange import NetSetup
 from .graph import CSRGraph
 
 OK, NONFINITE = abi.STATUS["OK"], abi.STATUS["NONFINITE"]   # run's status codes
@@ -32,6 +33,7 @@ _int = C.c_longlong
 _dp = C.POINTER(C.c_double)
 _ip = C.POINTER(_int)
 _Problem = abi.ctypes_problem()
+_Net = abi.ctypes_net()
 
 
 @dataclass
@@ -39,6 +41,46 @@ class RunResult:
     status: int
     bad_step: int
     bad_agent: int
+
+
+class _Switching:
+    """The schedule's graph switches and the count of messages, shared by both engines:
+    ``run`` cuts its steps where the graph in force changes (``_run_piece`` runs one piece
+    over one graph) and, when the steps end where a new graph comes into force, evaluates
+    the outputs again with it (they are what stage 0 of that step hears)."""
+
+    net: NetSetup | None = None
+    messages = 0                 # messages sent over the steps done (network exchange)
+
+    def _use_graph(self, g: int) -> None:
+        raise NotImplementedError
+
+    def _run_piece(self, step0, nsteps, S, sd, out, xd_out, xd_dot_max) -> RunResult:
+        raise NotImplementedError
+
+    @property
+    def lost(self) -> int:
+        return 0
+
+    def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
+            xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
+        net = self.net
+        if net is None or (len(net.starts) == 1 and not net.exchanges):
+            return self._run_piece(step0, nsteps, S, sd, out, xd_out, xd_dot_max)
+        res = RunResult(OK, -1, -1)
+        g = net.graph_at(step0)
+        for s, n, g in net.segments(step0, nsteps):
+            self._use_graph(g)
+            res = self._run_piece(s, n, S, sd, out, xd_out, xd_dot_max)
+            done = n if res.status == OK else max(0, res.bad_step - 1 - s)
+            self.messages += 4 * done * net.links(g)
+            if res.status != OK:
+                return res
+        end = net.graph_at(step0 + nsteps)
+        if end != g or nsteps == 0:
+            self._use_graph(end)
+            res = self._run_piece(step0 + nsteps, 0, S, sd, out, xd_out, xd_dot_max)
+        return res
 
 
 def _ptr(a: np.ndarray, kind=_dp):
@@ -86,12 +128,12 @@ def load_functions(artifact: Artifact, names=None) -> dict:
     return fns
 
 
-class CompiledEngine:
+class CompiledEngine(_Switching):
     """The law's compiled run function (codegen/c/driver.c with the law's kernels)."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
-                 domain=()):
+                 domain=(), network: NetSetup | None = None):
         # model.domain is compiled into the kernels (abi.c_domain); ``domain`` is unused here
         lib = artifact.path / LIB
         problem = elf_problem(lib)           # a truncated library would crash the process
@@ -110,21 +152,21 @@ class CompiledEngine:
         m = graph.m
         consts = np.asarray(consts, dtype=np.float64).reshape(m, layout.nc)
         self.glob = np.ascontiguousarray(glob, dtype=np.float64)
-        rowptr = np.ascontiguousarray(graph.rowptr, dtype=np.int64)
-        col = np.ascontiguousarray(graph.col if graph.col.size else np.zeros(1, np.int64),
-                                   dtype=np.int64)
-        w = np.ascontiguousarray(graph.w if graph.w.size else np.zeros(1), dtype=np.float64)
-        b = np.ascontiguousarray(graph.b if graph.b.size else np.zeros(1), dtype=np.float64)
         # the driver takes the constants as structure of arrays (nc x m)
         c = np.ascontiguousarray(consts.T) if consts.size else np.zeros(1)
         # keep every array the C side points to alive for the lifetime of the engine
-        self._keep = [rowptr, col, w, b, c, self.glob]
+        self._keep = [c, self.glob]
         P = _Problem()
         P.m, P.dt = m, dt
-        P.rowptr, P.col, P.w, P.b = _ptr(rowptr, _ip), _ptr(col, _ip), _ptr(w), _ptr(b)
         P.c, P.g = _ptr(c), _ptr(self.glob)
         P.threads = max(1, int(threads))
         self.P = P
+        self.net = network
+        self._graphs = [self._graph_arrays(G) for G in
+                        (network.graphs if network is not None else (graph,))]
+        self._use_graph(0)
+        if network is not None and network.exchanges:
+            self._set_up_net(network, layout, m)
         work.restype = _int
         work.argtypes = [C.POINTER(_Problem)]
         self.work = np.zeros(int(work(C.byref(P))))
@@ -132,8 +174,47 @@ class CompiledEngine:
         self._run.restype = C.c_int
         self._run.argtypes = abi.run_argtypes(_Problem)
 
-    def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
-            xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
+    @staticmethod
+    def _graph_arrays(G: CSRGraph) -> tuple:
+        """A graph's CSR arrays as the driver reads them (never empty) and their pointers."""
+        rowptr = np.ascontiguousarray(G.rowptr, dtype=np.int64)
+        col = np.ascontiguousarray(G.col if G.col.size else np.zeros(1, np.int64),
+                                   dtype=np.int64)
+        w = np.ascontiguousarray(G.w if G.w.size else np.zeros(1), dtype=np.float64)
+        b = np.ascontiguousarray(G.b if G.b.size else np.zeros(1), dtype=np.float64)
+        return (rowptr, col, w, b), (_ptr(rowptr, _ip), _ptr(col, _ip), _ptr(w), _ptr(b))
+
+    def _use_graph(self, g: int) -> None:
+        P = self.P
+        _, (P.rowptr, P.col, P.w, P.b) = self._graphs[g]
+        if getattr(self, "_netc", None) is not None:
+            self._netc.reset_step = self.net.starts[g]
+
+    def _set_up_net(self, net: NetSetup, L: Layout, m: int) -> None:
+        """The network struct and its buffers (docs/math.md, section 13)."""
+        nv = 2 * L.n if L.dynamic else L.n
+        D = net.delay
+        self._netbuf = [np.zeros((D + 1) * 4 * nv * m if D > 0 else 1),
+                        np.zeros((D + 1) * 4 * 2 * L.n if D > 0 else 1),
+                        np.zeros(max(1, net.max_links * nv)), np.zeros(max(1, m * nv)),
+                        np.ones(max(1, net.max_links), dtype=np.uint8)]
+        hist, lhist, held, lheld, dlv = self._netbuf
+        N = _Net()
+        N.delay, N.loss, N.noise, N.seed = D, net.loss, net.noise, net.seed
+        N.reset_step = net.starts[0]
+        N.hist, N.lhist, N.held, N.lheld = _ptr(hist), _ptr(lhist), _ptr(held), _ptr(lheld)
+        N.dlv = dlv.ctypes.data_as(C.POINTER(C.c_ubyte))
+        N.lost = 0
+        self._netc = N
+        self.P.net = C.pointer(N)
+
+    @property
+    def lost(self) -> int:
+        N = getattr(self, "_netc", None)
+        return int(N.lost) if N is not None else 0
+
+    def _run_piece(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray,
+                   out: np.ndarray, xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
         for a in (S, sd, out, xd_out, xd_dot_max):
             if a.dtype != np.float64 or not a.flags.c_contiguous:
                 raise ValueError("engine arrays must be C-contiguous float64")
@@ -144,112 +225,7 @@ class CompiledEngine:
         return RunResult(int(status), int(bs.value), int(ba.value))
 
 
-class VMEngine:
-    """The same algorithm in CasADi's interpreter: one MX Function advances the whole team
-    one RK4 step (the per-agent stage functions mapped over the agents, the neighbour sums
-    as sparse products with the graph Laplacian), so Python is entered once per step."""
-
-    def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
-                 consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
-                 domain=()):
-        ca = import_casadi()
-        # model.domain as (state index, lo, hi): tested after every step, as in the driver
-        self.dom = (np.array([d[0] for d in domain], dtype=int),
-                    np.array([d[1] for d in domain])[:, None],
-                    np.array([d[2] for d in domain])[:, None]) if domain else None
-        stages = artifact.manifest.stage_functions(law)
-        fns = load_functions(artifact, ["leader", *stages.values()])
-        m, L = graph.m, layout
-        self.layout, self.m, self.dt = layout, m, dt
-        g = ca.DM(np.asarray(glob, dtype=float))
-        X, y, t = ca.MX.sym("X", L.ns, m), ca.MX.sym("y", L.nd), ca.MX.sym("t")
-        leader = fns["leader"]
-        if m:
-            f = {k: fns[v].map(m) for k, v in stages.items() if k != "gam"}
-            C = ca.DM(np.asarray(consts, dtype=float).T)           # nc x m
-            G = ca.repmat(g, 1, m)
-            A = graph.scipy().tocsc()
-            lap = np.asarray(A.sum(axis=1)).ravel() + graph.b      # sum_i a_ji + b_j
-            # E (n x m) = Z diag(lap) - Z A^T - x_d b^T: the driver's sums
-            LT = ca.DM(ca.Sparsity.diag(m), lap) - _dm_sparse(A.T.tocsc())
-            bT = ca.DM(graph.b.reshape(1, m))
-            zero = ca.DM.zeros(L.n, m)
-
-            def exchange(Z, xd):
-                return ca.mtimes(Z, LT) - ca.mtimes(xd, bT)
-
-            def args(Xs, E, ED, T):
-                return abi.stage_args(s=Xs, e=E, ed=ED, t=T, c=C, g=G)
-
-        def stage(Xs, ys, ts):
-            kd, xd, xdd = leader(ys, ts, g)
-            if not m:
-                return ca.MX(L.ns, 0), kd, xd, xdd, None, None
-            T = ca.repmat(ts, 1, m)
-            E = exchange(f["pre"](*args(Xs, zero, zero, T)), xd)
-            if not L.dynamic:
-                return f["mid"](*args(Xs, E, zero, T)), kd, xd, xdd, E, zero
-            ED = exchange(f["mid"](*args(Xs, E, zero, T)), xdd)
-            return f["post"](*args(Xs, E, ED, T)), kd, xd, xdd, E, ED
-
-        th, t1 = t + 0.5 * dt, t + dt
-        K1, D1, _, xdd1, _, _ = stage(X, y, t)
-        K2, D2, *_ = stage(X + 0.5 * dt * K1, y + 0.5 * dt * D1, th)
-        K3, D3, *_ = stage(X + 0.5 * dt * K2, y + 0.5 * dt * D2, th)
-        K4, D4, *_ = stage(X + dt * K3, y + dt * D3, t1)
-        self.step = ca.Function("vm_step", [X, y, t],
-                                [X + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4),
-                                 y + dt / 6 * (D1 + 2 * D2 + 2 * D3 + D4), xdd1])
-        _, _, xd, xdd, E, ED = stage(X, y, t)
-        outs = [xd, xdd]
-        if m:
-            outs.append(f["out"](*args(X, E, ED, ca.repmat(t, 1, m))))
-        self.outputs = ca.Function("vm_out", [X, y, t], outs)
-
-    def run(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray, out: np.ndarray,
-            xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:
-        dt, n = self.dt, self.layout.n
-        X = S.T.copy()                    # ns x m
-        y = sd.copy()
-        for it in range(nsteps):
-            Xn, yn, xdd = self.step(X, y, (step0 + it) * dt)
-            np.maximum(xd_dot_max, np.abs(np.asarray(xdd).ravel()), out=xd_dot_max)
-            X = np.asarray(Xn).reshape(X.shape)
-            y = np.asarray(yn).ravel()
-            if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
-                S[:] = X.T
-                sd[:] = y
-                bad = np.where(~np.all(np.isfinite(X), axis=0))[0]
-                return RunResult(NONFINITE, step0 + it + 1, int(bad[0]) if bad.size else -1)
-            if self.dom is not None:
-                k, lo, hi = self.dom
-                Xk = X[k]
-                outside = np.any((Xk < lo) | (Xk > hi), axis=0)
-                if outside.any():
-                    S[:] = X.T
-                    sd[:] = y
-                    return RunResult(OUTSIDE, step0 + it + 1, int(np.argmax(outside)))
-        S[:] = X.T
-        sd[:] = y
-        res = self.outputs(X, y, (step0 + nsteps) * dt)
-        xd, xdd = (np.asarray(r).ravel() for r in res[:2])
-        np.maximum(xd_dot_max, np.abs(xdd), out=xd_dot_max)
-        xd_out[:n], xd_out[n:] = xd, xdd
-        if self.m:
-            out[:] = np.asarray(res[2]).T
-        return RunResult(OK, -1, -1)
-
-
-def _dm_sparse(M):
-    """A scipy CSC matrix as a sparse CasADi DM."""
-    ca = import_casadi()
-    M = M.tocsc()
-    M.sort_indices()
-    sp_ = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
-                      M.indices.astype(np.int64).tolist())
-    return ca.DM(sp_, M.data.astype(float))
-
-
 def make_engine(artifact: Artifact, *args, **kwargs):
+    from .vm import VMEngine
     cls = CompiledEngine if artifact.backend == "compiled" else VMEngine
     return cls(artifact, *args, **kwargs)

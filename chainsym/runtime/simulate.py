@@ -28,6 +28,7 @@ from ..model.spec import Spec
 from ..model.vocabulary import require_law
 from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
+from .exchange import net_setup
 from .graph import CSRGraph, build_csr
 from .outcome import Advice, Outcome, StopKind, StopReason
 from .preflight import (Stiffness, check_invertible, stiffness_estimate, turn_rate_advice,
@@ -282,7 +283,8 @@ def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threa
     S = initial_state(spec, L)
     sd = np.array(spec.leader.init, dtype=float)
     eng = make_engine(artifact, law, L, graph, C, glob, dt, threads=threads,
-                      domain=abi.domain_checks(spec.model, L))
+                      domain=abi.domain_checks(spec.model, L),
+                      network=net_setup(spec, graph))
     return _Run(spec, law, artifact, L, graph, C, fns, glob, delta, S, sd, eng,
                 np.zeros((m, L.nout)), np.zeros(2 * n), np.zeros(n))
 
