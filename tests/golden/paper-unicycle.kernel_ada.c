@@ -19,6 +19,20 @@
 
 /* the team simulator's interface (chainsym/codegen/abi.py) */
 typedef struct {
+  cs_int delay;
+  double loss;
+  double noise;
+  unsigned long long seed;
+  cs_int reset_step;
+  double *hist;
+  double *lhist;
+  double *held;
+  double *lheld;
+  unsigned char *dlv;
+  cs_int lost;
+} cs_net;
+
+typedef struct {
   cs_int m;
   double dt;
   const cs_int *rowptr;
@@ -28,6 +42,7 @@ typedef struct {
   const double *c;
   const double *g;
   int threads;
+  cs_net *net;
 } cs_problem;
 
 #define CS_OK 0

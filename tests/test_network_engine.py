@@ -1,0 +1,128 @@
+"""The engines' side of the network block: switching pieces, the message count, the lost
+fraction, the delay's ring against a hand-delayed exchange, and the vm/compiled agreement
+on every ingredient (the comparisons with the independent model are in test_network.py)."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+import chainsym
+from chainsym.model.spec import Graph, Network, Switch
+from chainsym.runtime.exchange import NetSetup, keys, normals, uniforms
+from chainsym.runtime.graph import build_csr
+
+CHAINED4 = "specs/chained4.yaml"
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return chainsym.load_spec(CHAINED4).with_simulation(t_final=0.4)
+
+
+def _run(spec, net, **kw):
+    return chainsym.simulate(dc.replace(spec, network=net), **kw)
+
+
+def _close(a, b):
+    return max(float(np.max(np.abs(a.data[k] - b.data[k]))) for k in a.data
+               if a.data[k].dtype.kind == "f")
+
+
+def test_segments_cut_at_switches():
+    g = build_csr(Graph(False, ((0, 1, 1.0),), ((0, 1.0),)), 2)
+    net = NetSetup((g, g, g), (0, 10, 25), False)
+    assert list(net.segments(0, 40)) == [(0, 10, 0), (10, 15, 1), (25, 15, 2)]
+    assert list(net.segments(12, 5)) == [(12, 5, 1)]
+    assert list(net.segments(5, 5)) == [(5, 5, 0)]
+    assert net.graph_at(9) == 0 and net.graph_at(10) == 1 and net.graph_at(99) == 2
+
+
+def test_generator_words_are_uniform_and_normal():
+    k = keys(3, 17, 2, np.arange(200_000))
+    u = uniforms(k, 0)
+    assert 0.0 <= u.min() and u.max() < 1.0
+    assert abs(u.mean() - 0.5) < 5e-3 and abs(u.var() - 1 / 12) < 2e-3
+    z = normals(k, 1)
+    assert abs(z.mean()) < 1e-2 and abs(z.std() - 1.0) < 1e-2
+    # another stage, step or seed gives other numbers
+    assert not np.array_equal(u, uniforms(keys(3, 17, 1, np.arange(200_000)), 0))
+    assert not np.array_equal(u, uniforms(keys(4, 17, 2, np.arange(200_000)), 0))
+
+
+def test_lost_fraction_and_message_count(spec):
+    from chainsym.runtime import simulate as sim
+    seen = {}
+    real = sim.make_engine
+
+    def spy(*a, **kw):
+        seen["eng"] = real(*a, **kw)
+        return seen["eng"]
+
+    sim.make_engine = spy
+    try:
+        _run(spec, Network(loss=0.3, seed=11))
+    finally:
+        sim.make_engine = real
+    eng = seen["eng"]
+    steps = spec.simulation.steps
+    # chained4: a directed 4-ring and two pinned agents: 6 messages per exchange
+    assert eng.messages == 4 * steps * 6
+    p = eng.lost / eng.messages
+    sd = np.sqrt(0.3 * 0.7 / eng.messages)
+    # the first exchange (6 messages) is always delivered
+    assert abs(p - 0.3) < 5 * sd + 6 / eng.messages
+
+
+def test_zero_loss_and_noise_reproduce_the_ideal_run_bitwise(spec):
+    ideal = chainsym.simulate(spec)
+    for net in (Network(loss=0.0, noise=0.0), Network(delay=0.0, loss=0.0, seed=9)):
+        r = _run(spec, net)
+        assert all(np.array_equal(ideal.data[k], r.data[k]) for k in ideal.data)
+
+
+def test_total_loss_freezes_what_is_heard(spec):
+    """loss: 1 delivers the first exchange only: every agent keeps hearing its neighbours'
+    values at t = 0, the same as a delay longer than the run."""
+    lost = _run(spec, Network(loss=1.0, seed=1))
+    frozen = _run(spec, Network(delay=spec.simulation.t_final + spec.simulation.dt))
+    assert _close(lost, frozen) < 1e-12
+
+
+def test_delay_ring_matches_a_delay_one_step_longer_than_the_run_at_the_start(spec):
+    """Before step D every agent hears the values at t = 0: runs with delays D and D' > D
+    agree until step D and then part."""
+    dt = spec.simulation.dt
+    a = _run(spec, Network(delay=100 * dt))
+    b = _run(spec, Network(delay=300 * dt))
+    t = a.data["t"]
+    early = t <= 100 * dt + 1e-12
+    late = t > 101 * dt
+    assert np.max(np.abs(a.data["x"][early] - b.data["x"][early])) == 0.0
+    assert np.max(np.abs(a.data["x"][late] - b.data["x"][late])) > 1e-8
+
+
+@pytest.mark.parametrize("net", [
+    Network(noise=1e-3, seed=2),
+    Network(delay=0.02, loss=0.2, seed=3),
+    Network(schedule=(Switch(0.1, 100, Graph(False, ((0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0)),
+                                             ((1, 2.0),))),), loss=0.1, seed=4),
+], ids=["noise", "delay-loss", "schedule-loss"])
+def test_vm_and_compiled_agree(spec, net):
+    c = _run(spec, net)
+    v = _run(spec, net, backend="vm")
+    assert _close(c, v) < 1e-9
+
+
+def test_a_switch_changes_the_run_from_its_step_on(spec):
+    dt = spec.simulation.dt
+    g = Graph(False, ((0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0)), ((1, 2.0),))
+    ideal = chainsym.simulate(spec)
+    sw = _run(spec, Network(schedule=(Switch(0.2, 200, g),)))
+    t = ideal.data["t"]
+    before, after = t <= 200 * dt + 1e-12, t > 201 * dt
+    assert all(np.array_equal(ideal.data[k][before], sw.data[k][before])
+               for k in ("x", "z", "beta"))
+    assert np.max(np.abs(ideal.data["x"][after] - sw.data["x"][after])) > 1e-6
