@@ -89,10 +89,8 @@ class NetSetup:
 
     def ring_bytes(self, n: int, dynamic: bool) -> int:
         """Memory of the delay's history (docs/math.md, section 13)."""
-        if self.delay <= 0:
-            return 0
-        nv = 2 * n if dynamic else n
-        return 8 * (self.delay + 1) * 4 * (nv * self.graphs[0].m + 2 * n)
+        from ..model.limits import delay_memory
+        return delay_memory(self.delay, n, self.graphs[0].m, dynamic)
 
 
 def net_setup(spec: Spec, graph: CSRGraph) -> NetSetup | None:
