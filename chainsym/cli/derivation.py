@@ -16,9 +16,14 @@ def cmd_check(args) -> int:
     spec = load(args.spec)
     d = derive(spec)
     rows = [[c.name, "pass" if c.passed else "FAIL", c.figure] for c in d.checks]
-    graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
-    rows.append(["graph: every agent reachable from the leader",
-                 "pass" if graph_ok else "FAIL", figure])
+    if spec.network is None or not spec.network.schedule:
+        graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
+        rows.append(["graph: every agent reachable from the leader",
+                     "pass" if graph_ok else "FAIL", figure])
+    else:
+        graph_ok = True
+    net = _network_rows(spec)
+    rows += [[name, status, figure] for name, status, figure, _ in net]
     print(f"{spec.name}: form {spec.form}, n = {spec.n}, {spec.m} agents "
           f"(derivation {d.seconds:.2f} s)")
     print(table(rows, ["check", "result", "figure"]))
@@ -27,7 +32,10 @@ def cmd_check(args) -> int:
             print(c.detail, file=sys.stderr)
         elif not c.passed and "changes sign between" in c.detail:
             print(f"{c.name}: {c.detail.split('; ', 1)[-1]}")
-    ok = d.passed and graph_ok
+    from ..runtime.network import network_warnings
+    for text in network_warnings(spec):
+        print(f"warning: {text}", file=sys.stderr)
+    ok = d.passed and graph_ok and all(status != "FAIL" for _, status, _, _ in net)
     print("all checks pass" if ok else "some checks FAIL")
     return 0 if ok else 2
 
@@ -44,6 +52,55 @@ def _graph_row(spec, g) -> tuple[bool, str]:
         figure += f"; not reached: {', '.join(missing[:5])}" + (" ..." if len(missing) > 5
                                                                 else "")
     return not missing, figure
+
+
+def _network_rows(spec) -> list[tuple[str, str, str, str]]:
+    """(name, pass|warn|FAIL, figure, detail) of the network block's rows: with a schedule
+    one per graph in force (a graph may leave agents unreachable: warn) and one for all of
+    them together (FAIL if the leader misses an agent in every graph); with a network block
+    one for the delay's history and the settings."""
+    from ..model.limits import MAX_RING_BYTES
+    from ..runtime import network as nw
+    net = spec.network
+    if net is None:
+        return []
+    rows = []
+    if net.schedule:
+        dt = spec.simulation.dt
+        for r, (step, g) in enumerate(nw.graphs_in_force(spec)):
+            where = ("graph from t = 0" if r == 0 else
+                     f"graph from t = {step * dt:g} s (network.schedule[{r - 1}])")
+            reached, figure = _graph_row(spec, g)
+            detail = "" if reached else ("warning: these agents are not reached while this "
+                                         "graph is in force")
+            rows.append((f"{where}: every agent reachable from the leader",
+                         "pass" if reached else "warn", figure, detail))
+        missing = nw.joint_unreachable(spec)
+        figure = (f"{spec.m - len(missing)} of {spec.m} agents reached over "
+                  f"{len(net.schedule) + 1} graphs")
+        if missing:
+            figure += f"; not reached: {nw.shown(missing, 5)}"
+        rows.append(("graphs together (joint): every agent reachable from the leader",
+                     "FAIL" if missing else "pass", figure, ""))
+    law = spec.controller.law
+    size = nw.memory_bytes(spec, law)
+    if net.exchanges:
+        figure = (f"delay {net.delay_steps(spec.simulation.dt)} steps "
+                  f"({net.delay or 0.0:g} s), history {_bytes(size)} ({law} law); loss "
+                  f"{net.loss or 0.0:g}; noise {net.noise or 0.0:g}; seed {net.seed}")
+    else:
+        figure = "ideal exchange (no delay, loss or noise given), no history"
+    figure += f"; {len(net.schedule)} switch(es)"
+    rows.append(("network: delay history fits in memory",
+                 "pass" if size <= MAX_RING_BYTES else "FAIL", figure, ""))
+    return rows
+
+
+def _bytes(size: int) -> str:
+    for unit, scale in (("GiB", 1024 ** 3), ("MiB", 1024 ** 2), ("KiB", 1024)):
+        if size >= scale:
+            return f"{size / scale:.3g} {unit}"
+    return f"{size} B"
 
 
 def cmd_show(args) -> int:
@@ -82,8 +139,11 @@ def cmd_latex(args) -> int:
     from ..report.latex import spec_sections
     from ..runtime.graph import build_csr
     checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
-    graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
-    checks.append(("graph: every agent reachable from the leader", graph_ok, figure, ""))
+    if spec.network is None or not spec.network.schedule:
+        graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
+        checks.append(("graph: every agent reachable from the leader", graph_ok, figure, ""))
+    checks += [(name, status != "FAIL", figure, detail)
+               for name, status, figure, detail in _network_rows(spec)]
     preface, sections = spec_sections(spec, d)
     text = latex_document(f"chainsym derivation: {spec.name}", _spec_summary(spec),
                           d.quantities(), checks, list(d.errata), sections=sections,

@@ -74,6 +74,18 @@ def check_run_size(t_final: float, dt: float, record_every: int, model: Model, m
     return steps
 
 
+#: the most memory the network's history (the delay's ring buffer) may take
+MAX_RING_BYTES = 8 * 1024 ** 3
+
+
+def ring_buffer_bytes(delay_steps: int, n: int, m: int, dynamic: bool) -> int:
+    """Bytes of the delay's history (docs/math.md, section 13): D + 1 steps of every agent's
+    four RK4 stages, 8 (D+1) 4 n m bytes for the kinematic law (z), twice that for the
+    dynamic laws (z and z'), plus the leader's 8 (D+1) 8 n (x_d and x_d' at four stages)."""
+    slots = 8 * (delay_steps + 1)
+    return slots * 4 * n * m * (2 if dynamic else 1) + slots * 8 * n
+
+
 def step_remainder(t_final: float, dt: float) -> float | None:
     """None when the fixed step ``dt`` divides ``t_final`` (within 1e-9 of a step), else
     where the nearest whole number of steps would end the run instead of t_final."""

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Mapping, Sequence
 
@@ -19,70 +18,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..errors import OutputError
+from .plot_context import PlotContext, plot_context  # noqa: F401  (re-exported)
 
 MAX_AGENTS = 50          # agents drawn per figure; larger teams are sampled evenly
 DPI = 110
 _LEADER = dict(color="black", linestyle="--", linewidth=2.2, zorder=5)
+_SWITCH = dict(color="0.45", linestyle="--", linewidth=0.7, zorder=1)
 _NORM_CHUNK = 4_000_000  # elements per chunk when reducing over every agent
-
-
-@dataclass(frozen=True)
-class PlotContext:
-    """What the spec says about the plotted quantities (all optional; ``plot_context``
-    builds it from a spec): the configuration names and which are the position, the units
-    where the spec declares them, the agents' true inertia parameters (m x p, drawn with the
-    estimates), input limits ({input index: (lo, hi)}: model.input_limits for tau,
-    model.velocity_limits for the kinematic law's u) with the inputs' names, and the
-    recording step."""
-
-    configuration: tuple[str, ...] = ()
-    position: tuple[int, int] = (0, 1)
-    units: Mapping[str, str] = field(default_factory=dict)
-    true_parameters: np.ndarray | None = None
-    input_limits: Mapping[int, tuple[float, float]] = field(default_factory=dict)
-    record_every: int = 1
-    dt: float | None = None
-    input_names: tuple[str, ...] = ()
-
-
-def plot_context(spec, law: str) -> PlotContext:
-    """The PlotContext of ``spec``: the model's ``position`` (when declared, else the first
-    two configuration variables), its ``units`` and ``input_limits`` when the spec has
-    them, and the agents' true inertia parameters."""
-    model = spec.model
-    sim = spec.simulation
-    config = tuple(getattr(model, "configuration", ()) or
-                   tuple(f"x{i + 1}" for i in range(spec.n)))
-    pos = getattr(model, "position", None)
-    position = tuple(config.index(p) if isinstance(p, str) else int(p) for p in pos) \
-        if pos else (0, 1)
-    units = dict(getattr(model, "units", None) or {})
-    if pos and len(config) > max(position):        # model.position is drawn in metres
-        for i in position:
-            units.setdefault(config[i], "m")
-    true = None
-    inertia = tuple(getattr(model, "inertia_parameters", ()) or ())
-    if inertia:
-        names = list(model.parameter_names)
-        cols = [names.index(a) for a in inertia]
-        true = np.array([[a.parameters[c] for c in cols] for a in spec.agents])
-    # the kinematic law's plotted inputs are the velocities u (velocity_limits), the
-    # dynamic laws' the actuator inputs tau (input_limits)
-    kinematic = law == "kinematic"
-    which = "velocity_limits" if kinematic else "input_limits"
-    inputs = list(getattr(model, "velocities" if kinematic else "inputs", ()) or ())
-    limits = {}
-    raw = getattr(model, which, None)
-    if raw:
-        items = raw.items() if isinstance(raw, Mapping) else raw
-        for item in items:
-            if len(item) == 3:                      # (index, lo, hi), as the loader stores
-                i, lo, hi = item
-                limits[int(i)] = (float(lo), float(hi))
-            elif item[0] in inputs:                 # (name, (lo, hi))
-                limits[inputs.index(item[0])] = (float(item[1][0]), float(item[1][1]))
-    return PlotContext(config, position, units, true, limits, sim.record_every, sim.dt,
-                       tuple(inputs))
 
 
 def _axis_name(name: str, units: Mapping[str, str]) -> str:
@@ -165,6 +107,14 @@ def _agent_lines(ax, team: _Team, t: np.ndarray, ys: np.ndarray) -> None:
         ax.plot(t, ys[:, j], color=c, linewidth=0.8, alpha=0.85, label=_label(name))
 
 
+def _mark_switches(ax, t: np.ndarray, switches: Sequence[float]) -> None:
+    """Thin dashed vertical lines at the graph switches within the recorded times (the
+    first one labelled for the legend)."""
+    shown = [s for s in switches if t.size and t[0] <= s <= t[-1]]
+    for k, s in enumerate(shown):
+        ax.axvline(s, label="graph switch" if k == 0 else None, **_SWITCH)
+
+
 def _norm_max_all(a: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """max_j ||a[:, j] - ref|| over every agent, in chunks (a may be huge or memory-mapped)."""
     N, m, n = a.shape
@@ -189,11 +139,12 @@ def _new_figure(size=(8.0, 4.5), rows: int = 1):
     return fig, axes
 
 
-def _panels(team, t, arr, ylabels, title, size) -> Figure:
+def _panels(team, t, arr, ylabels, title, size, switches=()) -> Figure:
     """One panel per component of ``arr`` (N x m x k): every shown agent against time."""
     fig, axes = _new_figure(size, rows=arr.shape[2])
     for k, ax in enumerate(axes):
         _agent_lines(ax, team, t, arr[:, :, k])
+        _mark_switches(ax, t, switches)
         ax.set_ylabel(ylabels[k])
         ax.grid(True, alpha=0.3)
     team.legend(axes[0], leader=False)
@@ -282,6 +233,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         fig, (ax,) = _new_figure()
         _agent_lines(ax, team, t, xs[:, :, i])
         ax.plot(t, xd[:, i], label="leader", **_LEADER)
+        _mark_switches(ax, t, ctx.switch_times)
         ax.set_title(f"x_{i + 1} of {team.who} and the leader {team.suffix()}")
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"x_{i + 1}")
@@ -325,6 +277,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     for ax, arr, sym in ((axes[0], xs, "x"), (axes[1], sub(z), "z")):
         err = np.linalg.norm(arr - xd[:, None, :], axis=2)
         _agent_lines(ax, team, t, _log_safe(err))
+        _mark_switches(ax, t, ctx.switch_times)
         if team.sampled:
             ax.plot(t, _log_safe(_norm_max_all(x if sym == "x" else z, xd)), color="0.3",
                     linewidth=1.6, label=f"max over all {m} agents")
@@ -344,7 +297,8 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     inp = sub(_require(data, key, 3))
     names = (list(ctx.input_names) if key != "eta" and len(ctx.input_names) == inp.shape[2]
              else [f"{key}_{k + 1}" for k in range(inp.shape[2])])
-    fig = _panels(team, t, inp, names, f"{in_what} of {team.who}, {law} law", (8.0, 6.0))
+    fig = _panels(team, t, inp, names, f"{in_what} of {team.who}, {law} law", (8.0, 6.0),
+                  ctx.switch_times)
     in_axes = fig.axes[:inp.shape[2]]
     limits = ctx.input_limits if key != "eta" else {}
     for k, (lo, hi) in limits.items():   # the saturation limits, dotted
@@ -368,7 +322,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         fig = _panels(team, t, a_hat, [f"estimate of {name}" for name in pnames],
                       f"parameter estimates a_hat of {team.who}, {law} law"
                       + ("\ndotted: each agent's true value" if ctx.true_parameters is not None
-                         else ""), (8.0, max(3.0, 2.2 * p + 1.0)))
+                         else ""), (8.0, max(3.0, 2.2 * p + 1.0)), ctx.switch_times)
         if ctx.true_parameters is not None and ctx.true_parameters.shape[1] == p:
             true = ctx.true_parameters[idx]
             for k, ax in enumerate(fig.axes[:p]):

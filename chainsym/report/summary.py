@@ -89,6 +89,20 @@ class Summary:
     #: what the run was made with and what ``chainsym animate`` reads (added keys; results
     #: written before them lack them): see ``run_context``
     context: dict | None = None
+    #: with a network block: its settings (runtime.network.settings) and, with a schedule,
+    #: ``after_last_switch`` (see ``network_summary``); None without one
+    network: dict | None = None
+    #: messages lost and sent over the steps simulated (counted by the engine; None when it
+    #: did not count them)
+    messages_lost: int | None = None
+    messages: int | None = None
+
+    @property
+    def lost_fraction(self) -> float | None:
+        """messages_lost / messages, None when not counted (or no message was sent)."""
+        if self.messages_lost is None or not self.messages:
+            return None
+        return self.messages_lost / self.messages
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -111,6 +125,10 @@ class Summary:
                                       if self.min_distance_pair else None),
                 "min_distance_t": self.min_distance_t} if self.has_position else {}),
             **(self.context or {}),
+            **({"network": {**self.network, "messages": self.messages,
+                            "messages_lost": self.messages_lost,
+                            "lost_fraction": self.lost_fraction}}
+               if self.network is not None else {}),
         }
 
 
@@ -158,8 +176,11 @@ def run_context(spec: Spec, law: str) -> dict:
 def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
               complete: bool, reason: str | None, backend: str, artifact: str,
               delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
-              flags: list[str], max_beta_step: float | None = None) -> Summary:
-    """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``)."""
+              flags: list[str], max_beta_step: float | None = None,
+              messages_lost: int | None = None, messages: int | None = None) -> Summary:
+    """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``);
+    ``messages_lost`` and ``messages`` are the engine's counts of the network's messages
+    over the steps simulated (summary.json's network.lost_fraction; null when None)."""
     target = data["xd"][:, None, :]
     if spec.has_offsets:                 # z_j tracks x_d + c_j (docs/math.md, section 10)
         target = target + offsets(spec)[None]
@@ -206,7 +227,35 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         min_distance=None if closest is None else float(closest[0]),
         min_distance_pair=None if closest is None else closest[1],
         min_distance_t=None if closest is None else float(closest[2]),
-        has_position=isinstance(spec.model, FormA) and spec.model.position is not None)
+        has_position=isinstance(spec.model, FormA) and spec.model.position is not None,
+        network=network_summary(spec, data["t"], ex, ez),
+        messages_lost=None if messages_lost is None else int(messages_lost),
+        messages=None if messages is None else int(messages))
+
+
+def network_summary(spec: Spec, t: np.ndarray, ex: np.ndarray, ez: np.ndarray
+                    ) -> dict | None:
+    """summary.json's network object without the message counts: the settings and, with a
+    schedule, ``after_last_switch``: over the recorded samples from the last switch on (t >=
+    its step times dt), the largest over agents of the final, peak and mean ||z_j - x_d -
+    c_j|| and ||x_j - x_d - c_j|| (``ex``, ``ez``: N x m), null without such samples."""
+    from ..runtime.network import settings
+    out = settings(spec)
+    if out is None or not spec.network.schedule:
+        return out
+    dt = spec.simulation.dt
+    t0 = spec.network.schedule[-1].step * dt
+    late = np.asarray(t) >= t0 - 1e-9 * dt
+    k = int(late.sum())
+    after: dict = {"t": t0, "samples": k}
+    for sym, e in (("z", ez), ("x", ex)):
+        e = e[late]
+        some = k > 0 and e.shape[1] > 0
+        after[f"final_{sym}_error"] = float(e[-1].max()) if some else None
+        after[f"peak_{sym}_error"] = float(e.max()) if some else None
+        after[f"mean_{sym}_error"] = float(e.mean(axis=0).max()) if some else None
+    out["after_last_switch"] = after
+    return out
 
 
 def offsets(spec: Spec) -> np.ndarray:

@@ -20,6 +20,7 @@ import re
 from ..model.spec import FormA, Spec
 from .schema_base import describe
 from .schema_model import ModelReader
+from .schema_network import NetworkReader, scheduled
 from .schema_run import RunReader
 from .schema_team import TeamReader
 from .yamlsafe import Located
@@ -32,6 +33,7 @@ _SPEC_NAME_RE = re.compile(r"[a-z0-9_-]{1,64}")
 
 _TOP_KEYS = ("format", "name", "description", "model", "team", "graph", "leader",
              "controller", "simulation")
+_OPTIONAL_TOP_KEYS = ("description", "network")
 
 
 def build_spec(located: Located, source: str = "") -> Spec:
@@ -39,7 +41,7 @@ def build_spec(located: Located, source: str = "") -> Spec:
     return _Builder(located).spec(source)
 
 
-class _Builder(ModelReader, RunReader, TeamReader):
+class _Builder(ModelReader, RunReader, TeamReader, NetworkReader):
     """One spec's validation: the top level here, the parts in the readers it combines."""
 
     def spec(self, source: str) -> Spec:
@@ -53,8 +55,8 @@ class _Builder(ModelReader, RunReader, TeamReader):
         if top["format"] != FORMAT:
             raise self.error("format", f"unsupported format {describe(top['format'])}",
                              f"write format: {FORMAT}")
-        self.mapping(top, "", required=[k for k in _TOP_KEYS if k != "description"],
-                     optional=["description"])
+        self.mapping(top, "", required=[k for k in _TOP_KEYS if k not in _OPTIONAL_TOP_KEYS],
+                     optional=_OPTIONAL_TOP_KEYS)
         name = self.string(top["name"], "name")
         if not _SPEC_NAME_RE.fullmatch(name):
             raise self.error("name", f"invalid name {name[:70]!r}",
@@ -66,10 +68,13 @@ class _Builder(ModelReader, RunReader, TeamReader):
         agents = self.team(top["team"], "team", model, defaults)
         if isinstance(model, FormA):
             self.check_physical(model, agents, top["team"])
-        graph = self.graph(top["graph"], "graph", agents)
+        # with a schedule, reachability is demanded of all the graphs together (network)
+        graph = self.graph(top["graph"], "graph", agents, reachable=not scheduled(top))
         leader = self.leader(top["leader"], "leader", model)
         simulation = self.simulation(top["simulation"], "simulation", model, len(agents))
+        network = (None if top.get("network") is None else
+                   self.network(top["network"], "network", agents, graph, simulation, model))
         return Spec(format=FORMAT, name=name, description=description, model=model,
                     agents=agents, graph=graph, leader=leader, controller=controller,
                     simulation=simulation, safety_distance=self.safety_distance,
-                    source=source, document=top)
+                    network=network, source=source, document=top)

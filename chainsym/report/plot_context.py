@@ -1,0 +1,72 @@
+"""What the spec says about the plotted quantities: ``PlotContext`` and ``plot_context``,
+which builds it from a spec (``chainsym.report.plots`` draws with it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PlotContext:
+    """What the spec says about the plotted quantities (all optional; ``plot_context``
+    builds it from a spec): the configuration names and which are the position, the units
+    where the spec declares them, the agents' true inertia parameters (m x p, drawn with the
+    estimates), input limits ({input index: (lo, hi)}: model.input_limits for tau,
+    model.velocity_limits for the kinematic law's u) with the inputs' names, the
+    recording step, and the times network.schedule switches the graph (step dt of each
+    entry; every time axis marks them with a thin dashed line)."""
+
+    configuration: tuple[str, ...] = ()
+    position: tuple[int, int] = (0, 1)
+    units: Mapping[str, str] = field(default_factory=dict)
+    true_parameters: np.ndarray | None = None
+    input_limits: Mapping[int, tuple[float, float]] = field(default_factory=dict)
+    record_every: int = 1
+    dt: float | None = None
+    input_names: tuple[str, ...] = ()
+    switch_times: tuple[float, ...] = ()
+
+
+def plot_context(spec, law: str) -> PlotContext:
+    """The PlotContext of ``spec``: the model's ``position`` (when declared, else the first
+    two configuration variables), its ``units`` and ``input_limits`` when the spec has
+    them, the agents' true inertia parameters and the schedule's switch times."""
+    model = spec.model
+    sim = spec.simulation
+    config = tuple(getattr(model, "configuration", ()) or
+                   tuple(f"x{i + 1}" for i in range(spec.n)))
+    pos = getattr(model, "position", None)
+    position = tuple(config.index(p) if isinstance(p, str) else int(p) for p in pos) \
+        if pos else (0, 1)
+    units = dict(getattr(model, "units", None) or {})
+    if pos and len(config) > max(position):        # model.position is drawn in metres
+        for i in position:
+            units.setdefault(config[i], "m")
+    true = None
+    inertia = tuple(getattr(model, "inertia_parameters", ()) or ())
+    if inertia:
+        names = list(model.parameter_names)
+        cols = [names.index(a) for a in inertia]
+        true = np.array([[a.parameters[c] for c in cols] for a in spec.agents])
+    # the kinematic law's plotted inputs are the velocities u (velocity_limits), the
+    # dynamic laws' the actuator inputs tau (input_limits)
+    kinematic = law == "kinematic"
+    which = "velocity_limits" if kinematic else "input_limits"
+    inputs = list(getattr(model, "velocities" if kinematic else "inputs", ()) or ())
+    limits = {}
+    raw = getattr(model, which, None)
+    if raw:
+        items = raw.items() if isinstance(raw, Mapping) else raw
+        for item in items:
+            if len(item) == 3:                      # (index, lo, hi), as the loader stores
+                i, lo, hi = item
+                limits[int(i)] = (float(lo), float(hi))
+            elif item[0] in inputs:                 # (name, (lo, hi))
+                limits[inputs.index(item[0])] = (float(item[1][0]), float(item[1][1]))
+    net = getattr(spec, "network", None)
+    switches = tuple(s.step * sim.dt for s in net.schedule) if net is not None else ()
+    return PlotContext(config, position, units, true, limits, sim.record_every, sim.dt,
+                       tuple(inputs), switches)
