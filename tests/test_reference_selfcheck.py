@@ -310,3 +310,151 @@ def test_paper_unicycle_kinematic_tracking():
     assert ez[0] > 1.4
     assert ez[-1] < 0.1
     assert ex[-1] < 0.45        # eps = 0.3: x tracks x_d up to the transverse function
+
+
+# --------------------------------------------------------------------------------------------
+# network (docs/math.md, section 13)
+# --------------------------------------------------------------------------------------------
+from reference import network as rnet  # noqa: E402
+
+_MASK = 2 ** 64 - 1
+_G = 0x9E3779B97F4A7C15
+
+
+def _mix_int(x: int) -> int:
+    """mix of docs/math.md with Python integers (an independent route to the uint64 one)."""
+    x ^= x >> 30
+    x = (x * 0xBF58476D1CE4E5B9) & _MASK
+    x ^= x >> 27
+    x = (x * 0x94D049BB133111EB) & _MASK
+    return x ^ (x >> 31)
+
+
+def _word_int(seed: int, k: int, s: int, p: int, i: int) -> int:
+    key = _mix_int(_mix_int(_mix_int((seed + _G) & _MASK) ^ ((k + _G) & _MASK))
+                   ^ ((4 * p + s + _G) & _MASK))
+    return _mix_int((key + (i + 1) * _G) & _MASK)
+
+
+def test_network_rng_is_the_text_bit_for_bit():
+    # mix is SplitMix64's finaliser: its first output from state 0 is mix(gamma)
+    assert int(rnet.mix(np.array([_G], dtype=np.uint64))[0]) == 0xE220A8397B1DCDAF
+    for seed, k, s in ((0, 0, 0), (7, 12345, 3), (2 ** 63 - 1, 2 * 10 ** 9, 2)):
+        p = np.array([0, 1, 5, 999_999])
+        w = rnet.words(rnet.keys(seed, k, s, p), 9)
+        for a, pp in enumerate(p):
+            for i in range(9):
+                assert int(w[a, i]) == _word_int(seed, k, s, int(pp), i)
+    u = rnet.uniform(np.array([0, _MASK], dtype=np.uint64))
+    assert u[0] == 0.0 and u[1] == 1.0 - 2.0 ** -53
+
+
+def test_network_rng_statistics():
+    """Uniform words: mean 1/2, variance 1/12, every bit fair, consecutive words uncorrelated;
+    Box-Muller: mean 0, standard deviation 1; the loss fraction converges to loss."""
+    links = np.arange(200_000)
+    w = rnet.words(rnet.keys(11, 3, 1, links), 5)
+    u = rnet.uniform(w)
+    assert abs(u.mean() - 0.5) < 3e-3 and abs(u.var() - 1 / 12) < 2e-3
+    assert abs(np.corrcoef(u[:, 1], u[:, 2])[0, 1]) < 1e-2
+    bits = (w[:, 0, None] >> np.arange(64, dtype=np.uint64)) & np.uint64(1)
+    assert np.abs(bits.mean(axis=0) - 0.5).max() < 5e-3
+    z = rnet.normal(u[:, 1], u[:, 2])
+    assert abs(z.mean()) < 1e-2 and abs(z.std() - 1) < 1e-2
+    assert abs(np.mean(np.abs(z) < 1.96) - 0.95) < 3e-3
+    for loss in (0.05, 0.3, 0.9):
+        lost = np.mean(u[:, 0] < loss)
+        assert abs(lost - loss) < 4 * math.sqrt(loss * (1 - loss) / links.size)
+    # draws change with every coordinate of (seed, k, s, p)
+    base = rnet.words(rnet.keys(11, 3, 1, links[:4]), 1)
+    for other in (rnet.keys(12, 3, 1, links[:4]), rnet.keys(11, 4, 1, links[:4]),
+                  rnet.keys(11, 3, 2, links[:4]), rnet.keys(11, 3, 1, links[1:5])):
+        assert not np.any(rnet.words(other, 1) == base)
+
+
+def _two_agents(**network):
+    """c1 hears the leader, c2 hears c1 (a directed chain), with a network block."""
+    spec = load("chained4")
+    spec["team"]["agents"] = spec["team"]["agents"][:2]
+    spec["graph"] = {"directed": True, "edges": [["c1", "c2"]], "leader": {"c1": 1.0}}
+    spec["network"] = network
+    return spec
+
+
+def test_network_links_hold_and_first_delivery():
+    """Links are (receiver, sender) sorted receiver-major, the leader's link to j is P + j;
+    loss 1 loses every message but the first after t = 0 and after a switch; a lost message
+    leaves the held value (own values are always current)."""
+    spec = _two_agents(loss=1.0, schedule=[{"t": 0.01, "edges": [["c2", "c1"]],
+                                             "directed": True, "leader": {"c2": 2.0}}])
+    net = rnet.NetworkExchange(spec, ["c1", "c2"], np.zeros((2, 4)), 1e-3, 100)
+    z0, z1, z2 = (np.full((2, 4), v) + np.array([[0.0], [1.0]]) for v in (1.0, 5.0, 9.0))
+    xd0, xd1 = np.zeros(4), np.ones(4)
+    net.at(0, 0)
+    assert list(net.graph.ids) == [0, 1]            # link 0: c2 hears c1; link 1 = P + 0
+    e = net.first(z0, xd0)
+    np.testing.assert_array_equal(e, np.stack([z0[0] - xd0, z0[1] - z0[0]]))
+    np.testing.assert_array_equal(net.first(z1, xd1), e)    # the same exchange: as heard
+    net.at(0, 1)
+    e = net.first(z1, xd1)                           # lost: held z0[0] and xd0
+    np.testing.assert_array_equal(e, np.stack([z1[0] - xd0, z1[1] - z0[0]]))
+    net.at(10, 0)                                    # the switch: c1 hears c2, b_2 = 2
+    assert list(net.graph.ids) == [0, 2]
+    e = net.first(z2, xd1)
+    np.testing.assert_array_equal(e, np.stack([z2[0] - z2[1], 2 * (z2[1] - xd1)]))
+    net.at(10, 1)
+    e = net.first(z1, xd0)
+    np.testing.assert_array_equal(e, np.stack([z1[0] - z2[1], 2 * (z1[1] - xd1)]))
+    assert (net.messages, net.lost_count) == (8, 4)
+
+
+def test_network_delay_stage_rule():
+    """Stage s of step k hears the senders' (and the leader's) stage-s values of step
+    k - D; before step D those of stage 0 of step 0."""
+    spec = _two_agents(delay=0.002)                  # D = 2 steps of 1 ms
+    net = rnet.NetworkExchange(spec, ["c1", "c2"], np.zeros((2, 4)), 1e-3, 100)
+    value = lambda k, s: np.full((2, 4), 10.0 * k + s)   # noqa: E731
+    for k in range(5):
+        for s in range(4):
+            net.at(k, s)
+            e = net.first(value(k, s), value(k, s)[0] + 0.5)
+            src = (k - 2, s) if k >= 2 else (0, 0)
+            heard = 10.0 * src[0] + src[1]
+            np.testing.assert_array_equal(e[1], value(k, s)[1] - heard)
+            np.testing.assert_array_equal(e[0], value(k, s)[0] - (heard + 0.5))
+
+
+def test_network_noise_on_received_values():
+    spec = _two_agents(noise=0.01, seed=3)
+    net = rnet.NetworkExchange(spec, ["c1", "c2"], np.zeros((2, 4)), 1e-3, 100)
+    net.at(7, 2)
+    z = np.arange(8.0).reshape(2, 4)
+    e = net.first(z, np.zeros(4))
+    w = rnet.words(rnet.keys(3, 7, 2, np.array([0, 1])), 17)
+    u = rnet.uniform(w)
+    c = np.arange(4)
+    noise = 0.01 * rnet.normal(u[:, 2 * c + 1], u[:, 2 * c + 2])
+    np.testing.assert_allclose(e[1], z[1] - (z[0] + noise[0]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(e[0], z[0] - noise[1], rtol=0, atol=1e-15)
+
+
+def test_network_switch_steps_and_the_ideal_limit():
+    assert rnet.first_step(0.5, 1e-3) == 500 and rnet.first_step(0.5004, 1e-3) == 501
+    assert rnet.first_step(0.5 - 1e-13, 1e-3) == 500
+    spec = load("chained4")
+    ideal = simulate(spec, "kinematic", 0.2, 1e-3, record_every=10)
+    spec["network"] = {"loss": 0.0, "noise": 0.0}
+    zero = simulate(spec, "kinematic", 0.2, 1e-3, record_every=10)
+    np.testing.assert_allclose(zero["x"], ideal["x"], rtol=0, atol=1e-13)
+    assert int(zero["messages"]) == 200 * 4 * (4 + 2) and int(zero["messages_lost"]) == 0
+    spec["network"] = {"loss": 0.3, "seed": 1}
+    lossy = simulate(spec, "kinematic", 0.5, 1e-3, record_every=50)
+    frac = int(lossy["messages_lost"]) / int(lossy["messages"])
+    assert abs(frac - 0.3) < 4 * math.sqrt(0.21 / int(lossy["messages"]))
+    assert np.abs(lossy["x"][-1] - ideal["x"][-1]).max() > 1e-6
+    # a schedule alone: the ideal exchange over the graph in force
+    spec["network"] = {"schedule": [{"t": 0.1, "kind": "ring", "directed": True,
+                                     "leader": {"c1": 1.0, "c3": 1.0}}]}
+    same = simulate(spec, "kinematic", 0.2, 1e-3, record_every=10)   # chained4's own graph
+    np.testing.assert_allclose(same["x"], ideal["x"], rtol=0, atol=1e-13)
+    assert "messages" in same

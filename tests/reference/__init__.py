@@ -21,6 +21,8 @@ Modules (each imports only NumPy, the standard library and its siblings):
   plant       the wheeled robot of docs/math.md, section 8 (form A)
   scenario    the spec's numbers as arrays (Scenario), RK4 on dicts, delta: auto
   laws        Theorem 1 and the closed-loop right-hand sides (kinematic, adaptive, robust)
+  network     the network of docs/math.md, section 13: schedule, delay, loss, noise and the
+              counter-based random numbers (NetworkExchange replaces the ideal exchange)
   simulate    simulate(spec, law, t_final, dt, record_every=1, gamma=None, delta=None), the
               public entry point
 
@@ -36,4 +38,7 @@ Conventions chosen where docs/math.md leaves room (tests relying on them should 
   else the model's m, I). adaptive: a_hat(0) = agent a_hat0, else controller.a_hat0, else a_bar.
 * initial_velocity: rest gives u(0) = 0; matched gives u(0) = T(q0) eta(0).
 * tau recorded at a sample is the law at the recorded state and time.
+* network: the recorded outputs at t_k (u, tau) and initial_velocity: matched use what
+  stage 0 of step k (step 0) hears; the final record's exchange (step = steps) is made
+  like any other but not counted in ``messages`` / ``messages_lost``.
 """

@@ -52,8 +52,27 @@ def _exchange(sc: Scenario, z, xd):
     return sc.H @ z - sc.b[:, None] * xd[None, :]
 
 
-def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False):
-    """Returns (derivatives, diagnostics or None) for the kinematic law (forms A and B)."""
+class IdealExchange:
+    """Every agent hears its neighbours and the leader at once and exactly (no network
+    block); network.NetworkExchange is the other kind."""
+
+    def __init__(self, sc: Scenario):
+        self.sc = sc
+
+    def at(self, k: int, s: int) -> None:
+        pass
+
+    def first(self, zc, xd):
+        return _exchange(self.sc, zc, xd)
+
+    def second(self, z_dot, xd_dot):
+        return _exchange(self.sc, z_dot, xd_dot)
+
+
+def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False, exchange=None):
+    """Returns (derivatives, diagnostics or None) for the kinematic law (forms A and B);
+    ``exchange`` (default: the ideal one) gives e from the agents' z - c and x_d."""
+    exchange = exchange or IdealExchange(sc)
     xd = sc.leader_chained(s["L"])
     if sc.form == "A":
         q = s["q"]
@@ -61,7 +80,7 @@ def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False):
     else:
         q, x = None, s["x"]
     fr = frame(x, s["beta"], sc.eps)
-    e = _exchange(sc, fr["z"] - sc.offset, xd)            # formation offsets: z_i - c_i
+    e = exchange.first(fr["z"] - sc.offset, xd)          # formation offsets: z_i - c_i
     out = law(x, s["beta"], e, t, q, fr)
     eta = out["eta"]
     d = {"beta": out["beta_dot"], "L": sc.leader_rate(s["L"], t)}
@@ -79,8 +98,10 @@ def kinematic_rhs(sc: Scenario, law: KinematicLaw, t, s, diagnostics=False):
     return d, dict(out, x=x, x_dot=x_dot, e=e, xd=xd, u=u, u_cmd=u_cmd)
 
 
-def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
-    """Adaptive (Thm 2) or robust (Thm 3) law on the wheeled robot. Returns (d, tau, diag)."""
+def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains, exchange=None):
+    """Adaptive (Thm 2) or robust (Thm 3) law on the wheeled robot. Returns (d, tau, diag);
+    ``exchange`` as for kinematic_rhs, its second() giving e' from z' and x_d'."""
+    exchange = exchange or IdealExchange(sc)
     q, u, beta = s["q"], s["u"], s["beta"]
     x = chained_of_q(q)
     q_dot = robot_kinematics(q, u, sc.slip(q, t))                   # true, slip included
@@ -91,11 +112,11 @@ def dynamic_rhs(sc: Scenario, law: KinematicLaw, kind: str, t, s, gains):
     xd_dot = chained_jacobian(s["L"]) @ L_dot
 
     fr = frame(x, beta, sc.eps)
-    e = _exchange(sc, fr["z"] - sc.offset, xd)                      # exchange 1
+    e = exchange.first(fr["z"] - sc.offset, xd)                     # exchange 1
     out = law(x, beta, e, t, q, fr)
     eta, beta_dot, chi = out["eta"], out["beta_dot"], out["chi"]
     z_dot = z_rate(x_dot, beta_dot, out["z"], out["f"], out["dfdb"], out["D"], out["Mz"])
-    e_dot = _exchange(sc, z_dot, xd_dot)                            # exchange 2
+    e_dot = exchange.second(z_dot, xd_dot)                          # exchange 2
     h = COMPLEX_STEP
     pert = law(x + 1j * h * x_dot, beta + 1j * h * beta_dot, e + 1j * h * e_dot, t + 1j * h,
                q + 1j * h * q_dot)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .laws import KinematicLaw, dynamic_rhs, kinematic_rhs, resolve_gamma_delta
+from .laws import IdealExchange, KinematicLaw, dynamic_rhs, kinematic_rhs, resolve_gamma_delta
+from .network import NetworkExchange
 from .plant import chained_of_q, u_from_v
 from .scenario import Scenario, rk4_step
 from .transverse import transverse, z_of
@@ -20,7 +21,10 @@ def _agent_vector(sc: Scenario, spec: dict, key: str, default):
 
 def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int = 1,
              gamma=None, delta=None) -> dict[str, np.ndarray]:
-    """Fixed-step RK4 of the whole team and the leader; records every record_every steps."""
+    """Fixed-step RK4 of the whole team and the leader; records every record_every steps.
+    With a network block (docs/math.md, section 13) the agents hear through
+    network.NetworkExchange, and the result also holds ``messages`` and ``messages_lost``
+    (counts over the steps simulated, 0-d arrays)."""
     sc = Scenario(spec)
     if law not in ("kinematic", "adaptive", "robust"):
         raise ValueError(f"unknown law {law!r}")
@@ -29,6 +33,8 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
     gamma, delta = resolve_gamma_delta(sc, t_final, dt, gamma, delta)
     klaw = KinematicLaw(sc, gamma, delta)
     steps = int(round(t_final / dt))
+    net = (NetworkExchange(spec, sc.names, sc.offset, dt, steps)
+           if spec.get("network") is not None else IdealExchange(sc))
 
     state = {"beta": sc.beta0.copy(), "L": sc.leader_state0.copy()}
     if sc.form == "A":
@@ -53,13 +59,14 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
         state["u"] = np.zeros((sc.m, 2))
         init = (spec.get("simulation") or {}).get("initial_velocity", "rest")
         if init == "matched":
-            _, diag = kinematic_rhs(sc, klaw, 0.0, state, diagnostics=True)
+            net.at(0, 0)                    # what stage 0 of step 0 hears
+            _, diag = kinematic_rhs(sc, klaw, 0.0, state, diagnostics=True, exchange=net)
             state["u"] = u_from_v(diag["x"], diag["eta"])
         elif init != "rest":
             raise ValueError(f"unknown initial_velocity {init!r}")
-        rate = lambda t, s: dynamic_rhs(sc, klaw, law, t, s, gains)[0]
+        rate = lambda t, s: dynamic_rhs(sc, klaw, law, t, s, gains, net)[0]
     else:
-        rate = lambda t, s: kinematic_rhs(sc, klaw, t, s)[0]
+        rate = lambda t, s: kinematic_rhs(sc, klaw, t, s, exchange=net)[0]
 
     rec = {k: [] for k in ("t", "x", "xd", "z", "beta")}
     if sc.form == "A":
@@ -71,6 +78,7 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
 
     def record(i, s):
         t = i * dt
+        net.at(i, 0)                        # the outputs at t_i: what stage 0 of step i hears
         x = chained_of_q(s["q"]) if sc.form == "A" else s["x"]
         f, _ = transverse(s["beta"], sc.eps)
         rec["t"].append(t)
@@ -82,19 +90,33 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
             rec["q"].append(s["q"].copy())
             rec["qd"].append(s["L"].copy())
         if dynamic:
-            _, tau, diag = dynamic_rhs(sc, klaw, law, t, s, gains)
+            _, tau, diag = dynamic_rhs(sc, klaw, law, t, s, gains, net)
             rec["u"].append(s["u"].copy())
             rec["tau"].append(tau)
             rec["tau_cmd"].append(diag["tau_cmd"])
             rec["a_hat"].append(s["a_hat"].copy())
         elif sc.form == "A":
-            _, diag = kinematic_rhs(sc, klaw, t, s, diagnostics=True)
+            _, diag = kinematic_rhs(sc, klaw, t, s, diagnostics=True, exchange=net)
             rec["u"].append(diag["u"])
             rec["u_cmd"].append(diag["u_cmd"])
+
+    def staged(i):
+        """rate for step i, telling the exchange which RK4 stage (0..3, rk4_step's order of
+        calls) each call is."""
+        stages = iter(range(4))
+
+        def r(t, s):
+            net.at(i, next(stages))
+            return rate(t, s)
+        return r
 
     for i in range(steps + 1):
         if i % record_every == 0:
             record(i, state)
         if i < steps:
-            state = rk4_step(rate, i * dt, state, dt)
-    return {k: np.asarray(v) for k, v in rec.items()}
+            state = rk4_step(staged(i), i * dt, state, dt)
+    out = {k: np.asarray(v) for k, v in rec.items()}
+    if isinstance(net, NetworkExchange):
+        out["messages"] = np.asarray(net.messages)
+        out["messages_lost"] = np.asarray(net.lost_count)
+    return out
