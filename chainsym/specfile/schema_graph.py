@@ -66,10 +66,10 @@ class GraphReader(Reader):
         return index[value]
 
     def graph(self, value: Any, path: str, agents: Sequence[Agent], reachable: bool = True,
-              extra: Sequence[str] = ()) -> Graph:
+              extra: Sequence[str] = (), hints: Mapping[str, str] | None = None) -> Graph:
         """One graph. ``reachable``: every agent must be reachable from the leader in it (a
         graph without a schedule); ``extra``: further keys the mapping may hold (a schedule
-        entry's t), read by the caller."""
+        entry's t), read by the caller; ``hints``: the fix for some unknown keys."""
         data = self.names_mapping(value, path, "graph fields")
         if "edges" in data and "kind" in data:
             raise self.error(child_path(path, "kind"), "graph gives both edges and kind",
@@ -79,8 +79,9 @@ class GraphReader(Reader):
                     + list(extra))
         data = self.mapping(data, path, required=["leader"] + (["kind"] if generated else []),
                             optional=optional,
-                            hints={k: f"{k} goes with kind: random"
-                                   for k in ("degree", "seed") if not generated})
+                            hints={**{k: f"{k} goes with kind: random"
+                                      for k in ("degree", "seed") if not generated},
+                                   **(hints or {})})
         if "edges" not in data and not generated:
             raise self.error(child_path(path, "edges"), "missing required key 'edges'",
                              "give edges: [[from, to], ...] or kind: ring|path|complete|"

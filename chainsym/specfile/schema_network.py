@@ -23,6 +23,10 @@ MAX_SWITCHES = 100_000
 STEP_TOLERANCE = 1e-9
 
 
+_ENTRY_HINTS = {k: "write t: the time (s) from which this graph is in force"
+                for k in ("time", "at", "from", "start", "t_start")}
+
+
 def switch_step(t: float, dt: float) -> int:
     """The first step index k whose start k dt is at or after t (up to 1e-9 dt)."""
     return max(0, math.ceil(t / dt - STEP_TOLERANCE))
@@ -114,7 +118,8 @@ class NetworkReader(GraphReader):
         edges = 0
         for r, item in enumerate(items):
             epath = index_path(path, r)
-            graph = self.graph(item, epath, agents, reachable=False, extra=("t",))
+            graph = self.graph(item, epath, agents, reachable=False, extra=("t",),
+                               hints=_ENTRY_HINTS)
             tpath = child_path(epath, "t")
             if item.get("t") is None:
                 raise self.error(tpath, "missing required key 't'",
