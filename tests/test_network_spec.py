@@ -272,6 +272,9 @@ def test_summary_network_object():
         "mean_x_error": None}
     lossy = load(doc({"loss": 0.1}))
     assert "after_last_switch" not in _summarise(lossy, _synthetic(lossy)).to_dict()["network"]
+    # the stretches whose graph leaves agents out are warnings of the run
+    assert s.warnings == tuple(nw.network_warnings(spec)) and len(s.warnings) == 1
+    assert "from t = 0.5 s to t = 1 s" in s.warnings[0]
 
 
 def test_summary_without_network_is_unchanged():

@@ -190,6 +190,9 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
     peak_in = np.max(np.abs(inputs), axis=(0, 2)) if inputs.shape[0] else np.zeros(spec.m)
     some = ex.shape[0] > 0
     warnings = list(warnings)
+    if spec.network is not None and spec.network.schedule:
+        from ..runtime.network import network_warnings   # graphs leaving agents out
+        warnings += network_warnings(spec)
     sat = _saturation(spec, law, data, ez, warnings)
     phys = _physical(spec, data) if some else {}
     agents = tuple(AgentSummary(
