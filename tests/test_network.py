@@ -24,7 +24,7 @@ from conftest import CHAINED4, PAPER
 from reference.simulate import simulate as simulate_reference
 
 DT = 2.5e-3
-KEYS = ("x", "z", "beta", "xd")
+KEYS = ("x", "z", "beta", "xd", "eta")     # eta: the law at t_k with what stage 0 hears
 LOSSY = {"loss": 0.3, "noise": 1.0e-3, "seed": 5}
 
 
@@ -134,7 +134,7 @@ def test_form_a_and_the_adaptive_law_match_reference(build):
     doc = yaml.safe_load(PAPER.read_text())
     doc["simulation"].update(t_final=0.3, dt=1e-3, record_every=10, initial_velocity="rest")
     doc["network"] = {**LOSSY, "delay": 0.01}
-    for law, keys in (("kinematic", ("x", "z", "beta", "q", "qd")),
+    for law, keys in (("kinematic", ("x", "z", "beta", "q", "qd", "eta")),
                       ("adaptive", ("x", "z", "beta", "q", "u", "tau", "a_hat"))):
         _, _, _, err = against_reference(build, doc, law, keys)
         assert max(err.values()) <= 1e-8, (law, err)

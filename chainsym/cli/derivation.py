@@ -126,7 +126,19 @@ def _spec_summary(spec) -> dict:
         "smoothing": f"decay {spec.controller.decay}, floor {spec.controller.floor}",
         "simulation": f"t_final {spec.simulation.t_final}, dt {spec.simulation.dt}",
         "hash": spec.hash[:16],
+        **({"network": _network_text(spec)} if spec.network is not None else {}),
     }
+
+
+def _network_text(spec) -> str:
+    net, dt = spec.network, spec.simulation.dt
+    parts = ([f"delay {net.delay_steps(dt)} steps", f"loss {net.loss or 0.0:g}",
+              f"noise {net.noise or 0.0:g}", f"seed {net.seed}"] if net.exchanges
+             else ["ideal exchange"])
+    parts.append(f"{len(net.schedule)} switch(es)" + (
+        " at t = " + ", ".join(f"{s.step * dt:g}" for s in net.schedule[:6])
+        + (", ..." if len(net.schedule) > 6 else "") if net.schedule else ""))
+    return ", ".join(parts)
 
 
 def cmd_latex(args) -> int:

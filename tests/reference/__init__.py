@@ -37,7 +37,8 @@ Conventions chosen where docs/math.md leaves room (tests relying on them should 
 * robust law: the recorded "a_hat" is the constant a_bar (agent value, else controller.a_bar,
   else the model's m, I). adaptive: a_hat(0) = agent a_hat0, else controller.a_hat0, else a_bar.
 * initial_velocity: rest gives u(0) = 0; matched gives u(0) = T(q0) eta(0).
-* tau recorded at a sample is the law at the recorded state and time.
+* tau (and the kinematic law's eta) recorded at a sample is the law at the recorded state
+  and time.
 * network: the recorded outputs at t_k (u, tau) and initial_velocity: matched use what
   stage 0 of step k (step 0) hears; the final record's exchange (step = steps) is made
   like any other but not counted in ``messages`` / ``messages_lost``.

@@ -73,8 +73,10 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
         rec.update(q=[], qd=[])
     if dynamic:
         rec.update(u=[], tau=[], tau_cmd=[], a_hat=[])
-    elif sc.form == "A":
-        rec.update(u=[], u_cmd=[])
+    else:
+        rec.update(eta=[])
+        if sc.form == "A":
+            rec.update(u=[], u_cmd=[])
 
     def record(i, s):
         t = i * dt
@@ -95,10 +97,12 @@ def simulate(spec: dict, law: str, t_final: float, dt: float, record_every: int 
             rec["tau"].append(tau)
             rec["tau_cmd"].append(diag["tau_cmd"])
             rec["a_hat"].append(s["a_hat"].copy())
-        elif sc.form == "A":
+        else:
             _, diag = kinematic_rhs(sc, klaw, t, s, diagnostics=True, exchange=net)
-            rec["u"].append(diag["u"])
-            rec["u_cmd"].append(diag["u_cmd"])
+            rec["eta"].append(diag["eta"])
+            if sc.form == "A":
+                rec["u"].append(diag["u"])
+                rec["u_cmd"].append(diag["u_cmd"])
 
     def staged(i):
         """rate for step i, telling the exchange which RK4 stage (0..3, rk4_step's order of
