@@ -96,7 +96,10 @@ def test_switching_schedule_matches_reference(build, t_final, t1, t2):
     the fast suite); the ideal exchange (no delay, loss or noise)."""
     doc = chained4({"schedule": schedule(t1, t2)}, t_final=t_final, graph=FIRST_GRAPH)
     spec, res, ref, err = against_reference(build, doc)
-    assert max(err.values()) <= 1e-9, err
+    # the trajectory to 1e-9; the law eta = chi^-1 (...) amplifies rounding while c4 hears
+    # nobody (e_4 = 0, where Delta is steepest: docs/math.md section 12), to ~1e-9 relative
+    assert max(err[k] for k in ("x", "z", "beta", "xd")) <= 1e-9, err
+    assert err["eta"] <= 1e-8, err
     assert [k for k, _ in planned.graphs_in_force(spec)] == [0, round(t1 / DT),
                                                               round(t2 / DT)]
 

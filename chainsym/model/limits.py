@@ -115,27 +115,3 @@ def nice_step(t_final: float, dt_max: float) -> float:
                 return v
     return dividing_step(t_final, dt_max)
 
-
-#: the delay's history may take at most this much memory (docs/math.md, section 13)
-MAX_DELAY_BYTES = 8 * 1024 ** 3
-
-
-def delay_memory(delay_steps: int, n: int, m: int, dynamic: bool = True) -> int:
-    """Bytes of the delay's ring buffer: D + 1 steps of four stages of every agent's
-    exchanged values (n, or 2n for the dynamic laws: z and z') and the leader's 2n."""
-    if delay_steps <= 0:
-        return 0
-    nv = 2 * n if dynamic else n
-    return 8 * (delay_steps + 1) * 4 * (nv * m + 2 * n)
-
-
-def check_delay_size(delay_steps: int, n: int, m: int, error=SpecError,
-                     path: str = "network.delay") -> None:
-    """Refuse a delay whose history would not fit MAX_DELAY_BYTES (counted for the dynamic
-    laws, which exchange z and z')."""
-    size = delay_memory(delay_steps, n, m)
-    if size > MAX_DELAY_BYTES:
-        raise error(path, f"a delay of {delay_steps} steps for {m} agents would keep "
-                    f"{size / 1024 ** 3:.3g} GiB of history (more than "
-                    f"{MAX_DELAY_BYTES / 1024 ** 3:g} GiB)",
-                    "shorten the delay, raise simulation.dt or use fewer agents")

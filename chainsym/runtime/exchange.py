@@ -89,8 +89,10 @@ class NetSetup:
 
     def ring_bytes(self, n: int, dynamic: bool) -> int:
         """Memory of the delay's history (docs/math.md, section 13)."""
-        from ..model.limits import delay_memory
-        return delay_memory(self.delay, n, self.graphs[0].m, dynamic)
+        from ..model.limits import ring_buffer_bytes
+        if self.delay <= 0:
+            return 0
+        return ring_buffer_bytes(self.delay, n, self.graphs[0].m, dynamic)
 
 
 def net_setup(spec: Spec, graph: CSRGraph) -> NetSetup | None:

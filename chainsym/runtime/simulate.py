@@ -226,7 +226,8 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
         summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
                             artifact.backend, str(artifact.path), run.delta, stiff,
                             [a.text for a in advice] + heading_notes(spec), int(threads),
-                            list(artifact.manifest.flags), max_beta_step=beta_step)
+                            list(artifact.manifest.flags), max_beta_step=beta_step,
+                            **_net_counts(run))
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
@@ -369,6 +370,14 @@ def _outside(run: _Run, S: np.ndarray, j: int) -> str:
         if not lo <= v <= hi:
             return f"{name} = {v:.6g} is not in [{lo:g}, {hi:g}]"
     return "a variable outside model.domain"
+
+
+def _net_counts(run: _Run) -> dict:
+    """The engine's counts of the network exchange's messages (none without it)."""
+    net = run.spec.network
+    if net is None or not net.exchanges:
+        return {}
+    return {"messages_lost": int(run.eng.lost), "messages": int(run.eng.messages)}
 
 
 def _stop_early(latch: SignalLatch, when: str) -> None:
