@@ -87,7 +87,7 @@ class Result(Outcome):
 
     @property
     def agents(self) -> list[str]:
-        return [a.name for a in self.spec.agents]
+        return list(self.spec.agents.names)
 
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
         """Write the PNG plots into ``folder``; returns their paths."""

@@ -412,10 +412,11 @@ def _readme(ident, spec, d, doc, info, nvec) -> str:
     from ..runtime.graph import build_csr
     g = build_csr(spec.graph, spec.m)
     rows = []
-    for j, a in enumerate(spec.agents):
-        hears = [f"{spec.agents[int(i)].name} (a = {w:g})" for i, w in
+    names = spec.agents.names
+    for j, name in enumerate(names):
+        hears = [f"{names[int(i)]} (a = {w:g})" for i, w in
                  zip(g.col[g.rowptr[j]:g.rowptr[j + 1]], g.w[g.rowptr[j]:g.rowptr[j + 1]])]
-        rows.append(f"| {a.name} | {', '.join(hears) or '-'} | {g.b[j]:g} |")
+        rows.append(f"| {name} | {', '.join(hears) or '-'} | {g.b[j]:g} |")
     ports = "\n".join(f"| {k} | `{name}` | {size} | {meaning} |"
                       for k, (name, size, meaning) in enumerate(doc["in"]))
     outs = "\n".join(f"| {k} | `{name}` | {size} | {meaning} |"

@@ -39,7 +39,8 @@ def _graph_row(spec, g) -> tuple[bool, str]:
     pinned = int((g.b > 0).sum())
     figure = (f"{int(reached.sum())} of {spec.m} agents reached, {g.n_edges} directed links, "
               f"{pinned} hear the leader")
-    missing = [spec.agents[j].name for j in range(spec.m) if not reached[j]]
+    import numpy as np
+    missing = [spec.agents.names[int(j)] for j in np.flatnonzero(~reached)]
     if missing:
         figure += f"; not reached: {', '.join(missing[:5])}" + (" ..." if len(missing) > 5
                                                                 else "")
@@ -62,8 +63,8 @@ def _spec_summary(spec) -> dict:
     return {
         "name": spec.name, "source": spec.source, "form": spec.form, "n": spec.n,
         "agents": spec.m, "law": spec.controller.law,
-        "eps": ", ".join(sorted({", ".join(f"{v:g}" for v in a.eps)
-                                 for a in spec.agents})[:4]),
+        "eps": ", ".join(sorted({", ".join(f"{v:g}" for v in eps)
+                                 for eps in spec.agents.distinct("eps")})[:4]),
         "graph": f"{'directed' if spec.graph.directed else 'undirected'}, "
                  f"{len(spec.graph.edges)} edges, leader heard by {len(spec.graph.leader)}",
         "smoothing": f"decay {spec.controller.decay}, floor {spec.controller.floor}",

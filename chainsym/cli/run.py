@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from ..errors import SimulationError, SpecError
+from ..model.team import LARGE_TEAM
 from ..model.vocabulary import require_law
 from ..runtime.outcome import StopKind
 from .build import build_artifact
@@ -108,7 +109,7 @@ def cmd_simulate(args) -> int:
         plots = None
         if not args.no_plots and res.data["t"].size > 1:
             from ..report.plots import plot_context, write_plots
-            names = [a.name for a in spec.agents]
+            names = spec.agents.names
             params = res.summary.inertia_parameters
             ctx = plot_context(spec, law)
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
@@ -118,7 +119,7 @@ def cmd_simulate(args) -> int:
                           "record_every": args.record_every, "backend": args.backend,
                           "threads": args.threads, "fast_math": bool(args.fast_math),
                           "no_plots": bool(args.no_plots)}
-        write_results(out_dir, res.data, doc, plots)
+        write_results(out_dir, res.data, doc, plots, agents=res.summary.agent_arrays())
         late = latch.take()
     s = res.summary
     if not args.quiet:
@@ -149,7 +150,8 @@ def _print_agents(agents, shown: int = 20) -> None:
     if rows:
         print(table(rows, ["agent", "final |x - x_d|", "final |z - x_d|", "peak |input|"]))
     if len(agents) > shown:
-        print(f"... {len(agents) - shown} more agents in summary.json")
+        where = "agents.npz" if len(agents) > LARGE_TEAM else "summary.json"
+        print(f"... {len(agents) - shown} more agents in {where}")
 
 
 def divergence_hint(advice, law: str, dt: float) -> str:

@@ -157,7 +157,7 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     checks.append(_z_identity_check(n, tr, z, chi))
     results: list[TransversalityResult] = []
     if transversality:
-        for eps in sorted({a.eps for a in spec.agents}):
+        for eps in spec.agents.distinct("eps"):
             r = check_transversality(tr, eps)
             results.append(r)
             checks.append(Check(f"transversality eps={list(eps)}", bool(r.transverse),
@@ -172,7 +172,10 @@ def require_transverse(d: Derivation) -> None:
     """A non-transverse f is an input error (raised by ``load_and_derive``)."""
     for r in d.transversality:
         if not r.transverse:
-            agents = [a.name for a in d.spec.agents if a.eps == r.eps]
+            import numpy as np
+            team = d.spec.agents
+            agents = [team.names[int(j)] for j in
+                      np.flatnonzero(team.rows_equal("eps", r.eps))[:5]]
             path = "controller.eps"
             hint = "for n = 4 take eps2 > 4 eps1 / 3; in general spread eps_k further apart"
             raise SpecError(path, f"the transverse function is not transverse for eps = "
@@ -213,7 +216,7 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
     rng = np.random.default_rng(0)
     lo, hi = domain_box(spec.model, 2.0)
     Q = rng.uniform(lo[:, None], hi[:, None], (len(ct.q), 256))
-    for params in sorted({a.parameters for a in spec.agents}):
+    for params in spec.agents.distinct("parameters"):
         args = [np.float64(v) for v in params]
         for label, fn in (("B~", fB), ("M~", fM)):
             try:

@@ -16,6 +16,8 @@ from typing import Any, Union
 
 import sympy as sp
 
+from .team import LARGE_TEAM, Agent, Edges, Team  # noqa: F401  (Agent: re-exported)
+
 
 def _optional(default: Any = None) -> Any:
     """A field added after chainsym/1's first fields: left out of the canonical form (and so
@@ -104,23 +106,15 @@ class FormB:
 Model = Union[FormA, FormB]
 
 
-@dataclass(frozen=True, slots=True)
-class Agent:
-    name: str
-    init: tuple[float, ...]              # q0 (form A) or x0 (form B)
-    beta0: tuple[float, ...]             # n - 2 values
-    parameters: tuple[float, ...]        # every model parameter, model order (defaults filled in)
-    eps: tuple[float, ...]               # n - 2 values, eps_1 < ... < eps_{n-2}
-    a_hat0: tuple[float, ...] | None     # adaptive law: initial estimate (form A)
-    a_bar: tuple[float, ...] | None      # robust law: nominal parameters (form A)
-    offset: tuple[float, ...] | None = _optional()   # formation offset c_j (chained, n)
-
-
 @dataclass(frozen=True)
 class Graph:
     directed: bool
-    edges: tuple[tuple[int, int, float], ...]   # (from, to, weight): a_{to,from} = weight
+    edges: Edges      # (from, to, weight): a_{to,from} = weight; a tuple of triples is taken
     leader: tuple[tuple[int, float], ...]       # (agent, b_j)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.edges, Edges):
+            object.__setattr__(self, "edges", Edges.from_triples(self.edges))
 
 
 @dataclass(frozen=True)
@@ -192,7 +186,7 @@ class Spec:
     name: str
     description: str
     model: Model
-    agents: tuple[Agent, ...]
+    agents: Team          # the team as arrays; a sequence of Agent objects is taken
     graph: Graph
     leader: Leader
     controller: Controller
@@ -203,6 +197,10 @@ class Spec:
     #: the plain YAML document it was built from (``with_values`` edits a copy of it)
     document: Any = field(default=None, compare=False, repr=False)
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.agents, Team):
+            object.__setattr__(self, "agents", Team.from_agents(self.agents))
+
     @property
     def n(self) -> int:
         return self.model.n
@@ -212,24 +210,30 @@ class Spec:
         return len(self.agents)
 
     @property
+    def team(self) -> Team:
+        """The agents as arrays (``spec.agents`` is the same record)."""
+        return self.agents
+
+    @property
     def form(self) -> str:
         return self.model.form
 
     @functools.cached_property
     def has_offsets(self) -> bool:
         """Whether any agent has a formation offset (the exchanged quantity is z - c)."""
-        return any(a.offset is not None for a in self.agents)
+        return self.agents.has_offsets
 
     def canonical(self) -> dict[str, Any]:
-        """JSON-ready form with sorted keys; expressions as ``srepr``."""
-        return _canon(self)
+        """JSON-ready form with sorted keys; expressions as ``srepr``. A team of more than
+        LARGE_TEAM agents holds its generator or its arrays' digests (docs/spec.md)."""
+        return _canon(self, self.m > LARGE_TEAM)
 
     def canonical_json(self) -> str:
         return json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"))
 
     @functools.cached_property
     def hash(self) -> str:
-        """SHA-256 of the canonical form (computed once: it walks every agent)."""
+        """SHA-256 of the canonical form (computed once)."""
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()
 
     def model_hash(self) -> str:
@@ -272,11 +276,13 @@ class Spec:
         return replace(self, simulation=sim)
 
 
-def _canon(obj: Any) -> Any:
+def _canon(obj: Any, large: bool = False) -> Any:
+    if isinstance(obj, (Team, Edges)):
+        return obj.canonical_form(large)
     if is_dataclass(obj):
         # fields added later are left out while empty (omit_empty) or at their default
         # (omit_default, _optional), so older specs keep their hash
-        out = {f.name: _canon(getattr(obj, f.name)) for f in fields(obj) if f.compare
+        out = {f.name: _canon(getattr(obj, f.name), large) for f in fields(obj) if f.compare
                and not (f.metadata.get("omit_default")
                         and getattr(obj, f.name) == f.metadata["default"])
                and not (f.metadata.get("omit_empty") and not getattr(obj, f.name))}
@@ -289,7 +295,7 @@ def _canon(obj: Any) -> Any:
     if isinstance(obj, sp.Basic):
         return sp.srepr(obj)
     if isinstance(obj, (list, tuple)):
-        return [_canon(o) for o in obj]
+        return [_canon(o, large) for o in obj]
     if isinstance(obj, float):
         return repr(obj)
     return obj

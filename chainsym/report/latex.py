@@ -391,7 +391,8 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     rows = []
     for name, val in getattr(model, "parameters", ()):
         rows.append([f"model parameter ${_latex(sp.Symbol(name))}$", _num(val)])
-    rows += [["$\\varepsilon$", ", ".join(sorted({_vec(a.eps) for a in spec.agents}))],
+    eps = sorted({_vec(e) for e in spec.agents.distinct("eps")})
+    rows += [["$\\varepsilon$", ", ".join(eps)],
              ["$\\gamma$", "auto (derived)" if ctl.gamma is None else _math_list(ctl.gamma)],
              ["$\\delta$", _vec(delta) if delta is not None else
               (_vec(ctl.delta) if ctl.delta is not None else "auto")],
@@ -426,7 +427,7 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     if spec.m > len(shown):
         agents += f"\\dots{{}} and {spec.m - len(shown)} more agents.\n"
     # graph
-    names = [a.name for a in spec.agents]
+    names = spec.agents.names
     grows = [[escape_text(names[i]), escape_text(names[j]), _num(w)]
              for i, j, w in spec.graph.edges[:120]]
     graph = (("Undirected" if not spec.graph.directed else "Directed") + " graph, "

@@ -65,7 +65,7 @@ def plot_context(spec, law: str) -> PlotContext:
     if inertia:
         names = list(model.parameter_names)
         cols = [names.index(a) for a in inertia]
-        true = np.array([[a.parameters[c] for c in cols] for a in spec.agents])
+        true = np.array(spec.agents.parameters[:, cols], dtype=float)
     # the kinematic law's plotted inputs are the velocities u (velocity_limits), the
     # dynamic laws' the actuator inputs tau (input_limits)
     kinematic = law == "kinematic"
@@ -260,7 +260,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     if t.shape[0] != N or xd.shape != (N, n) or z.shape != x.shape:
         raise OutputError(f"inconsistent results arrays: t {t.shape}, x {x.shape}, "
                           f"xd {xd.shape}, z {z.shape}")
-    team = _Team(m, list(agent_names), law)
+    team = _Team(m, agent_names, law)
     # check every array before drawing anything, so a bad file writes no plot at all
     key, in_what = ("eta", "chained velocity command eta") if law == "kinematic" else \
         ("tau", "actuator inputs tau")

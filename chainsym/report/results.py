@@ -41,7 +41,7 @@ import numpy as np
 from .. import __version__
 from ..errors import OutputError
 from ..runtime.signals import SignalLatch
-from .summary import Summary
+from .summary import AGENTS_FILE, Summary
 
 #: rename errors that mean "the destination exists (and is not empty)"
 _EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
@@ -58,10 +58,14 @@ _REFUSE_HINT = ("give --out a new folder, or an existing chainsym results folder
 
 
 def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary | dict,
-                  plots: Callable[[Path], list] | None = None) -> Path:
+                  plots: Callable[[Path], list] | None = None,
+                  agents: dict[str, np.ndarray] | None = None) -> Path:
     """Write trajectory.npz, summary.json (``summary.to_dict()`` for a Summary, else the
-    document given, plus ``files``), the plots ``plots(folder)`` makes and the marker file
-    into ``out_dir``, replacing it only as a whole."""
+    document given, plus ``files``), agents.npz (a large team's per-agent figures:
+    ``agents``, or the Summary's ``agent_arrays()``), the plots ``plots(folder)`` makes and
+    the marker file into ``out_dir``, replacing it only as a whole."""
+    if isinstance(summary, Summary):
+        agents = summary.agent_arrays() if agents is None else agents
     doc = summary.to_dict() if isinstance(summary, Summary) else dict(summary)
     out_dir = Path(out_dir)
     parent = out_dir.parent
@@ -75,6 +79,10 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
             with open(tmp / "trajectory.npz", "wb") as fh:
                 np.savez_compressed(fh, **data)
             files = ["trajectory.npz", "summary.json", MARKER]
+            if agents is not None:
+                with open(tmp / AGENTS_FILE, "wb") as fh:
+                    np.savez(fh, **agents)
+                files.append(AGENTS_FILE)
             if plots is not None:
                 made = plots(tmp)
                 files += [Path(p).name for p in made]

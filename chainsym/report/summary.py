@@ -1,8 +1,9 @@
 """The summary of one run: a typed record, and the summary.json it writes.
 
 ``Summary`` and ``AgentSummary`` are what the CLI prints, the plots label and the API
-returns; ``Summary.to_dict()`` is the content of summary.json (docs/spec.md lists its keys).
-``summarise`` makes one from the recorded data.
+returns; ``Summary.to_dict()`` is the content of summary.json (docs/spec.md lists its keys)
+and ``Summary.agent_arrays()`` that of agents.npz for a team of more than LARGE_TEAM agents.
+``summarise`` makes one from the recorded data, with array operations only.
 """
 
 from __future__ import annotations
@@ -12,42 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.spec import FormA, Spec
+from ..model.team import LARGE_TEAM
 from ..runtime.preflight import Stiffness
+from .agents import FIGURES, AgentSummary, AgentTable  # noqa: F401  (AgentSummary: re-exported)
 
-
-@dataclass(frozen=True)
-class AgentSummary:
-    """One agent's error norms over the recorded samples (None without samples) and its
-    largest input (|tau| for the dynamic laws, |eta| for the kinematic law)."""
-
-    name: str
-    final_x_error: float | None
-    peak_x_error: float | None
-    final_z_error: float | None
-    peak_z_error: float | None
-    peak_input: float
-    #: with model.input_limits / velocity_limits: per limited input, the fraction of the
-    #: recorded samples at which the command was outside its limits, and the largest |command|
-    saturated_fraction: dict[str, float] | None = None
-    peak_demand: dict[str, float] | None = None
-    #: with model.position / model.heading: physical errors (m, rad; heading wrapped)
-    final_position_error: float | None = None
-    peak_position_error: float | None = None
-    final_heading_error: float | None = None
-    peak_heading_error: float | None = None
-
-    def to_dict(self) -> dict:
-        d = {"name": self.name, "final_x_error": self.final_x_error,
-             "peak_x_error": self.peak_x_error, "final_z_error": self.final_z_error,
-             "peak_z_error": self.peak_z_error, "peak_input": self.peak_input}
-        if self.saturated_fraction is not None:
-            d["saturated_fraction"] = dict(self.saturated_fraction)
-            d["peak_demand"] = dict(self.peak_demand or {})
-        for key in ("final_position_error", "peak_position_error", "final_heading_error",
-                    "peak_heading_error"):
-            if getattr(self, key) is not None:
-                d[key] = getattr(self, key)
-        return d
+#: the per-agent figures of a large team, beside summary.json
+AGENTS_FILE = "agents.npz"
 
 
 @dataclass(frozen=True)
@@ -73,7 +44,7 @@ class Summary:
     delta: tuple[float, ...]            # the bounds on |x_d'| used
     max_final_x_error: float | None
     max_final_z_error: float | None
-    agents: tuple[AgentSummary, ...]
+    agents: AgentTable                  # per agent (AgentSummary objects on demand)
     stiffness: Stiffness                # the estimate (summary.json: dt_rate, rate, ok)
     warnings: tuple[str, ...]
     threads: int
@@ -89,6 +60,19 @@ class Summary:
     #: what the run was made with and what ``chainsym animate`` reads (added keys; results
     #: written before them lack them): see ``run_context``
     context: dict | None = None
+    #: a large team's per-agent spec values for agents.npz (eps, parameters, graph links)
+    context_arrays: dict | None = None
+
+    @property
+    def large(self) -> bool:
+        """More than LARGE_TEAM agents: statistics in summary.json, agents.npz beside it."""
+        return self.m > LARGE_TEAM
+
+    def agent_arrays(self) -> dict[str, np.ndarray] | None:
+        """The content of agents.npz (None for a team of at most LARGE_TEAM agents)."""
+        if not self.large:
+            return None
+        return {**self.agents.arrays(), **(self.context_arrays or {})}
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""
@@ -101,7 +85,8 @@ class Summary:
             "artifact": self.artifact, "delta": list(self.delta),
             "max_final_x_error": self.max_final_x_error,
             "max_final_z_error": self.max_final_z_error,
-            "agents": [a.to_dict() for a in self.agents],
+            **({"agent_statistics": self.agents.statistics(), "agents_file": AGENTS_FILE}
+               if self.large else {"agents": self.agents.entries()}),
             "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
@@ -119,10 +104,12 @@ def run_context(spec: Spec, law: str) -> dict:
     names, eps and parameters, the gains and smoothing, the graph by agent names, and the
     configuration names with the position and heading indices ``chainsym animate`` uses
     (the model's ``position``/``heading`` when declared, else the first two configuration
-    variables and a variable named theta; form B: x1, x2 and no heading)."""
+    variables and a variable named theta; form B: x1, x2 and no heading). A large team's
+    per-agent values and links are left to agents.npz (``context_arrays``)."""
     from .. import __version__
-    model, ctl = spec.model, spec.controller
-    names = [a.name for a in spec.agents]
+    model, ctl, team = spec.model, spec.controller, spec.agents
+    large = spec.m > LARGE_TEAM
+    names = list(team.names) if not large else None
     if isinstance(model, FormA):
         config = list(model.configuration)
         pos = getattr(model, "position", None)
@@ -133,26 +120,49 @@ def run_context(spec: Spec, law: str) -> dict:
             heading = config.index(head) if isinstance(head, str) else int(head)
         else:
             heading = config.index("theta") if "theta" in config else None
-        params = {a.name: dict(zip(model.parameter_names, a.parameters)) for a in spec.agents}
+        params = {} if large else {
+            a: dict(zip(model.parameter_names, p))
+            for a, p in zip(names, team.parameters.tolist())}
     else:
         config = [f"x{i + 1}" for i in range(spec.n)]
         position, heading, params = [0, 1], None, {}
+
+    def per_agent(a) -> dict:
+        if a is None or large or not a.shape[1]:
+            return {}
+        return dict(zip(names, a.tolist()))
+    leader = [[team.names[j], w] for j, w in spec.graph.leader]
+    graph = ({"directed": spec.graph.directed, "links": len(spec.graph.edges),
+              "leader": leader} if large else
+             {"directed": spec.graph.directed,
+              "edges": [[names[i], names[j], w] for i, j, w in spec.graph.edges],
+              "leader": leader})
     return {
         "chainsym_version": __version__,
-        "agent_names": names,
-        "eps": {a.name: list(a.eps) for a in spec.agents},
+        **({} if large else {"agent_names": names}),
+        "eps": per_agent(team.eps),
         "agent_parameters": params,
         "gains": {"K": list(ctl.K), "Gamma": list(ctl.Gamma), "gamma_a": ctl.gamma_a,
-                  "a_bar": {a.name: list(a.a_bar) for a in spec.agents if a.a_bar},
-                  "a_hat0": {a.name: list(a.a_hat0) for a in spec.agents if a.a_hat0}},
+                  "a_bar": per_agent(team.a_bar), "a_hat0": per_agent(team.a_hat0)},
         "smoothing": {"decay": ctl.decay, "floor": ctl.floor},
-        "graph": {"directed": spec.graph.directed,
-                  "edges": [[names[i], names[j], w] for i, j, w in spec.graph.edges],
-                  "leader": [[names[j], w] for j, w in spec.graph.leader]},
+        "graph": graph,
         "configuration": config,
         "position": position,
         "heading": heading,
     }
+
+
+def context_arrays(spec: Spec) -> dict[str, np.ndarray]:
+    """agents.npz's spec values of a large team: eps, parameters, a_bar, a_hat0 and the
+    links (edge_from, edge_to as agent indices, edge_weight)."""
+    team, edges = spec.agents, spec.graph.edges
+    out = {"eps": np.asarray(team.eps, dtype=float),
+           "parameters": np.asarray(team.parameters, dtype=float),
+           "edge_from": edges.src, "edge_to": edges.dst, "edge_weight": edges.w}
+    for key in ("a_bar", "a_hat0"):
+        if getattr(team, key) is not None:
+            out[key] = np.asarray(getattr(team, key), dtype=float)
+    return out
 
 
 def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
@@ -171,17 +181,13 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
     warnings = list(warnings)
     sat = _saturation(spec, law, data, ez, warnings)
     phys = _physical(spec, data) if some else {}
-    agents = tuple(AgentSummary(
-        name=a.name,
-        final_x_error=float(ex[-1, j]) if some else None,
-        peak_x_error=float(np.max(ex[:, j])) if some else None,
-        final_z_error=float(ez[-1, j]) if some else None,
-        peak_z_error=float(np.max(ez[:, j])) if some else None,
-        peak_input=float(peak_in[j]),
-        saturated_fraction=sat[0][j] if sat else None,
-        peak_demand=sat[1][j] if sat else None,
-        **{k: (None if v is None else float(v[j])) for k, v in phys.get("agents", {}).items()})
-        for j, a in enumerate(spec.agents))
+    figures = {"final_x_error": ex[-1] if some else None,
+               "peak_x_error": ex.max(axis=0) if some else None,
+               "final_z_error": ez[-1] if some else None,
+               "peak_z_error": ez.max(axis=0) if some else None,
+               "peak_input": peak_in}
+    figures.update({k: v for k, v in phys.get("agents", {}).items() if v is not None})
+    agents = AgentTable(spec.agents.names, figures, *(sat or (None, None)))
     closest = phys.get("closest")
     if closest is not None and spec.safety_distance is not None \
             and closest[0] < spec.safety_distance:
@@ -203,6 +209,7 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         inertia_parameters=tuple(spec.model.inertia_parameters)
         if isinstance(spec.model, FormA) else (), max_beta_step=max_beta_step,
         context=run_context(spec, law),
+        context_arrays=context_arrays(spec) if spec.m > LARGE_TEAM else None,
         min_distance=None if closest is None else float(closest[0]),
         min_distance_pair=None if closest is None else closest[1],
         min_distance_t=None if closest is None else float(closest[2]),
@@ -211,11 +218,7 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
 
 def offsets(spec: Spec) -> np.ndarray:
     """The agents' formation offsets c_j (m x n, zeros where an agent has none)."""
-    c = np.zeros((spec.m, spec.n))
-    for j, a in enumerate(spec.agents):
-        if a.offset is not None:
-            c[j] = a.offset
-    return c
+    return spec.agents.offsets(spec.n)
 
 
 def wrap_angle(a):
@@ -237,27 +240,24 @@ def _saturation(spec: Spec, law: str, data: dict, ez: np.ndarray, warnings: list
     if not limits or cmd is None:
         return None
     N = cmd.shape[0]
-    fracs = [dict() for _ in range(spec.m)]
-    peaks = [dict() for _ in range(spec.m)]
+    fracs: dict[str, np.ndarray] = {}
+    peaks: dict[str, np.ndarray] = {}
     any_sat = np.zeros(cmd.shape[:2], dtype=bool)                      # N x m
     for i, lo, hi in limits:
         out = (cmd[:, :, i] < lo) | (cmd[:, :, i] > hi)
         any_sat |= out
-        frac = out.mean(axis=0) if N else np.zeros(spec.m)
-        peak = np.abs(cmd[:, :, i]).max(axis=0) if N else np.zeros(spec.m)
-        for j in range(spec.m):
-            fracs[j][names[i]] = float(frac[j])
-            peaks[j][names[i]] = float(peak[j])
+        fracs[names[i]] = out.mean(axis=0) if N else np.zeros(spec.m)
+        peaks[names[i]] = np.abs(cmd[:, :, i]).max(axis=0) if N else np.zeros(spec.m)
     if N > 1:
         # the error grows over a saturated stretch: compare ||z - x_d - c|| across
         # consecutive saturated samples
         grows = any_sat[1:] & any_sat[:-1] & (ez[1:] > ez[:-1])
         gain = np.where(grows, ez[1:] - ez[:-1], 0.0).sum(axis=0)
-        bad = [j for j in range(spec.m) if gain[j] > max(0.1 * ez[0, j], 1e-9)]
-        if bad:
+        bad = np.flatnonzero(gain > np.maximum(0.1 * ez[0], 1e-9))
+        if bad.size:
             what = "input_limits" if law != "kinematic" else "velocity_limits"
-            names_bad = ", ".join(spec.agents[j].name for j in bad[:5])
-            more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+            names_bad = ", ".join(spec.agents.names[int(j)] for j in bad[:5])
+            more = f" and {bad.size - 5} more" if bad.size > 5 else ""
             warnings.append(f"saturation: the tracking error of {names_bad}{more} grows while "
                             f"saturated (by up to {float(gain[bad].max()):.3g}; the theorems do "
                             f"not cover saturation): widen model.{what}, or ask for less "
@@ -287,7 +287,7 @@ def _physical(spec: Spec, data: dict) -> dict:
         ep = np.linalg.norm(P - target, axis=2)
         out["agents"]["final_position_error"] = ep[-1]
         out["agents"]["peak_position_error"] = ep.max(axis=0)
-        out["closest"] = closest_pair(P, data["t"], [a.name for a in spec.agents])
+        out["closest"] = closest_pair(P, data["t"], spec.agents.names)
     if heading_d is not None:
         eh = np.abs(wrap_angle(q[:, :, model.heading] - heading_d[:, None]))
         out["agents"]["final_heading_error"] = eh[-1]
@@ -295,7 +295,7 @@ def _physical(spec: Spec, data: dict) -> dict:
     return out
 
 
-def closest_pair(P: np.ndarray, t: np.ndarray, names: list[str]):
+def closest_pair(P: np.ndarray, t: np.ndarray, names):
     """(distance, (name_i, name_j), time) of the two robots closest to each other over the
     samples of P (N x m x 2), or None with fewer than two robots."""
     N, m = P.shape[:2]

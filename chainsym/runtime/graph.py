@@ -63,20 +63,27 @@ class CSRGraph:
 
 
 def build_csr(graph: Graph, m: int) -> CSRGraph:
-    recv, send, wts = [], [], []
-    for frm, to, w in graph.edges:
-        recv.append(to); send.append(frm); wts.append(w)
-        if not graph.directed:
-            recv.append(frm); send.append(to); wts.append(w)
-    recv_a = np.asarray(recv, dtype=np.int64)
-    send_a = np.asarray(send, dtype=np.int64)
-    w_a = np.asarray(wts, dtype=np.float64)
+    """The receiver-row CSR of ``graph`` over m agents (array operations only; an undirected
+    link is entered in both rows, the (to, from) entry before the (from, to) one)."""
+    e = graph.edges
+    if graph.directed:
+        recv_a, send_a, w_a = e.dst, e.src, e.w
+    else:
+        k = len(e)
+        recv_a, send_a = np.empty(2 * k, dtype=np.int64), np.empty(2 * k, dtype=np.int64)
+        recv_a[0::2], recv_a[1::2] = e.dst, e.src
+        send_a[0::2], send_a[1::2] = e.src, e.dst
+        w_a = np.repeat(e.w, 2)
+    recv_a = np.asarray(recv_a, dtype=np.int64)
+    send_a = np.asarray(send_a, dtype=np.int64)
+    w_a = np.asarray(w_a, dtype=np.float64)
     order = np.lexsort((send_a, recv_a))
     recv_a, send_a, w_a = recv_a[order], send_a[order], w_a[order]
     counts = np.bincount(recv_a, minlength=m) if recv_a.size else np.zeros(m, dtype=np.int64)
     rowptr = np.zeros(m + 1, dtype=np.int64)
     np.cumsum(counts, out=rowptr[1:])
     b = np.zeros(m)
-    for j, w in graph.leader:
-        b[j] += w
+    if graph.leader:
+        j, w = zip(*graph.leader)
+        np.add.at(b, np.asarray(j, dtype=np.int64), np.asarray(w, dtype=np.float64))
     return CSRGraph(m, rowptr, send_a, w_a, b)

@@ -70,60 +70,57 @@ class SimulationResult(Outcome):
     advice: list[Advice] = field(default_factory=list)
 
 
-def heading_wraps(spec: Spec) -> list[tuple[int, float, float]]:
-    """(agent, given, equivalent) for every agent whose initial heading (model.heading) lies
-    outside (-pi, pi]: the run starts it at the equivalent angle, the same pose, so that the
-    law does not unwind whole turns."""
+def heading_wraps(spec: Spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(agents, given, equivalent) arrays of the agents whose initial heading (model.heading)
+    lies outside (-pi, pi]: the run starts them at the equivalent angle, the same pose, so
+    that the law does not unwind whole turns."""
     model = spec.model
     k = getattr(model, "heading", None)
-    if k is None:
-        return []
-    out = []
-    for j, a in enumerate(spec.agents):
-        th = a.init[k]
-        if not -math.pi < th <= math.pi:
-            out.append((j, th, th - 2 * math.pi * math.ceil((th - math.pi) / (2 * math.pi))))
-    return out
+    if k is None or not spec.m:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    th = spec.agents.init[:, k]
+    j = np.flatnonzero(~((-math.pi < th) & (th <= math.pi)))
+    th = th[j]
+    return j, th, th - 2 * math.pi * np.ceil((th - math.pi) / (2 * math.pi))
 
 def heading_notes(spec: Spec) -> list[str]:
-    wraps = heading_wraps(spec)
-    if not wraps:
+    idx, given, equiv = heading_wraps(spec)
+    if not idx.size:
         return []
     name = spec.model.configuration[spec.model.heading]
-    shown = ", ".join(f"{spec.agents[j].name} {name} = {th:.6g} -> {eq:.6g}"
-                      for j, th, eq in wraps[:5])
-    more = f" and {len(wraps) - 5} more" if len(wraps) > 5 else ""
-    return [f"heading: {len(wraps)} agent(s) start outside (-pi, pi]: {shown}{more}; they "
+    shown = ", ".join(f"{spec.agents.names[int(j)]} {name} = {th:.6g} -> {eq:.6g}"
+                      for j, th, eq in zip(idx[:5], given[:5].tolist(), equiv[:5].tolist()))
+    more = f" and {idx.size - 5} more" if idx.size > 5 else ""
+    return [f"heading: {idx.size} agent(s) start outside (-pi, pi]: {shown}{more}; they "
             f"start at the equivalent angle (the same pose) so that the law does not unwind "
             f"whole turns"]
 
 def initial_state(spec: Spec, L: Layout) -> np.ndarray:
+    team = spec.agents
     S = np.zeros((spec.m, L.ns))
-    q, beta = L.slot("state", "q"), L.slot("state", "beta")
-    for j, a in enumerate(spec.agents):
-        S[j, q] = a.init
-    for j, _, eq in heading_wraps(spec):
-        S[j, spec.model.heading] = eq
-    for j, a in enumerate(spec.agents):
-        S[j, beta] = a.beta0
-        if L.law == "adaptive":
-            S[j, L.slot("state", "a_hat")] = a.a_hat0
+    S[:, L.slot("state", "q")] = team.init
+    idx, _, eq = heading_wraps(spec)
+    if idx.size:
+        S[idx, spec.model.heading] = eq
+    S[:, L.slot("state", "beta")] = team.beta0
+    if L.law == "adaptive":
+        S[:, L.slot("state", "a_hat")] = team.a_hat0
     return S
 
 def constants(spec: Spec, L: Layout) -> np.ndarray:
+    team = spec.agents
     C = np.zeros((spec.m, L.nc))
     ctl = spec.controller
     slot = {name: L.slot("consts", name) for name, _ in L.entries("consts")}
-    for j, a in enumerate(spec.agents):
-        C[j, slot["params"]] = a.parameters
-        C[j, slot["eps"]] = a.eps
-        C[j, slot["K"]] = ctl.K[:2] if ctl.K else 0.0
-        if L.p:
-            C[j, slot["Gamma"]] = ctl.Gamma
-            C[j, slot["a_bar"]] = a.a_bar
-        C[j, slot["gamma_a"]] = ctl.gamma_a
-        if L.offsets:
-            C[j, slot["offset"]] = a.offset if a.offset is not None else 0.0
+    C[:, slot["params"]] = team.parameters
+    C[:, slot["eps"]] = team.eps
+    C[:, slot["K"]] = ctl.K[:2] if ctl.K else 0.0
+    if L.p:
+        C[:, slot["Gamma"]] = ctl.Gamma
+        C[:, slot["a_bar"]] = team.a_bar
+    C[:, slot["gamma_a"]] = ctl.gamma_a
+    if L.offsets:
+        C[:, slot["offset"]] = team.offsets(spec.n)
     return C
 
 def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np.ndarray:
@@ -337,7 +334,8 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
                 if bar is not None:
                     bar.update(nst)
             if res is not None and res.status != OK:
-                who = spec.agents[res.bad_agent].name if 0 <= res.bad_agent < m else "leader"
+                who = (spec.agents.names[res.bad_agent] if 0 <= res.bad_agent < m
+                       else "leader")
                 tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
                 if res.status == OUTSIDE:
                     stop = StopReason(StopKind.OUTSIDE, tbad, who,

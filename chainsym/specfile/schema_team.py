@@ -7,270 +7,37 @@ meaning ``a_{to,from} = a_{from,to} = w``; leader pins are sorted by agent index
 
 from __future__ import annotations
 
-import math
-import re
-from collections import deque
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import SpecError
-from ..model.physical import check_mass_and_input
-from ..model.spec import Agent, FormA, Graph, Leader, Model
-from dataclasses import replace
-
-from ..model.symbols import T_SYM, sym
-from .schema_base import Reader, describe, did_you_mean
+from ..model.spec import FormA, Graph, Leader, Model
+from ..model.symbols import T_SYM
+from ..model.team import LARGE_TEAM, Edges, Team
+from .schema_agents import FORMATION_KINDS, MAX_AGENTS, AgentReader, formation_offsets  # noqa: F401
+from .schema_base import describe, did_you_mean
 from .yamlsafe import child_path, index_path
 
 GRAPH_KINDS = ("ring", "path", "complete", "star", "random")
-FORMATION_KINDS = ("line", "grid", "circle")
-
-
-def formation_offsets(kind: str, spacing: float, m: int) -> list[tuple[float, float]]:
-    """Body-frame offsets (a ahead, b to the left) of m robots, centred on the leader:
-    line abreast, a grid of ceil(sqrt(m)) columns, or a circle whose neighbours are
-    ``spacing`` apart."""
-    if kind == "line":
-        return [(0.0, (k - (m - 1) / 2) * spacing) for k in range(m)]
-    if kind == "grid":
-        cols = int(math.ceil(math.sqrt(m)))
-        rows = (m + cols - 1) // cols
-        return [(-((k // cols) - (rows - 1) / 2) * spacing,
-                 ((k % cols) - (cols - 1) / 2) * spacing) for k in range(m)]
-    if m == 1:
-        return [(0.0, 0.0)]
-    r = spacing / (2 * math.sin(math.pi / m))
-    return [(r * math.cos(2 * math.pi * k / m), r * math.sin(2 * math.pi * k / m))
-            for k in range(m)]
-MAX_AGENTS = 1_000_000
 MAX_EDGES = 10_000_000
 
-# Names are matched with fullmatch: "$" alone would accept a trailing newline.
-_AGENT_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
-
-class TeamReader(Reader):
-    """team, graph and leader."""
-
-    def team(self, value: Any, path: str, model: Model,
-             defaults: dict[str, Any]) -> tuple[Agent, ...]:
-        data = self.names_mapping(value, path, "team fields")
-        data = dict(data)
-        self.safety_distance = None
-        if data.get("safety_distance") is not None:
-            self.safety_distance = self.number(data["safety_distance"],
-                                               child_path(path, "safety_distance"),
-                                               positive=True)
-        data.pop("safety_distance", None)
-        formation = data.pop("formation", None)
-        if formation is not None and "count" not in data:
-            raise self.error(child_path(path, "formation"),
-                             "formation generates the offsets of a count team",
-                             "use team.count + team.initial with it, or give each listed "
-                             "agent its own offset")
-        if "agents" in data and ("count" in data or "initial" in data):
-            extra = "count" if "count" in data else "initial"
-            raise self.error(child_path(path, extra), f"team gives both agents and {extra}",
-                             "use either agents or count + initial")
-        if "agents" in data or "count" not in data:
-            self.mapping(data, path, required=("agents",),
-                         hints={"initial": "initial goes with count"})
-            return self.agent_list(data["agents"], child_path(path, "agents"), model,
-                                   defaults)
-        self.mapping(data, path, required=("count", "initial"))
-        agents = self.counted_agents(data, path, model, defaults)
-        if formation is not None:
-            offsets = self.formation(formation, child_path(path, "formation"), model,
-                                     len(agents))
-            agents = tuple(replace(a, offset=c) for a, c in zip(agents, offsets))
-        return agents
-
-    def formation(self, value: Any, path: str, model: Model, m: int
-                  ) -> list[tuple[float, ...]]:
-        """team.formation {kind, spacing}: body-frame offsets (a, b) of the leader, mapped
-        to chained offsets c = x(q_ab) - x(0), q_ab the configuration at position (a, b),
-        heading 0 and every other coordinate 0 (docs/math.md, section 10)."""
-        data = self.mapping(value, path, required=("kind", "spacing"))
-        kind = self.choice(data["kind"], child_path(path, "kind"), FORMATION_KINDS)
-        s = self.number(data["spacing"], child_path(path, "spacing"), positive=True)
-        if not isinstance(model, FormA) or model.position is None or model.heading is None:
-            raise self.error(path, "formation needs the model's position and heading",
-                             "declare model.position: [X, Y] and model.heading: theta (form "
-                             "A), or give each agent an offset in chained coordinates")
-        body = formation_offsets(kind, s, m)
-        subs0 = {sym(q): 0 for q in model.configuration}
-        subs0.update({sym(p): v for p, v in model.parameters})
-        x0 = [float(e.subs(subs0)) for e in model.chained_state]
-        ix, iy = model.position
-        out = []
-        for a, b in body:
-            subs = dict(subs0)
-            subs[sym(model.configuration[ix])] = a
-            subs[sym(model.configuration[iy])] = b
-            out.append(tuple(float(e.subs(subs)) - x0[k]
-                             for k, e in enumerate(model.chained_state)))
-        return out
-
-    def default_eps(self, defaults: dict[str, Any], where: str) -> tuple[float, ...]:
-        """controller.eps, required when an agent (at ``where``) gives none."""
-        eps = defaults["eps"]
-        if eps is None:
-            raise self.error("controller.eps", "missing required key 'eps'",
-                             f"give controller.eps, or an eps for every agent "
-                             f"({where} has none)")
-        return eps
-
-    def inertia_values(self, model: Model, defaults: dict[str, Any],
-                       data: Mapping[str, Any], path: str
-                       ) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
-        """(a_hat0, a_bar) of one agent: its own values, the controller's, or defaults."""
-        if not isinstance(model, FormA):
-            return None, None
-        p = len(model.inertia_parameters)
-        what = "values (one per inertia parameter)"
-        own = {k: (None if data.get(k) is None else
-                   self.numbers(data[k], child_path(path, k), p, what=what))
-               for k in ("a_hat0", "a_bar")}
-        base = dict(model.parameters)
-        a_bar = (own["a_bar"] or defaults["a_bar"]
-                 or tuple(base[name] for name in model.inertia_parameters))
-        a_hat0 = own["a_hat0"] or defaults["a_hat0"] or a_bar
-        return a_hat0, a_bar
-
-    def agent_list(self, value: Any, path: str, model: Model,
-                   defaults: dict[str, Any]) -> tuple[Agent, ...]:
-        items = self.seq(value, path, min_len=1, max_len=MAX_AGENTS, what="agents")
-        form_a = isinstance(model, FormA)
-        init_key, other_key = ("q0", "x0") if form_a else ("x0", "q0")
-        dim = len(model.configuration) if isinstance(model, FormA) else model.n
-        optional = (["parameters", "eps", "beta0", "offset"]
-                    + (["a_hat0", "a_bar"] if form_a else []))
-        hints = {other_key: f"form {model.form} agents give {init_key}"}
-        if not form_a:
-            hints.update({k: f"{k} applies to form A models only" for k in ("a_hat0", "a_bar")})
-        param_names = list(model.parameter_names)
-        base = dict(model.parameters)
-        seen: dict[str, str] = {}
-        agents = []
-        for i, item in enumerate(items):
-            apath = index_path(path, i)
-            data = self.mapping(item, apath, required=("name", init_key), optional=optional,
-                                hints=hints, what="an agent mapping {name: ..., "
-                                f"{init_key}: [...]}}")
-            npath = child_path(apath, "name")
-            name = self.string(data["name"], npath)
-            if not _AGENT_NAME_RE.fullmatch(name):
-                raise self.error(npath, f"invalid agent name {name[:70]!r}",
-                                 "use 1-64 characters from A-Z, a-z, 0-9, _ and -")
-            if name in seen:
-                raise self.error(npath, f"duplicate agent name {name!r} (also at "
-                                 f"{seen[name]})", "give every agent its own name")
-            seen[name] = npath
-            init = self.numbers(data[init_key], child_path(apath, init_key), dim,
-                                what="initial values")
-            self.check_in_domain(model, name, init, child_path(apath, init_key))
-            params = dict(base)
-            ppath = child_path(apath, "parameters")
-            if data.get("parameters") is not None:
-                for key, val in self.names_mapping(data["parameters"], ppath,
-                                                   "parameter values").items():
-                    sub = child_path(ppath, key)
-                    if key not in base:
-                        raise self.error(sub, f"{key!r} is not a model parameter",
-                                         did_you_mean(key, param_names, "parameters"))
-                    params[key] = self.number(val, sub)
-            if data.get("eps") is not None:
-                eps = self.eps(data["eps"], child_path(apath, "eps"), model.n)
-            else:
-                eps = self.default_eps(defaults, apath)
-            beta0 = ((0.0,) * (model.n - 2) if data.get("beta0") is None else
-                     self.numbers(data["beta0"], child_path(apath, "beta0"), model.n - 2))
-            a_hat0, a_bar = self.inertia_values(model, defaults, data, apath)
-            offset = (None if data.get("offset") is None else
-                      self.numbers(data["offset"], child_path(apath, "offset"), model.n,
-                                   what="numbers (one per chained state)"))
-            agents.append(Agent(name=name, init=init, beta0=beta0,
-                                parameters=tuple(params[p] for p in param_names), eps=eps,
-                                a_hat0=a_hat0, a_bar=a_bar, offset=offset))
-        return tuple(agents)
-
-    def check_in_domain(self, model: Model, who: str, init: Sequence[float],
-                        path: str) -> None:
-        """An initial state outside model.domain is an input error naming the variable."""
-        names = (list(model.configuration) if isinstance(model, FormA) else
-                 [f"x{i}" for i in range(1, model.n + 1)])
-        for var, lo, hi in model.domain:
-            k = names.index(var)
-            if not lo <= init[k] <= hi:
-                raise self.error(index_path(path, k), f"agent {who} starts outside the "
-                                 f"model's domain: {var} = {init[k]:g} is not in "
-                                 f"[{lo:g}, {hi:g}]", f"start {who} inside model.domain or "
-                                 "widen the domain where the model holds")
-
-    def counted_agents(self, data: dict[str, Any], path: str, model: Model,
-                       defaults: dict[str, Any]) -> tuple[Agent, ...]:
-        count = self.integer(data["count"], child_path(path, "count"), minimum=1,
-                             maximum=MAX_AGENTS)
-        ipath = child_path(path, "initial")
-        initial = self.mapping(data["initial"], ipath, required=("seed", "box"))
-        seed = self.integer(initial["seed"], child_path(ipath, "seed"), minimum=0)
-        dim = len(model.configuration) if isinstance(model, FormA) else model.n
-        bpath = child_path(ipath, "box")
-        what = ("[lo, hi] pairs (one per configuration component)" if model.form == "A"
-                else "[lo, hi] pairs (one per chained state)")
-        rows = self.seq(initial["box"], bpath, length=dim, what=what)
-        lo, hi = [], []
-        for i, pair in enumerate(rows):
-            sub = index_path(bpath, i)
-            a, b = self.numbers(pair, sub, 2, what="numbers [lo, hi]")
-            if a > b:
-                raise self.error(sub, f"box lower bound {a} exceeds upper bound {b}",
-                                 "write [lo, hi] with lo <= hi")
-            lo.append(a)
-            hi.append(b)
-        eps = self.default_eps(defaults, child_path(path, "count"))
-        states = np.random.default_rng(seed).uniform(np.array(lo), np.array(hi),
-                                                     size=(count, dim))
-        params = tuple(v for _, v in model.parameters)
-        a_hat0, a_bar = self.inertia_values(model, defaults, {}, path)
-        beta0 = (0.0,) * (model.n - 2)
-        for i in range(count):
-            self.check_in_domain(model, f"r{i + 1}", states[i], bpath)
-        return tuple(Agent(name=f"r{i + 1}", init=tuple(float(v) for v in states[i]),
-                           beta0=beta0, parameters=params, eps=eps, a_hat0=a_hat0,
-                           a_bar=a_bar)
-                     for i in range(count))
-
-    def check_physical(self, model: FormA, agents: Sequence[Agent], team: Any) -> None:
-        """M symmetric positive definite and B regular at the model's and every agent's
-        parameter values (a zero or negative mass, a zero wheel radius)."""
-        defaults = tuple(v for _, v in model.parameters)
-        sets = [("model.dynamics.mass_matrix", defaults, "the model's parameter values")]
-        seen = {defaults}
-        listed = isinstance(team, dict) and "agents" in team
-        for i, a in enumerate(agents):
-            if a.parameters not in seen:
-                seen.add(a.parameters)
-                path = f"team.agents[{i}].parameters" if listed else "team"
-                sets.append((path, a.parameters, f"agent {a.name}'s parameters"))
-        try:
-            check_mass_and_input(model, sets)
-        except SpecError as exc:
-            raise self.error(exc.path, exc.message, exc.hint) from None
+class TeamReader(AgentReader):
+    """team (schema_agents.py), graph and leader."""
 
     # ----------------------------------------------------------------------------- graph
 
-    def agent_ref(self, value: Any, path: str, index: Mapping[str, int]) -> int:
+    def agent_ref(self, value: Any, path: str, team: Team) -> int:
         if not isinstance(value, str):
             raise self.error(path, f"expected an agent name, got {describe(value)}",
                              "write the agent's name (quote names that look like numbers)")
-        if value not in index:
+        try:
+            return team.index(value)
+        except ValueError:
             raise self.error(path, f"unknown agent {value!r}",
-                             did_you_mean(value, list(index), "agents"))
-        return index[value]
+                             did_you_mean(value, team.names[:LARGE_TEAM], "agents")) from None
 
-    def graph(self, value: Any, path: str, agents: Sequence[Agent]) -> Graph:
+    def graph(self, value: Any, path: str, agents: Team) -> Graph:
         data = self.names_mapping(value, path, "graph fields")
         if "edges" in data and "kind" in data:
             raise self.error(child_path(path, "kind"), "graph gives both edges and kind",
@@ -287,7 +54,6 @@ class TeamReader(Reader):
                              "star|random")
         directed = (False if data.get("directed") is None else
                     self.boolean(data["directed"], child_path(path, "directed")))
-        index = {a.name: i for i, a in enumerate(agents)}
         m = len(agents)
         kind: str | None = None
         if generated:
@@ -299,19 +65,20 @@ class TeamReader(Reader):
                                      f"remove {key} or use kind: random")
             edges = self.generated_edges(kind, m, directed, data, path)
         else:
-            edges = self.edge_list(data["edges"], child_path(path, "edges"), index, directed)
+            edges = Edges.from_triples(self.edge_list(data["edges"], child_path(path, "edges"),
+                                                      agents, directed))
         lpath = child_path(path, "leader")
         pins_raw = self.names_mapping(data["leader"], lpath, "agent names to weights")
         if not pins_raw:
             raise self.error(lpath, "no agent hears the leader",
                              "give at least one agent and its weight, e.g. {r1: 1.0}")
-        pins = sorted((self.agent_ref(name, child_path(lpath, name), index),
+        pins = sorted((self.agent_ref(name, child_path(lpath, name), agents),
                        self.number(w, child_path(lpath, name), positive=True))
                       for name, w in pins_raw.items())
         self.check_reachable(path, agents, edges, directed, [j for j, _ in pins])
-        return Graph(directed=directed, edges=tuple(edges), leader=tuple(pins))
+        return Graph(directed=directed, edges=edges, leader=tuple(pins))
 
-    def edge_list(self, value: Any, path: str, index: Mapping[str, int],
+    def edge_list(self, value: Any, path: str, index: Team,
                   directed: bool) -> list[tuple[int, int, float]]:
         items = self.seq(value, path, max_len=MAX_EDGES, what="edges")
         edges: list[tuple[int, int, float]] = []
@@ -338,23 +105,32 @@ class TeamReader(Reader):
         return edges
 
     def generated_edges(self, kind: str, m: int, directed: bool, data: Mapping[str, Any],
-                        path: str) -> list[tuple[int, int, float]]:
-        """Edges of a ring, path, star, complete or random graph over agents in order."""
+                        path: str) -> Edges:
+        """Edges of a ring, path, star, complete or random graph over agents in order, as
+        arrays."""
         kpath = child_path(path, "kind")
+        gen: dict[str, Any] = {"kind": kind}
         if kind == "complete":
             size = m * (m - 1) // (1 if directed else 2)
             if size > MAX_EDGES:
                 raise self.error(kpath, f"a complete graph on {m} agents has {size} edges "
                                  f"(more than {MAX_EDGES})", "use kind: random or ring")
-            return [(i, j, 1.0) for i in range(m) for j in range(m)
-                    if i != j and (directed or i < j)]
+            if directed:            # every (i, j), i != j, in row order
+                src = np.repeat(np.arange(m), m - 1)
+                off = np.tile(np.arange(m - 1), m)
+                dst = off + (off >= src)
+            else:
+                src, dst = np.triu_indices(m, 1)
+            return Edges.of(src, dst, 1.0, gen)
+        i = np.arange(m, dtype=np.int64)
         if kind == "path":
-            return [(i, i + 1, 1.0) for i in range(m - 1)]
+            return Edges.of(i[:-1], i[1:], 1.0, gen)
         if kind == "ring":
-            ring = [(i, i + 1, 1.0) for i in range(m - 1)]
-            return ring + ([(m - 1, 0, 1.0)] if m >= 3 else [])
+            if m >= 3:
+                return Edges.of(i, np.roll(i, -1), 1.0, gen)
+            return Edges.of(i[:-1], i[1:], 1.0, gen)
         if kind == "star":
-            return [(0, j, 1.0) for j in range(1, m)]
+            return Edges.of(np.zeros(max(m - 1, 0), dtype=np.int64), i[1:], 1.0, gen)
         degree = (2 if data.get("degree") is None else
                   self.integer(data["degree"], child_path(path, "degree"), minimum=1))
         seed = (1 if data.get("seed") is None else
@@ -363,45 +139,39 @@ class TeamReader(Reader):
         if m * k > MAX_EDGES:
             raise self.error(child_path(path, "degree"), f"the random graph would have "
                              f"{m * k} edges (more than {MAX_EDGES})", "lower degree")
-        rng = np.random.default_rng(seed)
-        edges: list[tuple[int, int, float]] = []
-        seen: set[tuple[int, int]] = set()
-        for i in range(m):
-            if k == 0:
-                continue
-            # Same draw as rng.choice(<agents other than i>, k, replace=False).
-            for j in rng.choice(m - 1, size=k, replace=False):
-                j = int(j) + (1 if j >= i else 0)
-                key = (j, i) if directed else (min(i, j), max(i, j))
-                if key not in seen:
-                    seen.add(key)
-                    edges.append((j, i, 1.0))
-        return edges
+        gen.update(degree=degree, seed=seed)
+        if k == 0:
+            return Edges.of(np.zeros(0), np.zeros(0), 1.0, gen)
+        draws = _random_senders(np.random.default_rng(seed), m, k)       # m x k, not i
+        recv = np.repeat(i, k)
+        send = draws.ravel()
+        keys = (send * m + recv if directed else
+                np.minimum(send, recv) * m + np.maximum(send, recv))
+        _, first = np.unique(keys, return_index=True)
+        keep = np.sort(first)                 # the first of every duplicate, in draw order
+        return Edges.of(send[keep], recv[keep], 1.0, gen)
 
-    def check_reachable(self, path: str, agents: Sequence[Agent],
-                        edges: Sequence[tuple[int, int, float]], directed: bool,
+    def check_reachable(self, path: str, agents: Team, edges: Edges, directed: bool,
                         pinned: Sequence[int]) -> None:
-        """Every agent must be reachable from the leader along from -> to edges."""
+        """Every agent must be reachable from the leader along from -> to edges (a
+        breadth-first search over the sparse graph, the leader as an extra node)."""
+        import scipy.sparse as sps
+        from scipy.sparse.csgraph import breadth_first_order
         m = len(agents)
-        adjacency: list[list[int]] = [[] for _ in range(m)]
-        for a, b, _ in edges:
-            adjacency[a].append(b)
-            if not directed:
-                adjacency[b].append(a)
-        reached = [False] * m
-        queue = deque(pinned)
-        for j in pinned:
-            reached[j] = True
-        while queue:
-            a = queue.popleft()
-            for b in adjacency[a]:
-                if not reached[b]:
-                    reached[b] = True
-                    queue.append(b)
-        missing = [agents[i].name for i in range(m) if not reached[i]]
-        if missing:
-            shown = ", ".join(missing[:10]) + (", ..." if len(missing) > 10 else "")
-            raise self.error(path, f"{len(missing)} agent(s) cannot be reached from the "
+        pins = np.asarray(pinned, dtype=np.int64)
+        src = [np.full(pins.size, m), edges.src] + ([] if directed else [edges.dst])
+        dst = [pins, edges.dst] + ([] if directed else [edges.src])
+        src_a, dst_a = np.concatenate(src), np.concatenate(dst)
+        G = sps.csr_matrix((np.ones(src_a.size, dtype=np.int8), (src_a, dst_a)),
+                           shape=(m + 1, m + 1))
+        order = breadth_first_order(G, m, directed=True, return_predecessors=False)
+        reached = np.zeros(m + 1, dtype=bool)
+        reached[order] = True
+        missing = np.flatnonzero(~reached[:m])
+        if missing.size:
+            shown = ", ".join(agents.names[int(j)] for j in missing[:10]) + \
+                (", ..." if missing.size > 10 else "")
+            raise self.error(path, f"{missing.size} agent(s) cannot be reached from the "
                              f"leader: {shown}", "add edges from reached agents towards "
                              "them (from -> to) or list them under graph.leader")
 
@@ -422,3 +192,22 @@ class TeamReader(Reader):
         allowed = {"t": T_SYM}
         return Leader(init=init, velocities=tuple(
             self.expr(vel[v], child_path(vpath, v), allowed) for v in names))
+
+
+def _random_senders(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
+    """m x k senders, row i k distinct agents other than i. Up to LARGE_TEAM agents, row i
+    is rng.choice(<agents other than i>, k, replace=False) drawn row by row (the graphs
+    chainsym always made); above, one vectorised draw: k uniform choices per row among
+    the m - 1 others, the rows with a repeat drawn again until none has one."""
+    if m <= LARGE_TEAM:
+        rows = np.stack([rng.choice(m - 1, size=k, replace=False) for _ in range(m)])
+    else:
+        rows = rng.integers(0, m - 1, size=(m, k))
+        while True:
+            s = np.sort(rows, axis=1)
+            again = np.flatnonzero((s[:, 1:] == s[:, :-1]).any(axis=1))
+            if not again.size:
+                break
+            rows[again] = rng.integers(0, m - 1, size=(again.size, k))
+    rows = rows.astype(np.int64)
+    return rows + (rows >= np.arange(m)[:, None])
