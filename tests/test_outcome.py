@@ -53,13 +53,12 @@ def test_divergence_hint_uses_the_advice_numbers_not_its_text():
 
 
 def test_graph_row_reports_agents_the_leader_does_not_reach():
-    class Agent:
-        def __init__(self, name):
-            self.name = name
+    class Team:
+        names = ("a", "b", "c")
 
     class Spec:
         m = 3
-        agents = [Agent("a"), Agent("b"), Agent("c")]
+        agents = Team()
     # the leader pins a; b hears a; c hears nobody
     g = CSRGraph(3, np.array([0, 0, 1, 1]), np.array([0]), np.array([1.0]),
                  np.array([1.0, 0.0, 0.0]))

@@ -22,6 +22,14 @@ from .outcome import Advice
 INVERTIBILITY_SAMPLES = 256
 #: dt * rate beyond which the stiffness estimate warns (RK4's real-axis limit is ~2.785)
 STABLE_DT_RATE = 2.5
+#: agents (columns) per CasADi call of a mapped stage function in the checks: bounds the
+#: arrays of one call; each column is evaluated alone, so the blocks change no figure
+MAP_COLUMNS = 1 << 15
+
+
+def column_blocks(m: int, size: int = MAP_COLUMNS):
+    """(j0, j1) blocks of at most ``size`` of the agents 0..m-1."""
+    return ((j0, min(m, j0 + size)) for j0 in range(0, m, size))
 
 
 @dataclass(frozen=True)

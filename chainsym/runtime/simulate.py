@@ -30,8 +30,9 @@ from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 from .outcome import Advice, Outcome, StopKind, StopReason
-from .preflight import (Stiffness, check_invertible, stiffness_estimate, turn_rate_advice,
-                        turn_step_advice)
+from .preflight import (Stiffness, check_invertible, column_blocks, stiffness_estimate,
+                        turn_rate_advice, turn_step_advice)
+from .turns import beta_rate as _beta_rate, beta_steps as _beta_steps
 from .record import Record
 from .signals import SignalLatch
 
@@ -284,15 +285,20 @@ def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threa
                 np.zeros((m, L.nout)), np.zeros(2 * n), np.zeros(n))
 
 def _stiffness(run: _Run) -> Stiffness:
-    """The stiffness estimate, with gamma at the initial state."""
+    """The stiffness estimate, with gamma at the initial state (its largest over the
+    agents, evaluated in blocks of MAP_COLUMNS agents)."""
     spec, law, artifact = run.spec, run.law, run.artifact
     n, m = spec.n, spec.m
     gam_f = run.fns[artifact.manifest.stage_functions(law)["gam"]]
-    zeros = np.zeros((n, m))
-    gam0 = np.asarray(gam_f.map(m)(*abi.stage_args(
-        s=run.S.T, e=zeros, ed=zeros, t=np.zeros((1, m)), c=run.C.T,
-        g=np.tile(run.glob[:, None], (1, m))))) if m else np.zeros((n, 1))
-    return stiffness_estimate(run.graph, np.max(gam0, axis=1), run.delta,
+    gmax = np.full(n, -np.inf) if m else np.zeros(n)
+    for j0, j1 in column_blocks(m):
+        K = j1 - j0
+        zeros = np.zeros((n, K))
+        gam0 = np.asarray(gam_f.map(K)(*abi.stage_args(
+            s=run.S[j0:j1].T, e=zeros, ed=zeros, t=np.zeros((1, K)), c=run.C[j0:j1].T,
+            g=np.tile(run.glob[:, None], (1, K)))))
+        gmax = np.maximum(gmax, np.max(gam0, axis=1))
+    return stiffness_estimate(run.graph, gmax, run.delta,
                               spec.controller.decay, spec.controller.floor,
                               spec.simulation.t_final, run.dt)
 
@@ -372,74 +378,6 @@ def _stop_early(latch: SignalLatch, when: str) -> None:
     if latch.pending:
         name = latch.take()
         raise Interruption(name, f"interrupted by {name} {when}; nothing was written")
-
-def _beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
-    """max |beta'| over the agents at t = 0, from the kinematic law (docs/math.md, section 12: G^-1
-    scales like 1/eps^2, so small eps or large initial errors make beta spin fast)."""
-    n, m = spec.n, spec.m
-    Lk = artifact.manifest.layout("kinematic")
-    Sk = np.zeros((m, Lk.ns))
-    for name in Lk.names("state"):
-        Sk[:, Lk.slot("state", name)] = S[:, L.slot("state", name)]
-    Ck = np.zeros((m, Lk.nc))
-    for name in Lk.names("consts"):
-        Ck[:, Lk.slot("consts", name)] = C[:, L.slot("consts", name)]
-    z = out[:, L.slot("out", "z")]
-    if L.offsets:                       # the exchanged quantity is z - c (formation offsets)
-        z = z - C[:, L.slot("consts", "offset")]
-    E = graph.exchange(z, xd_out[:n])
-    gk = globals_vector(spec, Lk, glob[L.slot("globals", "delta")])
-    mid = fns[artifact.manifest.stage_functions("kinematic")["mid"]].map(m)
-    sdot = np.asarray(mid(*abi.stage_args(s=Sk.T, e=E.T, ed=np.zeros((n, m)),
-                                          t=np.zeros((1, m)), c=Ck.T,
-                                          g=np.tile(gk[:, None], (1, m)))))
-    rate = np.abs(sdot[Lk.slot("state", "beta")])
-    return float(np.max(rate)) if rate.size and np.all(np.isfinite(rate)) else float("inf")
-
-
-#: samples per CasADi call of ``_beta_steps`` (bounds the arrays of one call)
-BETA_CHUNK_VALUES = 1 << 20
-
-
-def _beta_steps(run: _Run, data: dict) -> tuple[float, float]:
-    """(max |beta'| dt, the time it occurs) over every recorded sample: beta' of the
-    kinematic law at the recorded (q or x, beta) with the recorded z and x_d exchanged over
-    the graph (the same stage function as the check at t = 0). Non-finite samples (the
-    last of a run that blew up) are skipped."""
-    spec, artifact, L = run.spec, run.artifact, run.L
-    n, m = spec.n, spec.m
-    t = data["t"]
-    if t.size == 0:
-        return 0.0, 0.0
-    Lk = artifact.manifest.layout("kinematic")
-    N = t.size
-    Sk = np.zeros((N, m, Lk.ns))
-    Sk[:, :, Lk.slot("state", "q")] = data["q"] if spec.form == "A" else data["x"]
-    Sk[:, :, Lk.slot("state", "beta")] = data["beta"]
-    Ck = np.zeros((m, Lk.nc))
-    for name in Lk.names("consts"):
-        Ck[:, Lk.slot("consts", name)] = run.C[:, L.slot("consts", name)]
-    E = np.stack([run.graph.exchange(data["z"][k], data["xd"][k]) for k in range(N)])
-    mid_f = run.fns[artifact.manifest.stage_functions("kinematic")["mid"]]
-    beta = Lk.slot("state", "beta")
-    per = max(1, BETA_CHUNK_VALUES // max(1, m * (Lk.ns + Lk.nc + 2 * n)))
-    best, when = 0.0, 0.0
-    for k0 in range(0, N, per):
-        k1 = min(N, k0 + per)
-        K = (k1 - k0) * m
-        mid = mid_f.map(K)
-        with np.errstate(all="ignore"):
-            sdot = np.asarray(mid(*abi.stage_args(
-                s=Sk[k0:k1].reshape(K, -1).T, e=E[k0:k1].reshape(K, -1).T,
-                ed=np.zeros((n, K)), t=np.repeat(t[k0:k1], m)[None, :],
-                c=np.tile(Ck, (k1 - k0, 1)).T, g=np.tile(run.glob[:, None], (1, K)))))
-        rate = np.abs(sdot[beta]).reshape(-1, k1 - k0, m)
-        rate = np.where(np.isfinite(rate), rate, 0.0).max(axis=(0, 2))
-        i = int(np.argmax(rate))
-        if rate[i] > best:
-            best, when = float(rate[i]), float(t[k0 + i])
-    return best * run.dt, when
-
 
 def _progress(total: int, quiet: bool, stream):
     stream = stream or sys.stderr
