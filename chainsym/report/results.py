@@ -46,6 +46,8 @@ from .summary import AGENTS_FILE, Summary
 #: rename errors that mean "the destination exists (and is not empty)"
 _EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
 
+#: recorded data of more bytes is written to trajectory.npz without compression
+STORE_LIMIT = 64 * 1024 ** 2
 #: the marker file of a results folder
 MARKER = ".chainsym-results"
 #: keys of a chainsym run's summary.json (recognises results written before the marker)
@@ -77,7 +79,10 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
             parent.mkdir(parents=True, exist_ok=True)
             tmp.mkdir()
             with open(tmp / "trajectory.npz", "wb") as fh:
-                np.savez_compressed(fh, **data)
+                # float samples hardly compress: a large record is stored as it is
+                save = (np.savez if sum(np.asarray(v).nbytes for v in data.values())
+                        > STORE_LIMIT else np.savez_compressed)
+                save(fh, **data)
             files = ["trajectory.npz", "summary.json", MARKER]
             if agents is not None:
                 with open(tmp / AGENTS_FILE, "wb") as fh:

@@ -6,6 +6,7 @@ contributes to both rows. b_j are the leader weights.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +30,12 @@ class CSRGraph:
         """e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - x_d) for Z of shape m x n (the driver's
         exchange, for the Python-side engines and checks)."""
         A = self.scipy()
-        rowsum = np.asarray(A.sum(axis=1)).ravel()
-        return Z * (rowsum + self.b)[:, None] - A @ Z - np.outer(self.b, xd)
+        return Z * self._diagonal[:, None] - A @ Z - np.outer(self.b, xd)
+
+    @functools.cached_property
+    def _diagonal(self) -> np.ndarray:
+        """sum_i a_ji + b_j per receiver j."""
+        return np.asarray(self.scipy().sum(axis=1)).ravel() + self.b
 
     def gershgorin_bound(self) -> float:
         """An upper bound on |lambda| of L + diag(b): max_j (2 d_j + b_j)."""
@@ -58,6 +63,11 @@ class CSRGraph:
         return seen[:m]
 
     def scipy(self):
+        """The matrix A = (a_ji) as a SciPy CSR matrix (made once)."""
+        return self._scipy
+
+    @functools.cached_property
+    def _scipy(self):
         import scipy.sparse as sps
         return sps.csr_matrix((self.w, self.col, self.rowptr), shape=(self.m, self.m))
 

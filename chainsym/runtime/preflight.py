@@ -24,12 +24,31 @@ INVERTIBILITY_SAMPLES = 256
 STABLE_DT_RATE = 2.5
 #: agents (columns) per CasADi call of a mapped stage function in the checks: bounds the
 #: arrays of one call; each column is evaluated alone, so the blocks change no figure
-MAP_COLUMNS = 1 << 15
+MAP_COLUMNS = 1 << 16
+#: teams of more agents: the heuristic checks (the stiffness estimate's gamma, beta's turn
+#: rate) evaluate this many of them (``check_agents``), not all
+CHECK_AGENTS = 1 << 16
 
 
 def column_blocks(m: int, size: int = MAP_COLUMNS):
     """(j0, j1) blocks of at most ``size`` of the agents 0..m-1."""
     return ((j0, min(m, j0 + size)) for j0 in range(0, m, size))
+
+
+def check_agents(m: int, score: np.ndarray | None = None,
+                 limit: int = CHECK_AGENTS) -> np.ndarray | None:
+    """The agents a heuristic check evaluates: None (every agent) for m <= limit, else at
+    most ``limit`` sorted indices, half evenly spread over the team and half those with the
+    largest ``score`` (NaN counted as the largest)."""
+    if m <= limit:
+        return None
+    half = limit // 2
+    even = np.unique(np.linspace(0, m - 1, half).round().astype(np.int64))
+    if score is None:
+        return even
+    key = np.where(np.isnan(score), np.inf, score)
+    top = np.argpartition(key, m - half)[m - half:]
+    return np.union1d(even, top)
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .graph import CSRGraph, build_csr
 from .outcome import Advice, Outcome, StopKind, StopReason
-from .preflight import (Stiffness, check_invertible, column_blocks, stiffness_estimate,
-                        turn_rate_advice, turn_step_advice)
+from .preflight import (Stiffness, check_agents, check_invertible, column_blocks,
+                        stiffness_estimate, turn_rate_advice, turn_step_advice)
 from .turns import beta_rate as _beta_rate, beta_steps as _beta_steps
 from .record import Record
 from .signals import SignalLatch
@@ -286,16 +286,18 @@ def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threa
 
 def _stiffness(run: _Run) -> Stiffness:
     """The stiffness estimate, with gamma at the initial state (its largest over the
-    agents, evaluated in blocks of MAP_COLUMNS agents)."""
+    agents; over ``check_agents`` of a large team: those with the largest states)."""
     spec, law, artifact = run.spec, run.law, run.artifact
     n, m = spec.n, spec.m
     gam_f = run.fns[artifact.manifest.stage_functions(law)["gam"]]
+    idx = check_agents(m, np.abs(run.S).max(axis=1)) if m else None
+    S, C = (run.S, run.C) if idx is None else (run.S[idx], run.C[idx])
     gmax = np.full(n, -np.inf) if m else np.zeros(n)
-    for j0, j1 in column_blocks(m):
+    for j0, j1 in column_blocks(S.shape[0]):
         K = j1 - j0
         zeros = np.zeros((n, K))
         gam0 = np.asarray(gam_f.map(K)(*abi.stage_args(
-            s=run.S[j0:j1].T, e=zeros, ed=zeros, t=np.zeros((1, K)), c=run.C[j0:j1].T,
+            s=S[j0:j1].T, e=zeros, ed=zeros, t=np.zeros((1, K)), c=C[j0:j1].T,
             g=np.tile(run.glob[:, None], (1, K)))))
         gmax = np.maximum(gmax, np.max(gam0, axis=1))
     return stiffness_estimate(run.graph, gmax, run.delta,

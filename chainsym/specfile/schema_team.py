@@ -75,7 +75,8 @@ class TeamReader(AgentReader):
         pins = sorted((self.agent_ref(name, child_path(lpath, name), agents),
                        self.number(w, child_path(lpath, name), positive=True))
                       for name, w in pins_raw.items())
-        self.check_reachable(path, agents, edges, directed, [j for j, _ in pins])
+        if not _connected(kind, directed, m):
+            self.check_reachable(path, agents, edges, directed, [j for j, _ in pins])
         return Graph(directed=directed, edges=edges, leader=tuple(pins))
 
     def edge_list(self, value: Any, path: str, index: Team,
@@ -162,7 +163,10 @@ class TeamReader(AgentReader):
         src = [np.full(pins.size, m), edges.src] + ([] if directed else [edges.dst])
         dst = [pins, edges.dst] + ([] if directed else [edges.src])
         src_a, dst_a = np.concatenate(src), np.concatenate(dst)
-        G = sps.csr_matrix((np.ones(src_a.size, dtype=np.int8), (src_a, dst_a)),
+        order = np.argsort(src_a, kind="stable")
+        indptr = np.zeros(m + 2, dtype=np.int64)
+        np.cumsum(np.bincount(src_a, minlength=m + 1), out=indptr[1:])
+        G = sps.csr_matrix((np.ones(src_a.size, dtype=np.int8), dst_a[order], indptr),
                            shape=(m + 1, m + 1))
         order = breadth_first_order(G, m, directed=True, return_predecessors=False)
         reached = np.zeros(m + 1, dtype=bool)
@@ -192,6 +196,14 @@ class TeamReader(AgentReader):
         allowed = {"t": T_SYM}
         return Leader(init=init, velocities=tuple(
             self.expr(vel[v], child_path(vpath, v), allowed) for v in names))
+
+
+def _connected(kind: str | None, directed: bool, m: int) -> bool:
+    """Whether a generated graph reaches every agent from any one: undirected kinds other
+    than random, a directed ring of at least 3 agents and a directed complete graph."""
+    if kind is None or kind == "random":
+        return False
+    return not directed or kind == "complete" or (kind == "ring" and m >= 3)
 
 
 def _random_senders(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
