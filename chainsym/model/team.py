@@ -101,10 +101,10 @@ def _digest(a: np.ndarray | None, dtype: str = "<f8") -> Any:
 
 
 def _row(a: np.ndarray | None) -> Any:
-    """The common row of a broadcast (count-team) array, canonical; else its digest."""
+    """The row every agent shares (a count team's), canonical; else the array's digest."""
     if a is None:
         return None
-    if a.ndim == 2 and a.shape[0] and a.strides[0] == 0:
+    if a.ndim == 2 and a.shape[0] and (a.strides[0] == 0 or bool(np.all(a == a[0]))):
         return [repr(float(v)) for v in a[0]]
     return _digest(a)
 

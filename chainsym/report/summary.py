@@ -128,7 +128,7 @@ def run_context(spec: Spec, law: str) -> dict:
         position, heading, params = [0, 1], None, {}
 
     def per_agent(a) -> dict:
-        if a is None or large or not a.shape[1]:
+        if a is None or not a.shape[1]:
             return {}
         return dict(zip(names, a.tolist()))
     leader = [[team.names[j], w] for j, w in spec.graph.leader]
@@ -137,13 +137,14 @@ def run_context(spec: Spec, law: str) -> dict:
              {"directed": spec.graph.directed,
               "edges": [[names[i], names[j], w] for i, j, w in spec.graph.edges],
               "leader": leader})
+    gains = {"K": list(ctl.K), "Gamma": list(ctl.Gamma), "gamma_a": ctl.gamma_a}
+    if not large:
+        gains.update(a_bar=per_agent(team.a_bar), a_hat0=per_agent(team.a_hat0))
     return {
         "chainsym_version": __version__,
-        **({} if large else {"agent_names": names}),
-        "eps": per_agent(team.eps),
-        "agent_parameters": params,
-        "gains": {"K": list(ctl.K), "Gamma": list(ctl.Gamma), "gamma_a": ctl.gamma_a,
-                  "a_bar": per_agent(team.a_bar), "a_hat0": per_agent(team.a_hat0)},
+        **({} if large else {"agent_names": names, "eps": per_agent(team.eps),
+                             "agent_parameters": params}),
+        "gains": gains,
         "smoothing": {"decay": ctl.decay, "floor": ctl.floor},
         "graph": graph,
         "configuration": config,
