@@ -1,5 +1,6 @@
-"""The team, graph and leader parts of a spec: the agents (listed or counted), the
-communication graph (listed or generated) and the leader's path.
+"""The team, graph and leader parts of a spec: the agents (listed or counted, read by
+schema_agents.py), the communication graph (listed or generated, as arrays) and the
+leader's path.
 
 Undirected graphs store every edge once as ``(from, to, w)`` with ``Graph.directed`` False,
 meaning ``a_{to,from} = a_{from,to} = w``; leader pins are sorted by agent index.
