@@ -290,3 +290,28 @@ def test_small_team_summary_keeps_per_agent_entries(chained4_spec, build) -> Non
     assert res.summary.agent_arrays() is None and "agent_statistics" not in doc
     assert doc["agent_names"] == ["c1", "c2", "c3", "c4"]
     assert isinstance(res.summary.agents, AgentTable)
+
+
+def test_checks_in_blocks_give_the_same_figures(paper_spec, build, monkeypatch) -> None:
+    """The stiffness estimate and beta's turn rate evaluated in blocks of 2 columns equal
+    the figures of one call over every agent (each column is evaluated alone)."""
+    from chainsym.runtime import preflight
+    from chainsym.runtime.simulate import simulate
+    spec = paper_spec.with_simulation(t_final=0.2, record_every=20)
+    art = build(spec)
+    whole = simulate(spec, "adaptive", artifact=art)
+    monkeypatch.setattr(preflight, "MAP_COLUMNS", 2)
+    blocks = simulate(spec, "adaptive", artifact=art)
+    assert blocks.summary.max_beta_step == whole.summary.max_beta_step > 0
+    assert blocks.summary.stiffness == whole.summary.stiffness
+    assert [a.text for a in blocks.advice] == [a.text for a in whole.advice]
+
+
+def test_check_agents_bounds_the_subset() -> None:
+    from chainsym.runtime.preflight import check_agents
+    assert check_agents(100, limit=200) is None
+    score = np.zeros(10_000)
+    score[[5, 9_999, 4_321]] = [3.0, np.nan, 2.0]
+    idx = check_agents(10_000, score, limit=100)
+    assert idx.size <= 100 and np.all(np.diff(idx) > 0)
+    assert {5, 9_999, 4_321} <= set(idx.tolist()) and {0, 9_999} <= set(idx.tolist())

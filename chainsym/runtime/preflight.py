@@ -30,8 +30,9 @@ MAP_COLUMNS = 1 << 16
 CHECK_AGENTS = 1 << 16
 
 
-def column_blocks(m: int, size: int = MAP_COLUMNS):
-    """(j0, j1) blocks of at most ``size`` of the agents 0..m-1."""
+def column_blocks(m: int, size: int | None = None):
+    """(j0, j1) blocks of at most ``size`` (MAP_COLUMNS) of the agents 0..m-1."""
+    size = size or MAP_COLUMNS
     return ((j0, min(m, j0 + size)) for j0 in range(0, m, size))
 
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..codegen import abi
-from .preflight import MAP_COLUMNS, check_agents, column_blocks
+from . import preflight
+from .preflight import check_agents, column_blocks
 
 
 def _kinematic(artifact, L, C):
@@ -84,7 +85,7 @@ def beta_steps(run, data: dict) -> tuple[float, float]:
     mid_f = run.fns[artifact.manifest.stage_functions("kinematic")["mid"]]
     beta, qs = Lk.slot("state", "beta"), Lk.slot("state", "q")
     q = data["q"] if spec.form == "A" else data["x"]
-    per = max(1, MAP_COLUMNS // max(1, m))          # samples per block (small teams)
+    per = max(1, preflight.MAP_COLUMNS // max(1, m))  # samples per block (small teams)
     smax = np.zeros(N)
     for k0 in range(0, N, per):
         k1 = min(N, k0 + per)
