@@ -50,7 +50,7 @@ def plot_context(spec, law: str) -> PlotContext:
     if inertia:
         names = list(model.parameter_names)
         cols = [names.index(a) for a in inertia]
-        true = np.array([[a.parameters[c] for c in cols] for a in spec.agents])
+        true = np.array(spec.agents.parameters[:, cols], dtype=float)
     # the kinematic law's plotted inputs are the velocities u (velocity_limits), the
     # dynamic laws' the actuator inputs tau (input_limits)
     kinematic = law == "kinematic"

@@ -6,6 +6,7 @@ contributes to both rows. b_j are the leader weights.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,8 +30,12 @@ class CSRGraph:
         """e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - x_d) for Z of shape m x n (the driver's
         exchange, for the Python-side engines and checks)."""
         A = self.scipy()
-        rowsum = np.asarray(A.sum(axis=1)).ravel()
-        return Z * (rowsum + self.b)[:, None] - A @ Z - np.outer(self.b, xd)
+        return Z * self._diagonal[:, None] - A @ Z - np.outer(self.b, xd)
+
+    @functools.cached_property
+    def _diagonal(self) -> np.ndarray:
+        """sum_i a_ji + b_j per receiver j."""
+        return np.asarray(self.scipy().sum(axis=1)).ravel() + self.b
 
     def gershgorin_bound(self) -> float:
         """An upper bound on |lambda| of L + diag(b): max_j (2 d_j + b_j)."""
@@ -58,25 +63,37 @@ class CSRGraph:
         return seen[:m]
 
     def scipy(self):
+        """The matrix A = (a_ji) as a SciPy CSR matrix (made once)."""
+        return self._scipy
+
+    @functools.cached_property
+    def _scipy(self):
         import scipy.sparse as sps
         return sps.csr_matrix((self.w, self.col, self.rowptr), shape=(self.m, self.m))
 
 
 def build_csr(graph: Graph, m: int) -> CSRGraph:
-    recv, send, wts = [], [], []
-    for frm, to, w in graph.edges:
-        recv.append(to); send.append(frm); wts.append(w)
-        if not graph.directed:
-            recv.append(frm); send.append(to); wts.append(w)
-    recv_a = np.asarray(recv, dtype=np.int64)
-    send_a = np.asarray(send, dtype=np.int64)
-    w_a = np.asarray(wts, dtype=np.float64)
+    """The receiver-row CSR of ``graph`` over m agents (array operations only; an undirected
+    link is entered in both rows, the (to, from) entry before the (from, to) one)."""
+    e = graph.edges
+    if graph.directed:
+        recv_a, send_a, w_a = e.dst, e.src, e.w
+    else:
+        k = len(e)
+        recv_a, send_a = np.empty(2 * k, dtype=np.int64), np.empty(2 * k, dtype=np.int64)
+        recv_a[0::2], recv_a[1::2] = e.dst, e.src
+        send_a[0::2], send_a[1::2] = e.src, e.dst
+        w_a = np.repeat(e.w, 2)
+    recv_a = np.asarray(recv_a, dtype=np.int64)
+    send_a = np.asarray(send_a, dtype=np.int64)
+    w_a = np.asarray(w_a, dtype=np.float64)
     order = np.lexsort((send_a, recv_a))
     recv_a, send_a, w_a = recv_a[order], send_a[order], w_a[order]
     counts = np.bincount(recv_a, minlength=m) if recv_a.size else np.zeros(m, dtype=np.int64)
     rowptr = np.zeros(m + 1, dtype=np.int64)
     np.cumsum(counts, out=rowptr[1:])
     b = np.zeros(m)
-    for j, w in graph.leader:
-        b[j] += w
+    if graph.leader:
+        j, w = zip(*graph.leader)
+        np.add.at(b, np.asarray(j, dtype=np.int64), np.asarray(w, dtype=np.float64))
     return CSRGraph(m, rowptr, send_a, w_a, b)

@@ -35,7 +35,7 @@ def switch_times(spec: Spec) -> list[float]:
 
 
 def _names(spec: Spec, missing) -> list[str]:
-    return [spec.agents[int(j)].name for j in missing]
+    return [spec.agents.names[int(j)] for j in missing]
 
 
 def shown(names: list[str], limit: int = SHOWN) -> str:
@@ -105,7 +105,7 @@ def settings(spec: Spec) -> dict | None:
     net = spec.network
     if net is None:
         return None
-    names = [a.name for a in spec.agents]
+    names = spec.agents.names
     return {
         "delay": net.delay, "delay_steps": net.delay_steps(spec.simulation.dt),
         "loss": net.loss, "noise": net.noise, "seed": net.seed,

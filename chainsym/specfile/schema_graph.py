@@ -1,51 +1,49 @@
 """The communication graph of a spec: ``graph`` and the graphs of ``network.schedule``
-(listed or generated edges, and the agents that hear the leader).
+(listed or generated edges, as arrays, and the agents that hear the leader).
 
 Undirected graphs store every edge once as ``(from, to, w)`` with ``Graph.directed`` False,
 meaning ``a_{to,from} = a_{from,to} = w``; leader pins are sorted by agent index.
 Reachability from the leader is checked over one graph (``graph`` without a schedule) or
-over the union of the graphs in force (with a schedule, ``schema_network``).
+over the union of the graphs in force (with a schedule, ``schema_network``), by a
+breadth-first search over the sparse graph.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ..model.spec import Agent, Graph
+from ..model.spec import Graph
+from ..model.team import LARGE_TEAM, Edges, Team
 from .schema_base import Reader, describe, did_you_mean
 from .yamlsafe import child_path, index_path
 
 GRAPH_KINDS = ("ring", "path", "complete", "star", "random")
 MAX_EDGES = 10_000_000
-_GRAPH_KEYS = ("directed", "edges", "kind", "degree", "seed", "leader")
 
 
 def unreached(m: int, graphs: Sequence[Graph]) -> list[int]:
     """The agents (indices, in order) that the leader reaches in none of ``graphs`` taken
     together: a breadth-first search from the agents that hear the leader in any of them,
-    along from -> to edges of any of them (both ways for an undirected graph)."""
-    adjacency: list[list[int]] = [[] for _ in range(m)]
-    reached = [False] * m
-    queue: deque[int] = deque()
+    along from -> to edges of any of them (both ways for an undirected graph), the leader
+    as an extra node m."""
+    import scipy.sparse as sps
+    from scipy.sparse.csgraph import breadth_first_order
+    src, dst = [], []
     for g in graphs:
-        for a, b, _ in g.edges:
-            adjacency[a].append(b)
-            if not g.directed:
-                adjacency[b].append(a)
-        for j, _ in g.leader:
-            if not reached[j]:
-                reached[j] = True
-                queue.append(j)
-    while queue:
-        a = queue.popleft()
-        for b in adjacency[a]:
-            if not reached[b]:
-                reached[b] = True
-                queue.append(b)
-    return [i for i in range(m) if not reached[i]]
+        e = g.edges if isinstance(g.edges, Edges) else Edges.from_triples(g.edges)
+        pins = np.array([j for j, _ in g.leader], dtype=np.int64)
+        src += [np.full(pins.size, m, dtype=np.int64), e.src] + ([] if g.directed else [e.dst])
+        dst += [pins, e.dst] + ([] if g.directed else [e.src])
+    src_a = np.concatenate(src).astype(np.int64) if src else np.zeros(0, np.int64)
+    dst_a = np.concatenate(dst).astype(np.int64) if dst else np.zeros(0, np.int64)
+    G = sps.csr_matrix((np.ones(src_a.size, dtype=np.int8), (src_a, dst_a)),
+                       shape=(m + 1, m + 1))
+    order = breadth_first_order(G, m, directed=True, return_predecessors=False)
+    reached = np.zeros(m + 1, dtype=bool)
+    reached[order] = True
+    return [int(j) for j in np.flatnonzero(~reached[:m])]
 
 
 def shown_names(names: Sequence[str], limit: int = 10) -> str:
@@ -56,16 +54,17 @@ def shown_names(names: Sequence[str], limit: int = 10) -> str:
 class GraphReader(Reader):
     """graph, and the graphs of network.schedule."""
 
-    def agent_ref(self, value: Any, path: str, index: Mapping[str, int]) -> int:
+    def agent_ref(self, value: Any, path: str, team: Team) -> int:
         if not isinstance(value, str):
             raise self.error(path, f"expected an agent name, got {describe(value)}",
                              "write the agent's name (quote names that look like numbers)")
-        if value not in index:
+        try:
+            return team.index(value)
+        except ValueError:
             raise self.error(path, f"unknown agent {value!r}",
-                             did_you_mean(value, list(index), "agents"))
-        return index[value]
+                             did_you_mean(value, team.names[:LARGE_TEAM], "agents")) from None
 
-    def graph(self, value: Any, path: str, agents: Sequence[Agent], reachable: bool = True,
+    def graph(self, value: Any, path: str, agents: Team, reachable: bool = True,
               extra: Sequence[str] = (), hints: Mapping[str, str] | None = None) -> Graph:
         """One graph. ``reachable``: every agent must be reachable from the leader in it (a
         graph without a schedule); ``extra``: further keys the mapping may hold (a schedule
@@ -88,8 +87,8 @@ class GraphReader(Reader):
                              "star|random")
         directed = (False if data.get("directed") is None else
                     self.boolean(data["directed"], child_path(path, "directed")))
-        index = {a.name: i for i, a in enumerate(agents)}
         m = len(agents)
+        kind: str | None = None
         if generated:
             kind = self.choice(data["kind"], child_path(path, "kind"), GRAPH_KINDS)
             for key in ("degree", "seed"):
@@ -99,21 +98,22 @@ class GraphReader(Reader):
                                      f"remove {key} or use kind: random")
             edges = self.generated_edges(kind, m, directed, data, path)
         else:
-            edges = self.edge_list(data["edges"], child_path(path, "edges"), index, directed)
+            edges = Edges.from_triples(self.edge_list(data["edges"], child_path(path, "edges"),
+                                                      agents, directed))
         lpath = child_path(path, "leader")
         pins_raw = self.names_mapping(data["leader"], lpath, "agent names to weights")
         if not pins_raw:
             raise self.error(lpath, "no agent hears the leader",
                              "give at least one agent and its weight, e.g. {r1: 1.0}")
-        pins = sorted((self.agent_ref(name, child_path(lpath, name), index),
+        pins = sorted((self.agent_ref(name, child_path(lpath, name), agents),
                        self.number(w, child_path(lpath, name), positive=True))
                       for name, w in pins_raw.items())
-        graph = Graph(directed=directed, edges=tuple(edges), leader=tuple(pins))
-        if reachable:
+        graph = Graph(directed=directed, edges=edges, leader=tuple(pins))
+        if reachable and not _connected(kind, directed, m):
             self.check_reachable(path, agents, [graph])
         return graph
 
-    def edge_list(self, value: Any, path: str, index: Mapping[str, int],
+    def edge_list(self, value: Any, path: str, index: Team,
                   directed: bool) -> list[tuple[int, int, float]]:
         items = self.seq(value, path, max_len=MAX_EDGES, what="edges")
         edges: list[tuple[int, int, float]] = []
@@ -140,23 +140,32 @@ class GraphReader(Reader):
         return edges
 
     def generated_edges(self, kind: str, m: int, directed: bool, data: Mapping[str, Any],
-                        path: str) -> list[tuple[int, int, float]]:
-        """Edges of a ring, path, star, complete or random graph over agents in order."""
+                        path: str) -> Edges:
+        """Edges of a ring, path, star, complete or random graph over agents in order, as
+        arrays."""
         kpath = child_path(path, "kind")
+        gen: dict[str, Any] = {"kind": kind}
         if kind == "complete":
             size = m * (m - 1) // (1 if directed else 2)
             if size > MAX_EDGES:
                 raise self.error(kpath, f"a complete graph on {m} agents has {size} edges "
                                  f"(more than {MAX_EDGES})", "use kind: random or ring")
-            return [(i, j, 1.0) for i in range(m) for j in range(m)
-                    if i != j and (directed or i < j)]
+            if directed:            # every (i, j), i != j, in row order
+                src = np.repeat(np.arange(m), m - 1)
+                off = np.tile(np.arange(m - 1), m)
+                dst = off + (off >= src)
+            else:
+                src, dst = np.triu_indices(m, 1)
+            return Edges.of(src, dst, 1.0, gen)
+        i = np.arange(m, dtype=np.int64)
         if kind == "path":
-            return [(i, i + 1, 1.0) for i in range(m - 1)]
+            return Edges.of(i[:-1], i[1:], 1.0, gen)
         if kind == "ring":
-            ring = [(i, i + 1, 1.0) for i in range(m - 1)]
-            return ring + ([(m - 1, 0, 1.0)] if m >= 3 else [])
+            if m >= 3:
+                return Edges.of(i, np.roll(i, -1), 1.0, gen)
+            return Edges.of(i[:-1], i[1:], 1.0, gen)
         if kind == "star":
-            return [(0, j, 1.0) for j in range(1, m)]
+            return Edges.of(np.zeros(max(m - 1, 0), dtype=np.int64), i[1:], 1.0, gen)
         degree = (2 if data.get("degree") is None else
                   self.integer(data["degree"], child_path(path, "degree"), minimum=1))
         seed = (1 if data.get("seed") is None else
@@ -165,28 +174,53 @@ class GraphReader(Reader):
         if m * k > MAX_EDGES:
             raise self.error(child_path(path, "degree"), f"the random graph would have "
                              f"{m * k} edges (more than {MAX_EDGES})", "lower degree")
-        rng = np.random.default_rng(seed)
-        edges: list[tuple[int, int, float]] = []
-        seen: set[tuple[int, int]] = set()
-        for i in range(m):
-            if k == 0:
-                continue
-            # Same draw as rng.choice(<agents other than i>, k, replace=False).
-            for j in rng.choice(m - 1, size=k, replace=False):
-                j = int(j) + (1 if j >= i else 0)
-                key = (j, i) if directed else (min(i, j), max(i, j))
-                if key not in seen:
-                    seen.add(key)
-                    edges.append((j, i, 1.0))
-        return edges
+        gen.update(degree=degree, seed=seed)
+        if k == 0:
+            return Edges.of(np.zeros(0), np.zeros(0), 1.0, gen)
+        draws = _random_senders(np.random.default_rng(seed), m, k)       # m x k, not i
+        recv = np.repeat(i, k)
+        send = draws.ravel()
+        keys = (send * m + recv if directed else
+                np.minimum(send, recv) * m + np.maximum(send, recv))
+        _, first = np.unique(keys, return_index=True)
+        keep = np.sort(first)                 # the first of every duplicate, in draw order
+        return Edges.of(send[keep], recv[keep], 1.0, gen)
 
-    def check_reachable(self, path: str, agents: Sequence[Agent], graphs: Sequence[Graph],
+    def check_reachable(self, path: str, agents: Team, graphs: Sequence[Graph],
                         hint: str | None = None, where: str = "") -> None:
         """Every agent must be reachable from the leader along from -> to edges of
         ``graphs`` (taken together)."""
-        missing = [agents[i].name for i in unreached(len(agents), graphs)]
+        missing = unreached(len(agents), graphs)
         if missing:
+            names = [agents.names[j] for j in missing[:11]]
             raise self.error(path, f"{len(missing)} agent(s) cannot be reached from the "
-                             f"leader{where}: {shown_names(missing)}",
+                             f"leader{where}: {shown_names(names)}",
                              hint or "add edges from reached agents towards them "
                              "(from -> to) or list them under graph.leader")
+
+
+def _connected(kind: str | None, directed: bool, m: int) -> bool:
+    """Whether a generated graph reaches every agent from any one: undirected kinds other
+    than random, a directed ring of at least 3 agents and a directed complete graph."""
+    if kind is None or kind == "random":
+        return False
+    return not directed or kind == "complete" or (kind == "ring" and m >= 3)
+
+
+def _random_senders(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
+    """m x k senders, row i k distinct agents other than i. Up to LARGE_TEAM agents, row i
+    is rng.choice(<agents other than i>, k, replace=False) drawn row by row (the graphs
+    chainsym always made); above, one vectorised draw: k uniform choices per row among
+    the m - 1 others, the rows with a repeat drawn again until none has one."""
+    if m <= LARGE_TEAM:
+        rows = np.stack([rng.choice(m - 1, size=k, replace=False) for _ in range(m)])
+    else:
+        rows = rng.integers(0, m - 1, size=(m, k))
+        while True:
+            s = np.sort(rows, axis=1)
+            again = np.flatnonzero((s[:, 1:] == s[:, :-1]).any(axis=1))
+            if not again.size:
+                break
+            rows[again] = rng.integers(0, m - 1, size=(again.size, k))
+    rows = rows.astype(np.int64)
+    return rows + (rows >= np.arange(m)[:, None])
