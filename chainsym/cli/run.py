@@ -124,6 +124,9 @@ def cmd_simulate(args) -> int:
     s = res.summary
     if not args.quiet:
         _print_agents(s.agents)
+        if s.lost_fraction is not None:
+            print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
+                  f"({100 * s.lost_fraction:.3g} %)")
     print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s.t_reached:g} s, "
           f"{s.steps} steps in {s.wall_time_s:.2f} s; results in {out_dir}")
     if not res.complete:
