@@ -216,11 +216,10 @@ typedef struct {
 } cs_ctx;
 
 /* the leader's part of stage st at time ts: derivative, x_d, x_d', h; the RK4 sums */
-static inline void cs_leader_stage(cs_ctx *X, cs_int k, int st, double ts) {
+static inline void cs_leader_stage(cs_ctx *X, int st, double ts) {
   const double dt = X->P->dt;
   double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
   cs_glob(st == 0 ? X->sd : X->sdt, ts, X->P->g, X->kd, xd, xdd, H);
-  if (X->P->net) cs_net_put_leader(X->P, k, st, xd, xdd);
   if (st == 0)
     for (int k = 0; k < CS_N; ++k)
       if (fabs(xdd[k]) > X->xd_dot_max[k]) X->xd_dot_max[k] = fabs(xdd[k]);
@@ -300,11 +299,18 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
          all its inputs of an agent before it writes anything of that agent) */
       const double *Xs = st == 0 ? X->S0 : X->St;
       const double *xd = X->xdb[st & 1], *xdd = X->xddb[st & 1], *H = X->Hb[st & 1];
+      /* the leader's ring is written here, not in cs_leader_stage: a call inside it made
+         the compiler contract the leader's RK4 sums differently (the ideal runs' rounding
+         changed); kept apart, the ideal path compiles as it did without the network */
       if (par) {
 #pragma omp single
-        cs_leader_stage(X, k, st, ts);
+        {
+          cs_leader_stage(X, st, ts);
+          if (P->net) cs_net_put_leader(P, k, st, xd, xdd);
+        }
       } else {
-        cs_leader_stage(X, k, st, ts);
+        cs_leader_stage(X, st, ts);
+        if (P->net) cs_net_put_leader(P, k, st, xd, xdd);
       }
       /* the flag was raised in the previous step's last stage, before the barrier of the
          single above: every thread reads the same value here */
