@@ -97,7 +97,7 @@ def test_vectors(spec, d, law_fn, progress=None) -> tuple[list[tuple[int, list, 
     from ..codegen.layout import make_layout
     from ..pipeline import build, simulate
     from ..runtime.graph import build_csr
-    from ..runtime.simulate import constants, globals_vector
+    from ..runtime.initial import constants, globals_vector
     sim = spec.simulation
     t_final = min(VECTOR_T_FINAL, sim.t_final)
     steps = max(1, int(round(t_final / sim.dt)))

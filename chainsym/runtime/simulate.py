@@ -12,7 +12,6 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -30,6 +29,7 @@ from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .exchange import net_setup
 from .graph import CSRGraph, build_csr
+from .initial import constants, globals_vector, heading_notes, heading_wraps, initial_state  # noqa: F401
 from .outcome import Advice, Outcome, StopKind, StopReason
 from .preflight import (Stiffness, check_agents, check_invertible, column_blocks,
                         stiffness_estimate, turn_rate_advice, turn_step_advice)
@@ -71,76 +71,6 @@ class SimulationResult(Outcome):
     artifact: Artifact | None = None
     advice: list[Advice] = field(default_factory=list)
 
-
-def heading_wraps(spec: Spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(agents, given, equivalent) arrays of the agents whose initial heading (model.heading)
-    lies outside (-pi, pi]: the run starts them at the equivalent angle, the same pose, so
-    that the law does not unwind whole turns."""
-    model = spec.model
-    k = getattr(model, "heading", None)
-    if k is None or not spec.m:
-        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
-    th = spec.agents.init[:, k]
-    j = np.flatnonzero(~((-math.pi < th) & (th <= math.pi)))
-    th = th[j]
-    return j, th, th - 2 * math.pi * np.ceil((th - math.pi) / (2 * math.pi))
-
-def heading_notes(spec: Spec) -> list[str]:
-    idx, given, equiv = heading_wraps(spec)
-    if not idx.size:
-        return []
-    name = spec.model.configuration[spec.model.heading]
-    shown = ", ".join(f"{spec.agents.names[int(j)]} {name} = {th:.6g} -> {eq:.6g}"
-                      for j, th, eq in zip(idx[:5], given[:5].tolist(), equiv[:5].tolist()))
-    more = f" and {idx.size - 5} more" if idx.size > 5 else ""
-    return [f"heading: {idx.size} agent(s) start outside (-pi, pi]: {shown}{more}; they "
-            f"start at the equivalent angle (the same pose) so that the law does not unwind "
-            f"whole turns"]
-
-def initial_state(spec: Spec, L: Layout) -> np.ndarray:
-    team = spec.agents
-    S = np.zeros((spec.m, L.ns))
-    S[:, L.slot("state", "q")] = team.init
-    idx, _, eq = heading_wraps(spec)
-    if idx.size:
-        S[idx, spec.model.heading] = eq
-    S[:, L.slot("state", "beta")] = team.beta0
-    if L.law == "adaptive":
-        S[:, L.slot("state", "a_hat")] = team.a_hat0
-    return S
-
-def constants(spec: Spec, L: Layout) -> np.ndarray:
-    team = spec.agents
-    C = np.zeros((spec.m, L.nc))
-    ctl = spec.controller
-    slot = {name: L.slot("consts", name) for name, _ in L.entries("consts")}
-    C[:, slot["params"]] = team.parameters
-    C[:, slot["eps"]] = team.eps
-    C[:, slot["K"]] = ctl.K[:2] if ctl.K else 0.0
-    if L.p:
-        C[:, slot["Gamma"]] = ctl.Gamma
-        C[:, slot["a_bar"]] = team.a_bar
-    C[:, slot["gamma_a"]] = ctl.gamma_a
-    if L.offsets:
-        C[:, slot["offset"]] = team.offsets(spec.n)
-    return C
-
-def globals_vector(spec: Spec, L: Layout, delta: np.ndarray | None = None) -> np.ndarray:
-    """g = [decay, floor, delta] (delta 0 until known)."""
-    g = np.zeros(L.ng)
-    g[L.slot("globals", "decay")] = spec.controller.decay
-    g[L.slot("globals", "floor")] = spec.controller.floor
-    if delta is not None:
-        g[L.slot("globals", "delta")] = delta
-    model = spec.model
-    for entry, limits in (("tau_lim", getattr(model, "input_limits", None)),
-                          ("u_lim", getattr(model, "velocity_limits", None))):
-        sl = L.slot("globals", entry)
-        if sl.stop > sl.start:
-            g[sl] = [v for _, lo, hi in limits for v in (lo, hi)]
-    if L.phi:
-        g[L.slot("globals", "phi")] = spec.controller.boundary_layer
-    return g
 
 def _empty_graph() -> CSRGraph:
     z = np.zeros(0, dtype=np.int64)

@@ -39,7 +39,7 @@ def _chosen(E: np.ndarray, Ck: np.ndarray, Lk) -> np.ndarray | None:
 def beta_rate(artifact, fns, spec, L, graph, S, C, glob, out, xd_out) -> float:
     """max |beta'| over the agents at t = 0, from the kinematic law (inf when any is not
     finite)."""
-    from .simulate import globals_vector
+    from .initial import globals_vector
     n = spec.n
     Lk, Ck = _kinematic(artifact, L, C)
     z = out[:, L.slot("out", "z")]
