@@ -150,6 +150,57 @@ def leader_delta(artifact, t_final: float = 20.0, dt: float = 1e-3) -> np.ndarra
                                  globals_vector(spec, L))
 
 
+@dataclass
+class DynCase:
+    """Plain inputs of one dynamic-law scenario (handc/dynamic.c): the graph, the per-agent
+    parameters in chainsym's constants order, the initial state in its state order (the
+    velocities u as the spec gives them: 0 until matched), the leader."""
+    law: str
+    m: int
+    rowptr: np.ndarray
+    col: np.ndarray
+    w: np.ndarray
+    b: np.ndarray
+    par: np.ndarray          # m x 12: mass, inertia, R, L, eps, K1, K2, Gamma1, Gamma2,
+                             #         a_bar1, a_bar2, gamma_a
+    S0: np.ndarray           # m x ns: X, Y, theta, u1, u2, beta (, a_hat1, a_hat2)
+    sd0: np.ndarray          # 3
+    decay: float
+    floor: float
+    delta: np.ndarray        # 3
+    phi: float               # boundary layer (robust)
+    matched: bool            # simulation.initial_velocity == "matched"
+    gamma3: float = P_BOUND
+    p_amp: float = P_AMP
+    vd: float = VD
+    w_amp: float = W_AMP
+    w_freq: float = W_FREQ
+
+
+def dyn_case_from_spec(spec, delta, law: str) -> DynCase:
+    """The hand C's inputs of a dynamic-law run of the paper robot, read from the Spec's
+    agents and controller (not from chainsym's packed vectors)."""
+    from chainsym.runtime.graph import build_csr
+    names = [p for p, _ in spec.model.parameters]
+    model = spec.model
+    if (sorted(names) != ["I", "L", "R", "m"] or model.disturbance_bound != 0
+            or model.input_limits or model.disturbance_force is not None):
+        raise ValueError("handc/dynamic.c is the paper robot (parameters m, I, R, L; rho = 0; "
+                         "no input limits, no disturbance force)")
+    ctl = spec.controller
+    g = build_csr(spec.graph, spec.m)
+    at = [names.index(p) for p in ("m", "I", "R", "L")]
+    par = np.array([[a.parameters[k] for k in at] + list(a.eps) + list(ctl.K[:2]) + list(ctl.Gamma)
+                    + list(a.a_bar) + [ctl.gamma_a] for a in spec.agents], dtype=float)
+    S0 = np.array([list(a.init) + [0.0, 0.0] + list(a.beta0)
+                   + (list(a.a_hat0) if law == "adaptive" else []) for a in spec.agents],
+                  dtype=float)
+    return DynCase(law, spec.m, g.rowptr, g.col, g.w, g.b, par, S0,
+                   np.array(spec.leader.init, dtype=float), ctl.decay, ctl.floor,
+                   np.asarray(delta, dtype=float), float(ctl.boundary_layer),
+                   spec.simulation.initial_velocity == "matched")
+
+
 class ChainsymRun:
     """chainsym's engine for a spec, set up as chainsym.runtime.simulate does."""
 
@@ -195,10 +246,12 @@ def rel_err(a: np.ndarray, ref: np.ndarray) -> float:
 # n steps from step 0, state() as m x 4 (X, Y, theta, beta)
 
 class EngineImpl:
-    """chainsym's CompiledEngine or VMEngine: one run() call advances n steps."""
+    """chainsym's CompiledEngine or VMEngine: one run() call advances n steps. state():
+    X, Y, theta, beta, or (full) the law's whole state."""
 
-    def __init__(self, cr):
+    def __init__(self, cr, full: bool = False):
         self.cr = cr
+        self.full = full
         self.m = cr.m
         self.S0, self.sd0 = cr.S.copy(), cr.sd.copy()
 
@@ -213,10 +266,12 @@ class EngineImpl:
             raise RuntimeError(f"chainsym engine stopped: {res}")
 
     def state(self) -> np.ndarray:
-        return self.cr.kin_state()
+        return self.cr.S.copy() if self.full else self.cr.kin_state()
 
 
 class HandImpl:
+    """handc.HandC or handc.DynHandC (its state() in chainsym's layout)."""
+
     def __init__(self, h):
         self.h = h
         self.m = h.m

@@ -63,6 +63,7 @@ class Ctx:
         from chainsym.pipeline import build
         self.args = args
         self.root = cases.cache_root(args.root)
+        self._extra = {}
         spec10 = cases.make_spec(10, t_final=1.0, record_every=1000)
         self.gen_times = {}
         t0 = time.perf_counter()
@@ -84,18 +85,46 @@ class Ctx:
         if not self.libmvec:
             log("WARNING: the simd hand-C build does not call libmvec (_ZGV* symbols)")
 
-    def spec(self, m, law="kinematic", graph=None, t_final=1.0, record_every=1000):
+    def spec(self, m, law="kinematic", graph=None, t_final=1.0, record_every=1000,
+             boundary_layer=None):
         d = cases.team_dict(m, graph=graph or self.args.graph, law=law, delta=self.delta,
                             t_final=t_final, record_every=record_every)
         if law != "kinematic":
             # the adaptive law diverges within ~10 steps from the +-2 m box (docs/math.md, section 12:
             # Gamma against a fast transient); the dynamic laws start from a +-1 m box
             d["team"]["initial"]["box"] = [[-1, 1], [-1, 1], [-0.5, 0.5]]
+        if boundary_layer:
+            d["controller"]["boundary_layer"] = float(boundary_layer)
         return cases.spec_of(d)
 
+    def artifact(self, spec, backend="compiled", fast=False):
+        """The artifact of spec: the set-up's (one for every m), or for a spec with a
+        boundary layer (other kernels: sat instead of sign) one built on first use."""
+        if backend == "vm":
+            return self.art_vm
+        if not spec.controller.boundary_layer:
+            return self.art_fast if fast else self.art
+        from chainsym.pipeline import build
+        key = ("bl", spec.controller.boundary_layer, fast)
+        if key not in self._extra:
+            t0 = time.perf_counter()
+            self._extra[key] = build(spec, root=self.root, fast_math=fast)
+            self.gen_times[f"boundary_layer{'_fast' if fast else ''}"] = (
+                time.perf_counter() - t0, self._extra[key].hit)
+        return self._extra[key]
+
     def engine(self, spec, law="kinematic", backend="compiled", threads=1, fast=False):
-        art = {"compiled": self.art_fast if fast else self.art, "vm": self.art_vm}[backend]
-        return cases.EngineImpl(cases.ChainsymRun(spec, art, law, self.delta, threads=threads))
+        art = self.artifact(spec, backend, fast)
+        return cases.EngineImpl(cases.ChainsymRun(spec, art, law, self.delta, threads=threads),
+                                full=law != "kinematic")
+
+    def dyn_hand(self, case, variant, dt=1e-3, match=True):
+        """The hand C of a dynamic law (handc/dynamic.c), its initial velocities matched
+        by its own kinematic law when the spec says so."""
+        h = handc.DynHandC(self.libs[variant], case, dt)
+        if match and case.matched:
+            h.match(0)
+        return cases.HandImpl(h)
 
     def hand(self, case, variant="scalar", threads=1, dt=1e-3):
         return cases.HandImpl(handc.HandC(self.libs[variant], case, dt, threads=threads))

@@ -1,11 +1,14 @@
-"""Build and load the hand-written C baseline (benchmarks/handc/kinematic.c) through ctypes.
+"""Build and load the hand-written C comparators (benchmarks/handc/*.c) through ctypes.
 
-Variants (all from the same source):
+Variants of handc/kinematic.c (the kinematic law):
   scalar  cc -O3 -march=native                                  strict IEEE, one thread
   simd    cc -O3 -march=native -ffast-math -fno-builtin-cos -fopenmp-simd -DHANDC_SIMD
           (libmvec sin/cos; see the comment at the top of kinematic.c)
   omp     the simd flags + -fopenmp                               threads over agents
   scalar-recompute  scalar, recomputing sin/cos in the law loop (diagnostic)
+Variants of handc/dynamic.c (the dynamic laws, one thread):
+  ada-scalar, ada-simd   the adaptive law, with the scalar / simd flags above
+  rob-scalar, rob-simd   the robust law (boundary layer), the same flags + -DHANDC_ROBUST
 """
 
 from __future__ import annotations
@@ -22,13 +25,20 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "handc" / "kinematic.c"
+DYN_SOURCE = HERE / "handc" / "dynamic.c"
 BASE = ("-O3", "-march=native", "-fPIC", "-shared")
+SIMD = ("-ffast-math", "-fno-builtin-cos", "-fopenmp-simd", "-DHANDC_SIMD")
 VARIANTS = {
     "scalar": BASE,
-    "simd": BASE + ("-ffast-math", "-fno-builtin-cos", "-fopenmp-simd", "-DHANDC_SIMD"),
+    "simd": BASE + SIMD,
     "omp": BASE + ("-ffast-math", "-fno-builtin-cos", "-fopenmp", "-DHANDC_SIMD"),
     "scalar-recompute": BASE + ("-DHANDC_RECOMPUTE",),     # diagnostic only
+    "ada-scalar": BASE,
+    "ada-simd": BASE + SIMD,
+    "rob-scalar": BASE + ("-DHANDC_ROBUST",),
+    "rob-simd": BASE + SIMD + ("-DHANDC_ROBUST",),
 }
+SOURCES = {v: (DYN_SOURCE if v.startswith(("ada-", "rob-")) else SOURCE) for v in VARIANTS}
 
 _idx = C.c_longlong
 _dp = C.POINTER(C.c_double)
@@ -59,10 +69,12 @@ def build(variant: str, outdir: Path) -> tuple[Path, float, list[str]]:
     """Compile one variant into outdir (reused when the source and flags are unchanged);
     returns (library, seconds spent compiling, command)."""
     flags = VARIANTS[variant]
-    src = SOURCE.read_bytes()
+    source = SOURCES[variant]
+    src = source.read_bytes()
     tag = hashlib.sha256(src + " ".join(flags).encode() + compiler_version().encode())
-    lib = outdir / f"libkin_{variant}_{tag.hexdigest()[:10]}.so"
-    cmd = [cc(), *flags, str(SOURCE), "-o", str(lib), "-lm"]
+    stem = "kin" if source == SOURCE else "dyn"
+    lib = outdir / f"lib{stem}_{variant}_{tag.hexdigest()[:10]}.so"
+    cmd = [cc(), *flags, str(source), "-o", str(lib), "-lm"]
     if lib.is_file():
         return lib, 0.0, cmd
     outdir.mkdir(parents=True, exist_ok=True)
@@ -72,7 +84,7 @@ def build(variant: str, outdir: Path) -> tuple[Path, float, list[str]]:
     res = subprocess.run(cmd_tmp, capture_output=True, text=True)
     secs = time.perf_counter() - t0
     if res.returncode != 0:
-        raise RuntimeError(f"compiling {SOURCE.name} ({variant}) failed:\n{res.stderr}")
+        raise RuntimeError(f"compiling {source.name} ({variant}) failed:\n{res.stderr}")
     os.replace(tmp, lib)
     return lib, secs, cmd
 
@@ -124,4 +136,67 @@ class HandC:
 
     def state(self) -> np.ndarray:
         """m x 4 (X, Y, theta, beta), the layout of chainsym's kinematic state."""
+        return self.S.T.copy()
+
+
+class DynProblem(C.Structure):
+    _fields_ = [("m", _idx), ("dt", C.c_double), ("rowptr", _ip), ("col", _ip), ("w", _dp),
+                ("b", _dp), ("par", _dp), ("decay", C.c_double), ("floor", C.c_double),
+                ("delta", C.c_double * 3), ("gamma3", C.c_double), ("p_amp", C.c_double),
+                ("vd", C.c_double), ("w_amp", C.c_double), ("w_freq", C.c_double),
+                ("phi", C.c_double)]
+
+
+class DynHandC:
+    """One hand-C simulation of a dynamic law (handc/dynamic.c): state in SoA arrays
+    (chainsym's state order), run(step0, nsteps) advances in C; match() sets the initial
+    velocities to T eta (initial_velocity: matched)."""
+
+    def __init__(self, lib: Path, case, dt: float):
+        self.lib = C.CDLL(os.fspath(lib))
+        self.lib.dyn_run.restype = C.c_int
+        self.lib.dyn_run.argtypes = [C.POINTER(DynProblem), _idx, _idx, _dp, _dp, _dp]
+        self.lib.dyn_match.restype = None
+        self.lib.dyn_match.argtypes = [C.POINTER(DynProblem), _idx, _dp, _dp, _dp]
+        self.lib.dyn_work_size.restype = _idx
+        self.lib.dyn_work_size.argtypes = [_idx]
+        self.lib.dyn_ns.restype = C.c_int
+        self.ns = int(self.lib.dyn_ns())
+        m = case.m
+        if case.S0.shape != (m, self.ns):
+            raise ValueError(f"{lib.name} takes {self.ns} states per agent, the case has "
+                             f"{case.S0.shape[1]}")
+        self._keep = [np.ascontiguousarray(a) for a in
+                      (case.rowptr, case.col if case.col.size else np.zeros(1, np.int64),
+                       case.w if case.w.size else np.zeros(1), case.b,
+                       np.ascontiguousarray(case.par.T))]
+        rowptr, col, w, b, par = self._keep
+        P = DynProblem()
+        P.m, P.dt = m, dt
+        P.rowptr = rowptr.ctypes.data_as(_ip)
+        P.col = col.ctypes.data_as(_ip)
+        P.w, P.b, P.par = (a.ctypes.data_as(_dp) for a in (w, b, par))
+        P.decay, P.floor = case.decay, case.floor
+        for k in range(3):
+            P.delta[k] = case.delta[k]
+        P.gamma3, P.p_amp = case.gamma3, case.p_amp
+        P.vd, P.w_amp, P.w_freq = case.vd, case.w_amp, case.w_freq
+        P.phi = case.phi
+        self.P = P
+        self.m = m
+        self.work = np.zeros(int(self.lib.dyn_work_size(m)))
+        self.S = np.ascontiguousarray(case.S0.T).copy()     # ns x m (SoA)
+        self.sd = np.array(case.sd0, dtype=float)
+
+    def match(self, step0: int = 0) -> None:
+        self.lib.dyn_match(C.byref(self.P), step0, self.S.ctypes.data_as(_dp),
+                           self.sd.ctypes.data_as(_dp), self.work.ctypes.data_as(_dp))
+
+    def run(self, step0: int, nsteps: int) -> int:
+        return self.lib.dyn_run(C.byref(self.P), step0, nsteps,
+                                self.S.ctypes.data_as(_dp), self.sd.ctypes.data_as(_dp),
+                                self.work.ctypes.data_as(_dp))
+
+    def state(self) -> np.ndarray:
+        """m x ns, the layout of chainsym's state of the law."""
         return self.S.T.copy()
