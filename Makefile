@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.chainsym-installed
 JOBS   ?= 2
 
-.PHONY: setup demo test test-slow fuzz bench wheel-check clean
+.PHONY: setup demo test test-slow fuzz bench bench-big wheel-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,8 +32,13 @@ test-slow: setup
 fuzz: setup
 	CHAINSYM_FUZZ_EXAMPLES=10000 $(BIN)/python -m pytest -q -m slow tests -k fuzz
 
+# BENCH_ARGS: e.g. BENCH_ARGS="--only dynamic,scale" or "--big"
 bench: setup
-	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/run.py $(BENCH_ARGS)
+
+# part scale also at 1,000,000 agents (minutes)
+bench-big: setup
+	$(BIN)/python benchmarks/run.py --only scale --big $(BENCH_ARGS)
 
 # build a wheel, install it into a fresh venv outside the checkout, generate and simulate
 wheel-check:

@@ -86,13 +86,15 @@ class Ctx:
             log("WARNING: the simd hand-C build does not call libmvec (_ZGV* symbols)")
 
     def spec(self, m, law="kinematic", graph=None, t_final=1.0, record_every=1000,
-             boundary_layer=None):
+             boundary_layer=None, box=None):
         d = cases.team_dict(m, graph=graph or self.args.graph, law=law, delta=self.delta,
                             t_final=t_final, record_every=record_every)
         if law != "kinematic":
             # the adaptive law diverges within ~10 steps from the +-2 m box (docs/math.md, section 12:
             # Gamma against a fast transient); the dynamic laws start from a +-1 m box
             d["team"]["initial"]["box"] = [[-1, 1], [-1, 1], [-0.5, 0.5]]
+        if box is not None:
+            d["team"]["initial"]["box"] = [list(map(float, b)) for b in box]
         if boundary_layer:
             d["controller"]["boundary_layer"] = float(boundary_layer)
         return cases.spec_of(d)

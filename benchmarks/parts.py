@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from . import cases
+from . import cases, dynamic
 from .context import Ctx
 from .timing import BUDGET_S, elapsed, log, measure_round_robin, summarise
 
@@ -60,8 +60,15 @@ def part_correctness(ctx: Ctx, res: dict) -> None:
             + ", ".join(f"{k} {v:.1e}" for k, v in row.items() if k != "moved_rel"))
     if moved < 1e-3:
         failures.append("the state barely moved; the comparison would be vacuous")
+    # the dynamic laws' hand C (handc/dynamic.c) against chainsym, whole state
+    dyn, dyn_fail = dynamic.check_dynamic(ctx, m, steps)
+    failures += dyn_fail
     res["correctness"] = {"steps": steps, "m": m, "relative_max_error_vs_a": out,
-                          "tolerance_strict": 1e-9, "tolerance_fast_math": 1e-6}
+                          "tolerance_strict": 1e-9, "tolerance_fast_math": 1e-6,
+                          "dynamic": {"relative_max_error_vs_a": dyn,
+                                      "tolerance_strict": dynamic.TOL_STRICT,
+                                      "tolerance_fast_math": dynamic.TOL_FAST,
+                                      "robust_boundary_layer": dynamic.ROBUST_PHI}}
     if failures:
         for f in failures:
             print("CORRECTNESS FAILURE:", f, file=sys.stderr)
@@ -90,13 +97,11 @@ def part_per_step(ctx: Ctx, res: dict) -> None:
         if m >= 10000:
             impls["a-2thr"] = ctx.engine(spec, threads=2)
             impls["e-omp2"] = ctx.hand(case, "omp", threads=2)
+        # the dynamic laws' compiled rows are part dynamic's (against their own hand C);
+        # their vm rows stay here
         for law in ("adaptive", "robust"):
-            if a.quick and m > 1000:
-                continue
-            sl = ctx.spec(m, law=law)
-            impls[f"a-{law}"] = ctx.engine(sl, law=law)
             if m <= 100:
-                impls[f"b-{law}"] = ctx.engine(sl, law=law, backend="vm")
+                impls[f"b-{law}"] = ctx.engine(ctx.spec(m, law=law), law=law, backend="vm")
         plan, samples = measure_round_robin(impls, m, repeats, target)
         row = summarise(samples, plan)
         out[str(m)] = {"spec_build_s": spec_s, "impls": row,

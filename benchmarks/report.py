@@ -25,12 +25,11 @@ def build_table(res: dict) -> list[dict]:
         "a-2thr": "(a) chainsym compiled, 2 threads", "b": "(b) chainsym vm",
         "c": "(c) NumPy RK4", "e-scalar": "(e) hand C scalar (baseline)",
         "e-simd": "(e) hand C simd (-ffast-math, libmvec)", "e-omp2": "(e) hand C simd, 2 threads",
-        "a-adaptive": "(a) adaptive law", "a-robust": "(a) robust law",
         "b-adaptive": "(b) vm adaptive law", "b-robust": "(b) vm robust law",
     }
     ps = res.get("per_agent_step", {}).get("by_m", {})
     order = ["e-scalar", "e-simd", "e-omp2", "a", "a-fast", "a-2thr", "b", "c",
-             "a-adaptive", "a-robust", "b-adaptive", "b-robust"]
+             "b-adaptive", "b-robust"]
     for k in order:
         for m, blk in ps.items():
             if k not in blk["impls"]:
@@ -46,17 +45,18 @@ def build_table(res: dict) -> list[dict]:
     for m, blk in ps.items():
         d = blk["impls"]["a-fast"]
         st = d["ratio_vs_e_simd"]
-        add("(a) -ffast-math / (e) simd [stretch]", int(m), st, "ratio", None,
-            "<= 1.5x e-simd" if int(m) >= 100 else "",
-            st["median"] <= 1.5 if int(m) >= 100 else None)
+        add("(a) -ffast-math / (e) simd", int(m), st, "ratio", None,
+            "<= 1.0x e-simd" if int(m) >= 100 else "",
+            st["median"] <= 1.0 if int(m) >= 100 else None, "per-round ratios")
     for m, blk in ps.items():
         im = blk["impls"]
         if "a-2thr" in im:
             sp = ratios(im["a"]["samples"], im["a-2thr"]["samples"])
             add("(a) speed-up 2 threads / 1", int(m), sp, "x", None,
-                "> 1.3x (both cores pay)", sp["median"] > 1.3)
+                ">= 1.8x", sp["median"] >= 1.8, "per-round ratios")
             add("(e) simd speed-up 2 threads / 1", int(m),
                 ratios(im["e-simd"]["samples"], im["e-omp2"]["samples"]), "x")
+    dyn_rows(res, add)
     dg = res.get("diagnose")
     if dg:
         for k, lab in (("strict", "diag leader-only step (m = 0), strict"),
@@ -123,6 +123,7 @@ def build_table(res: dict) -> list[dict]:
                 add(f"peak RSS {lab}", m, st, "MB", {"median": q, "min": q, "max": q}, "", None,
                     f"+{r0['delta_mb']:.1f} MB over the process after imports "
                     f"({r0['baseline_mb']:.0f} MB); ratio = increments")
+    scale_rows(res, add)
     big = res.get("big")
     if big:
         st = {"median": big["wall_s"], "min": big["wall_s"], "max": big["wall_s"]}
@@ -142,6 +143,78 @@ def build_table(res: dict) -> list[dict]:
             ">= 1.7x", sw["speedup_2"] >= 1.7,
             "rows equal to the loop" if sw["workers_2"]["same_as_loop"] else "ROWS DIFFER")
     return rows
+
+
+DYN_LABELS = {"adaptive": "adaptive", "robust-bl": "robust (boundary layer)"}
+
+
+def dyn_rows(res: dict, add) -> None:
+    """Part dynamic: each law's ns/agent-step with the ratio to its own scalar hand C, and
+    the two target ratios (strict / hand scalar, -ffast-math / hand simd); a ratio whose
+    state check failed is not reported."""
+    dy = res.get("dynamic", {}).get("by_m", {})
+    for tag, lab in DYN_LABELS.items():
+        keys = [(f"e-{tag}-scalar", f"(e) hand C {lab} scalar (baseline of its rows)"),
+                (f"e-{tag}-simd", f"(e) hand C {lab} simd (-ffast-math, libmvec)"),
+                (f"a-{tag}", f"(a) {lab}, strict"),
+                (f"a-{tag}-fast", f"(a) {lab}, -ffast-math")]
+        for k, label in keys:
+            for m, blk in dy.items():
+                d = blk.get(tag, {}).get("impls", {}).get(k)
+                if d is None:
+                    continue
+                chk = d.get("check")
+                ok = chk is None or chk["ok"]
+                note = f"{d['steps_per_call']} steps/call x {d['calls_per_sample']}"
+                if chk:
+                    note += f"; state vs (a) {chk['rel_err']:.0e}" + ("" if ok else
+                                                                      " CHECK FAILED")
+                ratio = d["ratio_vs_e_scalar"] if ok else None
+                add(label, int(m), d["ns_per_agent_step"], "ns/agent-step", ratio, "", None,
+                    note)
+        for k, other, base, label in (
+                (f"a-{tag}", f"e-{tag}-scalar", "ratio_vs_e_scalar",
+                 f"(a) {lab} strict / (e) {lab} scalar"),
+                (f"a-{tag}-fast", f"e-{tag}-simd", "ratio_vs_e_simd",
+                 f"(a) {lab} -ffast-math / (e) {lab} simd")):
+            for m, blk in dy.items():
+                im = blk.get(tag, {}).get("impls", {})
+                if k not in im:
+                    continue
+                checks = [im[x].get("check") for x in (k, other) if im[x].get("check")]
+                if all(c["ok"] for c in checks):
+                    add(label, int(m), im[k][base], "ratio", None, "<= 1.2x",
+                        im[k][base]["median"] <= 1.2, "per-round ratios")
+                else:
+                    add(label, int(m), None, "ratio", None, "<= 1.2x", False,
+                        "CHECK FAILED: not reported")
+
+
+def scale_rows(res: dict, add) -> None:
+    """Part scale: whole `chainsym simulate` runs against m."""
+    sc = res.get("scale")
+    if not sc:
+        return
+
+    def one(x):
+        return {"median": x, "min": x, "max": x}
+    base = sc["base"]
+    for r in sc["runs"]:
+        m = r["m"]
+        add(f"scale: chainsym simulate, whole process ({sc['threads']} thr)", m,
+            one(r["wall_s"]), "s", None, "", None,
+            f"{r['steps']} steps; user {r['user_s']:.1f} s, sys {r['sys_s']:.1f} s")
+        add("scale: set-up = whole - loop", m, one(r["setup_s"]), "s", None, "", None,
+            f"{r['setup_us_per_agent']:.1f} us/agent over m={base['m']} "
+            f"({base['setup_s']:.2f} s)")
+        add("scale: loop (summary wall_time_s)", m, one(r["loop_s"]), "s", None, "", None,
+            f"{r['loop_ns_per_agent_step']:.0f} ns/agent-step")
+        q = r["peak_over_formula"]
+        add("scale: peak RSS of the process", m, one(r["peak_rss_mb"]), "MB",
+            {"median": q, "min": q, "max": q}, "", None,
+            f"ratio = peak / formula {r['formula_mb']:.1f} MB; "
+            f"{r['bytes_per_agent']:.0f} B/agent over m={base['m']} "
+            f"({base['peak_rss_mb']:.0f} MB), formula {r['formula_bytes_per_agent']:.0f}")
 
 
 def print_table(rows: list[dict]) -> None:

@@ -7,7 +7,12 @@
   (c)  NumPy: vectorised RK4 of the same closed loop (benchmarks/npkin.py)
   (d)  SciPy solve_ivp (RK45, DOP853) with the NumPy right-hand side (time-to-solution)
   (e)  hand-written C (benchmarks/handc/kinematic.c) through ctypes: scalar (strict),
-       simd (-ffast-math + libmvec), omp (simd + 2 threads)
+       simd (-ffast-math + libmvec), omp (simd + 2 threads); and of the dynamic laws
+       (benchmarks/handc/dynamic.c: adaptive, robust), scalar and simd, against which the
+       part `dynamic` times chainsym's adaptive and robust laws
+
+and `scale`: set-up time and peak RSS of whole `chainsym simulate` runs up to 10^5 agents
+(10^6 with --big).
 
 and prints ONE table of figures with their ratios against (e)-scalar measured in the same
 run; writes benchmarks/results.json. `--quick` is a ~1-minute smoke run (and a self-check:
@@ -41,8 +46,10 @@ def main() -> int:
                     help="results file (default benchmarks/results.json; --quick: "
                          "benchmarks/results-quick.json)")
     ap.add_argument("--only", default=None,
-                    help="comma list of parts: correctness,per_step,diagnose,tts,codegen,"
-                         "memory,big,sweep (correctness always runs)")
+                    help="comma list of parts: correctness,per_step,dynamic,diagnose,tts,"
+                         "codegen,memory,scale,big,sweep (correctness always runs)")
+    ap.add_argument("--big", action="store_true",
+                    help="part scale also at 1,000,000 agents (minutes; `make bench-big`)")
     ap.add_argument("--child", choices=("cold", "mem"), help=argparse.SUPPRESS)
     ap.add_argument("--m", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--impl", help=argparse.SUPPRESS)
@@ -64,6 +71,8 @@ def main() -> int:
     from benchmarks.build import part_codegen, part_memory
     from benchmarks.context import Ctx, machine_info
     from benchmarks.diagnose import part_diagnose
+    from benchmarks.dynamic import part_dynamic
+    from benchmarks.scale import part_scale
     from benchmarks.parts import part_big, part_correctness, part_per_step
     from benchmarks.report import build_table, print_table, write_results
     from benchmarks.sweep import part_sweep
@@ -86,10 +95,14 @@ def main() -> int:
     log(f"setup: artifacts {ctx.art.path.name} (strict), {ctx.art_fast.path.name} (fast), "
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
-             ("diagnose", part_diagnose), ("tts", part_tts), ("codegen", part_codegen),
-             ("memory", part_memory), ("big", part_big),
-             ("sweep", part_sweep)]
+             ("dynamic", part_dynamic), ("diagnose", part_diagnose), ("tts", part_tts),
+             ("codegen", part_codegen), ("memory", part_memory), ("scale", part_scale),
+             ("big", part_big), ("sweep", part_sweep)]
+    names = {name for name, _ in parts}
     only = set(args.only.split(",")) if args.only else None
+    if only and only - names:
+        ap.error(f"--only: unknown part(s) {', '.join(sorted(only - names))}; "
+                 f"parts: {', '.join(n for n, _ in parts)}")
     for name, fn in parts:
         if only and name not in only and name != "correctness":
             continue

@@ -107,11 +107,9 @@ def measure_round_robin(impls: dict, m: int, repeats: int, target_s: float,
             t = time.perf_counter() - t0
             plan[k] = (N, max(1, int(round(target_s / max(t, 1e-9)))))
     samples = {k: [] for k in impls}
-    dropped = set()
+    floor_n = min(20, horizon_max)
     for _ in range(repeats):
         for k, im in impls.items():
-            if k in dropped:
-                continue
             n, inner = plan[k]
             tot = 0.0
             for _ in range(inner):
@@ -122,19 +120,26 @@ def measure_round_robin(impls: dict, m: int, repeats: int, target_s: float,
             samples[k].append(tot / (inner * n * m) * 1e9)
             if tot > 10 * target_s:
                 # a pathological sample (seen: OpenMP barriers while another process holds
-                # the second core); stop repeating it to protect the time budget
-                dropped.add(k)
-                log(f"  {k}: one sample took {tot:.1f}s (> 10x the target); not repeated")
+                # the second core): to protect the time budget the later rounds time it
+                # with one call of fewer steps (at least 20), so that its figure stays a
+                # median over every round
+                n2 = max(floor_n, min(n, int(n * 2 * target_s / tot)))
+                plan[k] = (n2, 1)
+                log(f"  {k}: one sample took {tot:.1f}s (> 10x the target); later rounds "
+                    f"{n2} steps x 1 call")
     return plan, samples
 
 
-def summarise(samples: dict, plan: dict, base="e-scalar") -> dict:
+def summarise(samples: dict, plan: dict, base="e-scalar", second="e-simd") -> dict:
+    """Per implementation: steps per call, stats of ns/agent-step, the raw samples, and the
+    per-round ratios against ``base`` (key ratio_vs_e_scalar) and ``second`` (ratio_vs_e_simd)
+    when measured. steps_per_call is the last round's (see measure_round_robin)."""
     row = {}
     for k, xs in samples.items():
         d = {"steps_per_call": plan[k][0], "calls_per_sample": plan[k][1],
              "ns_per_agent_step": stats(xs), "samples": xs,
              "ratio_vs_e_scalar": ratios(xs, samples[base])}
-        if "e-simd" in samples:
-            d["ratio_vs_e_simd"] = ratios(xs, samples["e-simd"])
+        if second in samples:
+            d["ratio_vs_e_simd"] = ratios(xs, samples[second])
         row[k] = d
     return row
