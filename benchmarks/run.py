@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 if __package__ in (None, ""):          # run as a script: benchmarks/ is a package of the checkout
     sys.path.insert(0, str(HERE.parent))
 
-from benchmarks.timing import elapsed, load_snapshot, log  # noqa: E402
+from benchmarks.timing import cpu_snapshot, elapsed, load_snapshot, log, others_cores  # noqa: E402
 
 
 def main() -> int:
@@ -111,9 +111,13 @@ def main() -> int:
         res.setdefault("load", {})[name] = snap
         log(f"--- {name} (load average {snap['loadavg1']:.2f}, "
             f"{snap.get('procs_running', '?')} runnable)")
+        c0 = cpu_snapshot()
         fn(ctx, res)
         res["parts_s"][name] = time.perf_counter() - t0
-        log(f"--- {name} took {res['parts_s'][name]:.1f}s")
+        oc = others_cores(c0, cpu_snapshot())
+        snap["others_cores"] = oc
+        log(f"--- {name} took {res['parts_s'][name]:.1f}s"
+            + ("" if oc is None else f" (other processes kept {oc:.2f} cores busy)"))
     res["machine"]["loadavg_end"] = os.getloadavg()
     res["total_s"] = elapsed()
     rows = build_table(res)

@@ -47,6 +47,29 @@ def load_snapshot() -> dict:
     return snap
 
 
+def cpu_snapshot() -> dict:
+    """The host's busy CPU seconds (all processes, /proc/stat) and this process's own CPU
+    seconds (its threads and its waited-for children), for others_cores()."""
+    snap = {"t": time.perf_counter()}
+    try:
+        f = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+        hz = os.sysconf("SC_CLK_TCK")
+        snap["busy_s"] = (sum(f) - f[3] - f[4]) / hz       # all but idle and iowait
+    except (OSError, ValueError, IndexError):
+        pass
+    own = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    snap["own_s"] = sum(r.ru_utime + r.ru_stime for r in own)
+    return snap
+
+
+def others_cores(a: dict, b: dict) -> float | None:
+    """Cores other processes kept busy on average between two cpu_snapshot()s (the host
+    is shared: 1.0 on a 2-core machine means the benchmark had one core to itself)."""
+    if "busy_s" not in a or "busy_s" not in b or b["t"] <= a["t"]:
+        return None
+    return max(0.0, (b["busy_s"] - a["busy_s"]) - (b["own_s"] - a["own_s"])) / (b["t"] - a["t"])
+
+
 def stats(xs) -> dict:
     """median, min, max and count of a list of samples."""
     xs = [float(x) for x in xs]
