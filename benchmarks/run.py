@@ -44,7 +44,8 @@ def main() -> int:
     ap.add_argument("--root", default=None, help="artifact cache root (default: generated/)")
     ap.add_argument("--out", default=None,
                     help="results file (default benchmarks/results.json; --quick: "
-                         "benchmarks/results-quick.json)")
+                         "benchmarks/results-quick.json; --big with --only: "
+                         "benchmarks/results-big.json)")
     ap.add_argument("--only", default=None,
                     help="comma list of parts: correctness,per_step,dynamic,diagnose,tts,"
                          "codegen,memory,scale,big,sweep (correctness always runs)")
@@ -128,8 +129,10 @@ def main() -> int:
     print("time per part: " + ", ".join(f"{k} {v:.1f}s" for k, v in res["parts_s"].items())
           + f"; total {res['total_s']:.1f}s (load average {res['machine']['loadavg_start'][0]:.2f}"
           f" -> {res['machine']['loadavg_end'][0]:.2f})")
-    out = Path(args.out) if args.out else HERE / ("results-quick.json" if args.quick
-                                                 else "results.json")
+    # a partial run with --big (make bench-big) keeps the full run's results.json
+    out = Path(args.out) if args.out else HERE / (
+        "results-quick.json" if args.quick else
+        "results-big.json" if args.big and args.only else "results.json")
     write_results(res, out)
     print(f"wrote {out}")
     return 0
