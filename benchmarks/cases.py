@@ -207,8 +207,9 @@ class ChainsymRun:
     def __init__(self, spec, artifact, law: str, delta, threads: int = 1,
                  dt: float | None = None):
         from chainsym.runtime.engine import make_engine
+        from chainsym.runtime.exchange import net_setup
         from chainsym.runtime.graph import build_csr
-        from chainsym.runtime.simulate import constants, globals_vector, initial_state
+        from chainsym.runtime.initial import constants, globals_vector, initial_state
         L = layout(artifact, law)
         self.L, self.m, self.n = L, spec.m, spec.n
         graph = build_csr(spec.graph, spec.m)
@@ -217,7 +218,8 @@ class ChainsymRun:
         self.S = initial_state(spec, L)
         self.sd = np.array(spec.leader.init, dtype=float)
         self.dt = spec.simulation.dt if dt is None else dt
-        self.eng = make_engine(artifact, law, L, graph, C, glob, self.dt, threads=threads)
+        self.eng = make_engine(artifact, law, L, graph, C, glob, self.dt, threads=threads,
+                               network=net_setup(spec, graph))
         self.out = np.zeros((spec.m, L.nout))
         self.xd_out = np.zeros(2 * spec.n)
         self.xd_max = np.zeros(spec.n)

@@ -57,6 +57,8 @@ def build_table(res: dict) -> list[dict]:
             add("(e) simd speed-up 2 threads / 1", int(m),
                 ratios(im["e-simd"]["samples"], im["e-omp2"]["samples"]), "x")
     dyn_rows(res, add)
+    from .network import network_rows
+    network_rows(res, add)
     dg = res.get("diagnose")
     if dg:
         for k, lab in (("strict", "diag leader-only step (m = 0), strict"),

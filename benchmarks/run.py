@@ -47,7 +47,7 @@ def main() -> int:
                          "benchmarks/results-quick.json; --big with --only: "
                          "benchmarks/results-big.json)")
     ap.add_argument("--only", default=None,
-                    help="comma list of parts: correctness,per_step,dynamic,diagnose,tts,"
+                    help="comma list of parts: correctness,per_step,dynamic,network,diagnose,tts,"
                          "codegen,memory,scale,big,sweep (correctness always runs)")
     ap.add_argument("--big", action="store_true",
                     help="part scale also at 1,000,000 agents (minutes; `make bench-big`)")
@@ -73,6 +73,7 @@ def main() -> int:
     from benchmarks.context import Ctx, machine_info
     from benchmarks.diagnose import part_diagnose
     from benchmarks.dynamic import part_dynamic
+    from benchmarks.network import part_network
     from benchmarks.scale import part_scale
     from benchmarks.parts import part_big, part_correctness, part_per_step
     from benchmarks.report import build_table, print_table, write_results
@@ -96,7 +97,8 @@ def main() -> int:
     log(f"setup: artifacts {ctx.art.path.name} (strict), {ctx.art_fast.path.name} (fast), "
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
-             ("dynamic", part_dynamic), ("diagnose", part_diagnose), ("tts", part_tts),
+             ("dynamic", part_dynamic), ("network", part_network), ("diagnose", part_diagnose),
+             ("tts", part_tts),
              ("codegen", part_codegen), ("memory", part_memory), ("scale", part_scale),
              ("big", part_big), ("sweep", part_sweep)]
     names = {name for name, _ in parts}

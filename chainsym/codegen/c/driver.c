@@ -38,22 +38,24 @@
 
 #define CS_AT_LEAST_1(x) ((x) > 0 ? (x) : 1)
 
-/* e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - xd), rows j0..j1-1 (SoA) */
+/* e_j = sum_i a_ji (z_j - z_i) + b_j (z_j - xd), rows j0..j1-1 (SoA): every component in
+   one pass over the graph's rows (read once per exchange, not once per component), each
+   component summed in row order */
 static void cs_exchange(const cs_problem *P, cs_int j0, cs_int j1, const double *restrict Z,
                         const double *restrict xd, double *restrict E) {
   const cs_int m = P->m;
   const cs_int *restrict rowptr = P->rowptr, *restrict col = P->col;
   const double *restrict w = P->w, *restrict b = P->b;
-  for (cs_int k = 0; k < CS_N; ++k) {
-    const double *restrict zk = Z + k * m;
-    double *restrict ek = E + k * m;
-    const double x = xd[k];
-    for (cs_int j = j0; j < j1; ++j) {
-      const double zj = zk[j];
-      double acc = b[j] * (zj - x);
-      for (cs_int p = rowptr[j]; p < rowptr[j + 1]; ++p) acc += w[p] * (zj - zk[col[p]]);
-      ek[j] = acc;
+  for (cs_int j = j0; j < j1; ++j) {
+    double zj[CS_N], acc[CS_N];
+    const double bj = b[j];
+    for (int k = 0; k < CS_N; ++k) { zj[k] = Z[k * m + j]; acc[k] = bj * (zj[k] - xd[k]); }
+    for (cs_int p = rowptr[j]; p < rowptr[j + 1]; ++p) {
+      const cs_int i = col[p];
+      const double a = w[p];
+      for (int k = 0; k < CS_N; ++k) acc[k] += a * (zj[k] - Z[k * m + i]);
     }
+    for (int k = 0; k < CS_N; ++k) E[k * m + j] = acc[k];
   }
 }
 
