@@ -75,9 +75,14 @@ def formula(art, spec, m: int) -> dict:
     rec = sum(size[part][entry] for _, part, entry in L.recorded())
     nnz = 2 * m if m >= 3 else (m if m == 2 else 0)      # the ring, undirected
     work_per_agent = 3 * L.ns + 4 * n + k.nk1 + k.nk2 + k.nq + L.nout
+    links = nnz // 2                                      # the spec's undirected links
+    dim = len(spec.model.configuration) if spec.form == "A" else n
+    # the terms of docs/performance.md ("Memory")
     terms = {
+        "spec_states": m * dim * 8,                            # the team's initial states
         "state": m * L.ns * 8,
-        "consts": m * L.nc * 8,
+        "consts": 2 * m * L.nc * 8,                            # C and the driver's copy
+        "spec_links": 24 * links,                              # Edges: src, dst, w
         "graph_csr": (m + 1) * 8 + nnz * 16 + m * 8,           # rowptr, col + w, b
         "work": (m * work_per_agent + 1) * 8,                  # the driver's CS_WORK
         "outputs": m * L.nout * 8,
