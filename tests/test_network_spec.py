@@ -221,6 +221,8 @@ def test_settings_memory_and_message_count():
     assert nw.memory_bytes(spec, "adaptive") == 2 * 8 * 51 * 4 * 4 * 4 + 8 * 51 * 8 * 4
     assert nw.memory_bytes(load(doc({"schedule": NET["schedule"]})), "kinematic") == 0
     assert nw.memory_bytes(load(doc()), "kinematic") == 0
+    # loss without a delay keeps no history
+    assert nw.memory_bytes(load(doc({"loss": 0.2})), "kinematic") == 0
     # chained4's graph: 4 links + 2 hear the leader; then 1 + 1; then 4 + 2; 800 steps
     assert nw.message_count(spec, 800) == 4 * (200 * 6 + 200 * 2 + 400 * 6)
     assert nw.message_count(spec, 300) == 4 * (200 * 6 + 100 * 2)

@@ -98,6 +98,13 @@ def cmd_simulate(args) -> int:
         print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
               f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
               f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
+        net = spec.network
+        if net is not None and net.exchanges:
+            from ..runtime.network import memory_bytes
+            print(f"network: delay {net.delay_steps(spec.simulation.dt)} steps (history "
+                  f"{memory_bytes(spec, law) / 2 ** 20:.3g} MiB), loss {net.loss or 0:g}, "
+                  f"noise {net.noise or 0:g}, seed {net.seed}, "
+                  f"{len(net.schedule)} switch(es)")
     # SIGINT and SIGTERM are acted on between engine calls during the run, and held from
     # its end until the results are in place (then: exit 130/143, the results kept)
     with SignalLatch() as latch:

@@ -76,10 +76,10 @@ def joint_unreachable(spec: Spec) -> list[str]:
 def memory_bytes(spec: Spec, law: str) -> int:
     """Bytes of the delay's history for ``law``: 8 (D+1) 4 n m for the kinematic law, twice
     that for the dynamic laws, plus the leader's 8 (D+1) 8 n (docs/math.md, section 13);
-    0 when the run uses the ideal exchange (no network, or one giving none of delay, loss,
-    noise)."""
+    0 when there is no delay (the engines keep no history then) or the run uses the ideal
+    exchange (no network, or one giving none of delay, loss, noise)."""
     net = spec.network
-    if net is None or not net.exchanges:
+    if net is None or not net.exchanges or net.delay_steps(spec.simulation.dt) <= 0:
         return 0
     return ring_buffer_bytes(net.delay_steps(spec.simulation.dt), spec.n, spec.m,
                              dynamic=law != "kinematic")
