@@ -298,3 +298,26 @@ def test_runs_parquet_holds_the_table_where_pyarrow_is_installed(short, tmp_path
                                out=tmp_path / "sw")
     got = pq.read_table(tmp_path / "sw" / "runs.parquet").to_pydict()
     assert sorted(got["run_id"]) == sorted(r["run_id"] for r in table)
+
+
+def test_a_lossy_networks_seeds_are_realisations_of_its_losses(tmp_path, gen_root,
+                                                               monkeypatch):
+    """--seeds also sets network.seed of a network that loses messages (unless the sweep
+    sets network.seed), and the rows carry the engine's message counts."""
+    import chainsym
+    from dask.distributed import Client, LocalCluster
+    spec = chainsym.load_spec(ROOT / "specs" / "chained4-network.yaml").with_simulation(t_final=1.0)
+    runs = combinations(spec, {"network.loss": [0.3]}, [0, 1])
+    assert [r.spec.network.seed for r in runs] == [0, 1]
+    fixed = combinations(spec, {"network.seed": [7]}, [0, 1])
+    assert [r.spec.network.seed for r in fixed] == [7, 7]
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        table = chainsym.sweep(spec, {"network.loss": [0.3]}, seeds=2, client=client,
+                               out=tmp_path / "sweep")
+    for run, row in zip(runs, table):
+        res = chainsym.simulate(run.spec)
+        assert row["messages"] == res.summary.messages > 0
+        assert row["messages_lost"] == res.summary.messages_lost
+    assert table[0]["messages_lost"] != table[1]["messages_lost"]

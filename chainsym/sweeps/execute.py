@@ -31,8 +31,7 @@ def run_task(spec, law: str, backend: str, spec_name: str, key: str, blob: bytes
         res = simulate(spec, law=law, backend=backend, artifact=art)
     except ChainsymError as exc:
         return {"status": "failed", "reason": f"{exc.kind}: {exc}"}
-    doc = res.summary.to_dict()
-    row = {k: doc.get(k) for k in metric_names()}
+    row = {k: getattr(res.summary, k) for k in metric_names()}
     if res.complete:
         row.update(status="complete", reason=None)
     else:

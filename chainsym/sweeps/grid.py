@@ -4,7 +4,9 @@ validated Spec of every (values, seed) pair.
 A seed sets ``team.initial.seed`` of a counted team. For a team of listed agents it
 perturbs every agent's initial state (``q0`` in form A, ``x0`` in form B): each component
 gets an independent uniform offset in [-PERTURBATION, PERTURBATION] drawn with NumPy's
-``default_rng(seed)``, agent after agent in the team's order.
+``default_rng(seed)``, agent after agent in the team's order. With a network that loses
+messages or adds noise, a seed also sets ``network.seed`` (each seed is another realisation
+of the losses and the noise), unless the sweep sets ``network.seed`` itself.
 """
 
 from __future__ import annotations
@@ -139,18 +141,22 @@ class Run:
         return ", ".join(parts) or "(the spec as given)"
 
 
-def with_seed(spec, seed: int | None):
-    """``spec`` for one seed (see the module docstring); None leaves it as it is."""
+def with_seed(spec, seed: int | None, network_seed: bool = True):
+    """``spec`` for one seed (see the module docstring); None leaves it as it is.
+    ``network_seed``: the seed also sets network.seed (when the network draws numbers)."""
     if seed is None:
         return spec
     doc = spec.document or {}
     team = doc.get("team") or {}
+    net = spec.network
+    changes = {}
+    if network_seed and net is not None and (net.loss is not None or net.noise is not None):
+        changes["network.seed"] = seed
     if "count" in team:
-        return spec.with_values({"team.initial.seed": seed})
+        return spec.with_values({"team.initial.seed": seed, **changes})
     import numpy as np
     key = "q0" if spec.form == "A" else "x0"
     rng = np.random.default_rng(seed)
-    changes = {}
     for i, agent in enumerate(team.get("agents") or []):
         q0 = agent.get(key)
         if not isinstance(q0, list):
@@ -184,7 +190,8 @@ def combinations(spec, values: Mapping[str, Sequence[Any]],
             raise _naming(exc, Run(pairs, None, None).label) from None
         for seed in (seeds if seeds is not None else [None]):
             try:
-                runs.append(Run(pairs, seed, with_seed(base, seed)))
+                runs.append(Run(pairs, seed, with_seed(base, seed,
+                                                       "network.seed" not in paths)))
             except SpecError as exc:
                 raise _naming(exc, Run(pairs, seed, None).label) from None
     return runs
