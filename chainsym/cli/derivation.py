@@ -149,7 +149,7 @@ def cmd_latex(args) -> int:
     out = Path(args.output)
     write_target(out)                   # refused before the derivation, not after it
     d = derive(spec)
-    from ..report.latex import spec_sections
+    from ..report.latex_spec import spec_sections
     from ..runtime.graph import build_csr
     checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
     if spec.network is None or not spec.network.schedule:
