@@ -26,7 +26,10 @@ def test_dir_lists_the_api():
 
 def test_readme_example_runs_as_written(tmp_path, gen_root):
     text = (ROOT / "README.md").read_text()
-    code = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    section = re.search(r"## Python API(.*?)\n## ", text, re.S).group(1)
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) == 2                 # the tour, then the lossy network
+    code = "\n".join(blocks)
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "paper-unicycle.yaml").write_text(PAPER.read_text())
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
@@ -38,6 +41,8 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
     assert lines[1].startswith("True ['r1', 'r2', 'r3', 'r4', 'r5'] (")
     assert float(lines[2]) >= 0
     assert (tmp_path / "results" / "api-example" / "summary.json").is_file()
+    lost, err = (float(v) for v in lines[3].split())
+    assert 0.15 < lost < 0.25 and err >= 0
 
 
 def test_unknown_law_is_a_spec_error(paper_spec):
