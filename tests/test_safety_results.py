@@ -645,7 +645,8 @@ def latex_spec(monkeypatch, tmp_path):
             return {}
     monkeypatch.setattr(derive, "derive", lambda spec, **k: D())
     monkeypatch.setattr(latex, "latex_document", lambda *a, **k: "\\documentclass{article}\n")
-    monkeypatch.setattr(latex, "spec_sections", lambda *a, **k: ("", []))
+    from chainsym.report import latex_spec
+    monkeypatch.setattr(latex_spec, "spec_sections", lambda *a, **k: ("", []))
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
