@@ -350,3 +350,20 @@ class Edges:
             return {"generator": self.generator}
         return {"src": _digest(self.src, "<i8"), "dst": _digest(self.dst, "<i8"),
                 "w": _digest(self.w)}
+
+
+def leader_reach(m: int, pinned: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Which of m agents the leader's state reaches (a bool array): a breadth-first search
+    from the leader, node m, to the ``pinned`` agents and along the links src -> dst
+    (sender -> receiver). Repeated links are summed as float weights, never dropped."""
+    import scipy.sparse as sps
+    from scipy.sparse.csgraph import breadth_first_order
+    pinned = np.asarray(pinned, dtype=np.int64)
+    s = np.concatenate([np.full(pinned.size, m, dtype=np.int64),
+                        np.asarray(src, dtype=np.int64)])
+    d = np.concatenate([pinned, np.asarray(dst, dtype=np.int64)])
+    G = sps.csr_matrix((np.ones(s.size), (s, d)), shape=(m + 1, m + 1))
+    order = breadth_first_order(G, m, directed=True, return_predecessors=False)
+    seen = np.zeros(m + 1, dtype=bool)
+    seen[order] = True
+    return seen[:m]

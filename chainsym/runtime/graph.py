@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.spec import Graph
+from ..model.team import leader_reach
 
 
 @dataclass(frozen=True)
@@ -48,19 +49,8 @@ class CSRGraph:
     def reachable(self) -> np.ndarray:
         """Which agents the leader's state reaches, directly (b_j > 0) or through agents
         they hear (a breadth-first search from the leader along sender -> receiver links)."""
-        import scipy.sparse as sps
-        from scipy.sparse.csgraph import breadth_first_order
-        m = self.m
-        pinned = np.flatnonzero(self.b > 0)
-        rows = np.repeat(np.arange(m), np.diff(self.rowptr))
-        # node m is the leader: leader -> pinned agents, sender i -> receiver j
-        src = np.concatenate([np.full(pinned.size, m), self.col])
-        dst = np.concatenate([pinned, rows])
-        G = sps.csr_matrix((np.ones(src.size), (src, dst)), shape=(m + 1, m + 1))
-        order = breadth_first_order(G, m, directed=True, return_predecessors=False)
-        seen = np.zeros(m + 1, dtype=bool)
-        seen[order] = True
-        return seen[:m]
+        rows = np.repeat(np.arange(self.m), np.diff(self.rowptr))   # sender col -> receiver
+        return leader_reach(self.m, np.flatnonzero(self.b > 0), self.col, rows)
 
     def scipy(self):
         """The matrix A = (a_ji) as a SciPy CSR matrix (made once)."""

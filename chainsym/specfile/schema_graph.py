@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..model.spec import Graph
-from ..model.team import LARGE_TEAM, Edges, Team
+from ..model.team import LARGE_TEAM, Edges, Team, leader_reach
 from .schema_base import Reader, describe, did_you_mean
 from .yamlsafe import child_path, index_path
 
@@ -27,23 +27,15 @@ def unreached(m: int, graphs: Sequence[Graph]) -> list[int]:
     """The agents (indices, in order) that the leader reaches in none of ``graphs`` taken
     together: a breadth-first search from the agents that hear the leader in any of them,
     along from -> to edges of any of them (both ways for an undirected graph), the leader
-    as an extra node m."""
-    import scipy.sparse as sps
-    from scipy.sparse.csgraph import breadth_first_order
-    src, dst = [], []
+    as an extra node m (model.team.leader_reach)."""
+    pins, src, dst = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
     for g in graphs:
         e = g.edges if isinstance(g.edges, Edges) else Edges.from_triples(g.edges)
-        pins = np.array([j for j, _ in g.leader], dtype=np.int64)
-        src += [np.full(pins.size, m, dtype=np.int64), e.src] + ([] if g.directed else [e.dst])
-        dst += [pins, e.dst] + ([] if g.directed else [e.src])
-    src_a = np.concatenate(src).astype(np.int64) if src else np.zeros(0, np.int64)
-    dst_a = np.concatenate(dst).astype(np.int64) if dst else np.zeros(0, np.int64)
-    G = sps.csr_matrix((np.ones(src_a.size, dtype=np.int8), (src_a, dst_a)),
-                       shape=(m + 1, m + 1))
-    order = breadth_first_order(G, m, directed=True, return_predecessors=False)
-    reached = np.zeros(m + 1, dtype=bool)
-    reached[order] = True
-    return [int(j) for j in np.flatnonzero(~reached[:m])]
+        pins.append(np.array([j for j, _ in g.leader], dtype=np.int64))
+        src += [e.src] + ([] if g.directed else [e.dst])
+        dst += [e.dst] + ([] if g.directed else [e.src])
+    reached = leader_reach(m, np.concatenate(pins), np.concatenate(src), np.concatenate(dst))
+    return [int(j) for j in np.flatnonzero(~reached)]
 
 
 def shown_names(names: Sequence[str], limit: int = 10) -> str:
