@@ -53,27 +53,14 @@ def test_generator_words_are_uniform_and_normal():
 
 
 def test_lost_fraction_and_message_count(spec):
-    from chainsym.runtime import simulate as sim
-    seen = {}
-    real = sim.make_engine
-
-    def spy(*a, **kw):
-        seen["eng"] = real(*a, **kw)
-        return seen["eng"]
-
-    sim.make_engine = spy
-    try:
-        _run(spec, Network(loss=0.3, seed=11))
-    finally:
-        sim.make_engine = real
-    eng = seen["eng"]
+    s = _run(spec, Network(loss=0.3, seed=11)).summary
     steps = spec.simulation.steps
     # chained4: a directed 4-ring and two pinned agents: 6 messages per exchange
-    assert eng.messages == 4 * steps * 6
-    p = eng.lost / eng.messages
-    sd = np.sqrt(0.3 * 0.7 / eng.messages)
+    assert s.messages == 4 * steps * 6
+    p = s.messages_lost / s.messages
+    sd = np.sqrt(0.3 * 0.7 / s.messages)
     # the first exchange (6 messages) is always delivered
-    assert abs(p - 0.3) < 5 * sd + 6 / eng.messages
+    assert abs(p - 0.3) < 5 * sd + 6 / s.messages
 
 
 def test_zero_loss_and_noise_reproduce_the_ideal_run_bitwise(spec):

@@ -44,13 +44,12 @@ class RunResult:
 
 
 class _Switching:
-    """The schedule's graph switches and the count of messages, shared by both engines:
+    """The schedule's graph switches, shared by both engines:
     ``run`` cuts its steps where the graph in force changes (``_run_piece`` runs one piece
     over one graph) and, when the steps end where a new graph comes into force, evaluates
     the outputs again with it (they are what stage 0 of that step hears)."""
 
     net: NetSetup | None = None
-    messages = 0                 # messages sent over the steps done (network exchange)
 
     def _use_graph(self, g: int) -> None:
         raise NotImplementedError
@@ -72,8 +71,6 @@ class _Switching:
         for s, n, g in net.segments(step0, nsteps):
             self._use_graph(g)
             res = self._run_piece(s, n, S, sd, out, xd_out, xd_dot_max)
-            done = n if res.status == OK else max(0, res.bad_step - 1 - s)
-            self.messages += 4 * done * net.links(g)
             if res.status != OK:
                 return res
         end = net.graph_at(step0 + nsteps)
@@ -162,6 +159,7 @@ class CompiledEngine(_Switching):
         P.threads = max(1, int(threads))
         self.P = P
         self.net = network
+        self._netc = None
         self._graphs = [self._graph_arrays(G) for G in
                         (network.graphs if network is not None else (graph,))]
         self._use_graph(0)
@@ -187,7 +185,7 @@ class CompiledEngine(_Switching):
     def _use_graph(self, g: int) -> None:
         P = self.P
         _, (P.rowptr, P.col, P.w, P.b) = self._graphs[g]
-        if getattr(self, "_netc", None) is not None:
+        if self._netc is not None:
             self._netc.reset_step = self.net.starts[g]
 
     def _set_up_net(self, net: NetSetup, L: Layout, m: int) -> None:
@@ -210,8 +208,7 @@ class CompiledEngine(_Switching):
 
     @property
     def lost(self) -> int:
-        N = getattr(self, "_netc", None)
-        return int(N.lost) if N is not None else 0
+        return int(self._netc.lost) if self._netc is not None else 0
 
     def _run_piece(self, step0: int, nsteps: int, S: np.ndarray, sd: np.ndarray,
                    out: np.ndarray, xd_out: np.ndarray, xd_dot_max: np.ndarray) -> RunResult:

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.spec import Spec
-from .graph import CSRGraph, build_csr
+from .graph import CSRGraph
+from .network import graphs_in_force
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
@@ -78,21 +79,9 @@ class NetSetup:
             yield s, n, g
             s += n
 
-    def links(self, g: int) -> int:
-        """Messages per exchange in graph g: its links and the leader's links in use."""
-        G = self.graphs[g]
-        return int(G.n_edges + np.count_nonzero(G.b))
-
     @property
     def max_links(self) -> int:
         return max(G.n_edges for G in self.graphs) + self.graphs[0].m
-
-    def ring_bytes(self, n: int, dynamic: bool) -> int:
-        """Memory of the delay's history (docs/math.md, section 13)."""
-        from ..model.limits import ring_buffer_bytes
-        if self.delay <= 0:
-            return 0
-        return ring_buffer_bytes(self.delay, n, self.graphs[0].m, dynamic)
 
 
 def net_setup(spec: Spec, graph: CSRGraph) -> NetSetup | None:
@@ -100,11 +89,8 @@ def net_setup(spec: Spec, graph: CSRGraph) -> NetSetup | None:
     net = spec.network
     if net is None:
         return None
-    graphs, starts = [graph], [0]
-    for sw in net.schedule:
-        graphs.append(build_csr(sw.graph, spec.m))
-        starts.append(int(sw.step))
-    return NetSetup(tuple(graphs), tuple(starts), net.exchanges,
+    starts, graphs = zip(*graphs_in_force(spec, graph))
+    return NetSetup(tuple(graphs), tuple(int(s) for s in starts), net.exchanges,
                     net.delay_steps(spec.simulation.dt), float(net.loss or 0.0),
                     float(net.noise or 0.0), int(net.seed))
 
@@ -167,11 +153,13 @@ class NetExchange:
         P = G.n_edges
         nl = P + m
         first = k == self.reset_step and st == 0
+        draws = (not first and net.loss > 0.0 and part == 0) or net.noise > 0.0
+        kk = keys(net.seed, k, st, np.arange(nl)) if draws else None
         if part == 0:
             if first or not net.loss > 0.0:
                 dl = np.ones(nl, dtype=bool)
             else:
-                dl = ~(uniforms(keys(net.seed, k, st, np.arange(nl)), 0) < net.loss)
+                dl = ~(uniforms(kk, 0) < net.loss)
             dl[P:] |= G.b == 0.0           # unpinned agents: the leader's values, no draw
             self.dlv[:nl] = dl
             if count:
@@ -180,7 +168,6 @@ class NetExchange:
         cols = slice(part * n, (part + 1) * n)
         sent = np.concatenate([Zs[:, G.col].T, np.broadcast_to(xs, (m, n))])   # nl x n
         if net.noise > 0.0:
-            kk = keys(net.seed, k, st, np.arange(nl))
             noise = np.stack([normals(kk, part * n + c) for c in range(n)], axis=1)
             pinned = np.concatenate([np.ones(P, dtype=bool), G.b != 0.0])
             sent = sent + np.where(pinned[:, None], net.noise * noise, 0.0)
@@ -192,12 +179,9 @@ class NetExchange:
         E = G.b[None, :] * (Z - held[P:].T)
         rows = np.repeat(np.arange(m), np.diff(G.rowptr))
         terms = G.w[None, :] * (Z[:, rows] - held[:P].T)
-        for c in range(n):
-            # the driver adds the terms of a row one after the other
-            acc = E[c].copy()
-            for off in range(int(np.max(np.diff(G.rowptr), initial=0))):
-                idx = G.rowptr[:-1] + off
-                has = idx < G.rowptr[1:]
-                acc[has] = acc[has] + terms[c, idx[has]]
-            E[c] = acc
+        # the driver adds the terms of a row one after the other
+        for off in range(int(np.max(np.diff(G.rowptr), initial=0))):
+            idx = G.rowptr[:-1] + off
+            has = idx < G.rowptr[1:]
+            E[:, has] = E[:, has] + terms[:, idx[has]]
         return E

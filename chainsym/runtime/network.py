@@ -12,16 +12,14 @@ from __future__ import annotations
 
 from ..model.limits import ring_buffer_bytes
 from ..model.spec import Spec
+from ..specfile.schema_graph import shown_names, unreached
 from .graph import CSRGraph, build_csr
 
-#: agent names shown per warning or row before ", ..."
-SHOWN = 10
-
-
-def graphs_in_force(spec: Spec) -> list[tuple[int, CSRGraph]]:
+def graphs_in_force(spec: Spec, graph: CSRGraph | None = None) -> list[tuple[int, CSRGraph]]:
     """(first step, CSR graph) of ``graph`` (step 0) and of every network.schedule entry,
-    in order: each holds from its step, all four RK4 stages, until the next one's."""
-    out = [(0, build_csr(spec.graph, spec.m))]
+    in order: each holds from its step, all four RK4 stages, until the next one's.
+    ``graph``: spec.graph's CSR when the caller has it already."""
+    out = [(0, graph if graph is not None else build_csr(spec.graph, spec.m))]
     if spec.network is not None:
         out += [(s.step, build_csr(s.graph, spec.m)) for s in spec.network.schedule]
     return out
@@ -36,10 +34,6 @@ def switch_times(spec: Spec) -> list[float]:
 
 def _names(spec: Spec, missing) -> list[str]:
     return [spec.agents.names[int(j)] for j in missing]
-
-
-def shown(names: list[str], limit: int = SHOWN) -> str:
-    return ", ".join(names[:limit]) + (", ..." if len(names) > limit else "")
 
 
 def unreachable_intervals(spec: Spec) -> list[tuple[float, float, list[str]]]:
@@ -61,14 +55,13 @@ def network_warnings(spec: Spec) -> list[str]:
     """One warning per stretch of the run whose graph leaves agents out of the leader's
     reach (those agents track nothing meanwhile; the theorems do not cover switching)."""
     return [f"network: from t = {a:g} s to t = {b:g} s the graph in force leaves "
-            f"{len(names)} agent(s) unreachable from the leader: {shown(names)}"
+            f"{len(names)} agent(s) unreachable from the leader: {shown_names(names)}"
             for a, b, names in unreachable_intervals(spec)]
 
 
 def joint_unreachable(spec: Spec) -> list[str]:
     """The agents the leader reaches in none of the graphs in force taken together (the
     loader refuses a spec with any)."""
-    from ..specfile.schema_graph import unreached
     graphs = [spec.graph] + ([s.graph for s in spec.network.schedule] if spec.network else [])
     return _names(spec, unreached(spec.m, graphs))
 

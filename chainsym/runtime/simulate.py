@@ -28,8 +28,9 @@ from ..model.vocabulary import require_law
 from ..report.summary import Summary, summarise
 from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
 from .exchange import net_setup
+from .network import message_count
 from .graph import CSRGraph, build_csr
-from .initial import constants, globals_vector, heading_notes, heading_wraps, initial_state  # noqa: F401
+from .initial import constants, globals_vector, heading_notes, initial_state
 from .outcome import Advice, Outcome, StopKind, StopReason
 from .preflight import (Stiffness, check_agents, check_invertible, column_blocks,
                         stiffness_estimate, turn_rate_advice, turn_step_advice)
@@ -155,7 +156,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                             artifact.backend, str(artifact.path), run.delta, stiff,
                             [a.text for a in advice] + heading_notes(spec), int(threads),
                             list(artifact.manifest.flags), max_beta_step=beta_step,
-                            **_net_counts(run))
+                            **_net_counts(run, rec.steps_done))
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
@@ -308,12 +309,13 @@ def _outside(run: _Run, S: np.ndarray, j: int) -> str:
     return "a variable outside model.domain"
 
 
-def _net_counts(run: _Run) -> dict:
-    """The engine's counts of the network exchange's messages (none without it)."""
+def _net_counts(run: _Run, steps_done: int) -> dict:
+    """The network exchange's messages over the steps done and those the engine counted as
+    lost (none without the network exchange)."""
     net = run.spec.network
     if net is None or not net.exchanges:
         return {}
-    return {"messages_lost": int(run.eng.lost), "messages": int(run.eng.messages)}
+    return {"messages_lost": int(run.eng.lost), "messages": message_count(run.spec, steps_done)}
 
 
 def _stop_early(latch: SignalLatch, when: str) -> None:
