@@ -96,9 +96,9 @@ class VMEngine(_Switching):
             outs.append(f["out"](*self._args(X, E, ED, ca.repmat(t, 1, m))))
         return step, ca.Function("vm_out", [X, y, t], outs)
 
-    def _net_stage(self, k: int, st: int, Xs, ys, ts: float, count: bool):
-        """One stage with the network exchange: the state's and the leader's derivatives,
-        x_d', and (E, ED)."""
+    def _net_sums(self, k: int, st: int, Xs, ys, ts: float, count: bool):
+        """The leader's derivative, x_d, x_d' and the neighbour sums (E, ED) of one stage
+        with the network exchange."""
         L, m, nx = self.layout, self.m, self.nx
         kd, xd, xdd = (np.asarray(v).ravel() for v in self.leader(ys, ts, self.g))
         nx.put_leader(k, st, xd, xdd)
@@ -108,11 +108,18 @@ class VMEngine(_Switching):
         nx.put(k, st, 0, Z)
         E = nx.exchange(k, st, 0, Z, xd, count)
         if not L.dynamic:
-            return np.asarray(self.f["mid"](*self._args(Xs, E, zero, T))), kd, xdd, E, zero
+            return kd, xd, xdd, E, zero
         ZD = np.asarray(self.f["mid"](*self._args(Xs, E, zero, T)))
         nx.put(k, st, 1, ZD)
-        ED = nx.exchange(k, st, 1, ZD, xdd, count)
-        return np.asarray(self.f["post"](*self._args(Xs, E, ED, T))), kd, xdd, E, ED
+        return kd, xd, xdd, E, nx.exchange(k, st, 1, ZD, xdd, count)
+
+    def _net_stage(self, k: int, st: int, Xs, ys, ts: float):
+        """One stage with the network exchange: the state's and the leader's derivatives
+        and x_d'."""
+        kd, _, xdd, E, ED = self._net_sums(k, st, Xs, ys, ts, True)
+        T = np.full((1, self.m), ts)
+        f = self.f["post"] if self.layout.dynamic else self.f["mid"]
+        return np.asarray(f(*self._args(Xs, E, ED, T))), kd, xdd
 
     def _step(self, k: int, X: np.ndarray, y: np.ndarray):
         """One RK4 step from step k: (X, y) at step k + 1 and x_d' at step k."""
@@ -122,12 +129,10 @@ class VMEngine(_Switching):
             Xn, yn, xdd = self._fns[self._gi][0](X, y, t)
             return np.asarray(Xn).reshape(X.shape), np.asarray(yn).ravel(), \
                 np.asarray(xdd).ravel()
-        K1, D1, xdd1, _, _ = self._net_stage(k, 0, X, y, t, True)
-        K2, D2, *_ = self._net_stage(k, 1, X + 0.5 * dt * K1, y + 0.5 * dt * D1,
-                                     t + 0.5 * dt, True)
-        K3, D3, *_ = self._net_stage(k, 2, X + 0.5 * dt * K2, y + 0.5 * dt * D2,
-                                     t + 0.5 * dt, True)
-        K4, D4, *_ = self._net_stage(k, 3, X + dt * K3, y + dt * D3, (k + 1) * dt, True)
+        K1, D1, xdd1 = self._net_stage(k, 0, X, y, t)
+        K2, D2, _ = self._net_stage(k, 1, X + 0.5 * dt * K1, y + 0.5 * dt * D1, t + 0.5 * dt)
+        K3, D3, _ = self._net_stage(k, 2, X + 0.5 * dt * K2, y + 0.5 * dt * D2, t + 0.5 * dt)
+        K4, D4, _ = self._net_stage(k, 3, X + dt * K3, y + dt * D3, (k + 1) * dt)
         return (X + dt / 6 * (K1 + 2 * K2 + 2 * K3 + K4),
                 y + dt / 6 * (D1 + 2 * D2 + 2 * D3 + D4), xdd1)
 
@@ -136,8 +141,7 @@ class VMEngine(_Switching):
         if self.nx is None or not self.m:
             res = self._fns[self._gi][1](X, y, t)
             return [np.asarray(r) for r in res]
-        _, _, _, E, ED = self._net_stage(k, 0, X, y, t, False)
-        kd, xd, xdd = (np.asarray(v).ravel() for v in self.leader(y, t, self.g))
+        _, xd, xdd, E, ED = self._net_sums(k, 0, X, y, t, False)
         T = np.full((1, self.m), t)
         return [xd, xdd, np.asarray(self.f["out"](*self._args(X, E, ED, T)))]
 

@@ -87,6 +87,17 @@ static inline int cs_net_delivered(const cs_net *N, int first, cs_int k, int st,
   return !(cs_net_u(cs_net_key(N, k, st, link), 0) < N->loss);
 }
 
+/* whether the message of link at exchange (k, st) is delivered: decided in part 0 (and
+   counted in *lost when not), reused by part 1 (z') */
+static inline int cs_net_decide(cs_net *N, int part, int first, cs_int k, int st,
+                                cs_int link, cs_int *lost) {
+  if (part) return N->dlv[link];
+  const int dl = cs_net_delivered(N, first, k, st, link);
+  N->dlv[link] = (unsigned char)dl;
+  *lost += !dl;
+  return dl;
+}
+
 /* a delivered message: held[c] = src[c * stride] + noise of component part * n + c */
 static inline void cs_net_receive(const cs_net *N, cs_int k, int st, cs_int link, int part,
                                   const double *src, cs_int stride, double *held) {
@@ -155,30 +166,14 @@ static cs_int cs_exchange_net(const cs_problem *P, cs_int j0, cs_int j1, cs_int 
   for (cs_int j = j0; j < j1; ++j) {
     double *hl = N->lheld + j * CS_NV + part * CS_N;
     if (b[j] != 0.0) {
-      const cs_int link = np + j;
-      int dl;
-      if (part == 0) {
-        dl = cs_net_delivered(N, first, k, st, link);
-        N->dlv[link] = (unsigned char)dl;
-        lost += !dl;
-      } else {
-        dl = N->dlv[link];
-      }
-      if (dl) cs_net_receive(N, k, st, link, part, xs, 1, hl);
+      if (cs_net_decide(N, part, first, k, st, np + j, &lost))
+        cs_net_receive(N, k, st, np + j, part, xs, 1, hl);
     } else {
       for (int c = 0; c < CS_N; ++c) hl[c] = xs[c];
     }
-    for (cs_int p = rowptr[j]; p < rowptr[j + 1]; ++p) {
-      int dl;
-      if (part == 0) {
-        dl = cs_net_delivered(N, first, k, st, p);
-        N->dlv[p] = (unsigned char)dl;
-        lost += !dl;
-      } else {
-        dl = N->dlv[p];
-      }
-      if (dl) cs_net_receive(N, k, st, p, part, Zs + col[p], m, N->held + p * CS_NV + part * CS_N);
-    }
+    for (cs_int p = rowptr[j]; p < rowptr[j + 1]; ++p)
+      if (cs_net_decide(N, part, first, k, st, p, &lost))
+        cs_net_receive(N, k, st, p, part, Zs + col[p], m, N->held + p * CS_NV + part * CS_N);
     for (int c = 0; c < CS_N; ++c) {
       const double zj = Z[c * m + j];
       double acc = b[j] * (zj - hl[c]);
