@@ -330,3 +330,13 @@ def test_check_rows_with_a_schedule(tmp_path, capsys):
     assert "all checks pass" in out
     assert err.splitlines() == ["warning: network: from t = 0.5 s to t = 2 s the graph in "
                                 "force leaves 2 agent(s) unreachable from the leader: c3, c4"]
+
+
+def test_reachability_of_a_schedule_counts_a_link_repeated_in_many_graphs():
+    """The union over the graphs repeats links: 256 copies of the only link to r2 still
+    reach it, and r3, linked by none, is left out."""
+    from chainsym.model.spec import Graph
+    from chainsym.specfile.schema_graph import unreached
+    g = Graph(directed=True, edges=((0, 1, 1.0),), leader=((0, 1.0),))
+    assert unreached(2, [g] * 256) == []
+    assert unreached(3, [g] * 256) == [2]
