@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from chainsym.artifacts.cache import _locked
+from chainsym.fileio import locked as _locked
 from chainsym.model.symbols import T_SYM, sym
 
 REPO = Path(__file__).resolve().parent.parent

@@ -33,6 +33,7 @@ from chainsym.artifacts.cache import Artifact, generate
 from chainsym.artifacts.manifest import validate
 from chainsym.artifacts.verify import verify
 from chainsym.errors import BuildError
+from chainsym.fileio import locked
 from conftest import CHAINED4, PAPER, ROOT
 
 WORKTREE = str(ROOT)
@@ -212,7 +213,7 @@ def test_the_lock_excludes_and_is_removed(tmp_path):
 
     def worker():
         for _ in range(40):
-            with cache._locked(lock):
+            with locked(lock):
                 inside[0] += 1
                 if inside[0] != 1:
                     overlaps.append(inside[0])

@@ -321,3 +321,94 @@ def test_a_lossy_networks_seeds_are_realisations_of_its_losses(tmp_path, gen_roo
         assert row["messages"] == res.summary.messages > 0
         assert row["messages_lost"] == res.summary.messages_lost
     assert table[0]["messages_lost"] != table[1]["messages_lost"]
+
+
+# --- the sweep folder is the sweep's alone (red-team round 2, reproductions 1, 2, 8, 9, 11)
+
+def _store(folder, resume=False, law="kinematic", spec_hash="h1", seeds=None):
+    from chainsym.sweeps.store import RunsFile, identity
+    return RunsFile(folder, ["controller.eps"], resume,
+                    identity(spec_hash, law, ["controller.eps"], [["0.3"]], seeds))
+
+
+def _tree(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_resume_on_a_foreign_runs_csv_refuses_and_changes_no_byte(tmp_path):
+    u = tmp_path / "u"
+    u.mkdir()
+    (u / "runs.csv").write_bytes(b"name,score\nalice,10\nbob,20")      # no final newline
+    before = _tree(u)
+    r = _cli("sweep", str(PAPER), "--set", "controller.eps=0.3", "--out", str(u), "--resume")
+    assert r.returncode == 5, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "marker" in r.stderr
+    assert _tree(u) == before
+
+
+@pytest.mark.parametrize("names", [["failures.txt", "heatmap.png", "errors.png", "sweep.json",
+                                    "runs.parquet"], ["runs.csv"], ["notes.txt"]])
+def test_out_refuses_a_folder_of_files_named_like_a_sweeps(tmp_path, names):
+    u = tmp_path / "u"
+    u.mkdir()
+    for n in names:
+        (u / n).write_bytes(b"the user's own " + n.encode())
+    before = _tree(u)
+    for resume in (False, True):
+        with pytest.raises(OutputError, match="did not write as a sweep"):
+            _store(u, resume=resume)
+    assert _tree(u) == before
+
+
+def test_a_marked_folder_resumes_only_the_same_spec_law_and_grid(tmp_path):
+    out = tmp_path / "s"
+    s = _store(out)
+    s.close()
+    assert (out / ".chainsym-sweep.json").is_file()
+    assert not (out / ".chainsym-sweep.lock").exists()
+    with pytest.raises(OutputError, match="--resume"):
+        _store(out)
+    before = _tree(out)
+    for kw, what in [({"spec_hash": "h2"}, "another spec"), ({"law": "adaptive"}, "law"),
+                     ({"seeds": [0, 1]}, "grid")]:
+        with pytest.raises(OutputError, match=what):
+            _store(out, resume=True, **kw)
+    assert _tree(out) == before
+    _store(out, resume=True).close()
+
+
+def test_a_second_writer_of_one_sweep_folder_is_refused_while_the_first_holds_it(tmp_path):
+    out = tmp_path / "s"
+    first = _store(out)
+    try:
+        with pytest.raises(OutputError, match="another chainsym sweep"):
+            _store(out, resume=True)
+    finally:
+        first.close()
+    _store(out, resume=True).close()
+
+
+def test_resume_reads_a_cut_row_only_after_checking_and_refuses_bytes_not_utf8(tmp_path):
+    out = tmp_path / "s"
+    s = _store(out)
+    s.append({"run_id": "a" * 12, "controller.eps": "0.3", "status": "complete"})
+    s.append({"run_id": "b" * 12, "controller.eps": "0.3", "status": "failed",
+              "reason": "x"})
+    s.close()
+    csv_path = out / "runs.csv"
+    whole = csv_path.read_bytes()
+    csv_path.write_bytes(whole + b"cccccccccccc,0.")          # a row cut by a kill
+    s = _store(out, resume=True)
+    s.close()
+    assert csv_path.read_bytes() == whole
+    assert s.done == {"a" * 12}              # a failed row is run again by --resume
+    csv_path.write_bytes(whole + b"\xff\n")
+    before = _tree(out)
+    with pytest.raises(OutputError, match="not UTF-8"):
+        _store(out, resume=True)
+    assert _tree(out) == before
+
+
+def test_a_value_given_twice_is_a_spec_error(short):
+    with pytest.raises(SpecError, match="given twice"):
+        combinations(short, {"controller.eps": [0.3, 0.3]}, None)

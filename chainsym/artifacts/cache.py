@@ -12,7 +12,6 @@ rebuilt, never trusted. The root is marked with chainsym's CACHEDIR.TAG (artifac
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import shutil
 import stat
@@ -21,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BuildError
+from ..fileio import locked
 from ..model.spec import Spec
 from .build import build, derive
 from .compiler import FAST_FLAGS, STRICT_FLAGS, find_compiler
@@ -49,37 +49,6 @@ class Artifact:
     @property
     def library(self) -> Path:
         return self.path / LIB
-
-
-@contextlib.contextmanager
-def _locked(lock_path: Path):
-    """Hold the build lock of one key. The holder removes the lock file before releasing
-    it, so none is left behind; a process that acquires a lock file that is no longer the
-    one at its path (its holder removed it meanwhile) opens the new one and tries again."""
-    lock_path.parent.mkdir(parents=True, exist_ok=True)
-    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
-    while True:
-        fd = os.open(lock_path, flags, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            mine = os.fstat(fd)
-            try:
-                now = os.lstat(lock_path)
-                same = (now.st_ino, now.st_dev) == (mine.st_ino, mine.st_dev)
-            except FileNotFoundError:
-                same = False
-        except BaseException:
-            os.close(fd)
-            raise
-        if same:
-            break
-        os.close(fd)
-    try:
-        yield
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(lock_path)          # while holding it: waiters re-check and retry
-        os.close(fd)
 
 
 def _clear_entry_path(final: Path) -> None:
@@ -143,7 +112,7 @@ def generate(spec: Spec, backend: str = "compiled", force: bool = False,
     try:
         root.mkdir(parents=True, exist_ok=True)
         tag_root(root)
-        with _locked(root / spec.name / f".lock-{key[:12]}"):
+        with locked(root / spec.name / f".lock-{key[:12]}"):
             if not force:
                 manifest, problem = _usable(final, key)   # another process may have built it
                 if manifest is not None:

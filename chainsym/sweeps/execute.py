@@ -68,10 +68,9 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     rows already there and runs only the others. Every combination is validated first
     (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
     from ..model.vocabulary import require_law
-    from ..pipeline import _backend, build
+    from ..pipeline import _backend
     from .grid import combinations, parse_seeds, yaml_text
-    from .ship import pack
-    from .store import SETTINGS, RunsFile, columns, write_json, write_parquet
+    from .store import RunsFile, identity
     if not hasattr(spec, "with_values"):
         raise SpecError("spec", f"expected a Spec, got {type(spec).__name__}",
                         "pass chainsym.load_spec(...)")
@@ -83,7 +82,23 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     seed_list = parse_seeds(seeds)
     runs = combinations(spec, values, seed_list)
     paths = list(values)
-    store = RunsFile(Path(out), paths, resume) if out is not None else None
+    ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
+                     seed_list)
+    store = RunsFile(Path(out), paths, resume, ident) if out is not None else None
+    try:
+        return _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
+                         workers, progress, settings)
+    finally:
+        if store:
+            store.close()
+
+
+def _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend, workers,
+              progress, settings) -> list[dict]:
+    from ..pipeline import build
+    from .grid import yaml_text
+    from .ship import pack
+    from .store import SETTINGS, columns, write_json, write_parquet
     done = store.done if store else set()
     todo = [r for r in runs if r.run_id not in done]
     # one artifact per distinct model, built here before any task starts

@@ -181,6 +181,10 @@ def combinations(spec, values: Mapping[str, Sequence[Any]],
     for p, vs in zip(paths, lists):
         if not vs:
             raise SpecError(p, "no values to sweep", "give at least one value")
+        texts = [yaml_text(v) for v in vs]
+        twice = sorted({t for t in texts if texts.count(t) > 1})
+        if twice:
+            raise SpecError(p, f"the value {twice[0]} is given twice", "give each value once")
     runs = []
     for combo in itertools.product(*lists):
         pairs = tuple(zip(paths, combo))

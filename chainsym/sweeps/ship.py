@@ -48,7 +48,8 @@ def _unpack(blob: bytes, into: Path) -> None:
 def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
     """The Artifact of ``key`` in this process's cache root, installed from ``blob`` when
     missing or unusable. Raises BuildError when the shipped entry does not check out."""
-    from ..artifacts.cache import Artifact, _clear_entry_path, _locked, _usable
+    from ..artifacts.cache import Artifact, _clear_entry_path, _usable
+    from ..fileio import locked
     from ..artifacts.faults import fs_build_error
     from ..artifacts.names import default_root, tag_root
     root = Path(default_root() if root is None else root).resolve()
@@ -61,7 +62,7 @@ def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
         try:
             root.mkdir(parents=True, exist_ok=True)
             tag_root(root)
-            with _locked(root / spec_name / f".lock-{key[:12]}"):
+            with locked(root / spec_name / f".lock-{key[:12]}"):
                 manifest, _ = _usable(final, key)
                 if manifest is None:
                     manifest = _publish(blob, key, final)

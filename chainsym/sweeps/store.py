@@ -2,6 +2,11 @@
 fsync as each run ends, so an interrupted sweep keeps what it finished), ``runs.parquet``
 (where pyarrow is installed), ``sweep.json`` (the settings) and the plots.
 
+The folder is marked as a sweep's (``.chainsym-sweep.json``: the spec's hash, the law and
+the grid) before anything else is written; chainsym writes only into an empty folder or one
+it marked, resumes only the same spec, law and grid, and holds a lock so that two sweeps
+never write one folder. ``--resume`` keeps the complete rows and runs the others again.
+
 Columns: ``run_id``, one per --set path (named by the path, values in YAML syntax),
 ``seed``, ``status`` (complete | incomplete | failed), ``reason``, then the summary's
 numeric top-level entries under their summary.json names (``metric_names``).
@@ -19,13 +24,21 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OutputError
+from ..fileio import atomic_write, held
 
 CSV = "runs.csv"
 PARQUET = "runs.parquet"
 SETTINGS = "sweep.json"
 STATUSES = ("complete", "incomplete", "failed")
-_OWN = {CSV, PARQUET, SETTINGS, "heatmap.png", "errors.png", "failures.txt"}
 _NUMERIC = {"float", "int", "float | None", "int | None"}
+
+
+def _entries(folder: Path) -> list[str]:
+    """The names in ``folder`` (an unreadable folder counts as holding something)."""
+    try:
+        return os.listdir(folder)
+    except OSError:
+        return ["?"]
 
 
 def metric_names() -> list[str]:
@@ -61,49 +74,119 @@ def parse_cell(name: str, text: str, paths: list[str]) -> Any:
     return text
 
 
-class RunsFile:
-    """runs.csv of one sweep, appended one row at a time."""
+MARKER = ".chainsym-sweep.json"
+LOCK = ".chainsym-sweep.lock"
+#: what identifies a sweep: a folder resumed by another spec, law or grid is refused
+IDENTITY = ("spec_hash", "law", "grid")
 
-    def __init__(self, folder: Path, paths: list[str], resume: bool):
+
+def identity(spec_hash: str, law: str, paths: list[str], values: list[list[str]],
+             seeds: list[int] | None) -> dict:
+    """The identity a sweep folder's marker records (values as the table's YAML cells)."""
+    return {"spec_hash": spec_hash, "law": law,
+            "grid": {"set": {p: list(v) for p, v in zip(paths, values)}, "seeds": seeds}}
+
+
+def _shown(path: Path) -> str:
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
+
+
+class RunsFile:
+    """runs.csv of one sweep, appended one row at a time.
+
+    The folder is the sweep's alone: a new one is marked (``MARKER``, holding the sweep's
+    identity) before anything else is written, and a folder is written only when it is
+    empty or carries the marker. ``resume`` requires the marker's spec hash, law and grid
+    to be this sweep's, and reads runs.csv (checking its header) before it changes a byte
+    of it. A lock held until ``close`` keeps a second sweep out of the folder."""
+
+    def __init__(self, folder: Path, paths: list[str], resume: bool,
+                 ident: dict | None = None):
         self.folder = Path(folder)
         self.paths = paths
         self.cols = columns(paths)
         self.path = self.folder / CSV
         self.rows: list[dict] = []
-        if self.folder.is_dir() and not self.path.exists() and any(
-                n not in _OWN for n in os.listdir(self.folder)):
-            raise OutputError(f"cannot write the sweep to {self.folder}: it exists and holds "
-                              "no sweep (no runs.csv)", "give --out a new folder or a sweep's")
+        self._lock = None
+        ident = ident or {}
+        where = _shown(self.folder)
         if self.folder.exists() and not self.folder.is_dir():
-            raise OutputError(f"cannot write the sweep to {self.folder}: it is a file",
+            raise OutputError(f"cannot write the sweep to {where}: it is a file",
                               "give --out a folder")
+        marked = (self.folder / MARKER).is_file()
+        if self.folder.is_dir() and not marked and _entries(self.folder):
+            raise OutputError(f"cannot write the sweep to {where}: it holds files chainsym "
+                              "did not write as a sweep (no sweep marker)",
+                              "give --out a new or empty folder")
+        if marked and not resume:
+            raise OutputError(f"{where} holds a sweep already",
+                              "add --resume to finish it, or give --out a new folder")
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise OutputError(f"cannot write the sweep to {self.folder}: "
+            raise OutputError(f"cannot write the sweep to {where}: "
                               f"{exc.strerror or exc}", "choose a writable folder with --out") \
                 from exc
-        exists = self.path.exists()
-        if exists and not resume:
-            raise OutputError(f"{self.path} exists: a sweep was written to {self.folder}",
-                              "add --resume to finish it, or give --out a new folder")
-        if exists:
-            self._read()
-        else:
-            self._write_text(",".join(self.cols) + "\n", mode="w")
+        self._lock = held(self.folder / LOCK, OutputError(
+            f"another chainsym sweep is writing to {where}",
+            "wait for it to end, or give --out another folder"))
+        try:
+            if marked:
+                self._check_identity(ident)
+                self._read()
+            else:
+                atomic_write(self.folder / MARKER, json.dumps(
+                    {"format": "chainsym-sweep/1", **ident}, indent=2, sort_keys=True) + "\n",
+                    "choose a writable folder with --out")
+                self._write_text(",".join(self.cols) + "\n", mode="w")
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Release the folder's lock (idempotent)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def _check_identity(self, ident: dict) -> None:
+        where = _shown(self.folder / MARKER)
+        try:
+            mark = json.loads((self.folder / MARKER).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise OutputError(f"cannot read the sweep marker {where}: "
+                              f"{getattr(exc, 'strerror', None) or exc}",
+                              "give --out a new folder") from None
+        if not isinstance(mark, dict):
+            raise OutputError(f"{where} is not a sweep marker", "give --out a new folder")
+        for key in IDENTITY:
+            if key in ident and mark.get(key) != ident[key]:
+                what = {"spec_hash": "another spec (or another version of this one)",
+                        "law": f"the law {mark.get('law')!r}, not {ident['law']!r}",
+                        "grid": "another grid of --set values or --seeds"}[key]
+                raise OutputError(f"cannot resume the sweep in {_shown(self.folder)}: it was "
+                                  f"written for {what}", "resume with the same spec, --law, "
+                                  "--set and --seeds, or give --out a new folder")
 
     def _read(self) -> None:
-        raw = self.path.read_bytes()
-        if raw and not raw.endswith(b"\n"):          # a row cut by a kill: drop it
-            raw = raw[:raw.rfind(b"\n") + 1]
-            with open(self.path, "r+b") as fh:
-                fh.truncate(len(raw))
-                fh.flush()
-                os.fsync(fh.fileno())
-        reader = csv.reader(io.StringIO(raw.decode()))
+        where = _shown(self.path)
+        try:
+            raw = self.path.read_bytes()
+        except FileNotFoundError:
+            raw = b""
+        except OSError as exc:
+            raise OutputError(f"cannot read {where}: {exc.strerror or exc}",
+                              "give --out a new folder") from None
+        whole = raw[:raw.rfind(b"\n") + 1]       # a row cut by a kill is dropped below
+        try:
+            text = whole.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise OutputError(f"{where} is not a runs table chainsym wrote (a byte that is "
+                              f"not UTF-8 at {exc.start})", "give --out a new folder") from None
+        reader = csv.reader(io.StringIO(text))
         header = next(reader, None)
         if header != self.cols:
-            raise OutputError(f"{self.path} has other columns than this sweep "
+            raise OutputError(f"{where} has other columns than this sweep "
                               f"({', '.join(header or [])[:120]})", "resume with the same "
                               "--set paths, or give --out a new folder")
         seen = set()
@@ -111,9 +194,16 @@ class RunsFile:
             if len(cells) != len(self.cols):
                 continue
             row = {c: parse_cell(c, v, self.paths) for c, v in zip(self.cols, cells)}
-            if row["run_id"] not in seen:
+            if row["status"] == "complete" and row["run_id"] not in seen:
                 seen.add(row["run_id"])
                 self.rows.append(row)
+        if not raw:
+            self._write_text(",".join(self.cols) + "\n", mode="w")
+        elif len(whole) != len(raw):             # validated: now the cut row may go
+            with open(self.path, "r+b") as fh:
+                fh.truncate(len(whole))
+                fh.flush()
+                os.fsync(fh.fileno())
 
     @property
     def done(self) -> set[str]:
