@@ -5,6 +5,7 @@ mid-sweep."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -412,3 +413,62 @@ def test_resume_reads_a_cut_row_only_after_checking_and_refuses_bytes_not_utf8(t
 def test_a_value_given_twice_is_a_spec_error(short):
     with pytest.raises(SpecError, match="given twice"):
         combinations(short, {"controller.eps": [0.3, 0.3]}, None)
+
+
+@pytest.mark.parametrize("answer", [None, b"HTTP/1.1 200 OK\r\nContent-Length: 5\r\n\r\nhello"])
+def test_a_scheduler_that_never_answers_or_speaks_http_is_a_spec_error_in_seconds(
+        answer, monkeypatch):
+    """A server that accepts and stays silent (or answers HTTP) ends in one SpecError
+    within CHAINSYM_SCHEDULER_TIMEOUT plus a little, not in a hang or a MemoryError."""
+    import threading
+    from chainsym.cli.sweep import _connect
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                return
+            held.append(c)
+            if answer:
+                with contextlib.suppress(OSError):
+                    c.recv(65536)
+                    c.sendall(answer * 4)
+
+    threading.Thread(target=serve, daemon=True).start()
+    monkeypatch.setenv("CHAINSYM_SCHEDULER_TIMEOUT", "1")
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(SpecError, match="--scheduler") as err:
+            _connect(f"tcp://127.0.0.1:{srv.getsockname()[1]}")
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+    assert time.monotonic() - t0 < 15
+    assert "\n" not in str(err.value) and "MemoryError" not in str(err.value)
+
+
+def test_set_values_are_read_by_the_spec_loader_with_its_schema_and_limits():
+    assert parse_set("simulation.t_final=1:30")[1] == ["1:30"]       # YAML 1.2: no base 60
+    assert parse_set("x=yes,1_0,1e-3")[1] == ["yes", "1_0", 0.001]
+    for bad in ["controller.eps=&a [*a]", "controller.eps=" + "[" * 30000,
+                "controller.eps=" + "9" * 5000]:
+        with pytest.raises(SpecError, match="--set"):
+            parse_set(bad)
+
+
+def test_grids_and_seed_ranges_are_bounded_before_any_work(short):
+    for text in ["1000000000", "5..99999999999999999999"]:
+        with pytest.raises(SpecError, match="--seeds"):
+            parse_seeds(text)
+    many = {"controller.eps": [0.3 + i * 1e-3 for i in range(400)],
+            "simulation.dt": [1e-3 * (i + 1) for i in range(400)]}
+    t0 = time.monotonic()
+    with pytest.raises(SpecError, match="160,000 runs"):
+        combinations(short, many, None)
+    assert time.monotonic() - t0 < 2

@@ -12,8 +12,9 @@ of the losses and the noise), unless the sweep sets ``network.seed`` itself.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
-import re
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -47,42 +48,38 @@ def split_values(text: str) -> list[str]:
     return [p.strip() for p in parts]
 
 
+#: most values one --set may list, and most runs a grid may hold (each run is validated
+#: before the first one starts, at ~10 ms each)
+MAX_VALUES = 10_000
+MAX_RUNS = 100_000
+
+
 def parse_set(arg: str) -> tuple[str, list[Any]]:
-    """``PATH=V1,V2,...`` -> (path, values), each value read as YAML (``yaml.safe_load``;
-    a number with an exponent such as ``1e-3``, which YAML 1.1 reads as a string, is a
-    float)."""
-    import yaml
+    """``PATH=V1,V2,...`` -> (path, values), each value read by the spec files' own YAML
+    reader (specfile.yamlsafe: the YAML 1.2 core schema, so ``yes`` and ``1:30`` stay
+    strings and ``1e-3`` is a float; its limits on size, depth and aliases)."""
+    from ..specfile.yamlsafe import read_yaml_text
     path, eq, rest = arg.partition("=")
     path = path.strip()
     if not eq or not path or not rest.strip():
-        raise SpecError("--set", f"expected PATH=V1,V2,..., got '{arg}'",
+        raise SpecError("--set", f"expected PATH=V1,V2,..., got '{arg[:80]}'",
                         "write e.g. --set controller.eps=0.3,0.5")
+    texts = split_values(rest)
+    if len(texts) > MAX_VALUES:
+        raise SpecError("--set", f"{path}: {len(texts):,} values, more than {MAX_VALUES:,}",
+                        "sweep fewer values, or split the grid into several sweeps")
     values = []
-    for text in split_values(rest):
+    for text in texts:
         if not text:
-            raise SpecError("--set", f"an empty value in '{arg}'",
+            raise SpecError("--set", f"an empty value in '{arg[:80]}'",
                             "separate values by single commas")
         try:
-            values.append(_numbers(yaml.safe_load(text)))
-        except yaml.YAMLError as exc:
-            problem = str(exc).splitlines()[0]
-            raise SpecError("--set", f"{path}: '{text}' is not a YAML value ({problem})",
-                            "write values in YAML syntax, e.g. [20, 20] or 0.5") from None
+            values.append(read_yaml_text(text).data)
+        except SpecError as exc:
+            raise SpecError("--set", f"{path}: '{text[:40]}' is not a value a spec can hold "
+                            f"({exc.message})", exc.hint or "write values in YAML syntax, "
+                            "e.g. [20, 20] or 0.5") from None
     return path, values
-
-
-_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-
-
-def _numbers(value: Any) -> Any:
-    """``value`` with exponent numbers YAML 1.1 reads as strings (``1e-3``) made floats."""
-    if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
-        return float(value)
-    if isinstance(value, list):
-        return [_numbers(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _numbers(v) for k, v in value.items()}
-    return value
 
 
 def parse_seeds(text: str | int | Sequence[int] | None) -> list[int] | None:
@@ -92,7 +89,9 @@ def parse_seeds(text: str | int | Sequence[int] | None) -> list[int] | None:
     if isinstance(text, int) and not isinstance(text, bool):
         text = str(text)
     if not isinstance(text, str):
-        seeds = list(text)
+        seeds = list(itertools.islice(text, MAX_RUNS + 1))
+        if len(seeds) > MAX_RUNS:
+            raise SpecError("seeds", f"more than {MAX_RUNS:,} seeds", "give fewer seeds")
         if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0
                             for s in seeds):
             raise SpecError("seeds", f"expected whole numbers >= 0, got {seeds!r}",
@@ -100,14 +99,21 @@ def parse_seeds(text: str | int | Sequence[int] | None) -> list[int] | None:
         return seeds
     hint = "give --seeds N (0..N-1) or --seeds A..B (inclusive)"
     try:
+        if len(text) > 40:
+            raise ValueError(text)
         if ".." in text:
             a, b = (int(v) for v in text.split("..", 1))
         else:
             a, b = 0, int(text) - 1
     except ValueError:
-        raise SpecError("--seeds", f"expected N or A..B, got '{text}'", hint) from None
+        raise SpecError("--seeds", f"expected N or A..B, got '{text[:40]}'", hint) from None
     if a < 0 or b < a:
-        raise SpecError("--seeds", f"no seeds in '{text}' (whole numbers >= 0, A <= B)", hint)
+        raise SpecError("--seeds", f"no seeds in '{text[:40]}' (whole numbers >= 0, A <= B)",
+                        hint)
+    if b - a + 1 > MAX_RUNS:
+        raise SpecError("--seeds", f"{b - a + 1:,} seeds, more runs than a sweep may hold "
+                        f"({MAX_RUNS:,})", "give fewer seeds, or split them into sweeps "
+                        "of A..B ranges")
     return list(range(a, b + 1))
 
 
@@ -170,7 +176,6 @@ def combinations(spec, values: Mapping[str, Sequence[Any]],
                  seeds: list[int] | None) -> list[Run]:
     """Every (values, seed) combination as a validated Run, in grid order (the first path
     slowest, seeds fastest). A combination the schema refuses is a SpecError naming it."""
-    import itertools
     paths = list(values)
     for p in paths:
         vs = values[p]
@@ -185,6 +190,10 @@ def combinations(spec, values: Mapping[str, Sequence[Any]],
         twice = sorted({t for t in texts if texts.count(t) > 1})
         if twice:
             raise SpecError(p, f"the value {twice[0]} is given twice", "give each value once")
+    total = math.prod(len(v) for v in lists) * (len(seeds) if seeds is not None else 1)
+    if total > MAX_RUNS:
+        raise SpecError("--set", f"the grid has {total:,} runs, more than a sweep may hold "
+                        f"({MAX_RUNS:,})", "sweep fewer values or seeds, or split the grid")
     runs = []
     for combo in itertools.product(*lists):
         pairs = tuple(zip(paths, combo))
