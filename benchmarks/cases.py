@@ -206,7 +206,7 @@ class ChainsymRun:
 
     def __init__(self, spec, artifact, law: str, delta, threads: int = 1,
                  dt: float | None = None):
-        from chainsym.runtime.engine import make_engine
+        from chainsym.runtime.engines import make_engine
         from chainsym.runtime.exchange import net_setup
         from chainsym.runtime.graph import build_csr
         from chainsym.runtime.initial import constants, globals_vector, initial_state

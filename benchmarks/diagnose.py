@@ -60,7 +60,7 @@ def part_diagnose(ctx: Ctx, res: dict) -> None:
     vec = vector_libm(ctx.art_fast.library)
     log(f"-ffast-math build calls {len(vec)} vector libm functions: {', '.join(vec) or 'none'}")
     # the m-independent part of a stage: leader-only runs
-    from chainsym.runtime.engine import make_engine
+    from chainsym.runtime.engines import make_engine
     from chainsym.runtime.simulate import globals_vector
     spec = ctx.spec(10)
     L = cases.layout(ctx.art, "kinematic")

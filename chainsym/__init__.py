@@ -23,7 +23,7 @@ import importlib
 
 from .errors import BuildError, ChainsymError, OutputError, SimulationError, SpecError
 
-__version__ = "0.1.0"
+from .version import __version__
 
 _LAZY = {
     "load_spec": "pipeline", "derive": "pipeline", "build": "pipeline",

@@ -26,11 +26,8 @@ from .errors import SpecError
 from .runtime.outcome import Outcome
 
 if TYPE_CHECKING:
-    from .report.summary import Summary
+    from .runtime.summary import Summary
     from .runtime.outcome import Advice, StopReason
-
-BACKENDS = ("compiled", "vm")
-
 
 def load_spec(source: str | os.PathLike[str]):
     """Load and validate a spec from a file path or from YAML text (a string holding a
@@ -53,21 +50,11 @@ def derive(spec, transversality: bool = True):
     return _derive(spec, transversality=transversality)
 
 
-def _backend(backend: str, fast_math: bool) -> None:
-    from .errors import BuildError
-    if backend not in BACKENDS:
-        raise BuildError(f"unknown backend '{backend}'", "use backend='compiled' or 'vm'")
-    if fast_math and backend != "compiled":
-        raise BuildError("fast_math applies to the compiled backend only",
-                         "drop fast_math or use backend='compiled'")
-
-
 def build(spec, backend: str = "compiled", fast_math: bool = False, force: bool = False,
           root: str | os.PathLike[str] | None = None):
     """The artifact of ``spec`` (derive, emit, compile and cache on a miss). Raises
     SpecError for a spec the derivation refuses and BuildError for a failing build."""
     from .artifacts.cache import generate
-    _backend(backend, fast_math)
     return generate(spec, backend=backend, force=force, fast_math=fast_math,
                     root=None if root is None else Path(root))
 

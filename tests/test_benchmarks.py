@@ -44,7 +44,7 @@ def test_dynamic_hand_c_matches_chainsym(build, tmp_path, law, variant, phi):
 
 def test_scale_formula_work_is_the_drivers(build):
     from chainsym.pipeline import load_spec
-    from chainsym.runtime.engine import make_engine
+    from chainsym.runtime.engines import make_engine
     from chainsym.runtime.graph import build_csr
     from chainsym.runtime.simulate import constants, globals_vector
     m = 50

@@ -19,7 +19,7 @@ import yaml
 
 from chainsym.model.spec import Agent, _canon
 from chainsym.model.team import LARGE_TEAM, CountNames, Edges, Team
-from chainsym.report.agents import AgentTable, statistics
+from chainsym.runtime.agents import AgentTable, statistics
 from chainsym.runtime.graph import build_csr
 from chainsym.specfile import load_spec, load_spec_text
 

@@ -15,7 +15,7 @@ from chainsym import cli
 from chainsym.errors import SpecError
 from chainsym.model.limits import ring_buffer_bytes
 from chainsym.report.plots import make_figures, plot_context
-from chainsym.report.summary import summarise
+from chainsym.runtime.summary import summarise
 from chainsym.runtime import network as nw
 from chainsym.runtime.preflight import Stiffness
 from chainsym.specfile import load_spec_text

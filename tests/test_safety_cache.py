@@ -31,7 +31,7 @@ from chainsym import cli
 from chainsym.artifacts import cache, keys, manifest, names
 from chainsym.artifacts.cache import Artifact, generate
 from chainsym.artifacts.manifest import validate
-from chainsym.artifacts.verify import verify
+from chainsym.artifacts.backends import verify
 from chainsym.errors import BuildError
 from chainsym.fileio import locked
 from conftest import CHAINED4, PAPER, ROOT

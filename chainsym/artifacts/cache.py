@@ -23,12 +23,13 @@ from ..errors import BuildError
 from ..fileio import locked
 from ..model.spec import Spec
 from .build import build, derive
-from .compiler import FAST_FLAGS, STRICT_FLAGS, find_compiler
+from .backends import backend as backend_of
+from .backends import verify
 from .faults import fs_build_error, write_limit
 from .keys import cache_key
 from .manifest import Manifest, validate
 from .names import LIB, default_root, tag_root
-from .verify import import_casadi, verify
+from .verify import import_casadi
 
 #: names the command line and the runtime import from here
 
@@ -51,7 +52,7 @@ class Artifact:
         return self.path / LIB
 
 
-def _clear_entry_path(final: Path) -> None:
+def clear_entry_path(final: Path) -> None:
     """Make room at an entry path for a new entry: a symbolic link there is never trusted
     and is removed (the link, not what it points to); a previous entry is moved aside and
     removed; any other file is refused."""
@@ -71,7 +72,7 @@ def _clear_entry_path(final: Path) -> None:
                          "move it away: chainsym never writes a file at that path")
 
 
-def _usable(final: Path, key: str) -> tuple[Manifest | None, str | None]:
+def usable(final: Path, key: str) -> tuple[Manifest | None, str | None]:
     """(manifest, None) for a valid entry that loads; (None, why) for a valid entry whose
     artifact does not load (damaged); (None, None) when there is no valid entry."""
     manifest = validate(final, key)
@@ -81,26 +82,25 @@ def _usable(final: Path, key: str) -> tuple[Manifest | None, str | None]:
     return (manifest, None) if problem is None else (None, problem)
 
 
-def generate(spec: Spec, backend: str = "compiled", force: bool = False,
+def generate(spec: Spec, backend="compiled", force: bool = False,
              root: Path | None = None, fast_math: bool = False) -> Artifact:
     """Return the artifact for ``spec``, building it when missing, stale, damaged or
     ``force``. A cache hit is an entry whose manifest and checksums match and whose
     artifact loads; a valid entry that does not load is rebuilt (``Artifact.note`` says so).
     A failing write under the cache root (read-only, full, file size limit, a file where a
     folder should be) is a one-line BuildError."""
-    if backend not in ("compiled", "vm"):
-        raise BuildError(f"unknown backend '{backend}'", "use --backend compiled or vm")
+    kind = backend_of(backend, fast_math)
+    backend = kind.name
     root = default_root() if root is None else Path(root)
     if os.path.exists(root) and not os.path.isdir(root):
         raise BuildError(f"{root} is a file, not a folder",
                          "set CHAINSYM_GENERATED to a folder (or unset it for generated/)")
-    comp = find_compiler() if backend == "compiled" else None
-    flags = (FAST_FLAGS if fast_math else STRICT_FLAGS) if backend == "compiled" else ()
+    comp, flags = kind.toolchain(fast_math)
     key = cache_key(spec, backend, comp, flags)
     final = root / spec.name / key[:12]
     damaged = None
     if not force:
-        manifest, damaged = _usable(final, key)
+        manifest, damaged = usable(final, key)
         if manifest is not None:
             with contextlib.suppress(OSError):
                 tag_root(root)            # a root used by an earlier chainsym: mark it
@@ -114,7 +114,7 @@ def generate(spec: Spec, backend: str = "compiled", force: bool = False,
         tag_root(root)
         with locked(root / spec.name / f".lock-{key[:12]}"):
             if not force:
-                manifest, problem = _usable(final, key)   # another process may have built it
+                manifest, problem = usable(final, key)   # another process may have built it
                 if manifest is not None:
                     return Artifact(final, manifest, True)
                 damaged = damaged or problem
@@ -130,7 +130,7 @@ def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
     try:
         st = os.lstat(final)
         if not (stat.S_ISDIR(st.st_mode) or stat.S_ISLNK(st.st_mode)):
-            _clear_entry_path(final)      # refuses a file before any work is done
+            clear_entry_path(final)      # refuses a file before any work is done
     except FileNotFoundError:
         pass
     tmp.mkdir()
@@ -152,7 +152,7 @@ def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
             raise BuildError(f"the built artifact does not load: {problem}",
                              "check CC and the compiler installation, or use --backend vm; "
                              "report it with the kept source", source_dir=str(tmp))
-        _clear_entry_path(final)
+        clear_entry_path(final)
         os.rename(tmp, final)
     except BuildError as exc:
         limit = write_limit(tmp) if exc.source_dir else None

@@ -14,7 +14,7 @@ import sys
 from importlib.metadata import version as _dist_version
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 from ..model.spec import Spec
 from .compiler import Compiler
 
@@ -62,9 +62,8 @@ def builder() -> str:
 def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
     """The content key of ``spec``'s artifact for ``backend`` (64 hex digits; an entry's
     folder is named by its first 12)."""
+    from .backends import backend as backend_of
     payload = {"model": spec.model_hash(), "backend": backend, "builder": builder()}
-    if backend == "compiled" and comp is not None:
-        payload.update(compiler=comp.version, target=comp.target, flags=list(flags),
-                       openmp=comp.openmp)
+    payload.update(backend_of(backend).key_parts(comp, flags))
     text = json.dumps(payload, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -80,65 +80,62 @@ def elf_problem(lib: Path) -> str | None:
     return None
 
 
-def verify(path: Path, manifest: Manifest, external: bool = True) -> str | None:
-    """Load the entry's artifact and compare it with its manifest; None when it loads and
-    matches, else what is wrong (naming the file). A compiled library is loaded with
-    ctypes, every law's ``_info`` sizes are compared with the manifest's layouts, every
-    emitted function's symbols must be present and, with ``external``, each function is
-    loaded through casadi.external. A serialised one is deserialised: the functions, their
-    order, names and numbers of inputs and outputs must match."""
+def verify_library(path: Path, manifest: Manifest, external: bool) -> str | None:
+    """``verify`` of a compiled entry: the library loads with ctypes, every law's ``_info``
+    sizes match the manifest's layouts, every emitted function's symbols are present and,
+    with ``external``, each function loads through casadi.external."""
     from ..codegen import abi
+    lib = path / LIB
+    problem = elf_problem(lib)
+    if problem:
+        return f"{lib} does not load: {problem}"
     try:
-        if manifest.backend == "compiled":
-            lib = path / LIB
-            problem = elf_problem(lib)
-            if problem:
-                return f"{lib} does not load: {problem}"
-            try:
-                handle = ctypes.CDLL(os.fspath(lib))
-            except OSError as exc:
-                return f"{lib} does not load: {brief(exc).replace(f'{lib}: ', '')}"
-            for law, kern in manifest.kernels.items():
-                for sym in kern.symbols:
-                    if not hasattr(handle, sym):
-                        return f"{lib} lacks the symbol {sym}"
-                problem = abi.info_problem(handle, law, manifest.layout(law), kern)
-                if problem:
-                    return f"{lib}: {problem}"
-            for name, info in manifest.functions.items():
-                for sym in (info.symbol, info.symbol + "_n_in", info.symbol + "_n_out"):
-                    if not hasattr(handle, sym):
-                        return f"{lib} lacks the symbol {sym}"
-            if external:
-                ca = import_casadi()
-                for name, info in manifest.functions.items():
-                    try:
-                        f = ca.external(info.symbol, os.fspath(lib))
-                    except RuntimeError as exc:
-                        return f"{lib}: function {name} does not load: {brief(exc)}"
-                    problem = _compare(f, name, info)
-                    if problem:
-                        return f"{lib}: {problem}"
-            return None
+        handle = ctypes.CDLL(os.fspath(lib))
+    except OSError as exc:
+        return f"{lib} does not load: {brief(exc).replace(f'{lib}: ', '')}"
+    for law, kern in manifest.kernels.items():
+        for sym in kern.symbols:
+            if not hasattr(handle, sym):
+                return f"{lib} lacks the symbol {sym}"
+        problem = abi.info_problem(handle, law, manifest.layout(law), kern)
+        if problem:
+            return f"{lib}: {problem}"
+    for name, info in manifest.functions.items():
+        for sym in (info.symbol, info.symbol + "_n_in", info.symbol + "_n_out"):
+            if not hasattr(handle, sym):
+                return f"{lib} lacks the symbol {sym}"
+    if external:
         ca = import_casadi()
-        vm = path / VM_FILE
-        try:
-            de = ca.FileDeserializer(os.fspath(vm))
-            for name in manifest.function_order:
-                f = de.unpack()
-                problem = _compare(f, name, manifest.function(name))
-                if problem:
-                    return f"{vm}: {problem}"
-        except RuntimeError as exc:
-            return f"{vm} does not deserialise: {brief(exc)}"
-        try:
-            de.unpack()
-        except RuntimeError:
-            return None                   # the end of the file, as expected
-        return f"{vm} holds more functions than the manifest lists"
-    except (KeyError, TypeError, ValueError) as exc:
-        return f"{path / MANIFEST} does not describe the artifact ({type(exc).__name__}: " \
-               f"{brief(exc)})"
+        for name, info in manifest.functions.items():
+            try:
+                f = ca.external(info.symbol, os.fspath(lib))
+            except RuntimeError as exc:
+                return f"{lib}: function {name} does not load: {brief(exc)}"
+            problem = _compare(f, name, info)
+            if problem:
+                return f"{lib}: {problem}"
+    return None
+
+
+def verify_serialised(path: Path, manifest: Manifest) -> str | None:
+    """``verify`` of an interpreter entry: the functions deserialise in the manifest's
+    order, with its names and numbers of inputs and outputs, and nothing follows them."""
+    ca = import_casadi()
+    vm = path / VM_FILE
+    try:
+        de = ca.FileDeserializer(os.fspath(vm))
+        for name in manifest.function_order:
+            f = de.unpack()
+            problem = _compare(f, name, manifest.function(name))
+            if problem:
+                return f"{vm}: {problem}"
+    except RuntimeError as exc:
+        return f"{vm} does not deserialise: {brief(exc)}"
+    try:
+        de.unpack()
+    except RuntimeError:
+        return None                   # the end of the file, as expected
+    return f"{vm} holds more functions than the manifest lists"
 
 
 def _compare(f, name: str, info: FunctionInfo) -> str | None:

@@ -9,7 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 from ..errors import BuildError
 from .common import load, table
 
@@ -17,16 +17,14 @@ from .common import load, table
 def build_artifact(spec, backend: str, force: bool = False, fast_math: bool = False):
     """The artifact; when a cached entry had to be rebuilt because it no longer loaded,
     a warning on stderr says so."""
-    from ..artifacts.cache import generate
-    if fast_math and backend != "compiled":
-        raise BuildError("--fast-math applies to the compiled backend only",
-                         "drop --fast-math or use --backend compiled")
+    from ..artifacts.backends import backend as backend_of
+    from ..pipeline import build
+    kind = backend_of(backend, fast_math)
     try:
-        art = generate(spec, backend=backend, force=force, fast_math=fast_math)
+        art = build(spec, backend=kind, force=force, fast_math=fast_math)
     except BuildError as exc:
-        if backend == "compiled" and "no C compiler" in exc.message:
-            raise BuildError(exc.message, "install a C compiler, or pass --backend vm to use "
-                             "CasADi's interpreter (much slower)") from exc
+        if kind.fallback_hint and "no C compiler" in exc.message:
+            raise BuildError(exc.message, kind.fallback_hint) from exc
         raise
     if art.note:
         print(f"warning: {art.note}", file=sys.stderr)

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import argparse
 
-from .. import __version__
+from ..version import __version__
+from ..artifacts.backends import NAMES as BACKEND_NAMES
 from ..model.vocabulary import LAWS
 from .build import cmd_doctor, cmd_export, cmd_generate, cmd_prune
 from .derivation import cmd_check, cmd_latex, cmd_show
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
               "chainsym generate specs/chained4.yaml --backend vm"], dbg)
     g.add_argument("spec", help=spec_help)
     g.add_argument("--force", action="store_true", help="rebuild even on a cache hit")
-    g.add_argument("--backend", choices=["compiled", "vm"], default="compiled",
+    g.add_argument("--backend", choices=BACKEND_NAMES, default="compiled",
                    help="compiled C kernels, or CasADi's interpreter (no compiler needed)")
     g.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     g.set_defaults(func=cmd_generate)
@@ -130,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="record one sample every N steps (default: the spec's "
                          "simulation.record_every)")
     sm.add_argument("--out", help="results folder (default: results/<spec name>/<law>)")
-    sm.add_argument("--backend", choices=["compiled", "vm"], default="compiled",
+    sm.add_argument("--backend", choices=BACKEND_NAMES, default="compiled",
                     help="compiled C kernels, or CasADi's interpreter (much slower)")
     sm.add_argument("--threads", default="1",
                     help="OpenMP threads over agents, or auto (the usable cores); used from "

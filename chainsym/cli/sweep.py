@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..artifacts.backends import NAMES as BACKEND_NAMES
 from ..errors import Interruption, SimulationError, SpecError
 from .common import load
 
@@ -43,7 +44,7 @@ def add_parser(sub, parents=()) -> None:
                     help="local (a LocalCluster on this machine) or a scheduler address, "
                          "e.g. tcp://10.0.0.5:8786 (default: local)")
     sw.add_argument("--workers", type=int, help="local workers (default: the usable cores)")
-    sw.add_argument("--backend", choices=["compiled", "vm"], default="compiled",
+    sw.add_argument("--backend", choices=BACKEND_NAMES, default="compiled",
                     help="compiled C or CasADi's interpreter (default: compiled)")
     sw.add_argument("--out", help="results folder (default results/<name>/sweep)")
     sw.add_argument("--resume", action="store_true",

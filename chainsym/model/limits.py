@@ -6,10 +6,11 @@ One check for the spec loader, ``Spec.with_simulation`` and the command-line ove
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 from ..errors import SpecError
-from .spec import FormA, Model
+if TYPE_CHECKING:
+    from .spec import Model
 
 MAX_STEPS = 2_000_000_000
 MAX_RECORD_BYTES = 8 * 1024 ** 3
@@ -31,7 +32,7 @@ def recorded_doubles(model: Model) -> tuple[int, int]:
     n = model.n
     per_agent = 3 * n
     team = 1 + 2 * n                                   # t, x_d, x_d'
-    if isinstance(model, FormA):
+    if model.form == "A":
         nq = len(model.configuration)
         per_agent += nq + 4 + len(model.inertia_parameters)
         if model.input_limits or model.velocity_limits:   # tau_cmd, or u and u_cmd

@@ -38,10 +38,10 @@ from typing import Callable
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..errors import OutputError
 from ..runtime.signals import SignalLatch
-from .summary import AGENTS_FILE, Summary
+from ..runtime.summary import AGENTS_FILE, Summary
 
 #: rename errors that mean "the destination exists (and is not empty)"
 _EXISTS = (errno.ENOTEMPTY, errno.EEXIST)

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..artifacts.backends import COMPILED, Damaged, backend
 from ..artifacts.cache import Artifact
-from ..artifacts.names import LIB, VM_FILE
-from ..artifacts.verify import brief, elf_problem, import_casadi
+from ..artifacts.names import LIB
+from ..artifacts.verify import brief, elf_problem
 from ..codegen import abi
 from ..codegen.layout import Layout
 from ..errors import BuildError
@@ -43,7 +44,7 @@ class RunResult:
     bad_agent: int
 
 
-class _Switching:
+class Switching:
     """The schedule's graph switches, shared by both engines:
     ``run`` cuts its steps where the graph in force changes (``_run_piece`` runs one piece
     over one graph) and, when the steps end where a new graph comes into force, evaluates
@@ -86,46 +87,24 @@ def _ptr(a: np.ndarray, kind=_dp):
 
 def damaged(artifact: Artifact, what: str) -> BuildError:
     """The error for a cache entry whose artifact does not load."""
-    vm = " --backend vm" if artifact.backend == "vm" else ""
+    vm = "" if artifact.backend == COMPILED.name else f" --backend {artifact.backend}"
     return BuildError(f"the cache entry {artifact.path} is damaged: {what}",
                       f"rebuild it with chainsym generate SPEC --force{vm} (SPEC being the "
                       f"spec named {artifact.manifest.spec_name!r})")
 
 
 def load_functions(artifact: Artifact, names=None) -> dict:
-    """The emitted functions (all, or those in ``names``) as CasADi Functions: from the
-    compiled library through casadi.external, or deserialised for the interpreter."""
-    ca = import_casadi()
+    """The emitted functions (all, or those in ``names``) as CasADi Functions, loaded the
+    artifact's backend's way (artifacts.backends); BuildError for a damaged entry."""
     man = artifact.manifest
     wanted = set(man.functions if names is None else names)
-    if artifact.backend == "compiled":
-        lib = str(artifact.path / LIB)
-        problem = elf_problem(artifact.path / LIB)
-        if problem:
-            raise damaged(artifact, f"{lib} does not load: {problem}")
-        fns = {}
-        for name, info in man.functions.items():
-            if name in wanted:
-                try:
-                    fns[name] = ca.external(info.symbol, lib)
-                except RuntimeError as exc:
-                    raise damaged(artifact, f"{lib}: function {name} does not load: "
-                                            f"{brief(exc)}") from exc
-        return fns
-    vm = artifact.path / VM_FILE
-    fns = {}
     try:
-        de = ca.FileDeserializer(str(vm))
-        for name in man.function_order:      # the file holds them in this order
-            f = de.unpack()
-            if name in wanted:
-                fns[name] = f
-    except RuntimeError as exc:
-        raise damaged(artifact, f"{vm} does not deserialise: {brief(exc)}") from exc
-    return fns
+        return backend(artifact.backend).functions(artifact.path, man, wanted)
+    except Damaged as exc:
+        raise damaged(artifact, str(exc)) from exc
 
 
-class CompiledEngine(_Switching):
+class CompiledEngine(Switching):
     """The law's compiled run function (codegen/c/driver.c with the law's kernels)."""
 
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
@@ -220,9 +199,3 @@ class CompiledEngine(_Switching):
                            _ptr(out), _ptr(xd_out), _ptr(xd_dot_max), C.byref(bs),
                            C.byref(ba))
         return RunResult(int(status), int(bs.value), int(ba.value))
-
-
-def make_engine(artifact: Artifact, *args, **kwargs):
-    from .vm import VMEngine
-    cls = CompiledEngine if artifact.backend == "compiled" else VMEngine
-    return cls(artifact, *args, **kwargs)

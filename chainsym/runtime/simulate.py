@@ -3,7 +3,7 @@
 ``simulate`` runs named steps: ``_set_up`` (artifact, invertibility check, delta, engine),
 ``_stiffness`` and the turn-rate check (preflight.py: Advice), ``_first_outputs`` (t = 0),
 a ``Record`` (record.py), ``_loop`` (which returns a StopReason, outcome.py) and the
-Summary (report/summary.py).
+Summary (runtime/summary.py).
 
 The plant is the spec's own physical model (form A: kinematics and dynamics with each agent's
 true parameters and the disturbance signals) or the chained system with phi (form B); the
@@ -25,8 +25,9 @@ from ..codegen.layout import Layout
 from ..errors import Interruption, SimulationError, SpecError
 from ..model.spec import Spec
 from ..model.vocabulary import require_law
-from ..report.summary import Summary, summarise
-from .engine import NONFINITE, OK, OUTSIDE, load_functions, make_engine
+from .summary import Summary, summarise
+from .engine import NONFINITE, OK, OUTSIDE, load_functions
+from .engines import make_engine
 from .exchange import net_setup
 from .network import message_count
 from .graph import CSRGraph, build_csr

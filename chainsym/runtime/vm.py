@@ -9,12 +9,12 @@ from ..artifacts.cache import Artifact
 from ..artifacts.verify import import_casadi
 from ..codegen import abi
 from ..codegen.layout import Layout
-from .engine import NONFINITE, OK, OUTSIDE, RunResult, _Switching, load_functions
+from .engine import NONFINITE, OK, OUTSIDE, RunResult, Switching, load_functions
 from .exchange import NetExchange, NetSetup
 from .graph import CSRGraph
 
 
-class VMEngine(_Switching):
+class VMEngine(Switching):
     """The same algorithm in CasADi's interpreter: one MX Function advances the whole team
     one RK4 step (the per-agent stage functions mapped over the agents, the neighbour sums
     as sparse products with the graph Laplacian), so Python is entered once per step. With

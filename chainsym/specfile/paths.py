@@ -11,10 +11,11 @@ own ``eps`` follows a change of ``controller.eps``, one with its own keeps it.
 from __future__ import annotations
 
 import copy
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 from ..errors import SpecError
-from ..model.spec import Spec
+if TYPE_CHECKING:
+    from ..model.spec import Spec
 
 
 def split_path(path: object) -> list[str]:

@@ -68,7 +68,7 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     rows already there and runs only the others. Every combination is validated first
     (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
     from ..model.vocabulary import require_law
-    from ..pipeline import _backend
+    from ..artifacts.backends import backend as backend_of
     from .grid import combinations, parse_seeds, yaml_text
     from .store import RunsFile, identity
     if not hasattr(spec, "with_values"):
@@ -78,7 +78,7 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
         raise SpecError("values", "expected {dotted path: [values]}",
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
-    _backend(backend, False)
+    backend = backend_of(backend).name
     seed_list = parse_seeds(seeds)
     runs = combinations(spec, values, seed_list)
     paths = list(values)

@@ -48,7 +48,7 @@ def _unpack(blob: bytes, into: Path) -> None:
 def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
     """The Artifact of ``key`` in this process's cache root, installed from ``blob`` when
     missing or unusable. Raises BuildError when the shipped entry does not check out."""
-    from ..artifacts.cache import Artifact, _clear_entry_path, _usable
+    from ..artifacts.cache import Artifact, clear_entry_path, usable
     from ..fileio import locked
     from ..artifacts.faults import fs_build_error
     from ..artifacts.names import default_root, tag_root
@@ -57,13 +57,13 @@ def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
     if ready is not None and ready.path.is_dir():
         return ready
     final = root / spec_name / key[:12]
-    manifest, _ = _usable(final, key)
+    manifest, _ = usable(final, key)
     if manifest is None:
         try:
             root.mkdir(parents=True, exist_ok=True)
             tag_root(root)
             with locked(root / spec_name / f".lock-{key[:12]}"):
-                manifest, _ = _usable(final, key)
+                manifest, _ = usable(final, key)
                 if manifest is None:
                     manifest = _publish(blob, key, final)
         except OSError as exc:
@@ -74,17 +74,17 @@ def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
 
 
 def _publish(blob: bytes, key: str, final: Path):
-    from ..artifacts.cache import _clear_entry_path, _usable
+    from ..artifacts.cache import clear_entry_path, usable
     tmp = final.with_name(f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
     tmp.mkdir(parents=True)
     try:
         _unpack(blob, tmp)
-        manifest, problem = _usable(tmp, key)
+        manifest, problem = usable(tmp, key)
         if manifest is None:
             raise BuildError(f"the artifact shipped to this worker does not check out "
                              f"({problem or 'manifest or checksums differ'})",
                              "rebuild it on the client with chainsym generate --force")
-        _clear_entry_path(final)
+        clear_entry_path(final)
         os.rename(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

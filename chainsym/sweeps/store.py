@@ -43,7 +43,7 @@ def _entries(folder: Path) -> list[str]:
 
 def metric_names() -> list[str]:
     """The Summary fields that are numbers (summary.json's top-level metrics)."""
-    from ..report.summary import Summary
+    from ..runtime.summary import Summary
     return [f.name for f in dataclasses.fields(Summary)
             if str(f.type).replace("Optional[float]", "float | None") in _NUMERIC]
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model.spec import FormA, Spec
 from ..model.team import LARGE_TEAM
-from ..runtime.preflight import Stiffness
+from .preflight import Stiffness
 from .agents import FIGURES, AgentSummary, AgentTable  # noqa: F401  (AgentSummary: re-exported)
 
 #: the per-agent figures of a large team, beside summary.json
@@ -125,7 +125,7 @@ def run_context(spec: Spec, law: str) -> dict:
     (the model's ``position``/``heading`` when declared, else the first two configuration
     variables and a variable named theta; form B: x1, x2 and no heading). A large team's
     per-agent values and links are left to agents.npz (``context_arrays``)."""
-    from .. import __version__
+    from ..version import __version__
     model, ctl, team = spec.model, spec.controller, spec.agents
     large = spec.m > LARGE_TEAM
     names = list(team.names) if not large else None
@@ -203,7 +203,7 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
     some = ex.shape[0] > 0
     warnings = list(warnings)
     if spec.network is not None and spec.network.schedule:
-        from ..runtime.network import network_warnings   # graphs leaving agents out
+        from .network import network_warnings   # graphs leaving agents out
         warnings += network_warnings(spec)
     sat = _saturation(spec, law, data, ez, warnings)
     phys = _physical(spec, data) if some else {}
@@ -251,7 +251,7 @@ def network_summary(spec: Spec, t: np.ndarray, ex: np.ndarray, ez: np.ndarray
     schedule, ``after_last_switch``: over the recorded samples from the last switch on (t >=
     its step times dt), the largest over agents of the final, peak and mean ||z_j - x_d -
     c_j|| and ||x_j - x_d - c_j|| (``ex``, ``ez``: N x m), null without such samples."""
-    from ..runtime.network import settings
+    from .network import settings
     out = settings(spec)
     if out is None or not spec.network.schedule:
         return out
