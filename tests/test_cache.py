@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -32,7 +31,8 @@ from chainsym.runtime.engine import load_functions
 from chainsym.specfile import load_spec_text
 
 # the run-wide fixtures (specs, artifacts in the shared temporary cache root)
-from test_emit import SPEC_FILES, artifact, cache_root, specs  # noqa: F401
+from conftest import SPEC_FILES
+from conftest import cli as _cli, cli_env as _env
 
 EXPECTED_FILES = {"compiled": {"chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h",
                                "libchainsym.so"},
@@ -70,11 +70,6 @@ def _works(art) -> None:
     assert np.allclose(z[:2], -f[:2], rtol=0, atol=1e-15)        # z = 0 . f^{-1}
     assert np.all(np.isfinite(z)) and np.all(np.isfinite(G))
     assert abs(np.linalg.det(G.reshape(n, n, order="F"))) > 1e-6
-
-
-def _cli(*args, env: dict, cwd: Path, timeout: float = 300):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, env=env, cwd=cwd, timeout=timeout)
 
 
 # ---- hits and misses --------------------------------------------------------------------
@@ -327,13 +322,6 @@ def test_manifest_accessors(artifact):
 
 
 # ---- concurrency and the command line -----------------------------------------------------
-def _env(root: Path, **extra) -> dict:
-    env = dict(os.environ)
-    env["CHAINSYM_GENERATED"] = str(root)
-    env.update(extra)
-    return env
-
-
 def test_concurrent_generate_processes(specs, tmp_path):
     spec = specs("chained4")
     root = tmp_path / "gen"

@@ -4,18 +4,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
 import sympy as sp
 
 from conftest import CHAINED4, PAPER, ROOT
-
-
-def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, cwd=ROOT, env=env, timeout=300)
+from conftest import cli as _cli
+from conftest import needs_pdflatex
 
 
 @pytest.mark.parametrize("spec, expect", [(PAPER, ["chained form", "Property 1",
@@ -117,7 +112,7 @@ def test_spec_dt_must_divide_t_final():
         load_spec(text)
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+@needs_pdflatex
 def test_latex_pdf(tmp_path):
     tex = tmp_path / "paper.tex"
     r = _cli("latex", str(PAPER), "-o", str(tex), "--pdf")

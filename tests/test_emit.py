@@ -15,7 +15,6 @@ import os
 import pickle
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,67 +22,19 @@ import sympy as sp
 
 from chainsym.fileio import locked as _locked
 from chainsym.model.symbols import T_SYM, sym
+from conftest import SPEC_FILES, Memo, run_dir
 
-REPO = Path(__file__).resolve().parent.parent
-SPEC_FILES = {"paper-unicycle": REPO / "specs" / "paper-unicycle.yaml",
-              "chained4": REPO / "specs" / "chained4.yaml"}
+
 NPTS = 128
 RTOL = 1e-12
 BACKENDS = ("compiled", "vm")
-SPECS = ("paper-unicycle", "chained4")
-
-
-# ---- fixtures: one derivation and one artifact per spec/backend per run ---------------
-# Everything expensive is shared through the run-wide temporary folder, so that the two
-# xdist workers split the work instead of repeating it: artifacts go to one cache root
-# (chainsym's lock serialises builds of one key; the second worker gets a hit) and each
-# derivation is made once and pickled. Under xdist a worker warms everything in its own
-# order (gw0 from the front, gw1 from the back), so the two meet in the middle.
-ARTIFACTS = [(s, b) for s in SPECS for b in BACKENDS]
-
-
-class _Memo:
-    def __init__(self, fn, warm=()):
-        self.fn, self.values, self.warm = fn, {}, list(warm)
-
-    def __call__(self, *key):
-        if self.warm and os.environ.get("PYTEST_XDIST_WORKER"):
-            warm, self.warm = _worker_order(self.warm), []
-            for k in warm:
-                self(*k)
-        if key not in self.values:
-            self.values[key] = self.fn(*key)
-        return self.values[key]
-
-
-def _worker_order(items: list) -> list:
-    w = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    return items[::-1] if w[2:].isdigit() and int(w[2:]) % 2 else items
-
-
-def _run_dir(tmp_path_factory) -> Path:
-    base = tmp_path_factory.getbasetemp()
-    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-
-
-@pytest.fixture(scope="session")
-def cache_root(tmp_path_factory) -> Path:
-    """The run-wide temporary cache root (the same folder in every xdist worker)."""
-    root = _run_dir(tmp_path_factory) / "chainsym-generated"
-    root.mkdir(parents=True, exist_ok=True)
-    return root
-
-
-@pytest.fixture(scope="session")
-def specs():
-    from chainsym.specfile import load_spec
-    return _Memo(lambda name: load_spec(SPEC_FILES[name]))
+SPECS = tuple(SPEC_FILES)
 
 
 @pytest.fixture(scope="session")
 def derivation(specs, tmp_path_factory):
     from chainsym.derivation.derive import derive
-    folder = _run_dir(tmp_path_factory) / "chainsym-derivations"
+    folder = run_dir(tmp_path_factory) / "chainsym-derivations"
     folder.mkdir(parents=True, exist_ok=True)
 
     def make(name):
@@ -96,25 +47,18 @@ def derivation(specs, tmp_path_factory):
             part.write_bytes(pickle.dumps(d))
             os.replace(part, target)
             return d
-    return _Memo(make, warm=[(s,) for s in SPECS])
-
-
-@pytest.fixture(scope="session")
-def artifact(specs, cache_root):
-    from chainsym.artifacts.cache import generate
-    return _Memo(lambda name, backend: generate(specs(name), backend=backend, root=cache_root),
-                 warm=ARTIFACTS)
+    return Memo(make, warm=[(s,) for s in SPECS])
 
 
 @pytest.fixture(scope="session")
 def functions(artifact):
     from chainsym.runtime.engine import load_functions
-    return _Memo(lambda name, backend: load_functions(artifact(name, backend)))
+    return Memo(lambda name, backend: load_functions(artifact(name, backend)))
 
 
 @pytest.fixture(scope="session")
 def ref(derivation):
-    return _Memo(lambda name: SympyRoute(derivation(name)))
+    return Memo(lambda name: SympyRoute(derivation(name)))
 
 
 # ---- the independent route ------------------------------------------------------------

@@ -13,7 +13,6 @@ import errno
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import types
@@ -25,26 +24,9 @@ import pytest
 from chainsym import cli
 from chainsym.report import results
 from conftest import CHAINED4, PAPER
+from conftest import cli_env as _env, cli as _cli, one_line as _one_line
 
 SIM = ["--t-final", "0.5", "--no-plots", "--quiet"]
-
-
-def _env(gen_root: Path, **extra) -> dict:
-    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root))
-    env.update(extra)
-    return env
-
-
-def _cli(*args, env: dict, cwd: Path, timeout: float = 300):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, env=env, cwd=cwd, timeout=timeout)
-
-
-def _one_line(stderr: str) -> str:
-    assert "Traceback" not in stderr, stderr
-    lines = stderr.strip().splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {stderr!r}"
-    return lines[0]
 
 
 #: summary.json of a previous results folder written before the marker file existed: chainsym

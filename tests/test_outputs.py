@@ -12,7 +12,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import sympy as sp
 
@@ -20,39 +19,14 @@ from chainsym.errors import OutputError, SpecError
 from chainsym.report.latex import compile_pdf, escape_text, latex_document
 from chainsym.report.plots import MAX_AGENTS, make_figures, select_agents, write_plots
 from chainsym.report.show import QUANTITIES, render
+from conftest import names, synthetic
+from conftest import needs_pdflatex
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 # --- synthetic results -----------------------------------------------------------------------
-
-def synthetic(m: int, n: int, form: str, law: str, N: int = 40, p: int = 2,
-              seed: int = 0) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0.0, 2.0, N)
-    xd = np.stack([np.sin(t * (i + 1)) for i in range(n)], axis=1)
-    decay = np.exp(-2.0 * t)[:, None, None]
-    x0 = rng.normal(size=(1, m, n))
-    x = xd[:, None, :] + decay * x0 + 0.01 * np.cos(t)[:, None, None]
-    z = xd[:, None, :] + decay * x0
-    z[-1, 0, :] = xd[-1]                      # an exact zero error: must not break the log axis
-    data = {"t": t, "x": x, "xd": xd, "z": z,
-            "beta": rng.normal(size=(N, m, n - 2)),
-            "eta": rng.normal(size=(N, m, 2))}
-    if form == "A":
-        data["q"] = x + 0.1
-        data["qd"] = xd + 0.1
-    if law != "kinematic":
-        data["u"] = rng.normal(size=(N, m, 2))
-        data["tau"] = rng.normal(size=(N, m, 2))
-        data["a_hat"] = 1.0 + 0.1 * rng.normal(size=(N, m, p))
-    return data
-
-
-def names(m: int) -> list[str]:
-    return [f"r{j + 1}" for j in range(m)]
-
 
 def assert_pngs(paths: list[Path], expected: list[str], out: Path) -> None:
     assert [p.name for p in paths] == expected
@@ -272,8 +246,7 @@ def test_compile_pdf_absent(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
     assert not tex.with_suffix(".pdf").exists()
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None,
-                    reason="pdflatex not installed (apt-get install texlive-latex-base)")
+@needs_pdflatex
 def test_compile_pdf(tmp_path: Path) -> None:
     tex = tmp_path / "report.tex"
     tex.write_text(report(report_quantities()))
@@ -283,8 +256,7 @@ def test_compile_pdf(tmp_path: Path) -> None:
     assert sorted(os.listdir(tmp_path)) == ["report.pdf", "report.tex"]   # nothing else left
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None,
-                    reason="pdflatex not installed (apt-get install texlive-latex-base)")
+@needs_pdflatex
 def test_compile_pdf_failure(tmp_path: Path) -> None:
     tex = tmp_path / "bad.tex"
     tex.write_text("\\documentclass{article}\\begin{document}\\undefinedmacro\\end{document}\n")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from chainsym.report.plots import PlotContext, make_figures, plot_context
-from test_outputs import names, synthetic
+from conftest import names, synthetic
 
 
 def _adaptive_data(N: int = 200):

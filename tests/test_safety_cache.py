@@ -19,8 +19,6 @@ import json
 import os
 import resource
 import shutil
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -35,27 +33,14 @@ from chainsym.artifacts.backends import verify
 from chainsym.errors import BuildError
 from chainsym.fileio import locked
 from conftest import CHAINED4, PAPER, ROOT
+from conftest import cli_env as _env, cli as _cli
+from conftest import one_line
 
 WORKTREE = str(ROOT)
 
 
-def _env(gen: Path, **extra) -> dict:
-    env = dict(os.environ, CHAINSYM_GENERATED=str(gen))
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (WORKTREE, env.get("PYTHONPATH")) if p)
-    env.update(extra)
-    return env
-
-
-def _cli(*args, env: dict, cwd: Path, timeout: float = 300, **kw):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, env=env, cwd=cwd, timeout=timeout, **kw)
-
-
 def _one_line(stderr: str) -> str:
-    assert "Traceback" not in stderr, stderr
-    lines = [ln for ln in stderr.strip().splitlines() if not ln.startswith("warning:")]
-    assert len(lines) == 1, f"expected one line on stderr, got {stderr!r}"
-    return lines[0]
+    return one_line(stderr, warnings_ok=True)
 
 
 def _clone(art: Artifact, root: Path) -> Path:

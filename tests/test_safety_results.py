@@ -30,16 +30,10 @@ from chainsym.report import results
 from chainsym.runtime import simulate as simmod
 from chainsym.runtime.signals import SignalLatch
 from conftest import PAPER, ROOT
+from conftest import one_line as _one_line
 
 SIM = ["--t-final", "0.5", "--no-plots", "--quiet"]
 PY = sys.executable
-
-
-def _one_line(stderr: str) -> str:
-    assert "Traceback" not in stderr, stderr
-    lines = stderr.strip().splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {stderr!r}"
-    return lines[0]
 
 
 def _hidden(parent: Path) -> list[str]:

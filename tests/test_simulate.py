@@ -4,7 +4,6 @@ implementation in tests/reference/, backends, and partial results."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -18,6 +17,7 @@ import yaml
 from reference.simulate import simulate as simulate_reference
 from chainsym.runtime.simulate import simulate
 from conftest import CHAINED4, PAPER, ROOT
+from conftest import cli as _cli, cli_env as _env
 
 LAWS = ("kinematic", "adaptive", "robust")
 
@@ -112,17 +112,6 @@ def test_vm_and_compiled_backends_agree(paper_spec, build, law, init):
     for k in ("x", "z", "u", "tau", "beta"):
         scale = max(1.0, float(np.max(np.abs(b.data[k]))))
         assert np.max(np.abs(a.data[k] - b.data[k])) / scale < 1e-11, k
-
-
-def _cli(*args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, cwd=ROOT, env=env, **kw)
-
-
-def _env(gen_root):
-    env = dict(os.environ)
-    env["CHAINSYM_GENERATED"] = str(gen_root)
-    return env
 
 
 def test_divergence_saves_partial_results(tmp_path, gen_root, paper_spec, build):

@@ -23,23 +23,12 @@ from conftest import PAPER, ROOT
 
 from chainsym.errors import OutputError, SpecError
 from chainsym.sweeps.grid import combinations, parse_seeds, parse_set, split_values
+from conftest import cli as _cli, cli_env as _env
 
 SETS = {"controller.eps": [0.3, 0.5], "controller.K": [[20, 20], [50, 50], [80, 80]]}
 CLI_SETS = ["--set", "controller.eps=0.3,0.5", "--set", "controller.K=[20,20],[50,50],[80,80]"]
 #: metrics that must be bitwise equal between a sweep's row and the run done alone
 EXACT = ("max_final_z_error", "max_final_x_error", "t_reached", "steps")
-
-
-def _cli(*args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "chainsym", *args], capture_output=True,
-                          text=True, cwd=ROOT, env=env, timeout=600, **kw)
-
-
-def _env(gen_root, **extra):
-    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root),
-               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env.update(extra)
-    return env
 
 
 def _rows(path: Path) -> list[dict]:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..errors import BuildError
 from .manifest import FunctionInfo, Manifest
-from .names import LIB, MANIFEST, VM_FILE
+from .names import LIB, VM_FILE
 
 
 def brief(exc: BaseException) -> str:

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from ..errors import ChainsymError, OutputError, SpecError
+from ..errors import ChainsymError, SpecError
 
 #: retries of one run's task (Dask also reschedules the tasks of a worker that died)
 RETRIES = 3
