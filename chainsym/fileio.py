@@ -1,6 +1,6 @@
 """The file promises every writer of chainsym keeps, in one place: a lock held while a key
 is built or a folder is written (``locked``, ``held``) and a file replaced only whole
-(``atomic_write``). Nothing here imports the rest of chainsym but its errors, so every layer
+(``replace_file``, ``atomic_write``). Nothing here imports the rest of chainsym but its errors, so every layer
 may use it.
 """
 
@@ -11,6 +11,7 @@ import fcntl
 import os
 import tempfile
 from pathlib import Path
+from typing import IO, Callable
 
 from .errors import OutputError
 
@@ -81,34 +82,39 @@ def held(lock_path: Path, busy: OutputError) -> Held:
     return Held(lock_path, fd)
 
 
-def atomic_write(path: Path, data: str | bytes, hint: str = "choose a writable location",
+def replace_file(path: Path, write: Callable[[IO], object], binary: bool = True,
                  mode: int | None = None) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, fsynced and
-    renamed into place: a reader sees the old file or the new one, never a part, and no
-    temporary file is left behind (OutputError naming the file otherwise). ``mode``: the new
-    file's permissions (default: the old file's, or 0o644)."""
+    """Replace ``path`` by what ``write(fh)`` writes: into a temporary file in the same
+    folder, fsynced and renamed into place, so a reader sees the old file or the new one and
+    never a part; the temporary file is removed on any failure (OSError propagates).
+    ``mode``: the new file's permissions (default: the old file's, or 0o644)."""
     path = Path(path)
-    tmp = None
+    if mode is None:
+        mode = path.stat().st_mode & 0o7777 if path.exists() else 0o644
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.", suffix=".tmp")
     try:
-        if mode is None:
-            mode = path.stat().st_mode & 0o7777 if path.exists() else 0o644
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:200]}.",
-                                   suffix=".tmp")
-        with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w",
-                       **({} if isinstance(data, bytes) else {"encoding": "utf-8"})) as fh:
-            fh.write(data)
+        with os.fdopen(fd, "wb" if binary else "w",
+                       **({} if binary else {"encoding": "utf-8"})) as fh:
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
-        tmp = None
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write(path: Path, data: str | bytes, hint: str = "choose a writable location",
+                 mode: int | None = None) -> None:
+    """``replace_file`` with text or bytes; a failure is an OutputError naming the file and
+    the fix ``hint``."""
+    try:
+        replace_file(path, lambda fh: fh.write(data), isinstance(data, bytes), mode)
     except (OSError, UnicodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise OutputError(f"cannot write {_shown(path)}: {why}", hint) from exc
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
 
 
 def _shown(path: Path) -> str:

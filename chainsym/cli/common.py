@@ -4,9 +4,9 @@ and writing a file named by -o without replacing anything but a regular file."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
+from .. import fileio
 from ..errors import OutputError, SpecError
 
 
@@ -34,26 +34,12 @@ def atomic_write(path: Path, text: str) -> None:
     names); a device, FIFO, socket, folder, or a link to one of them or to nothing, is
     refused with an OutputError and left as it was."""
     target = write_target(path)
-    tmp = None
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        mode = target.stat().st_mode & 0o7777 if target.exists() else 0o644
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{_short(target.name)}.",
-                                   suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, mode)
-        os.replace(tmp, target)
-        tmp = None
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}",
                           "choose a writable location with -o") from exc
-    finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+    fileio.atomic_write(target, text, "choose a writable location with -o")
 
 
 def write_target(path: Path) -> Path:
@@ -85,12 +71,3 @@ def _special_kind(path: Path) -> str | None:
         if test(mode):
             return name
     return None
-
-
-def _short(name: str, keep: int = 200) -> str:
-    """``name``, or for a long one its start and a hash (temporary names fit NAME_MAX)."""
-    import hashlib
-    if len(name.encode()) <= keep:
-        return name
-    return name.encode()[:180].decode(errors="ignore") + "~" + \
-        hashlib.sha256(name.encode()).hexdigest()[:16]

@@ -8,8 +8,6 @@ temporary name in the output folder and renamed into place.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Iterator, Mapping, Sequence
 
@@ -18,6 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..errors import OutputError
+from ..fileio import replace_file
 from .plot_context import PlotContext, plot_context  # noqa: F401  (re-exported)
 
 MAX_AGENTS = 50          # agents drawn per figure; larger teams are sampled evenly
@@ -339,18 +338,8 @@ def make_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
 
 
 def _save_atomic(fig: Figure, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI, bbox_inches="tight")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    replace_file(path, lambda fh: fig.savefig(fh, format="png", dpi=DPI, bbox_inches="tight"),
+                 mode=0o644)
 
 
 def write_plots(data: dict[str, np.ndarray], parameter_names: Sequence[str], out_dir: Path,

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OutputError
-from ..fileio import atomic_write, held
+from ..fileio import atomic_write, held, replace_file
 
 CSV = "runs.csv"
 PARQUET = "runs.parquet"
@@ -247,17 +247,14 @@ def write_parquet(folder: Path, rows: list[dict], cols: list[str]) -> Path | Non
         return None
     table = pa.table({c: [r.get(c) for r in rows] for c in cols})
     out = Path(folder) / PARQUET
-    tmp = out.with_name(f".{PARQUET}.tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, out)
+    try:
+        replace_file(out, lambda fh: pq.write_table(table, fh))
+    except OSError as exc:
+        raise OutputError(f"cannot write {_shown(out)}: {exc.strerror or exc}",
+                          "choose a writable folder with --out, or free some space") from exc
     return out
 
 
 def write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}",
-                          "choose a writable folder with --out") from exc
+    atomic_write(path, json.dumps(doc, indent=2, sort_keys=True) + "\n",
+                 "choose a writable folder with --out, or free some space")
