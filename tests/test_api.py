@@ -24,6 +24,7 @@ def test_dir_lists_the_api():
     assert issubclass(chainsym.SpecError, chainsym.ChainsymError)
 
 
+@pytest.mark.slow
 def test_readme_example_runs_as_written(tmp_path, gen_root):
     text = (ROOT / "README.md").read_text()
     section = re.search(r"## Python API(.*?)\n## ", text, re.S).group(1)

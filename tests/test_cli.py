@@ -122,6 +122,7 @@ def test_latex_pdf(tmp_path):
     assert "\\begin{document}" in text and "errat" in text.lower()
 
 
+@pytest.mark.slow
 def test_generate_fast_math_and_its_misuse(gen_root, tmp_path):
     import os
     env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root))

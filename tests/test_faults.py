@@ -331,6 +331,7 @@ def test_check_fails_on_a_singular_b_tilde(singular_spec, gen_root, tmp_path):
     assert "some checks FAIL" in r.stdout and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_dynamic_laws_refuse_a_singular_b_tilde(singular_spec, gen_root, tmp_path):
     for law in ("adaptive", "robust"):
         out = tmp_path / f"res-{law}"

@@ -90,6 +90,7 @@ def _input_limits_case(build, t_final):
     assert "saturated_fraction" in res.summary.to_dict()["agents"][0]
 
 
+@pytest.mark.slow
 def test_velocity_limits_clip_the_kinematic_command_and_match_the_reference(build):
     doc = _small_team()
     doc["model"]["velocity_limits"] = {"u1": [-0.5, 0.5], "u2": [-1.5, 1.5]}
@@ -102,6 +103,7 @@ def test_velocity_limits_clip_the_kinematic_command_and_match_the_reference(buil
 
 
 @pytest.mark.parametrize("law", ["kinematic", "adaptive"])
+@pytest.mark.slow
 def test_offsets_match_the_reference(build, law):
     doc = _small_team()
     offs = [[0.0, 0.0, 0.4], [0.0, -0.3, 0.0], [0.0, 0.0, -0.4]]
@@ -158,6 +160,7 @@ def test_heading_outside_pi_starts_at_the_equivalent_angle(build):
     assert any(w.startswith("heading:") for w in res.summary.warnings)
 
 
+@pytest.mark.slow
 def test_boundary_layer_robust_agrees_across_backends_and_with_the_reference(build,
                                                                               gen_root):
     # the layer must be wide for the explicit step: inside it the robust term's slope is

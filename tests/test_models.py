@@ -57,6 +57,7 @@ def test_car_checks_pass_in_every_form(form):
     assert d.chained.residual <= 1e-9
 
 
+@pytest.mark.slow
 def test_car_without_domain_passes_check_and_kinematic_runs(build):
     spec = load_spec_text(_car_text(domain=False)).with_simulation(t_final=1.0)
     assert spec.model.domain == ()
@@ -66,6 +67,7 @@ def test_car_without_domain_passes_check_and_kinematic_runs(build):
 
 
 @pytest.mark.parametrize("law", ["kinematic", "adaptive", "robust"])
+@pytest.mark.slow
 def test_car_laws_complete_with_domain(build, law):
     spec = load_spec(CAR).with_simulation(t_final=2.0)
     res = simulate(spec, law, artifact=build(spec))
@@ -136,6 +138,7 @@ def _formb_of(car_text: str) -> str:
     return yaml.safe_dump(doc)
 
 
+@pytest.mark.slow
 def test_car_chained_trajectory_matches_form_b(build):
     """The car's kinematic closed loop integrated in q (form A) and the same chained system
     integrated in x (form B): they differ by RK4's discretisation error, which falls by
@@ -243,6 +246,7 @@ def test_domain_stop_same_in_both_backends(build):
     np.testing.assert_allclose(a.data["q"], b.data["q"], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_domain_stop_exits_3(tmp_path):
     import subprocess
     import sys
@@ -288,6 +292,7 @@ def test_late_beta_transient_is_warned(build):
     assert late and " at t = " in late[0]
 
 
+@pytest.mark.slow
 def test_domain_stop_same_with_two_threads(build):
     """300 agents (the driver's threads start at 256): the domain stop is the same step,
     agent and state with 1 and 2 threads."""

@@ -294,6 +294,7 @@ def test_expression_compiler_is_restricted():
 # Theorem 1 on the paper scenario
 # --------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_paper_unicycle_kinematic_tracking():
     """dt = 1e-3, t = 10 s, the spec's smoothing (decay 1, floor 1e-2).
 

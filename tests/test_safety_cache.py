@@ -231,6 +231,7 @@ def test_code_fingerprint_covers_every_shipped_source(tmp_path):
 
 
 # ---- nothing broken is published, and a broken entry is never trusted ------------------------
+@pytest.mark.slow
 def test_file_size_limit_publishes_nothing(tmp_path):
     """A real file size limit truncates functions.casadi (CasADi's serialiser does not say
     so): the build is refused, nothing is left, and the next run without the limit works."""
@@ -281,6 +282,7 @@ exit 0
 """
 
 
+@pytest.mark.slow
 def test_compiler_writing_junk_publishes_nothing(tmp_path):
     root = tmp_path / "gen"
     cc = _fake_cc(tmp_path, "junkcc", JUNK_BODY)
@@ -306,6 +308,7 @@ def test_compiler_exiting_0_without_output_is_a_build_error(tmp_path):
     assert _published(root, "chained4") == []
 
 
+@pytest.mark.slow
 def test_hanging_compiler_is_stopped_by_the_time_limit(tmp_path):
     root = tmp_path / "gen"
     pids = tmp_path / "pids"

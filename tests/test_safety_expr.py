@@ -208,6 +208,7 @@ def test_bundled_specs_are_within_budget(name):
 
 
 # ---- no RecursionError escapes --------------------------------------------------------------
+@pytest.mark.slow
 def test_numeric_checks_survive_expressions_too_large_for_lambdify():
     x, y = sp.symbols("x y")
     big = sp.Add(*[sp.sin(k * x) * y for k in range(1, 4001)])   # lambdify: RecursionError

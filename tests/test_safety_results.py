@@ -273,6 +273,7 @@ def test_sigkill_leftovers_are_cleaned_and_no_run_is_lost(work, where):
     assert _hidden(work) == []
 
 
+@pytest.mark.slow
 def test_set_aside_previous_run_is_restored_when_the_next_write_fails(work, monkeypatch):
     out = work / "res"
     assert _simulate(out)[0] == 0
@@ -309,7 +310,7 @@ def test_set_aside_folder_of_a_missing_sibling_is_kept(work):
 
 
 # ---- signals while the results are written ----------------------------------------------
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)])
 def test_signal_during_the_write_saves_the_run_then_exits(work, monkeypatch, sig, status):
     out = work / "res"
     real = results.np.savez_compressed
@@ -350,7 +351,7 @@ SLOW_WRITE = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize("sig, status", [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow), (signal.SIGINT, 130)])
 def test_real_signal_during_the_write_of_a_previous_folder(work, gen_root, sig, status):
     """A real signal from another process, while the results replacing a previous run are
     written: the new run is saved in full, nothing hidden is left."""
@@ -451,7 +452,7 @@ def test_sigint_during_the_leader_pre_pass_stops_within_a_second(work, gen_root)
     assert not out.exists() and _hidden(work) == []
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)])
 def test_signal_in_the_main_loop_keeps_the_state_reached(work, gen_root, sig, status):
     spec = work / "paper.yaml"
     spec.write_text(PAPER.read_text().replace("delta: auto", "delta: [1.0, 1.5, 1.5]"))
@@ -586,6 +587,7 @@ def test_memory_error_in_the_plots_is_one_line_and_keeps_the_previous_run(work, 
     assert _snapshot(out) == before and _hidden(work) == []
 
 
+@pytest.mark.slow
 def test_record_size_estimate_covers_the_measured_peak(paper_spec, build, tmp_path):
     """The estimate is not below what simulate and write_results really allocate (numpy's
     allocations, traced)."""

@@ -77,6 +77,7 @@ def test_seed_perturbs_listed_agents_and_sets_a_counted_teams_seed(short):
     assert [r.spec.document["team"]["initial"]["seed"] for r in runs] == [3, 4]
 
 
+@pytest.mark.slow
 def test_a_bad_combination_is_one_line_exit_2_and_nothing_runs(tmp_path, gen_root):
     out = tmp_path / "sw"
     r = _cli("sweep", str(PAPER), "--set", "controller.eps=0.3,-1", "--out", str(out),
@@ -97,6 +98,7 @@ def test_a_bad_combination_is_one_line_exit_2_and_nothing_runs(tmp_path, gen_roo
     assert sorted(os.listdir(other)) == ["notes.txt"]
 
 
+@pytest.mark.slow
 def test_local_cluster_sweep_rows_equal_the_runs_done_alone(short, tmp_path, gen_root,
                                                            monkeypatch):
     import chainsym
@@ -261,6 +263,7 @@ def _same_table(a: Path, b: Path) -> None:
                 assert other[k] == v, (row["run_id"], k)
 
 
+@pytest.mark.slow
 def test_a_diverging_run_is_a_failed_row_not_an_aborted_sweep(short, tmp_path, gen_root):
     out = tmp_path / "sw"
     r = _cli("sweep", str(PAPER), "--set", "simulation.t_final=1", "--set",
