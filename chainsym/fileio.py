@@ -1,19 +1,34 @@
 """The file promises every writer of chainsym keeps, in one place: a lock held while a key
-is built or a folder is written (``locked``, ``held``) and a file replaced only whole
-(``replace_file``, ``atomic_write``). Nothing here imports the rest of chainsym but its errors, so every layer
+is built or a folder is written (``locked``, ``held``), a file replaced only whole
+(``replace_file``, ``atomic_write``) and a folder published only whole (``publish_dir``:
+built in a temporary sibling ``temp_sibling``, swapped in with renameat2 where the C library
+has it, a previous folder replaced only when its owner says it may be). Nothing here imports the rest of chainsym but its errors, so every layer
 may use it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import fcntl
+import hashlib
 import os
+import re
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 from typing import IO, Callable
 
 from .errors import OutputError
+
+#: rename errors that mean "the destination exists (and is not empty)"
+_EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
+#: longest folder name used as is in temporary names (longer ones are hashed)
+_NAME_IN_TEMP = 200
+#: the temporary and set-aside names temp_sibling makes
+LEFTOVER_RE = re.compile(r"^(?P<prefix>\..+)\.(?P<kind>tmp|old)-(?P<pid>\d+)-[0-9a-f]{8}$")
 
 
 def _open_lock(lock_path: Path, blocking: bool) -> int | None:
@@ -120,3 +135,132 @@ def atomic_write(path: Path, data: str | bytes, hint: str = "choose a writable l
 def _shown(path: Path) -> str:
     """``path`` as text that can always be printed (undecodable bytes escaped)."""
     return os.fsencode(path).decode("utf-8", "backslashreplace")
+
+
+# ---- publishing a folder -----------------------------------------------------------------
+def temp_prefix(name: str) -> str:
+    """The start of the temporary names of a folder ``name`` being published: ``.NAME``, or for a long
+    name its first 180 characters and a hash of the whole (temporary names fit NAME_MAX)."""
+    if len(name.encode()) <= _NAME_IN_TEMP:
+        return f".{name}"
+    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
+    return f".{name.encode()[:180].decode(errors='ignore')}~{digest}"
+
+
+def temp_sibling(out_dir: Path, kind: str) -> Path:
+    """A new name beside ``out_dir``: ``.NAME.KIND-PID-XXXXXXXX`` (KIND tmp or old)."""
+    return out_dir.with_name(f"{temp_prefix(out_dir.name)}.{kind}-{os.getpid()}-"
+                             f"{uuid.uuid4().hex[:8]}")
+
+
+def alive(pid: int) -> bool:
+    """Whether the process ``pid`` (of a leftover's name) may still be writing."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OverflowError, ValueError, OSError):
+        return False
+    return True
+
+
+def _load_exchange():
+    """``exchange(a, b)``: swap two paths atomically with renameat2(RENAME_EXCHANGE) (Linux,
+    glibc >= 2.28), or None when the C library has no renameat2."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    at_fdcwd, rename_exchange = -100, 2
+
+    def exchange(a: Path, b: Path) -> None:
+        if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err), str(b))
+    return exchange
+
+
+_exchange = _load_exchange()
+#: errors of renameat2 meaning "not supported here" (old kernel, file system without it)
+_NO_EXCHANGE = (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP)
+
+
+def publish_dir(tmp: Path, out_dir: Path, may_replace: Callable[[Path], bool],
+                refusal: Callable[[Path], Exception], attempts: int = 50,
+                aside: Callable[[Path], Path] | None = None) -> None:
+    """Rename the finished folder ``tmp`` to ``out_dir``, replacing a previous folder there
+    only when ``may_replace(out_dir)`` (otherwise ``refusal(out_dir)`` is raised).
+    ``aside(out_dir)`` names where a previous folder is set aside before it is removed
+    (default ``temp_sibling(out_dir, "old")``), so that its owner recognises a leftover.
+
+    With renameat2 the two folders are swapped in one step and the previous one (now at
+    ``tmp``) is removed. Without it the previous folder is first moved aside (and deleted once
+    the new one is in place, or put back when the rename fails). A concurrent writer may put
+    its own folder in place meanwhile: then the rename reports that ``out_dir`` exists and
+    the loop replaces that one in turn, so the last writer wins and no folder is left behind.
+    A folder at ``out_dir`` that ``may_replace`` refuses is never replaced; OSError
+    propagates."""
+    global _exchange
+    aside = aside or (lambda p: temp_sibling(p, "old"))
+    for _ in range(attempts):
+        try:
+            os.rename(tmp, out_dir)
+            return
+        except OSError as exc:
+            if exc.errno not in _EXISTS or not out_dir.is_dir():
+                raise
+        if not may_replace(out_dir):
+            raise refusal(out_dir)
+        if _exchange is not None:
+            try:
+                _exchange(tmp, out_dir)
+            except FileNotFoundError:
+                continue                           # another writer moved it meanwhile
+            except OSError as exc:
+                if exc.errno not in _NO_EXCHANGE:
+                    raise
+                _exchange = None                   # not supported here: two renames
+            else:
+                if not may_replace(tmp):           # a folder came in since the check
+                    _exchange(tmp, out_dir)
+                    raise refusal(out_dir)
+                old = aside(out_dir)
+                if not rename_quietly(tmp, old):
+                    old = tmp
+                shutil.rmtree(old, ignore_errors=True)
+                return
+        trash = aside(out_dir)
+        try:
+            os.rename(out_dir, trash)
+        except FileNotFoundError:
+            continue                               # another writer moved it meanwhile
+        try:
+            os.rename(tmp, out_dir)
+        except OSError as exc:
+            if exc.errno in _EXISTS:               # another writer's folder came in first
+                shutil.rmtree(trash, ignore_errors=True)
+                continue
+            # keep the previous results: put them back, or leave them set aside (the next
+            # write restores them) unless another run's results took their place
+            if not rename_quietly(trash, out_dir) and may_replace(out_dir):
+                shutil.rmtree(trash, ignore_errors=True)
+            raise
+        shutil.rmtree(trash, ignore_errors=True)
+        return
+    raise OSError(errno.EBUSY, "the folder kept being replaced by other writers")
+
+
+def rename_quietly(src: Path, dst: Path) -> bool:
+    """os.rename, False instead of an OSError."""
+    try:
+        os.rename(src, dst)
+    except OSError:
+        return False
+    return True

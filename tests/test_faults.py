@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chainsym import cli
+from chainsym import cli, fileio
 from chainsym.report import results
 from conftest import CHAINED4, PAPER
 from conftest import cli_env as _env, cli as _cli, one_line as _one_line
@@ -65,7 +65,7 @@ def paper_env(gen_root, paper_spec, build, monkeypatch, tmp_path):
 
 # ---- write failures -----------------------------------------------------------------------------
 def _os_with(rename):
-    """``results.os`` with ``rename`` replaced (every other attribute is the real os)."""
+    """``fileio.os`` with ``rename`` replaced (every other attribute is the real os)."""
     proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
     proxy.rename = rename
     return proxy
@@ -96,7 +96,7 @@ def _fail_write_text(err: int):
 
 
 FAILURES = {
-    "read-only rename": lambda mp, err=errno.EROFS: mp.setattr(results, "os",
+    "read-only rename": lambda mp, err=errno.EROFS: mp.setattr(fileio, "os",
                                                                _os_with(_fail_rename(err))),
     "full disk in trajectory.npz": lambda mp, err=errno.ENOSPC: mp.setattr(
         results.np, "savez_compressed", _fail_savez(err)),
@@ -139,14 +139,14 @@ def test_failure_after_moving_the_previous_folder_puts_it_back(paper_env, monkey
     moved aside: the previous one is renamed back, nothing else remains."""
     out = paper_env / "res"
     _previous(out)
-    monkeypatch.setattr(results, "_exchange", None)
+    monkeypatch.setattr(fileio, "_exchange", None)
     real = os.rename
 
     def rename(src, dst):
         if ".tmp-" in str(src) and not Path(dst).exists():     # the second attempt
             raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(dst))
         return real(src, dst)
-    monkeypatch.setattr(results, "os", _os_with(rename))
+    monkeypatch.setattr(fileio, "os", _os_with(rename))
     status = cli.main(["simulate", str(PAPER), *SIM, "--out", str(out)])
     _, err = capsys.readouterr()
     assert status == 5, err
@@ -183,7 +183,7 @@ def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
     out.mkdir()
     (out / "who").write_text("previous")
     (out / results.MARKER).write_text("")
-    monkeypatch.setattr(results, "_exchange", None)
+    monkeypatch.setattr(fileio, "_exchange", None)
     real = os.rename
     injected = []
 
@@ -198,7 +198,7 @@ def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
             injected.append(True)
             return None
         return real(src, dst)
-    monkeypatch.setattr(results, "os", _os_with(rename))
+    monkeypatch.setattr(fileio, "os", _os_with(rename))
     data = {"t": np.zeros(2), "x": np.zeros((2, 1, 3)), "xd": np.zeros((2, 3))}
     results.write_results(out, data, {"complete": True, "t_reached": 0.0})
     assert injected

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from chainsym import cli
+from chainsym import cli, fileio
 from chainsym.errors import Interruption, SpecError
 from chainsym.report import results
 from chainsym.runtime import simulate as simmod
@@ -171,17 +171,17 @@ def test_long_out_name_and_its_temporary_names(work):
         _complete(out)
     assert sorted(p.name for p in work.iterdir()) == [out.name]
     for kind in ("tmp", "old"):
-        name = results._temp_path(work / ("x" * 255), kind).name
-        assert len(name.encode()) <= 255 and results._LEFTOVER_RE.match(name)
+        name = fileio.temp_sibling(work / ("x" * 255), kind).name
+        assert len(name.encode()) <= 255 and fileio.LEFTOVER_RE.match(name)
 
 
 # ---- the swap, and what killed writers leave --------------------------------------------
-@pytest.mark.skipif(results._exchange is None, reason="no renameat2 in this C library")
+@pytest.mark.skipif(fileio._exchange is None, reason="no renameat2 in this C library")
 def test_previous_folder_is_swapped_in_one_step(work, monkeypatch):
     out = work / "res"
     assert _simulate(out)[0] == 0
     calls, renames = [], []
-    real_exchange, real_rename = results._exchange, os.rename
+    real_exchange, real_rename = fileio._exchange, os.rename
 
     def exchange(a, b):
         calls.append((Path(a).name, Path(b).name))
@@ -192,7 +192,7 @@ def test_previous_folder_is_swapped_in_one_step(work, monkeypatch):
         if Path(src) == out:
             renames.append(dst)                 # the previous folder moved aside: no
         return real_rename(src, dst)
-    monkeypatch.setattr(results, "_exchange", exchange)
+    monkeypatch.setattr(fileio, "_exchange", exchange)
     monkeypatch.setattr(results.os, "rename", rename)
     assert _simulate(out)[0] == 0
     assert len(calls) == 1 and calls[0][1] == "res" and renames == []
@@ -206,10 +206,10 @@ def test_unsupported_exchange_falls_back_to_two_renames(work, monkeypatch):
 
     def exchange(a, b):
         raise OSError(errno.EINVAL, os.strerror(errno.EINVAL))
-    monkeypatch.setattr(results, "_exchange", exchange)
+    monkeypatch.setattr(fileio, "_exchange", exchange)
     assert _simulate(out)[0] == 0
     _complete(out)
-    assert results._exchange is None and _hidden(work) == []
+    assert fileio._exchange is None and _hidden(work) == []
 
 
 def _dead_pid() -> int:
@@ -222,10 +222,11 @@ KILLED_WRITER = textwrap.dedent("""
     import os, signal, sys
     from pathlib import Path
     from chainsym import cli
+    from chainsym import fileio
     from chainsym.report import results
     where = sys.argv[1]
     if where == "between renames":             # the two-step replacement, killed midway
-        results._exchange = None
+        fileio._exchange = None
         real = os.rename
         def rename(src, dst):
             real(src, dst)

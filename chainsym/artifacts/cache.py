@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BuildError
-from ..fileio import locked
+from ..fileio import locked, publish_dir
 from ..model.spec import Spec
 from .build import build, derive
 from .backends import backend as backend_of
@@ -54,22 +54,27 @@ class Artifact:
 
 def clear_entry_path(final: Path) -> None:
     """Make room at an entry path for a new entry: a symbolic link there is never trusted
-    and is removed (the link, not what it points to); a previous entry is moved aside and
-    removed; any other file is refused."""
+    and is removed (the link, not what it points to); any other file is refused; a previous
+    entry folder stays (``publish_entry`` swaps it out)."""
     try:
         st = os.lstat(final)
     except FileNotFoundError:
         return
     if stat.S_ISLNK(st.st_mode):
         os.unlink(final)
-    elif stat.S_ISDIR(st.st_mode):
-        key12 = final.name
-        trash = final.with_name(f".old-{key12}-{uuid.uuid4().hex[:6]}")
-        os.rename(final, trash)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
+    elif not stat.S_ISDIR(st.st_mode):
         raise BuildError(f"{final} is a file, not a cache entry folder",
                          "move it away: chainsym never writes a file at that path")
+
+
+def publish_entry(tmp: Path, final: Path) -> None:
+    """Put the checked build folder ``tmp`` in place at ``final`` (holding the key's lock):
+    a previous entry is swapped out in one step where the C library can, set aside as
+    ``.old-<key12>-<hex6>`` and removed."""
+    clear_entry_path(final)
+    publish_dir(tmp, final, may_replace=lambda p: True, refusal=lambda p: BuildError(
+        f"{p} could not be replaced", "remove it and build again"),
+        aside=lambda p: p.with_name(f".old-{p.name}-{uuid.uuid4().hex[:6]}"))
 
 
 def usable(final: Path, key: str) -> tuple[Manifest | None, str | None]:
@@ -152,8 +157,7 @@ def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
             raise BuildError(f"the built artifact does not load: {problem}",
                              "check CC and the compiler installation, or use --backend vm; "
                              "report it with the kept source", source_dir=str(tmp))
-        clear_entry_path(final)
-        os.rename(tmp, final)
+        publish_entry(tmp, final)
     except BuildError as exc:
         limit = write_limit(tmp) if exc.source_dir else None
         if exc.source_dir is None or limit is not None:

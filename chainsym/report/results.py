@@ -25,14 +25,9 @@ write are held until the folder is in place (see ``chainsym.runtime.signals``).
 
 from __future__ import annotations
 
-import ctypes
-import errno
-import hashlib
 import json
 import os
-import re
 import shutil
-import uuid
 from pathlib import Path
 from typing import Callable
 
@@ -40,11 +35,11 @@ import numpy as np
 
 from ..version import __version__
 from ..errors import OutputError
+from ..fileio import (LEFTOVER_RE, alive, publish_dir, rename_quietly, temp_prefix,
+                      temp_sibling)
 from ..runtime.signals import SignalLatch
 from ..runtime.summary import AGENTS_FILE, Summary
 
-#: rename errors that mean "the destination exists (and is not empty)"
-_EXISTS = (errno.ENOTEMPTY, errno.EEXIST)
 
 #: recorded data of more bytes is written to trajectory.npz without compression
 STORE_LIMIT = 64 * 1024 ** 2
@@ -52,9 +47,6 @@ STORE_LIMIT = 64 * 1024 ** 2
 MARKER = ".chainsym-results"
 #: keys of a chainsym run's summary.json (recognises results written before the marker)
 SUMMARY_KEYS = ("spec_hash", "law", "complete")
-#: longest results-folder name used as is in temporary names (longer ones are hashed)
-_NAME_IN_TEMP = 200
-_LEFTOVER_RE = re.compile(r"^(?P<prefix>\..+)\.(?P<kind>tmp|old)-(?P<pid>\d+)-[0-9a-f]{8}$")
 _REFUSE_HINT = ("give --out a new folder, or an existing chainsym results folder; move that "
                 "one away yourself if it should be replaced")
 
@@ -74,7 +66,7 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
     with SignalLatch():
         clean_leftovers(out_dir)
         check_destination(out_dir)
-        tmp = _temp_path(out_dir, "tmp")
+        tmp = temp_sibling(out_dir, "tmp")
         try:
             parent.mkdir(parents=True, exist_ok=True)
             tmp.mkdir()
@@ -96,7 +88,7 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
                                               + "\n")
             (tmp / MARKER).write_text(f"results of a chainsym {__version__} run; chainsym "
                                       "simulate may replace this folder\n")
-            _move_into_place(tmp, out_dir)
+            publish_dir(tmp, out_dir, is_results_folder, _refusal)
         except OSError as exc:
             shutil.rmtree(tmp, ignore_errors=True)
             raise OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
@@ -185,34 +177,6 @@ def _reason(out_dir: Path, exc: OSError) -> str:
 
 
 # ---- temporary names and what killed writers leave ------------------------------------------
-def _prefix(name: str) -> str:
-    """The start of the temporary names of results folder ``name``: ``.NAME``, or for a long
-    name its first 180 characters and a hash of the whole (temporary names fit NAME_MAX)."""
-    if len(name.encode()) <= _NAME_IN_TEMP:
-        return f".{name}"
-    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
-    return f".{name.encode()[:180].decode(errors='ignore')}~{digest}"
-
-
-def _temp_path(out_dir: Path, kind: str) -> Path:
-    return out_dir.with_name(f"{_prefix(out_dir.name)}.{kind}-{os.getpid()}-"
-                             f"{uuid.uuid4().hex[:8]}")
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    except (OverflowError, ValueError, OSError):
-        return False
-    return True
-
-
 def clean_leftovers(out_dir: Path) -> list[Path]:
     """Remove what writers killed in the middle left in ``out_dir``'s parent; returns the
     folders removed.
@@ -228,11 +192,11 @@ def clean_leftovers(out_dir: Path) -> list[Path]:
         names = os.listdir(parent)
     except OSError:
         return []
-    own = _prefix(out_dir.name)
+    own = temp_prefix(out_dir.name)
     removed, mine = [], []
     for name in names:
-        m = _LEFTOVER_RE.match(name)
-        if not m or _alive(int(m["pid"])):
+        m = LEFTOVER_RE.match(name)
+        if not m or alive(int(m["pid"])):
             continue
         path = parent / name
         if path.is_symlink() or not path.is_dir():
@@ -247,7 +211,7 @@ def clean_leftovers(out_dir: Path) -> list[Path]:
         finished = [p for p, done in mine if done]
         if finished:
             newest = max(finished, key=lambda p: p.stat().st_mtime_ns)
-            if _rename_quietly(newest, out_dir):
+            if rename_quietly(newest, out_dir):
                 mine = [(p, done) for p, done in mine if p != newest]
     if is_results_folder(out_dir):
         removed += [p for p, _ in mine]
@@ -258,97 +222,8 @@ def clean_leftovers(out_dir: Path) -> list[Path]:
     return removed
 
 
-# ---- moving into place ----------------------------------------------------------------------
-def _load_exchange():
-    """``exchange(a, b)``: swap two paths atomically with renameat2(RENAME_EXCHANGE) (Linux,
-    glibc >= 2.28), or None when the C library has no renameat2."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        fn = libc.renameat2
-    except (OSError, AttributeError):
-        return None
-    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    fn.restype = ctypes.c_int
-    at_fdcwd, rename_exchange = -100, 2
-
-    def exchange(a: Path, b: Path) -> None:
-        if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) != 0:
-            err = ctypes.get_errno()
-            raise OSError(err, os.strerror(err), str(b))
-    return exchange
-
-
-_exchange = _load_exchange()
-#: errors of renameat2 meaning "not supported here" (old kernel, file system without it)
-_NO_EXCHANGE = (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP)
 
 
 def _refusal(out_dir: Path) -> OutputError:
     return OutputError(f"cannot write results to {out_dir}: {out_dir} exists and is not a "
                        f"chainsym results folder ({_contents(out_dir)})", _REFUSE_HINT)
-
-
-def _move_into_place(tmp: Path, out_dir: Path, attempts: int = 50) -> None:
-    """Rename the finished folder ``tmp`` to ``out_dir``, replacing a previous results folder.
-
-    With renameat2 the two folders are swapped in one step and the previous one (now at
-    ``tmp``) is removed. Without it the previous folder is first moved aside (and deleted once
-    the new one is in place, or put back when the rename fails). A concurrent writer may put
-    its own folder in place meanwhile: then the rename reports that ``out_dir`` exists and
-    the loop replaces that one in turn, so the last writer wins and no folder is left behind.
-    A folder at ``out_dir`` that is not a results folder is never replaced."""
-    global _exchange
-    for _ in range(attempts):
-        try:
-            os.rename(tmp, out_dir)
-            return
-        except OSError as exc:
-            if exc.errno not in _EXISTS or not out_dir.is_dir():
-                raise
-        if not is_results_folder(out_dir):
-            raise _refusal(out_dir)
-        if _exchange is not None:
-            try:
-                _exchange(tmp, out_dir)
-            except FileNotFoundError:
-                continue                           # another writer moved it meanwhile
-            except OSError as exc:
-                if exc.errno not in _NO_EXCHANGE:
-                    raise
-                _exchange = None                   # not supported here: two renames
-            else:
-                if not is_results_folder(tmp):     # a folder came in since the check
-                    _exchange(tmp, out_dir)
-                    raise _refusal(out_dir)
-                old = _temp_path(out_dir, "old")
-                if not _rename_quietly(tmp, old):
-                    old = tmp
-                shutil.rmtree(old, ignore_errors=True)
-                return
-        trash = _temp_path(out_dir, "old")
-        try:
-            os.rename(out_dir, trash)
-        except FileNotFoundError:
-            continue                               # another writer moved it meanwhile
-        try:
-            os.rename(tmp, out_dir)
-        except OSError as exc:
-            if exc.errno in _EXISTS:               # another writer's folder came in first
-                shutil.rmtree(trash, ignore_errors=True)
-                continue
-            # keep the previous results: put them back, or leave them set aside (the next
-            # write restores them) unless another run's results took their place
-            if not _rename_quietly(trash, out_dir) and is_results_folder(out_dir):
-                shutil.rmtree(trash, ignore_errors=True)
-            raise
-        shutil.rmtree(trash, ignore_errors=True)
-        return
-    raise OSError(errno.EBUSY, "the results folder kept being replaced by other runs")
-
-
-def _rename_quietly(src: Path, dst: Path) -> bool:
-    try:
-        os.rename(src, dst)
-    except OSError:
-        return False
-    return True

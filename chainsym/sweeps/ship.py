@@ -48,7 +48,7 @@ def _unpack(blob: bytes, into: Path) -> None:
 def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
     """The Artifact of ``key`` in this process's cache root, installed from ``blob`` when
     missing or unusable. Raises BuildError when the shipped entry does not check out."""
-    from ..artifacts.cache import Artifact, clear_entry_path, usable
+    from ..artifacts.cache import Artifact, usable
     from ..fileio import locked
     from ..artifacts.faults import fs_build_error
     from ..artifacts.names import default_root, tag_root
@@ -74,7 +74,7 @@ def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
 
 
 def _publish(blob: bytes, key: str, final: Path):
-    from ..artifacts.cache import clear_entry_path, usable
+    from ..artifacts.cache import publish_entry, usable
     tmp = final.with_name(f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
     tmp.mkdir(parents=True)
     try:
@@ -84,8 +84,7 @@ def _publish(blob: bytes, key: str, final: Path):
             raise BuildError(f"the artifact shipped to this worker does not check out "
                              f"({problem or 'manifest or checksums differ'})",
                              "rebuild it on the client with chainsym generate --force")
-        clear_entry_path(final)
-        os.rename(tmp, final)
+        publish_entry(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
