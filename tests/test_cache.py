@@ -234,10 +234,10 @@ def _manifest_bytes(path: Path) -> None:
 
 
 def _manifest_edit(path: Path) -> None:
-    """Valid JSON, key and checksums intact: a layout offset and a symbol edited."""
+    """Valid JSON, key and checksums intact: a layout size and a symbol edited."""
     mf = path / "manifest.json"
     man = json.loads(mf.read_text())
-    man["layouts"]["kinematic"]["off_beta"] += 1
+    man["layouts"]["kinematic"]["ns"] += 1
     man["functions"]["transverse"]["symbol"] = man["functions"]["law_core"]["symbol"]
     mf.write_text(json.dumps(man, indent=2, sort_keys=True))
 

@@ -292,7 +292,8 @@ def test_kinematic_stage_functions(functions, ref, artifact, name, backend):
     route: gamma = |blockdiag(1, e^{-f1 N})| gamma_raw, the law core in NumPy, and the plant
     h(q, T(q) eta, d(t)) (form A) or g1(x) eta1 + g2 eta2 + phi(x, t) (form B)."""
     fns, r = functions(name, backend), ref(name)
-    L = artifact(name, backend).manifest.layout("kinematic").as_dict()
+    Lo = artifact(name, backend).manifest.layout("kinematic")
+    L = Lo.as_dict()
     n, nq, npar = r.n, L["nq"], L["n_params"]
     rng = np.random.default_rng(7)
     if r.d.chained is not None:
@@ -303,11 +304,11 @@ def test_kinematic_stage_functions(functions, ref, artifact, name, backend):
         q = _state_a(rng, nq) if r.d.chained is not None else rng.uniform(-1, 1, n)
         beta = rng.uniform(-np.pi, np.pi, n - 2)
         s = np.concatenate([q, beta])
-        assert s.size == L["ns"] and L["off_beta"] == nq
+        assert s.size == L["ns"] and Lo.slot("state", "beta").start == nq
         eps = _eps(rng, n)
         c = rng.uniform(0.1, 2.0, L["nc"])                 # K, Gamma, a_bar, gamma_a unused
         c[:npar] = _params(rng, r.spec)
-        c[L["off_eps"]:L["off_eps"] + n - 2] = eps
+        c[Lo.slot("consts", "eps")] = eps
         decay, floor = rng.uniform(0.5, 2), rng.uniform(0, 0.1)
         delta = rng.uniform(0, 1, n)
         g = np.concatenate([[decay, floor], delta])

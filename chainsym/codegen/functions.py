@@ -11,7 +11,8 @@ when the spec uses them: pre outputs z - c (formation offsets, consts "offset"),
 receives clip(tau_cmd) and the kinematic law's robot clip(T eta) (model.input_limits /
 velocity_limits, bounds in the globals), and sat(s/phi) replaces sign(s) in the dynamic laws
 (controller.boundary_layer, phi in the globals). Named building blocks (transverse, law_core,
-eta_dot, matrices, regressor, plant) are emitted too, for inspection and tests.
+eta_dot, leader and, for form A, matrices: M~, C~, G~, B~ and Y) are emitted too, for
+inspection and tests.
 """
 
 from __future__ import annotations

@@ -57,18 +57,8 @@ class Layout:
     nq: int            # configuration size (form A) or n (form B)
     n_params: int      # model parameters
     p: int             # inertia parameters (form A)
-    # offsets of the state entries, and its size
-    off_u: int
-    off_beta: int
-    off_ahat: int
-    ns: int
-    # offsets of the constant entries, and their size
-    off_eps: int
-    off_K: int
-    off_Gamma: int
-    off_abar: int
-    off_gamma_a: int
-    nc: int
+    ns: int            # state size (entries: ``slot("state", name)``)
+    nc: int            # constants' size (entries: ``slot("consts", name)``)
     ng: int            # globals
     nout: int          # recorded outputs
     n_tau_lim: int = 0     # inputs with limits (model.input_limits)
@@ -145,16 +135,6 @@ def make_layout(spec: Spec, law: str) -> Layout:
     flags = (n_tau_lim, n_u_lim, spec.controller.boundary_layer > 0, spec.has_offsets)
     parts = _entries(form, law, n, nq, npar, p, *flags)
 
-    def offsets(part: str) -> tuple[dict[str, int], int]:
-        at, where = 0, {}
-        for name, size in parts[part]:
-            where[name] = at
-            at += size
-        return where, at
-
-    st, ns = offsets("state")
-    co, nc = offsets("consts")
-    _, ng = offsets("globals")
-    _, nout = offsets("out")
-    return Layout(form, law, n, nq, npar, p, st["u"], st["beta"], st["a_hat"], ns, co["eps"],
-                  co["K"], co["Gamma"], co["a_bar"], co["gamma_a"], nc, ng, nout, *flags)
+    ns, nc, ng, nout = (sum(size for _, size in parts[k])
+                        for k in ("state", "consts", "globals", "out"))
+    return Layout(form, law, n, nq, npar, p, ns, nc, ng, nout, *flags)

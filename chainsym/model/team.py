@@ -199,11 +199,6 @@ class Team:
         except (KeyError, TypeError):
             raise ValueError(f"{name!r} is not an agent") from None
 
-    def names_array(self) -> np.ndarray:
-        if isinstance(self.names, CountNames):
-            return self.names.array()
-        return np.array(list(self.names), dtype=str)
-
     def offsets(self, n: int) -> np.ndarray:
         """The formation offsets c_j (m x n, zeros where an agent has none)."""
         if self.offset is None:

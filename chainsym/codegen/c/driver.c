@@ -276,6 +276,29 @@ static cs_int cs_coupling(cs_ctx *X, int par, cs_int j0, cs_int j1, const double
   return lost;
 }
 
+/* The first agent among j0..j1-1 of the transposed state S (CS_NS x m) outside
+   model.domain, or -1 (always -1 without a domain). */
+static cs_int cs_first_outside(const double *S, cs_int m, cs_int j0, cs_int j1) {
+#if CS_NDOM
+  for (cs_int j = j0; j < j1; ++j)
+    for (int d = 0; d < CS_NDOM; ++d) {
+      const double v = S[cs_dom_k[d] * m + j];
+      if (v < cs_dom_lo[d] || v > cs_dom_hi[d]) return j;
+    }
+#else
+  (void)S; (void)m; (void)j0; (void)j1;
+#endif
+  return -1;
+}
+
+/* The first agent of the transposed state S (CS_NS x m) with a non-finite entry, or -1. */
+static cs_int cs_first_nonfinite(const double *S, cs_int m) {
+  for (cs_int j = 0; j < m; ++j)
+    for (cs_int k = 0; k < CS_NS; ++k)
+      if (cs_nonfinite(S[k * m + j])) return j;
+  return -1;
+}
+
 /* The step loop over agents j0..j1-1. par: called by every thread of a parallel region
    (the leader in a single, barriers between the phases); else serially, with no OpenMP
    construct at all (each costs ~0.1 us even in a team of one). */
@@ -331,21 +354,13 @@ static void cs_steps(cs_ctx *X, int par, cs_int j0, cs_int j1) {
 #if CS_NDOM
     /* model.domain: an own agent outside [lo, hi] after the step stops the run (read by
        every thread at the next step's first stage, like the non-finite flag) */
-    {
-      int outside = 0;
-      for (cs_int j = j0; j < j1 && !outside; ++j)
-        for (int d = 0; d < CS_NDOM; ++d) {
-          const double v = X->S0[cs_dom_k[d] * m + j];
-          if (v < cs_dom_lo[d] || v > cs_dom_hi[d]) { outside = 1; break; }
-        }
-      if (outside && !stop) {
-        if (par) {
+    if (!stop && cs_first_outside(X->S0, m, j0, j1) >= 0) {
+      if (par) {
 #pragma omp critical(cs_flag)
-          { if (!X->nonfinite) { X->nonfinite = 2; X->bad_it = it; } }
-        } else if (!X->nonfinite) {
-          X->nonfinite = 2;
-          X->bad_it = it;
-        }
+        { if (!X->nonfinite) { X->nonfinite = 2; X->bad_it = it; } }
+      } else if (!X->nonfinite) {
+        X->nonfinite = 2;
+        X->bad_it = it;
       }
     }
 #endif
@@ -416,25 +431,12 @@ int CS_RUN(const cs_problem *P, cs_int step0, cs_int nsteps, double *S, double *
   } else {
     cs_steps(X, 0, 0, m);
   }
-#if CS_NDOM
-  int status = X->nonfinite == 2 ? CS_OUTSIDE : X->nonfinite ? CS_NONFINITE : CS_OK;
-  if (status == CS_OUTSIDE) {
+  const int status = X->nonfinite == 2 ? CS_OUTSIDE : X->nonfinite ? CS_NONFINITE : CS_OK;
+  if (status != CS_OK) {
     *bad_step = step0 + X->bad_it + 1;
-    for (cs_int j = 0; j < m && *bad_agent < 0; ++j)
-      for (int d = 0; d < CS_NDOM; ++d) {
-        const double v = X->S0[cs_dom_k[d] * m + j];
-        if (v < cs_dom_lo[d] || v > cs_dom_hi[d]) { *bad_agent = j; break; }
-      }
-  } else
-#else
-  int status = X->nonfinite ? CS_NONFINITE : CS_OK;
-#endif
-  if (status == CS_NONFINITE) {
-    *bad_step = step0 + X->bad_it + 1;
-    for (cs_int j = 0; j < m && *bad_agent < 0; ++j)
-      for (cs_int k = 0; k < CS_NS; ++k)
-        if (cs_nonfinite(X->S0[k * m + j])) { *bad_agent = j; break; }
-  } else if (status == CS_OK) {
+    *bad_agent = status == CS_OUTSIDE ? cs_first_outside(X->S0, m, 0, m)
+                                      : cs_first_nonfinite(X->S0, m);
+  } else {
     /* outputs at the final time */
     double *xd = X->xdb[0], *xdd = X->xddb[0], *H = X->Hb[0];
     const double t = (double)(step0 + nsteps) * dt;
