@@ -113,3 +113,25 @@ def test_a_switch_changes_the_run_from_its_step_on(spec):
     assert all(np.array_equal(ideal.data[k][before], sw.data[k][before])
                for k in ("x", "z", "beta"))
     assert np.max(np.abs(ideal.data["x"][after] - sw.data["x"][after])) > 1e-6
+
+
+def test_a_long_schedule_builds_each_distinct_graph_once_and_finds_switches_by_bisection(
+        spec, monkeypatch):
+    """A schedule of 2,000 entries alternating two graphs: two CSR builds (not 2,001), the
+    same graph objects shared and graph_at equal to a linear search."""
+    from chainsym.runtime import network as netmod
+    g_a = Graph(False, ((0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0)), ((0, 1.0),))
+    g_b = Graph(False, ((0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0), (3, 0, 1.0)), ((1, 1.0),))
+    dt = spec.simulation.dt
+    sched = tuple(Switch(k * dt, k, g_b if k % 2 else g_a) for k in range(1, 2001))
+    long_spec = dc.replace(spec, graph=g_a, network=Network(schedule=sched))
+    built = []
+    real = netmod.build_csr
+    monkeypatch.setattr(netmod, "build_csr", lambda g, m: built.append(g) or real(g, m))
+    plan = netmod.graphs_in_force(long_spec)
+    assert len(plan) == 2001 and len(built) == 2
+    assert len({id(g) for _, g in plan}) == 2
+    net = NetSetup(tuple(g for _, g in plan), tuple(s for s, _ in plan), False)
+    for k in (0, 1, 2, 999, 1000, 2000, 2001, 10 ** 6):
+        linear = max(i for i, s in enumerate(net.starts) if s <= k)
+        assert net.graph_at(k) == linear

@@ -139,7 +139,11 @@ class CompiledEngine(Switching):
         self.P = P
         self.net = network
         self._netc = None
-        self._graphs = [self._graph_arrays(G) for G in
+        made: dict[int, tuple] = {}         # a schedule's repeated graphs share their arrays
+        for G in (network.graphs if network is not None else (graph,)):
+            if id(G) not in made:
+                made[id(G)] = self._graph_arrays(G)
+        self._graphs = [made[id(G)] for G in
                         (network.graphs if network is not None else (graph,))]
         self._use_graph(0)
         if network is not None and network.exchanges:

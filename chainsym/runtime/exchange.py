@@ -10,6 +10,8 @@ the same rules, the same counter-based numbers (``words``) as the compiled drive
 
 from __future__ import annotations
 
+import bisect
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +68,7 @@ class NetSetup:
 
     def graph_at(self, step: int) -> int:
         """The index of the graph in force at ``step``."""
-        return int(np.searchsorted(np.asarray(self.starts), step, side="right")) - 1
+        return bisect.bisect_right(self.starts, step) - 1      # O(log) in the schedule
 
     def segments(self, step0: int, nsteps: int):
         """(first step, steps, graph index) of the pieces of [step0, step0 + nsteps) over

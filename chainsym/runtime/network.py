@@ -19,10 +19,23 @@ def graphs_in_force(spec: Spec, graph: CSRGraph | None = None) -> list[tuple[int
     """(first step, CSR graph) of ``graph`` (step 0) and of every network.schedule entry,
     in order: each holds from its step, all four RK4 stages, until the next one's.
     ``graph``: spec.graph's CSR when the caller has it already."""
-    out = [(0, graph if graph is not None else build_csr(spec.graph, spec.m))]
+    first = graph if graph is not None else build_csr(spec.graph, spec.m)
+    out = [(0, first)]
     if spec.network is not None:
-        out += [(s.step, build_csr(s.graph, spec.m)) for s in spec.network.schedule]
+        made = {_content(spec.graph): first}      # a graph that comes back is built once
+        for s in spec.network.schedule:
+            key = _content(s.graph)
+            if key not in made:
+                made[key] = build_csr(s.graph, spec.m)
+            out.append((s.step, made[key]))
     return out
+
+
+def _content(graph) -> tuple:
+    """What makes two graphs of a spec the same graph (their links, weights and pins)."""
+    e = graph.edges
+    return (graph.directed, tuple(graph.leader), e.src.tobytes(), e.dst.tobytes(),
+            e.w.tobytes())
 
 
 def switch_times(spec: Spec) -> list[float]:
@@ -42,8 +55,11 @@ def unreachable_intervals(spec: Spec) -> list[tuple[float, float, list[str]]]:
     dt, t_final = spec.simulation.dt, spec.simulation.t_final
     plan = graphs_in_force(spec)
     out = []
+    reach: dict[int, object] = {}            # per distinct graph (graphs_in_force shares them)
     for r, (step, g) in enumerate(plan):
-        reached = g.reachable()
+        if id(g) not in reach:
+            reach[id(g)] = g.reachable()
+        reached = reach[id(g)]
         if reached.all():
             continue
         end = plan[r + 1][0] * dt if r + 1 < len(plan) else t_final

@@ -40,7 +40,7 @@ class VMEngine(Switching):
         self.G = ca.repmat(self.g, 1, m)
         self.net = network
         self._graphs = list(network.graphs) if network is not None else [graph]
-        self._fns: dict[int, tuple] = {}
+        self._fns: dict[int, tuple] = {}        # by id of the graph
         self.nx = (NetExchange(network, L.n, L.dynamic)
                    if network is not None and network.exchanges else None)
         self._use_graph(0)
@@ -48,8 +48,8 @@ class VMEngine(Switching):
     def _use_graph(self, g: int) -> None:
         if self.nx is not None:
             self.nx.set_graph(g)
-        elif g not in self._fns:
-            self._fns[g] = self._build(self._graphs[g])
+        elif id(self._graphs[g]) not in self._fns:     # one build per distinct graph
+            self._fns[id(self._graphs[g])] = self._build(self._graphs[g])
         self._gi = g
 
     def _args(self, Xs, E, ED, T):
@@ -126,7 +126,7 @@ class VMEngine(Switching):
         dt = self.dt
         t = k * dt
         if self.nx is None or not self.m:
-            Xn, yn, xdd = self._fns[self._gi][0](X, y, t)
+            Xn, yn, xdd = self._fns[id(self._graphs[self._gi])][0](X, y, t)
             return np.asarray(Xn).reshape(X.shape), np.asarray(yn).ravel(), \
                 np.asarray(xdd).ravel()
         K1, D1, xdd1 = self._net_stage(k, 0, X, y, t)
@@ -139,7 +139,7 @@ class VMEngine(Switching):
     def _outputs(self, k: int, X: np.ndarray, y: np.ndarray):
         t = k * self.dt
         if self.nx is None or not self.m:
-            res = self._fns[self._gi][1](X, y, t)
+            res = self._fns[id(self._graphs[self._gi])][1](X, y, t)
             return [np.asarray(r) for r in res]
         _, xd, xdd, E, ED = self._net_sums(k, 0, X, y, t, False)
         T = np.full((1, self.m), t)

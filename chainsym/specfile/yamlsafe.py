@@ -49,8 +49,14 @@ _FLOAT_RE = re.compile(
 )
 
 
-class _SpecLoader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 core-schema scalar resolution and no implicit timestamps."""
+#: libyaml's parser where PyYAML was built with it (about 4x faster on a large spec, and its
+#: nesting limit applies before any Python recursion), else PyYAML's own
+_BASE = getattr(yaml, "CSafeLoader", None) or yaml.SafeLoader
+
+
+class _SpecLoader(_BASE):
+    """A safe loader with YAML 1.2 core-schema scalar resolution and no implicit timestamps
+    (the resolvers below replace the base's; composing only, nothing is constructed)."""
 
     yaml_implicit_resolvers: dict = {}
 
