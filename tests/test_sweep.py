@@ -464,3 +464,33 @@ def test_grids_and_seed_ranges_are_bounded_before_any_work(short):
     with pytest.raises(SpecError, match="160,000 runs"):
         combinations(short, many, None)
     assert time.monotonic() - t0 < 2
+
+
+def test_a_sweep_that_fails_before_its_first_run_leaves_no_folder(short, tmp_path,
+                                                                  monkeypatch):
+    import chainsym
+    import chainsym.sweeps.execute as ex
+    from chainsym.errors import BuildError
+
+    def no_build(*a, **k):
+        raise BuildError("no C compiler found", "install one")
+    monkeypatch.setattr("chainsym.pipeline.build", no_build)
+    out = tmp_path / "new" / "sweep"
+    with pytest.raises(BuildError):
+        chainsym.sweep(short, {"controller.eps": [0.3]}, out=out)
+    assert not out.exists()
+    kept = tmp_path / "empty"
+    kept.mkdir()
+    with pytest.raises(BuildError):
+        ex.sweep(short, {"controller.eps": [0.3]}, out=kept)
+    assert kept.is_dir() and list(kept.iterdir()) == []       # the user's folder stays
+
+
+def test_a_sweep_from_a_deleted_folder_is_one_output_error(tmp_path, monkeypatch):
+    from chainsym.sweeps.execute import _client
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    monkeypatch.chdir(gone)
+    gone.rmdir()
+    with pytest.raises(OutputError, match="current folder no longer exists"):
+        _client(None, 1)

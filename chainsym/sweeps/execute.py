@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from ..errors import ChainsymError, SpecError
+from ..errors import ChainsymError, OutputError, SpecError
 
 #: retries of one run's task (Dask also reschedules the tasks of a worker that died)
 RETRIES = 3
@@ -49,6 +49,11 @@ def _client(client, workers: int | None):
     except ImportError as exc:
         raise SpecError("client", "Dask is not installed", "pip install "
                         "'dask[distributed]'") from exc
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        raise OutputError("the current folder no longer exists (Dask's local workers start "
+                          "in it)", "cd to an existing folder and run the sweep again") from None
     n = workers or max(1, len(os.sched_getaffinity(0)))
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=50)
@@ -88,6 +93,10 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     try:
         return _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
                          workers, progress, settings)
+    except BaseException:
+        if store:
+            store.discard_if_unused()      # a sweep that failed before its first row
+        raise
     finally:
         if store:
             store.close()
@@ -135,7 +144,12 @@ def _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
     if store:
         write_parquet(store.folder, store.rows, store.cols)
         from .plots import write_plots
-        write_plots(store.folder, table, paths, seed_list)
+        try:
+            write_plots(store.folder, table, paths, seed_list)
+        except OSError as exc:
+            raise OutputError(f"cannot write the sweep's plots into {store.folder}: "
+                              f"{exc.strerror or exc}", "free some space; every row is in "
+                              "runs.csv already") from exc
     return table
 
 

@@ -14,6 +14,7 @@ numeric top-level entries under their summary.json names (``metric_names``).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -108,6 +109,7 @@ class RunsFile:
         self.path = self.folder / CSV
         self.rows: list[dict] = []
         self._lock = None
+        self._created = False
         ident = ident or {}
         where = _shown(self.folder)
         if self.folder.exists() and not self.folder.is_dir():
@@ -121,6 +123,7 @@ class RunsFile:
         if marked and not resume:
             raise OutputError(f"{where} holds a sweep already",
                               "add --resume to finish it, or give --out a new folder")
+        self._made_folder = not self.folder.exists()
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -135,6 +138,7 @@ class RunsFile:
                 self._check_identity(ident)
                 self._read()
             else:
+                self._created = True
                 atomic_write(self.folder / MARKER, json.dumps(
                     {"format": "chainsym-sweep/1", **ident}, indent=2, sort_keys=True) + "\n",
                     "choose a writable folder with --out")
@@ -142,6 +146,19 @@ class RunsFile:
         except BaseException:
             self.close()
             raise
+
+    def discard_if_unused(self) -> None:
+        """Remove the folder this RunsFile created when no row was written to it (a sweep
+        that failed before its first run leaves nothing behind)."""
+        if not self._created or self.rows:
+            return
+        self.close()
+        for name in (CSV, MARKER):
+            with contextlib.suppress(OSError):
+                os.unlink(self.folder / name)
+        if self._made_folder:
+            with contextlib.suppress(OSError):
+                self.folder.rmdir()              # only if nothing else came in
 
     def close(self) -> None:
         """Release the folder's lock (idempotent)."""
