@@ -12,7 +12,7 @@ from conftest import ROOT
 PKG = ROOT / "chainsym"
 #: lowest first; every other top-level module or package (pipeline, cli, sweeps, export,
 #: controller, the package root) is the front door, above them all
-RANK = {"version": 0, "errors": 0, "fileio": 0, "specfile": 0, "model": 0, "derivation": 1,
+RANK = {"version": 0, "errors": 0, "fileio": 0, "tools": 0, "specfile": 0, "model": 0, "derivation": 1,
         "codegen": 2, "artifacts": 3, "runtime": 4, "report": 5}
 FRONT = 6
 

@@ -23,7 +23,7 @@ from conftest import PAPER, ROOT
 
 from chainsym.errors import OutputError, SpecError
 from chainsym.sweeps.grid import combinations, parse_seeds, parse_set, split_values
-from conftest import cli as _cli, cli_env as _env
+from conftest import cli as _cli, cli_env as _env, one_line as _one_line
 
 SETS = {"controller.eps": [0.3, 0.5], "controller.K": [[20, 20], [50, 50], [80, 80]]}
 CLI_SETS = ["--set", "controller.eps=0.3,0.5", "--set", "controller.K=[20,20],[50,50],[80,80]"]
@@ -494,3 +494,22 @@ def test_a_sweep_from_a_deleted_folder_is_one_output_error(tmp_path, monkeypatch
     gone.rmdir()
     with pytest.raises(OutputError, match="current folder no longer exists"):
         _client(None, 1)
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_sweep_is_one_line_exit_143_naming_resume(tmp_path, gen_root):
+    out = tmp_path / "sw"
+    proc = subprocess.Popen([sys.executable, "-m", "chainsym", "sweep", str(PAPER),
+                             "--set", "controller.eps=0.3,0.35,0.4,0.45,0.5,0.55",
+                             "--set", "simulation.t_final=2", "--workers", "1", "--quiet",
+                             "--out", str(out)], cwd=ROOT, env=_env(gen_root),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and not (out / "runs.csv").exists():
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    line = _one_line(err)
+    assert "SIGTERM" in line and "--resume" in line

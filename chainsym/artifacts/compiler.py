@@ -19,6 +19,7 @@ import threading
 from dataclasses import dataclass
 
 from ..errors import BuildError
+from ..tools import kill_group
 
 STRICT_FLAGS = ("-O3", "-march=native", "-fno-semantic-interposition", "-fPIC")
 # -ffast-math lets gcc call glibc's vector libm (libmvec) in the agent loops; without
@@ -170,17 +171,7 @@ class _Jobs:
             self.stopped = True
             procs = list(self.procs)
         for proc in procs:
-            _kill_group(proc)
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except OSError:
-        try:
-            proc.kill()
-        except OSError:
-            pass
+            kill_group(proc)
 
 
 def _signal_name(code: int) -> str:
@@ -208,7 +199,7 @@ def _run(cmd: list[str], cwd: str | None, output: str, inputs: list[str],
     try:
         out, err = proc.communicate(timeout=seconds)
     except subprocess.TimeoutExpired as exc:
-        _kill_group(proc)
+        kill_group(proc)
         proc.communicate()
         raise BuildError(f"the C compiler did not finish {what} within {seconds:g} s "
                          "(stopped)",
@@ -216,7 +207,7 @@ def _run(cmd: list[str], cwd: str | None, output: str, inputs: list[str],
                          f"{max(600, int(seconds * 4))}), or check CC",
                          command=shlex.join(cmd), source_dir=cwd) from exc
     except BaseException:
-        _kill_group(proc)
+        kill_group(proc)
         raise
     finally:
         jobs.done(proc)
@@ -225,6 +216,11 @@ def _run(cmd: list[str], cwd: str | None, output: str, inputs: list[str],
     if proc.returncode != 0:
         why = f"exit {proc.returncode}" if proc.returncode > 0 else \
             f"killed by {_signal_name(proc.returncode)}"
+        if "no space left on device" in (err + out).lower():
+            raise BuildError(f"the disk is full: the C compiler could not write compiling "
+                             f"{what} ({why})", "free some space, or set CHAINSYM_GENERATED "
+                             "to a folder on a disk with room",
+                             command=shlex.join(cmd), log_tail=_tail(err + out))
         if "file size limit exceeded" in (err + out).lower():
             raise BuildError(f"the C compiler was stopped by the file size limit compiling "
                              f"{what} ({why})",

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
 
 from pathlib import Path
 
-from ..errors import SpecError
+from ..errors import BuildError, SpecError
 from .common import atomic_write, load, table, write_target
 
 
@@ -148,6 +149,9 @@ def cmd_latex(args) -> int:
     spec = load(args.spec)
     out = Path(args.output)
     write_target(out)                   # refused before the derivation, not after it
+    if args.pdf and shutil.which("pdflatex") is None:
+        raise BuildError("--pdf needs pdflatex, which is not on PATH (nothing was written)",
+                         "install texlive-latex-base, or drop --pdf for the .tex alone")
     d = derive(spec)
     from ..report.latex_spec import spec_sections
     from ..runtime.graph import build_csr
@@ -165,8 +169,8 @@ def cmd_latex(args) -> int:
     print(f"wrote {out}")
     if args.pdf:
         pdf = compile_pdf(out)
-        if pdf is None:
-            print("pdflatex not found: no PDF made (install texlive-latex-base)")
-        else:
-            print(f"wrote {pdf}")
+        if pdf is None:                 # pdflatex went away since the check above
+            raise BuildError(f"pdflatex is no longer on PATH: {out} is written, no PDF",
+                             "install texlive-latex-base and compile the .tex")
+        print(f"wrote {pdf}")
     return 0

@@ -10,6 +10,7 @@ rows written so far are kept: rerun with --resume).
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from ..artifacts.backends import NAMES as BACKEND_NAMES
@@ -73,17 +74,21 @@ def cmd_sweep(args) -> int:
     client = None
     if args.scheduler != "local":
         client = _connect(args.scheduler)
+    previous = _raise_on_sigterm()
     try:
         table = sweep(spec, values, seeds=seeds, client=client, law=law, out=out,
                       backend=args.backend, resume=args.resume, workers=args.workers,
                       progress=not args.quiet,
                       settings={"spec": str(args.spec), "scheduler": args.scheduler,
                                 "workers": args.workers})
-    except KeyboardInterrupt:
-        raise Interruption("SIGINT", f"sweep interrupted; the finished runs are in "
-                           f"{out / 'runs.csv'}", f"rerun the same command with --resume") \
+    except (KeyboardInterrupt, _Terminated) as exc:
+        name = "SIGTERM" if isinstance(exc, _Terminated) else "SIGINT"
+        raise Interruption(name, f"sweep stopped by {name}; the finished runs are in "
+                           f"{out / 'runs.csv'}", "rerun the same command with --resume") \
             from None
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         if client is not None:
             client.close()
     bad = [r for r in table if r["status"] != "complete"]
@@ -92,6 +97,21 @@ def cmd_sweep(args) -> int:
         raise SimulationError(f"{len(bad)} of {len(table)} runs did not complete (listed in "
                               f"{out / 'failures.txt'})", "see each row's reason in runs.csv")
     return 0
+
+
+class _Terminated(BaseException):
+    """SIGTERM during a sweep, raised in the main thread like SIGINT's KeyboardInterrupt."""
+
+
+def _raise_on_sigterm():
+    """Make SIGTERM raise _Terminated (so the workers are stopped and the rows kept are
+    named); returns the previous handler, or None where it cannot be set."""
+    def handler(signum, frame):
+        raise _Terminated()
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):          # not the main thread, or no signals here
+        return None
 
 
 #: seconds the connection to a --scheduler (its handshake included) may take

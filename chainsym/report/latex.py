@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 import unicodedata
 from pathlib import Path
@@ -20,9 +19,11 @@ from typing import Iterable
 import sympy as sp
 
 from ..errors import OutputError
+from ..tools import run_limited, seconds_from
 from .show import LATEX_SYMBOLS, QUANTITIES, as_sympy
 
-PDFLATEX_TIMEOUT = 180.0   # seconds
+PDFLATEX_TIMEOUT = 180.0   # seconds (CHAINSYM_PDFLATEX_TIMEOUT overrides)
+TIMEOUT_ENV = "CHAINSYM_PDFLATEX_TIMEOUT"
 
 # Rough widths in "characters" of math; a line of the 17 cm text block holds about 95.
 _DISPLAY_WIDTH = 90       # up to this: plain display math
@@ -265,19 +266,18 @@ def compile_pdf(tex_path: Path) -> Path | None:
             raise OutputError(f"cannot read {tex_path}: {exc.strerror or exc}") from exc
         cmd = [exe, "-interaction=nonstopmode", "-halt-on-error", "-no-shell-escape",
                "report.tex"]
-        try:
-            proc = subprocess.run(cmd, cwd=work, stdin=subprocess.DEVNULL,
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  timeout=PDFLATEX_TIMEOUT)
-        except subprocess.TimeoutExpired as exc:
-            raise OutputError(f"pdflatex did not finish within {PDFLATEX_TIMEOUT:.0f} s on "
-                              f"{tex_path}", hint="compile the .tex by hand") from exc
+        seconds = seconds_from(TIMEOUT_ENV, PDFLATEX_TIMEOUT, OutputError)
+        status, output = run_limited(cmd, work, seconds)
+        if status is None:
+            raise OutputError(f"pdflatex did not finish within {seconds:g} s on {tex_path} "
+                              "(stopped, with what it started)",
+                              f"set {TIMEOUT_ENV} to more seconds, or compile the .tex by hand")
         log_file = work / "report.log"
         log = (log_file.read_text(errors="replace") if log_file.exists()
-               else proc.stdout.decode(errors="replace"))
+               else output.decode(errors="replace"))
         built = work / "report.pdf"
-        if proc.returncode != 0 or not built.exists():
-            err = OutputError(f"pdflatex failed on {tex_path} (exit {proc.returncode}): "
+        if status != 0 or not built.exists():
+            err = OutputError(f"pdflatex failed on {tex_path} (exit {status}): "
                               + _log_tail(log),
                               hint="the .tex is kept; compile it by hand to see the full log")
             err.log_tail = _log_tail(log)
