@@ -139,12 +139,14 @@ def _shown(path: Path) -> str:
 
 # ---- publishing a folder -----------------------------------------------------------------
 def temp_prefix(name: str) -> str:
-    """The start of the temporary names of a folder ``name`` being published: ``.NAME``, or for a long
-    name its first 180 characters and a hash of the whole (temporary names fit NAME_MAX)."""
-    if len(name.encode()) <= _NAME_IN_TEMP:
+    """The start of the temporary names of a folder ``name`` being published: ``.NAME``, or
+    for a long name its first 180 bytes and a hash of the whole (temporary names fit
+    NAME_MAX). A name that is not UTF-8 (its bytes kept by surrogate escapes) stays so."""
+    raw = os.fsencode(name)
+    if len(raw) <= _NAME_IN_TEMP:
         return f".{name}"
-    digest = hashlib.sha256(name.encode()).hexdigest()[:16]
-    return f".{name.encode()[:180].decode(errors='ignore')}~{digest}"
+    digest = hashlib.sha256(raw).hexdigest()[:16]
+    return f".{os.fsdecode(raw[:180].decode('utf-8', 'ignore').encode())}~{digest}"
 
 
 def temp_sibling(out_dir: Path, kind: str) -> Path:

@@ -135,3 +135,22 @@ def test_a_long_schedule_builds_each_distinct_graph_once_and_finds_switches_by_b
     for k in (0, 1, 2, 999, 1000, 2000, 2001, 10 ** 6):
         linear = max(i for i, s in enumerate(net.starts) if s <= k)
         assert net.graph_at(k) == linear
+
+
+@pytest.mark.parametrize("backend", ["compiled", "vm"])
+def test_a_delay_longer_than_the_run_keeps_only_the_runs_history_and_the_same_numbers(
+        spec, backend):
+    """D > steps: every delivery is the t = 0 value, so a history of steps + 1 gives the
+    same run bitwise as one of D + 1 (and as D = steps + 1)."""
+    from chainsym.runtime.exchange import net_setup
+    from chainsym.runtime.network import memory_bytes
+    steps = round(spec.simulation.t_final / spec.simulation.dt)
+    dt = spec.simulation.dt
+    long = dc.replace(spec, network=Network(delay=10 ** 6 * dt))
+    just = dc.replace(spec, network=Network(delay=(steps + 1) * dt))
+    assert net_setup(long, build_csr(long.graph, long.m)).delay == steps + 1
+    assert memory_bytes(long, "kinematic") == memory_bytes(just, "kinematic")
+    a = chainsym.simulate(long, backend=backend)
+    b = chainsym.simulate(just, backend=backend)
+    for k in a.data:
+        assert np.array_equal(a.data[k], b.data[k]), k

@@ -20,6 +20,11 @@ __all__ = ["main", "build_parser"]
 
 
 def main(argv: list[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # a path that is not UTF-8 prints as \xff
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):   # a replaced or closed stream
+            pass
     parser = build_parser()
     args = parser.parse_args(argv)
     args.debug = bool(getattr(args, "debug", False))

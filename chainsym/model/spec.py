@@ -148,6 +148,12 @@ class Network:
     def delay_steps(self, dt: float) -> int:
         return int(round((self.delay or 0.0) / dt))
 
+    def history_steps(self, dt: float, t_final: float) -> int:
+        """The delay the engines keep a history for: D, or the run's steps + 1 when D is
+        longer (every delivery is then the t = 0 value either way, docs/math.md section
+        13), so a delay longer than the run costs no more than the run."""
+        return min(self.delay_steps(dt), int(round(t_final / dt)) + 1)
+
 
 @dataclass(frozen=True)
 class Leader:

@@ -93,7 +93,8 @@ def net_setup(spec: Spec, graph: CSRGraph) -> NetSetup | None:
         return None
     starts, graphs = zip(*graphs_in_force(spec, graph))
     return NetSetup(tuple(graphs), tuple(int(s) for s in starts), net.exchanges,
-                    net.delay_steps(spec.simulation.dt), float(net.loss or 0.0),
+                    net.history_steps(spec.simulation.dt, spec.simulation.t_final),
+                    float(net.loss or 0.0),
                     float(net.noise or 0.0), int(net.seed))
 
 

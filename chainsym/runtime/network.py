@@ -90,7 +90,8 @@ def memory_bytes(spec: Spec, law: str) -> int:
     net = spec.network
     if net is None or not net.exchanges or net.delay_steps(spec.simulation.dt) <= 0:
         return 0
-    return ring_buffer_bytes(net.delay_steps(spec.simulation.dt), spec.n, spec.m,
+    return ring_buffer_bytes(net.history_steps(spec.simulation.dt, spec.simulation.t_final),
+                             spec.n, spec.m,
                              dynamic=law != "kinematic")
 
 

@@ -33,10 +33,13 @@ def _child(node: Any, key: str, path: str, create: bool) -> tuple[Any, Any]:
         return node, key
     if isinstance(node, list):
         if key.lstrip("-").isdigit():
-            i = int(key)
-            if not -len(node) <= i < len(node):
-                raise SpecError(path, f"index {i} is out of range: the list has {len(node)} "
-                                "entries", f"use an index from 0 to {len(node) - 1}")
+            if key.startswith("-"):            # one field, one path: no counting from the end
+                raise SpecError(path, f"index {key[:20]} is negative: indices count from 0",
+                                f"use an index from 0 to {len(node) - 1}")
+            i = int(key) if len(key) <= 18 else len(node)
+            if not i < len(node):
+                raise SpecError(path, f"index {key[:20]} is out of range: the list has "
+                                f"{len(node)} entries", f"use an index from 0 to {len(node) - 1}")
             return node, i
         named = [i for i, e in enumerate(node) if isinstance(e, dict) and e.get("name") == key]
         if named:

@@ -53,7 +53,7 @@ class NetworkReader(GraphReader):
         delay = None
         if data.get("delay") is not None:
             delay = self.delay(data["delay"], child_path(path, "delay"), dt, model,
-                               len(agents))
+                               len(agents), simulation.t_final)
         loss = None
         if data.get("loss") is not None:
             lpath = child_path(path, "loss")
@@ -83,9 +83,11 @@ class NetworkReader(GraphReader):
                                  where=" in graph and the network.schedule graphs together")
         return Network(delay=delay, loss=loss, noise=noise, seed=seed, schedule=schedule)
 
-    def delay(self, value: Any, path: str, dt: float, model: Model, m: int) -> float:
+    def delay(self, value: Any, path: str, dt: float, model: Model, m: int,
+              t_final: float) -> float:
         """network.delay: >= 0 and a whole number of steps (relative tolerance 1e-9), with
-        a history that fits in MAX_RING_BYTES."""
+        a history that fits in MAX_RING_BYTES (a delay longer than the run keeps the run's
+        steps + 1, Network.history_steps)."""
         delay = self.number(value, path)
         if delay < 0:
             raise self.error(path, f"delay must be >= 0 s, got {delay!r}",
@@ -98,9 +100,10 @@ class NetworkReader(GraphReader):
             raise self.error(path, f"delay = {delay!r} s is not a whole number of steps of "
                              f"dt = {_fmt(dt)} s ({ratio:.6g} steps)",
                              f"use {_fmt(lo * dt)} or {_fmt(hi * dt)} ({lo} or {hi} steps)")
-        size = ring_buffer_bytes(steps, model.n, m, dynamic=isinstance(model, FormA))
+        kept = min(steps, int(round(t_final / dt)) + 1)
+        size = ring_buffer_bytes(kept, model.n, m, dynamic=isinstance(model, FormA))
         if size > MAX_RING_BYTES:
-            raise self.error(path, f"a delay of {steps} steps for {m} agents needs a history "
+            raise self.error(path, f"a delay of {kept} steps for {m} agents needs a history "
                              f"of about {size / 1024 ** 3:.3g} GiB (more than "
                              f"{MAX_RING_BYTES / 1024 ** 3:g} GiB)",
                              "lower the delay, raise dt or use fewer agents")
