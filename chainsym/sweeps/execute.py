@@ -56,7 +56,8 @@ def _client(client, workers: int | None):
                           "in it)", "cd to an existing folder and run the sweep again") from None
     n = workers or max(1, len(os.sched_getaffinity(0)))
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=50)
+                           dashboard_address=":0", silence_logs=50)
+    # ":0": any free port, quietly (None still asks for 8787 and warns when it is taken)
     return Client(cluster), True
 
 
