@@ -194,47 +194,60 @@ def prune(root: Path | None = None, dry_run: bool = False,
         if not SPEC_DIR_RE.fullmatch(name) or not is_real_dir(spec_dir):
             kept.append((spec_dir, "not chainsym's (not a spec folder)"))
             continue
-        try:
-            entries = sorted(os.listdir(spec_dir))
-        except OSError as exc:
-            kept.append((spec_dir, f"cannot be read ({exc.strerror or exc})"))
+        out += _prune_spec_dir(root, spec_dir, current, dry_run, kept)
+    return out
+
+
+def _prune_spec_dir(root: Path, spec_dir: Path, current: str, dry_run: bool,
+                    kept: list) -> list[Pruned]:
+    """``prune`` inside one spec folder: its entries, leftovers and idle locks."""
+    try:
+        entries = sorted(os.listdir(spec_dir))
+    except OSError as exc:
+        kept.append((spec_dir, f"cannot be read ({exc.strerror or exc})"))
+        return []
+    out: list[Pruned] = []
+    locks = []
+    remaining = set()
+    for ename in entries:
+        entry = spec_dir / ename
+        kind, key12, why = _classify(entry, current)
+        if kind == "lock":
+            locks.append((entry, key12))
             continue
-        locks = []
-        remaining = set()
-        for ename in entries:
-            entry = spec_dir / ename
-            kind, key12, why = _classify(entry, current)
-            if kind == "lock":
-                locks.append((entry, key12))
-                continue
-            if key12:
-                remaining.add(key12)
-            if kind == "foreign":
-                kept.append((entry, f"not chainsym's: {why}"))
-                continue
-            if kind == "keep" or _busy(spec_dir / f".lock-{key12}"):
-                continue
-            out.append(Pruned(entry, why, _size(entry)))
-            if dry_run:
-                continue
-            try:
-                if KEY_RE.fullmatch(ename):   # out of the way in one step, then removed
-                    trash = spec_dir / f".old-{key12}-{uuid.uuid4().hex[:6]}"
-                    os.rename(entry, trash)
-                else:
-                    trash = entry
-                shutil.rmtree(trash)
-            except OSError as exc:
-                raise _prune_error(exc, root, entry) from exc
-            if not (os.path.lexists(spec_dir / key12)
-                    or any(n.startswith((f".tmp-{key12}-", f".old-{key12}-"))
-                           for n in os.listdir(spec_dir))):
-                remaining.discard(key12)
+        if key12:
+            remaining.add(key12)
+        if kind == "foreign":
+            kept.append((entry, f"not chainsym's: {why}"))
+            continue
+        if kind == "keep" or _busy(spec_dir / f".lock-{key12}"):
+            continue
+        out.append(Pruned(entry, why, _size(entry)))
         if dry_run:
             continue
+        _remove_entry(root, spec_dir, entry, key12)
+        if not (os.path.lexists(spec_dir / key12)
+                or any(n.startswith((f".tmp-{key12}-", f".old-{key12}-"))
+                       for n in os.listdir(spec_dir))):
+            remaining.discard(key12)
+    if not dry_run:
         for lock, key12 in locks:         # locks of keys that have nothing left
             if key12 not in remaining:
                 _remove_idle_lock(lock)
         with contextlib.suppress(OSError):
             spec_dir.rmdir()              # only when it is empty
     return out
+
+
+def _remove_entry(root: Path, spec_dir: Path, entry: Path, key12: str) -> None:
+    """Remove one entry or leftover: an entry folder is first moved out of the way in one
+    step (a reader sees it whole or not at all), then removed."""
+    try:
+        if KEY_RE.fullmatch(entry.name):
+            trash = spec_dir / f".old-{key12}-{uuid.uuid4().hex[:6]}"
+            os.rename(entry, trash)
+        else:
+            trash = entry
+        shutil.rmtree(trash)
+    except OSError as exc:
+        raise _prune_error(exc, root, entry) from exc

@@ -230,19 +230,28 @@ def plan(stage_fns: dict[str, ca.Function], law: str) -> StagePlan:
         mid_outs = [rest[0], ca.vertcat(*k2d) if k2d else ca.SX(0, 1)]
     else:
         mid_outs = [rest[0]]
-    all_in = inputs(*AGENT_INPUTS)
-    vec = lambda x: ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
-    fpre = ca.Function(f"k_pre_{law}", all_in, ca.cse([ca.densify(ex[0]), vec(k1d)]),
+    return _assemble(law, v, args, stage_fns["out"], hoist, ex[0], k1d, mid_outs,
+                     post_x[0] if dynamic else None, qd)
+
+
+def _assemble(law: str, v: dict, args: list, out: ca.Function, hoist: ca.Function, z_expr,
+              k1d: list, mid_outs: list, post_expr, qd: list) -> StagePlan:
+    """The kernels of one law from the split expressions (``plan``), each checked to read
+    only what is known at its point of the stage."""
+    dynamic = post_expr is not None
+    all_in = [v[k] for k in AGENT_INPUTS]
+
+    def vec(x):
+        return ca.densify(ca.vertcat(*x)) if x else ca.SX(0, 1)
+    fpre = ca.Function(f"k_pre_{law}", all_in, ca.cse([ca.densify(z_expr), vec(k1d)]),
                        list(AGENT_INPUTS), ["z", "k1_out"])
     fmid = ca.Function(f"k_mid_{law}", all_in, ca.cse([ca.densify(o) for o in mid_outs]),
                        list(AGENT_INPUTS), ["zdot", "k2_out"] if dynamic else ["sdot"])
-    fpost = (ca.Function(f"k_post_{law}", all_in, [ca.densify(post_x[0])], list(AGENT_INPUTS),
+    fpost = (ca.Function(f"k_post_{law}", all_in, [ca.densify(post_expr)], list(AGENT_INPUTS),
                          ["sdot"]) if dynamic else None)
     fconst = ca.Function(f"k_const_{law}", all_in, [vec(qd)], list(AGENT_INPUTS), ["q_out"])
-    out = stage_fns["out"]
     fout = ca.Function(f"k_out_{law}", all_in, [ca.densify(ca.cse(out.call(args)[0]))],
                        list(AGENT_INPUTS), ["out"])
-    # every kernel reads only what it is given at its point in the stage
     _check_free(fconst, {"s", "e", "ed", "t", "h", "k1", "k2", "q"})
     _check_free(fpre, {"e", "ed", "k1", "k2"})
     _check_free(fmid, {"ed", "k2"})

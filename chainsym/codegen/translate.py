@@ -49,33 +49,9 @@ def _node(e: sp.Basic, walk, env):
             out = out + t
         return out
     if e.is_Mul:
-        num, den = [], []
-        for a in e.args:
-            if a.is_Pow and a.exp.is_Integer and a.exp < 0:
-                den.append(walk(a.base) if a.exp == -1 else walk(a.base) ** int(-a.exp))
-            else:
-                num.append(walk(a))
-        out = num[0] if num else ca.SX(1.0)
-        for t in num[1:]:
-            out = out * t
-        for t in den:
-            out = out / t
-        return out
+        return _product(e, walk)
     if e.is_Pow:
-        b, p = e.args
-        if p == sp.Rational(1, 2):
-            return ca.sqrt(walk(b))
-        if p == -sp.Rational(1, 2):
-            return 1 / ca.sqrt(walk(b))
-        if p.is_Integer:
-            k = int(p)
-            base = walk(b)
-            if k == 2:
-                return base * base
-            if k == -1:
-                return 1 / base
-            return ca.constpow(base, k) if k > 0 else 1 / ca.constpow(base, -k)
-        return walk(b) ** walk(p)
+        return _power(e, walk)
     if isinstance(e, sp.log):
         if len(e.args) != 1:
             return ca.log(walk(e.args[0])) / ca.log(walk(e.args[1]))
@@ -95,6 +71,40 @@ def _node(e: sp.Basic, walk, env):
         if isinstance(e, cls):
             return fn(walk(e.args[0]))
     raise TranslationError(f"no CasADi translation for {type(e).__name__}")
+
+
+def _product(e: sp.Mul, walk):
+    """A product with its negative integer powers as divisions (x / y, not x * y^-1)."""
+    num, den = [], []
+    for a in e.args:
+        if a.is_Pow and a.exp.is_Integer and a.exp < 0:
+            den.append(walk(a.base) if a.exp == -1 else walk(a.base) ** int(-a.exp))
+        else:
+            num.append(walk(a))
+    out = num[0] if num else ca.SX(1.0)
+    for t in num[1:]:
+        out = out * t
+    for t in den:
+        out = out / t
+    return out
+
+
+def _power(e: sp.Pow, walk):
+    """A power: square roots, squares as products, other integer powers as constpow."""
+    b, p = e.args
+    if p == sp.Rational(1, 2):
+        return ca.sqrt(walk(b))
+    if p == -sp.Rational(1, 2):
+        return 1 / ca.sqrt(walk(b))
+    if p.is_Integer:
+        k = int(p)
+        base = walk(b)
+        if k == 2:
+            return base * base
+        if k == -1:
+            return 1 / base
+        return ca.constpow(base, k) if k > 0 else 1 / ca.constpow(base, -k)
+    return walk(b) ** walk(p)
 
 
 def matrix_to_casadi(m: sp.MatrixBase, env: Mapping[sp.Symbol, ca.SX]) -> ca.SX:
