@@ -413,7 +413,7 @@ def test_a_scheduler_that_never_answers_or_speaks_http_is_a_spec_error_in_second
     """A server that accepts and stays silent (or answers HTTP) ends in one SpecError
     within CHAINSYM_SCHEDULER_TIMEOUT plus a little, not in a hang or a MemoryError."""
     import threading
-    from chainsym.cli.sweep import _connect
+    from chainsym.sweeps.connect import connect as _connect
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(4)

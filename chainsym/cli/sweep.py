@@ -56,7 +56,7 @@ def add_parser(sub, parents=()) -> None:
 
 def cmd_sweep(args) -> int:
     from ..sweeps.execute import sweep
-    from ..sweeps.grid import combinations, parse_seeds, parse_set
+    from ..sweeps.grid import parse_seeds, parse_set
     spec = load(args.spec)
     values: dict = {}
     for text in args.sets:
@@ -69,14 +69,11 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise SpecError("--workers", f"must be >= 1, got {args.workers}", "give e.g. 2")
     law = args.law or spec.controller.law
-    combinations(spec, values, seeds)          # every combination validated before any run
     out = Path(args.out) if args.out else Path("results") / spec.name / "sweep"
-    client = None
-    if args.scheduler != "local":
-        client = _connect(args.scheduler)
     previous = _raise_on_sigterm()
-    try:
-        table = sweep(spec, values, seeds=seeds, client=client, law=law, out=out,
+    try:                                   # sweep validates every combination, then connects
+        table = sweep(spec, values, seeds=seeds, law=law, out=out,
+                      scheduler=None if args.scheduler == "local" else args.scheduler,
                       backend=args.backend, resume=args.resume, workers=args.workers,
                       progress=not args.quiet,
                       settings={"spec": str(args.spec), "scheduler": args.scheduler,
@@ -89,8 +86,6 @@ def cmd_sweep(args) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-        if client is not None:
-            client.close()
     bad = [r for r in table if r["status"] != "complete"]
     print(f"{len(table)} runs, {len(table) - len(bad)} complete; results in {out}")
     if bad:
@@ -112,63 +107,3 @@ def _raise_on_sigterm():
         return signal.signal(signal.SIGTERM, handler)
     except (ValueError, OSError):          # not the main thread, or no signals here
         return None
-
-
-#: seconds the connection to a --scheduler (its handshake included) may take
-#: (CHAINSYM_SCHEDULER_TIMEOUT overrides)
-CONNECT_TIMEOUT = 10.0
-
-
-def _connect(address: str):
-    """A Dask client of the scheduler at ``address``, or a SpecError within the timeout: the
-    connection runs in a thread that is abandoned when it overruns (a server that accepts
-    and never answers would hold Dask's handshake forever), and whatever the far end sends
-    that is not Dask's protocol is reported, not raised."""
-    import threading
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise SpecError("--scheduler", "Dask is not installed",
-                        "pip install 'dask[distributed]'") from None
-    timeout = _seconds("CHAINSYM_SCHEDULER_TIMEOUT", CONNECT_TIMEOUT)
-    box: dict = {}
-
-    def connect():
-        try:
-            box["client"] = Client(address, timeout=timeout)
-        except BaseException as exc:          # noqa: BLE001 - reported below
-            box["error"] = exc
-
-    worker = threading.Thread(target=connect, name="chainsym-connect", daemon=True)
-    worker.start()
-    worker.join(timeout + 2.0)
-    hint = ("start one with `dask scheduler` and give its tcp:// address, or use "
-            "--scheduler local")
-    if worker.is_alive():
-        raise SpecError("--scheduler", f"the scheduler at {address[:100]} did not answer "
-                        f"within {timeout:g} s (CHAINSYM_SCHEDULER_TIMEOUT)", hint)
-    exc = box.get("error")
-    if exc is not None:
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if isinstance(exc, MemoryError):
-            text = "it does not speak Dask's protocol"
-        raise SpecError("--scheduler", f"cannot reach the scheduler at {address[:100]}: "
-                        f"{text[:200]}", hint) from None
-    return box["client"]
-
-
-def _seconds(variable: str, default: float) -> float:
-    """A positive number of seconds from the environment ``variable``, or ``default``."""
-    import math
-    import os
-    text = os.environ.get(variable)
-    if text is None:
-        return default
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise SpecError(variable, f"must be a number of seconds > 0, got {text[:40]!r}",
-                        f"unset it or set e.g. {variable}=30")
-    return value

@@ -16,6 +16,10 @@ from typing import Any, Mapping, Sequence
 
 from ..errors import ChainsymError, OutputError, SpecError
 
+#: a grid of this many runs says how long its validation takes before it starts
+ESTIMATE_FROM = 500
+#: seconds one combination's validation takes (measured: ~12 ms on one core)
+VALIDATE_S = 0.012
 #: retries of one run's task (Dask also reschedules the tasks of a worker that died)
 RETRIES = 3
 
@@ -64,7 +68,7 @@ def _client(client, workers: int | None):
 def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
-          settings: dict | None = None) -> list[dict]:
+          settings: dict | None = None, scheduler: str | None = None) -> list[dict]:
     """Run ``spec`` for every combination of ``values`` ({dotted path: [values]}) and
     seed (``seeds``: N for 0..N-1, "A..B", or a list; see chainsym.sweeps.grid for what a
     seed changes) on Dask (``client``, or a LocalCluster of ``workers`` processes), and
@@ -75,7 +79,7 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
     from ..model.vocabulary import require_law
     from ..artifacts.backends import backend as backend_of
-    from .grid import combinations, parse_seeds, yaml_text
+    from .grid import combinations, grid_size, parse_seeds, yaml_text
     from .store import RunsFile, identity
     if not hasattr(spec, "with_values"):
         raise SpecError("spec", f"expected a Spec, got {type(spec).__name__}",
@@ -86,8 +90,25 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     backend = backend_of(backend).name
     seed_list = parse_seeds(seeds)
+    if progress and all(isinstance(v, (list, tuple)) for v in values.values()):
+        total = grid_size(values, seed_list)
+        if total >= ESTIMATE_FROM:
+            print(f"validating {total:,} runs (about {total * VALIDATE_S:.0f} s)",
+                  file=sys.stderr)
     runs = combinations(spec, values, seed_list)
     paths = list(values)
+    if scheduler is not None:
+        if client is not None:
+            raise SpecError("scheduler", "give a client or a scheduler address, not both",
+                            "drop one of them")
+        from .connect import connect
+        client = connect(scheduler)          # after validation: a bad grid never connects
+        try:
+            return sweep(spec, values, seeds=seed_list, client=client, law=law, out=out,
+                         backend=backend, resume=resume, workers=workers,
+                         progress=progress, settings=settings)
+        finally:
+            client.close()
     ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
                      seed_list)
     store = RunsFile(Path(out), paths, resume, ident) if out is not None else None

@@ -172,6 +172,12 @@ def with_seed(spec, seed: int | None, network_seed: bool = True):
     return spec.with_values(changes)
 
 
+def grid_size(values: Mapping[str, Sequence[Any]], seeds: list[int] | None) -> int:
+    """The number of runs of a grid (values of each path times seeds)."""
+    return math.prod(len(list(v)) for v in values.values()) * \
+        (len(seeds) if seeds is not None else 1)
+
+
 def combinations(spec, values: Mapping[str, Sequence[Any]],
                  seeds: list[int] | None) -> list[Run]:
     """Every (values, seed) combination as a validated Run, in grid order (the first path
@@ -190,7 +196,7 @@ def combinations(spec, values: Mapping[str, Sequence[Any]],
         twice = sorted({t for t in texts if texts.count(t) > 1})
         if twice:
             raise SpecError(p, f"the value {twice[0]} is given twice", "give each value once")
-    total = math.prod(len(v) for v in lists) * (len(seeds) if seeds is not None else 1)
+    total = grid_size(values, seeds)
     if total > MAX_RUNS:
         raise SpecError("--set", f"the grid has {total:,} runs, more than a sweep may hold "
                         f"({MAX_RUNS:,})", "sweep fewer values or seeds, or split the grid")
