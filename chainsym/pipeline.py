@@ -33,18 +33,43 @@ BACKENDS = ("compiled", "vm")
 
 
 def load_spec(source: str | os.PathLike[str]):
-    """Load and validate a spec from a file path or from YAML text (a string holding a
-    newline, or starting with ``format:``). Raises SpecError."""
+    """Load and validate a chainsym spec.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        A path to a YAML spec; the name of a bundled spec (``"paper-unicycle"``, see
+        :func:`chainsym.examples`), used when no file of that name exists; or the YAML text
+        itself (a string holding a newline, or starting with ``format:``).
+
+    Returns
+    -------
+    Spec
+        The validated, immutable spec. ``spec.with_values({...})`` gives a changed copy.
+
+    Raises
+    ------
+    SpecError
+        For a missing file or unknown name (the message lists the bundled specs) and for
+        every problem in the spec, naming its YAML path, line and a fix.
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle")
+    >>> spec.name, spec.m
+    ('paper-unicycle', 5)
+    >>> spec.with_values({"controller.eps": 0.4}).controller.eps
+    0.4
+    """
     from .specfile import load_spec as _load_file, load_spec_text
+    from .specfile.bundled import resolve
     if isinstance(source, str) and ("\n" in source or source.lstrip().startswith("format:")):
         return load_spec_text(source)
     if not isinstance(source, (str, os.PathLike)):
         raise SpecError("<source>", f"expected a path or YAML text, got "
                         f"{type(source).__name__}", "pass a file name or the spec's text")
-    if not os.path.exists(source):
-        raise SpecError("SPEC", f"no such file: {os.fspath(source)}",
-                        "give the path of a chainsym YAML spec, or its text")
-    return _load_file(source)
+    return _load_file(resolve(source))
 
 
 def derive(spec, transversality: bool = True):

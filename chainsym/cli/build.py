@@ -113,6 +113,18 @@ def cmd_doctor(args) -> int:
             vec = vector_libm(comp)
             print("vector libm: " + (f"yes ({vec}): --fast-math builds vectorise across "
                                      "agents" if vec else "no: --fast-math builds stay scalar"))
+    from ..artifacts.names import default_root
+    from ..specfile.bundled import bundled, bundled_dir
+    root = default_root()
+    origin = ("$CHAINSYM_GENERATED" if os.environ.get("CHAINSYM_GENERATED") else
+              "./generated of the current folder; set CHAINSYM_GENERATED to move it")
+    print(f"cache:    {root.resolve()} ({origin})")
+    specs = bundled()
+    if specs:
+        print(f"specs:    {len(specs)} bundled in {bundled_dir()} (chainsym examples)")
+    else:
+        print("specs:    MISSING: no bundled specs (fix: reinstall chainsym)")
+        ok = False
     print(f"cores:    {len(os.sched_getaffinity(0))} usable (--threads; used from 256 agents)")
     if not ok:
         print("some items are MISSING or BROKEN (see above)")

@@ -7,15 +7,15 @@ import os
 import tempfile
 from pathlib import Path
 
-from ..errors import OutputError, SpecError
+from ..errors import OutputError
 
 
 def load(path: str):
-    """The validated spec at ``path`` (SpecError naming SPEC when there is no such file)."""
+    """The validated spec at ``path``, or the bundled spec of that name when no such file
+    exists (SpecError naming SPEC and listing the bundled specs otherwise)."""
     from ..specfile import load_spec
-    if not os.path.exists(path):
-        raise SpecError("SPEC", f"no such file: {path}", "give the path of a chainsym YAML spec")
-    return load_spec(path)
+    from ..specfile.bundled import resolve
+    return load_spec(resolve(path))
 
 
 def table(rows: list[list[str]], header: list[str]) -> str:

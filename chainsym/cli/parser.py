@@ -12,10 +12,16 @@ from ..model.vocabulary import LAWS
 from .build import cmd_doctor, cmd_export, cmd_generate, cmd_prune
 from .derivation import cmd_check, cmd_latex, cmd_show
 from .run import cmd_animate, cmd_simulate
+from .specs import cmd_examples, cmd_schema
 from .sweep import add_parser as add_sweep
 
 FAST_HELP = ("compile with -ffast-math: agent loops vectorised with the vector libm; results "
              "differ from the strict build in the last digits")
+
+
+CACHE_HELP = ("cache: generated code is kept under $CHAINSYM_GENERATED, or ./generated of "
+              "the current folder\nwhen it is unset (chainsym doctor shows where; chainsym "
+              "prune cleans it).")
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -47,25 +53,47 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="chainsym", description="Distributed tracking controllers "
                                 "for fleets of nonholonomic robots: spec -> SymPy -> CasADi -> C.",
                                 formatter_class=_Formatter,
-                                epilog="examples:\n  chainsym check specs/paper-unicycle.yaml\n"
-                                       "  chainsym simulate specs/paper-unicycle.yaml --law "
-                                       "adaptive\n  chainsym SUBCOMMAND --help")
+                                epilog="examples:\n  chainsym examples\n"
+                                       "  chainsym check paper-unicycle\n"
+                                       "  chainsym simulate paper-unicycle --law "
+                                       "adaptive\n  chainsym SUBCOMMAND --help\n\n"
+                                       "SPEC is a YAML file, or the name of a bundled spec "
+                                       "(chainsym examples).\n" + CACHE_HELP)
     p.add_argument("--version", action="version", version=f"chainsym {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks (also accepted after "
                    "the sub-command)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     dbg = [_debug_parent()]
-    spec_help = "the chainsym YAML spec"
+    spec_help = ("the chainsym YAML spec: a file, or the name of a bundled spec (chainsym "
+                 "examples lists them)")
+
+    e = _sub(sub, "examples", "list the specs bundled with chainsym, or print or copy one",
+             ["chainsym examples", "chainsym examples paper-unicycle",
+              "chainsym examples paper-unicycle --out my-robot.yaml"], dbg)
+    e.add_argument("name", nargs="?", metavar="NAME", help="a bundled spec to print (or copy "
+                   "with --out)")
+    e.add_argument("--out", metavar="FILE", help="write the spec to FILE (a new file, or into "
+                   "a folder) instead of printing it")
+    e.set_defaults(func=cmd_examples)
+
+    js = _sub(sub, "schema", "print the JSON Schema (draft 2020-12) of the spec format, for "
+              "editors and validators",
+              ["chainsym schema --out chainsym-spec.schema.json",
+               "then start a spec with: # yaml-language-server: "
+               "$schema=chainsym-spec.schema.json"], dbg)
+    js.add_argument("--out", metavar="FILE", help="write it to FILE (or into a folder) "
+                    "instead of printing it")
+    js.set_defaults(func=cmd_schema)
 
     c = _sub(sub, "check", "validate a spec and run every derivation check",
-             ["chainsym check specs/paper-unicycle.yaml"], dbg)
+             ["chainsym check paper-unicycle"], dbg)
     c.add_argument("spec", help=spec_help)
     c.set_defaults(func=cmd_check)
 
     s = _sub(sub, "show", "print derived quantities (text, LaTeX or JSON)",
-             ["chainsym show specs/paper-unicycle.yaml B_tilde",
-              "chainsym show specs/chained4.yaml chi --format json",
-              "chainsym show specs/chained4.yaml f --format json --srepr"], dbg)
+             ["chainsym show paper-unicycle B_tilde",
+              "chainsym show chained4 chi --format json",
+              "chainsym show chained4 f --format json --srepr"], dbg)
     s.add_argument("spec", help=spec_help)
     s.add_argument("quantity", nargs="*", help="names of quantities (default: all)")
     s.add_argument("--format", choices=["text", "latex", "json"], default="text",
@@ -75,15 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_show)
 
     la = _sub(sub, "latex", "write a standalone LaTeX document of the derivation",
-              ["chainsym latex specs/paper-unicycle.yaml -o paper.tex --pdf"], dbg)
+              ["chainsym latex paper-unicycle -o paper.tex --pdf"], dbg)
     la.add_argument("spec", help=spec_help)
     la.add_argument("-o", "--output", required=True, help="FILE.tex to write (required)")
     la.add_argument("--pdf", action="store_true", help="also run pdflatex when present")
     la.set_defaults(func=cmd_latex)
 
     g = _sub(sub, "generate", "emit, compile and cache the controller code",
-             ["chainsym generate specs/paper-unicycle.yaml",
-              "chainsym generate specs/chained4.yaml --backend vm"], dbg)
+             ["chainsym generate paper-unicycle",
+              "chainsym generate chained4 --backend vm"], dbg)
     g.add_argument("spec", help=spec_help)
     g.add_argument("--force", action="store_true", help="rebuild even on a cache hit")
     g.add_argument("--backend", choices=["compiled", "vm"], default="compiled",
@@ -93,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = _sub(sub, "export", "write one robot's kinematic controller as a self-contained C "
               "folder (sources, header, Makefile, example, test vectors)",
-              ["chainsym export specs/paper-unicycle.yaml --out export/paper",
+              ["chainsym export paper-unicycle --out export/paper",
                "make -C export/paper check"], dbg)
     ex.add_argument("spec", help=spec_help)
     ex.add_argument("--out", required=True, help="folder to write (new, or one chainsym "
@@ -114,10 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_doctor)
 
     sm = _sub(sub, "simulate", "simulate the team under one law",
-              ["chainsym simulate specs/paper-unicycle.yaml",
-               "chainsym simulate specs/paper-unicycle.yaml --law adaptive --t-final 5 "
+              ["chainsym simulate paper-unicycle",
+               "chainsym simulate paper-unicycle --law adaptive --t-final 5 "
                "--out results/ada",
-               "chainsym simulate specs/chained4.yaml --dt 5e-4 --record-every 4 --no-plots"],
+               "chainsym simulate chained4 --dt 5e-4 --record-every 4 --no-plots"],
               dbg)
     sm.add_argument("spec", help=spec_help)
     sm.add_argument("--law", choices=LAWS, help="control law (default: the spec's "

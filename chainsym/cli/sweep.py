@@ -16,7 +16,7 @@ from ..errors import Interruption, SimulationError, SpecError
 from .common import load
 
 EXAMPLE = """examples:
-  chainsym sweep specs/paper-unicycle.yaml --set controller.eps=0.3,0.5 \\
+  chainsym sweep paper-unicycle --set controller.eps=0.3,0.5 \\
       --set 'controller.K=[20,20],[50,50],[80,80]' --seeds 4 --law kinematic \\
       --set simulation.t_final=2
   writes 24 rows to results/paper-unicycle/sweep/runs.csv and heatmap.png (eps x K)
