@@ -5,7 +5,7 @@ compiled C -> fixed-step multi-agent integrator -> results, plots, LaTeX
 (``chainsym.pipeline`` states the stages). The Python API::
 
     import chainsym
-    spec = chainsym.load_spec("specs/paper-unicycle.yaml")
+    spec = chainsym.load_spec("paper-unicycle")      # a bundled spec; or a path, or YAML text
     spec = spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5})
     result = chainsym.simulate(spec, law="kinematic")
     result.summary.max_final_z_error, result.data["x"].shape
@@ -30,6 +30,7 @@ _LAZY = {
     "simulate": "pipeline", "Result": "pipeline",
     "Spec": "model.spec", "LAWS": "model.vocabulary",
     "sweep": "sweeps.execute", "as_columns": "sweeps.store",
+    "examples": "specfile.bundled",
 }
 
 __all__ = sorted([*_LAZY, "ChainsymError", "SpecError", "BuildError", "SimulationError",

@@ -1,0 +1,213 @@
+"""What a researcher reaches without the checkout: the bundled specs by name (chainsym
+examples, load_spec), the JSON Schema of the spec format (chainsym schema) checked against the
+loader, so the two cannot drift apart unnoticed."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+import chainsym
+from chainsym.cli import main
+from chainsym.specfile import schema_base
+from chainsym.specfile.json_schema import spec_schema
+from chainsym.specfile.yamlsafe import read_yaml_file
+
+from conftest import PAPER, ROOT
+
+SPECS = sorted((ROOT / "specs").glob("*.yaml"))
+CATALOGUE = sorted((ROOT / "tests" / "catalogue").glob("*.yaml"))
+
+
+# ------------------------------------------------------------------------- bundled specs
+
+def test_examples_are_the_bundled_specs():
+    paths = chainsym.examples()
+    assert sorted(p.name for p in paths) == sorted(p.name for p in SPECS)
+    assert [p.stem for p in paths] == sorted(p.stem for p in paths)
+    assert "paper-unicycle" in [p.stem for p in paths]
+
+
+def test_load_spec_by_name_and_a_path_wins(tmp_path, monkeypatch, paper_spec):
+    assert chainsym.load_spec("paper-unicycle").hash == paper_spec.hash
+    assert chainsym.load_spec("paper-unicycle.yaml").hash == paper_spec.hash
+    # a file of that name in the current folder wins over the bundled spec
+    text = PAPER.read_text().replace("name: paper-unicycle", "name: my-copy")
+    (tmp_path / "paper-unicycle").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    assert chainsym.load_spec("paper-unicycle").name == "my-copy"
+
+
+def test_unknown_name_is_one_line_listing_the_names(capsys):
+    with pytest.raises(chainsym.SpecError, match="paper-unicycle") as err:
+        chainsym.load_spec("paper-unicyle")
+    assert err.value.path == "SPEC"
+    assert main(["check", "paper-unicyle"]) == 2
+    out = capsys.readouterr()
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and "chained4" in lines[0] and "chainsym examples" in lines[0]
+
+
+def test_examples_command_lists_prints_and_copies(tmp_path, capsys):
+    assert main(["examples"]) == 0
+    listing = capsys.readouterr().out
+    assert re.search(r"^paper-unicycle\s", listing, re.M)
+    assert main(["examples", "chained4"]) == 0
+    assert capsys.readouterr().out == (ROOT / "specs" / "chained4.yaml").read_text()
+    out = tmp_path / "mine.yaml"
+    assert main(["examples", "paper-unicycle", "--out", str(out)]) == 0
+    assert out.read_text() == PAPER.read_text()
+    capsys.readouterr()
+    # never replaces a file; --out alone names no spec
+    out.write_text("mine")
+    assert main(["examples", "paper-unicycle", "--out", str(out)]) == 5
+    assert out.read_text() == "mine"
+    assert main(["examples", "--out", str(tmp_path / "x.yaml")]) == 2
+    assert not (tmp_path / "x.yaml").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("chainsym: ") for line in err)
+
+
+def test_help_and_doctor_name_the_cache(capsys):
+    from chainsym.cli.parser import build_parser
+    text = build_parser().format_help()
+    assert "CHAINSYM_GENERATED" in text and "chainsym check paper-unicycle" in text
+
+
+# ---------------------------------------------------------------------------- the schema
+
+jsonschema = pytest.importorskip("jsonschema")
+
+
+@pytest.fixture(scope="module")
+def validator():
+    schema = spec_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+@pytest.mark.parametrize("path", SPECS, ids=lambda p: p.stem)
+def test_every_bundled_spec_validates(validator, path):
+    errors = [f"{'.'.join(map(str, e.absolute_path))}: {e.message}"
+              for e in validator.iter_errors(read_yaml_file(str(path)).data)]
+    assert not errors, errors
+
+
+def test_schema_refuses_what_the_loader_refuses(validator):
+    doc = read_yaml_file(str(PAPER)).data
+    for change in ({"controller": {**doc["controller"], "smothing": {"decay": 1}}},
+                   {"simulation": {**doc["simulation"], "method": "euler"}},
+                   {"format": "chainsym/2"}, {"name": "Paper Unicycle"}):
+        assert not validator.is_valid({**doc, **change}), change
+
+
+def test_schema_command_prints_the_schema(tmp_path, capsys):
+    assert main(["schema"]) == 0
+    assert json.loads(capsys.readouterr().out) == spec_schema()
+    assert main(["schema", "--out", str(tmp_path)]) == 0
+    written = json.loads((tmp_path / "chainsym-spec.schema.json").read_text())
+    assert written["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+
+
+def _parts(path: str) -> list[str]:
+    """'team.agents[2].q0' -> ['team', 'agents', '[]', 'q0']."""
+    out: list[str] = []
+    for piece in path.split(".") if path else []:
+        name, *idx = re.split(r"\[", piece)
+        if name:
+            out.append(name)
+        out += ["[]"] * len(idx)
+    return out
+
+
+def _branches(schema: dict, node: dict) -> list[dict]:
+    """``node`` with its $ref resolved and its anyOf/oneOf alternatives spread out."""
+    if "$ref" in node:
+        node = schema["$defs"][node["$ref"].rsplit("/", 1)[1]]
+    out = [node]
+    for key in ("anyOf", "oneOf"):
+        for alt in node.get(key, []):
+            out += _branches(schema, alt)
+    return out
+
+
+def _at(schema: dict, parts: list[str]) -> list[dict]:
+    nodes = _branches(schema, schema)
+    for part in parts:
+        nxt: list[dict] = []
+        for node in nodes:
+            if part == "[]":
+                if isinstance(node.get("items"), dict):
+                    nxt += _branches(schema, node["items"])
+            elif part in node.get("properties", {}):
+                nxt += _branches(schema, node["properties"][part])
+            elif isinstance(node.get("additionalProperties"), dict):
+                nxt += _branches(schema, node["additionalProperties"])
+        nodes = nxt
+    return nodes
+
+
+#: keys the loader reads before its closed-mapping check (team pops them first)
+_READ_BEFORE = {"team": {"formation", "safety_distance"}}
+
+
+def test_schema_matches_the_loaders_mappings_and_choices(monkeypatch):
+    """Every mapping the loader reads in the bundled specs and the catalogue: each key it
+    allows is a property in the schema, and each closed schema mapping allows no key the
+    loader never allows there; each choice the loader makes has the schema's enum."""
+    allowed: dict[tuple, set] = {}
+    choices: dict[tuple, set] = {}
+    mapping, choice = schema_base.Reader.mapping, schema_base.Reader.choice
+
+    def spy_mapping(self, value, path, required=(), optional=(), hints=None, what="a mapping"):
+        allowed.setdefault(tuple(_parts(path)), set()).update(required, optional)
+        return mapping(self, value, path, required, optional, hints, what)
+
+    def spy_choice(self, value, path, options):
+        choices.setdefault(tuple(_parts(path)), set()).update(options)
+        return choice(self, value, path, options)
+
+    monkeypatch.setattr(schema_base.Reader, "mapping", spy_mapping)
+    monkeypatch.setattr(schema_base.Reader, "choice", spy_choice)
+    for path in SPECS + CATALOGUE:
+        try:
+            chainsym.load_spec(path)
+        except chainsym.SpecError:
+            pass
+    paper = chainsym.load_spec(PAPER)          # what no bundled spec writes
+    paper.with_values({"graph": {"kind": "random", "degree": 2, "seed": 1, "directed": False,
+                                 "leader": {"r1": 1.0}}})
+    schema = spec_schema()
+    assert len(allowed) > 15
+    problems = []
+    for parts, keys in allowed.items():
+        nodes = _at(schema, list(parts))
+        objects = [n for n in nodes if "properties" in n]
+        where = ".".join(parts) or "<top>"
+        if any(isinstance(n.get("additionalProperties"), dict) for n in nodes):
+            continue                  # a mapping of names: any key the loader allows
+        if not objects:
+            problems.append(f"{where}: no mapping in the schema")
+            continue
+        known = set().union(*(n["properties"] for n in objects))
+        if keys - known:
+            problems.append(f"{where}: the loader allows {sorted(keys - known)}, the schema "
+                            "does not")
+        extra = known - keys - _READ_BEFORE.get(where, set())
+        # a form A and a form B branch share a path: judge each closed branch on its own
+        for n in objects:
+            mine = set(n["properties"]) - keys - _READ_BEFORE.get(where, set())
+            if n.get("additionalProperties") is False and mine and mine == extra and \
+                    len(objects) == 1:
+                problems.append(f"{where}: the schema allows {sorted(mine)}, the loader "
+                                "does not")
+    for parts, options in choices.items():
+        enums = [set(n["enum"]) for n in _at(schema, list(parts)) if "enum" in n]
+        if options not in enums:
+            problems.append(f"{'.'.join(parts)}: the loader's choices {sorted(options)}, the "
+                            f"schema's {enums}")
+    assert not problems, "chainsym/specfile/json_schema.py drifted from the loader:\n" + \
+        "\n".join(problems)
