@@ -59,8 +59,8 @@ def load_spec(source: str | os.PathLike[str]):
     >>> spec = chainsym.load_spec("paper-unicycle")
     >>> spec.name, spec.m
     ('paper-unicycle', 5)
-    >>> spec.with_values({"controller.eps": 0.4}).controller.eps
-    0.4
+    >>> spec.with_values({"simulation.t_final": 5}).simulation.t_final
+    5.0
     """
     from .specfile import load_spec as _load_file, load_spec_text
     from .specfile.bundled import resolve
@@ -73,7 +73,34 @@ def load_spec(source: str | os.PathLike[str]):
 
 
 def derive(spec, transversality: bool = True):
-    """Every derived quantity of ``spec`` with its checks (a ``Derivation``)."""
+    """Derive every symbolic quantity of ``spec`` and run the derivation's checks.
+
+    Parameters
+    ----------
+    spec : Spec
+        A spec from :func:`load_spec`.
+    transversality : bool, default True
+        Also run the transversality check over a dense grid of angles (the slowest check).
+
+    Returns
+    -------
+    Derivation
+        The chained form, Lie group, transverse function and dynamics as SymPy matrices
+        (``derivation.quantities``, the names of ``chainsym show``) and ``checks``, each
+        with ``name``, ``passed`` and its figure (what ``chainsym check`` prints).
+
+    Raises
+    ------
+    SpecError
+        When the derivation refuses the spec (not of chained form, singular matrices,...).
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> d = chainsym.derive(chainsym.load_spec("paper-unicycle"))
+    >>> all(c.passed for c in d.checks)
+    True
+    """
     from .derivation.derive import derive as _derive
     return _derive(spec, transversality=transversality)
 
@@ -89,8 +116,47 @@ def _backend(backend: str, fast_math: bool) -> None:
 
 def build(spec, backend: str = "compiled", fast_math: bool = False, force: bool = False,
           root: str | os.PathLike[str] | None = None):
-    """The artifact of ``spec`` (derive, emit, compile and cache on a miss). Raises
-    SpecError for a spec the derivation refuses and BuildError for a failing build."""
+    """Generate and compile the controller code of ``spec``, or take it from the cache.
+
+    Derives, emits, compiles and caches on a miss; a hit (the same spec hash, chainsym,
+    SymPy, CasADi and compiler) loads the cached artifact.
+
+    Parameters
+    ----------
+    spec : Spec
+        A spec from :func:`load_spec`.
+    backend : {"compiled", "vm"}, default "compiled"
+        Compiled C kernels, or CasADi's interpreter (no C compiler needed; much slower).
+    fast_math : bool, default False
+        Compile with -ffast-math (compiled backend only): faster, results differ from the
+        strict build in the last digits.
+    force : bool, default False
+        Rebuild even on a cache hit.
+    root : str or os.PathLike, optional
+        The cache folder; default ``$CHAINSYM_GENERATED``, or ``generated/`` of the
+        current folder when it is unset.
+
+    Returns
+    -------
+    Artifact
+        ``path`` (the cache entry), ``hit`` and ``manifest`` (hash, functions, times); pass
+        it to :func:`simulate` as ``artifact=`` to skip the cache lookup.
+
+    Raises
+    ------
+    SpecError
+        For a spec the derivation refuses.
+    BuildError
+        For an unknown backend or a failing build (no compiler, a compile error: the
+        message says where the source was kept).
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> art = chainsym.build(chainsym.load_spec("paper-unicycle"))
+    >>> art.path.exists()
+    True
+    """
     from .artifacts.cache import generate
     _backend(backend, fast_math)
     return generate(spec, backend=backend, force=force, fast_math=fast_math,
@@ -99,8 +165,42 @@ def build(spec, backend: str = "compiled", fast_math: bool = False, force: bool 
 
 @dataclass
 class Result(Outcome):
-    """One simulation: the recorded arrays, the summary, why it stopped and the advice
-    given before it ran."""
+    """One simulation, as :func:`simulate` returns it.
+
+    Parameters
+    ----------
+    spec : Spec
+        The spec that ran.
+    law : str
+        The law it ran under: ``"kinematic"``, ``"adaptive"`` or ``"robust"``.
+    data : dict of str to numpy.ndarray
+        The recorded arrays, those of trajectory.npz (N samples, m agents in the spec's
+        order, n chained states): ``t`` (N,) in s; ``x``, ``z`` (N, m, n) the chained and
+        transformed states; ``beta`` (N, m, n-2) the transverse angles in rad; ``eta``
+        (N, m, 2) the kinematic command; ``xd``, ``xd_dot`` (N, n) the leader; form A:
+        ``q`` (N, m, nq) and ``qd`` (N, nq) the configurations (in m and rad where the spec
+        declares ``model.position`` and ``model.heading``); dynamic laws: ``u``, ``tau``
+        (N, m, 2) velocities and inputs received, ``a_hat`` (N, m, p) the estimates
+        (adaptive) or the constant nominal ``a_bar`` (robust); with limits ``tau_cmd`` /
+        ``u_cmd`` the commands before saturation.
+    summary : Summary
+        The run's figures: ``summary.max_final_z_error``, ``summary.agents`` (per agent),
+        ``summary.to_dict()`` (what summary.json holds), ``summary.to_dataframe()``.
+    stop : StopReason
+        Why the run stopped (kind, time, agent); ``result.complete`` and ``result.reason``.
+    advice : list of Advice
+        The warnings given before and after the run (``result.warnings`` as text).
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 1})
+    >>> result = chainsym.simulate(spec, law="kinematic")
+    >>> result.complete, result.data["x"].shape
+    (True, (51, 5, 3))
+    >>> result.to_dataframe().columns.tolist()          # doctest: +SKIP
+    ['t', 'agent', 'quantity', 'value', 'unit']
+    """
 
     spec: Any
     law: str
@@ -112,10 +212,49 @@ class Result(Outcome):
 
     @property
     def agents(self) -> list[str]:
+        """The agents' names, in the order of the arrays' agent axis."""
         return list(self.spec.agents.names)
 
+    def to_dataframe(self):
+        """The recorded arrays as one long-format pandas DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``t`` (s), ``agent`` (a name, or ``"leader"``), ``quantity`` (``x1``,
+            ``z2``, ``beta1``, ``eta1``, the spec's configuration, velocity and input names,
+            ``tau1_cmd``, ``a_hat_m``, the leader's ``x1_dot``...), ``value`` and ``unit``
+            (``m`` and ``rad`` where the spec declares ``model.position`` and
+            ``model.heading``, ``rad`` for beta, ``""`` where it declares none); one row per
+            sample, agent and component.
+
+        Raises
+        ------
+        OutputError
+            When pandas is not installed (``pip install 'chainsym[pandas]'``).
+
+        Examples
+        --------
+        >>> df = result.to_dataframe()                       # doctest: +SKIP
+        >>> df[df.quantity == "theta"].pivot(index="t", columns="agent",
+        ...                                  values="value")   # doctest: +SKIP
+        """
+        from .report.frames import result_frame
+        return result_frame(self.spec, self.law, self.data)
+
     def plot(self, folder: str | os.PathLike[str]) -> list[Path]:
-        """Write the PNG plots into ``folder``; returns their paths."""
+        """Write the PNG plots (errors, paths, inputs, parameters, ...) into ``folder``.
+
+        Parameters
+        ----------
+        folder : str or os.PathLike
+            Created when missing; files of the same names are replaced.
+
+        Returns
+        -------
+        list of pathlib.Path
+            The PNG files written.
+        """
         from .report.plots import plot_context, write_plots
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
                            self.agents, self.law, self.spec.form,
@@ -123,8 +262,31 @@ class Result(Outcome):
 
     def animate(self, out: str | os.PathLike[str], fps: int = 15, trail: float = 3.0,
                 frames: int = 150, size: tuple[float, float] = (6.0, 6.0)) -> Path:
-        """Write the animation of this run (``chainsym animate``) to ``out`` (.gif through
-        Pillow, .mp4 through ffmpeg); returns its path."""
+        """Write the animation of this run (as ``chainsym animate`` does).
+
+        Parameters
+        ----------
+        out : str or os.PathLike
+            ``FILE.gif`` (through Pillow) or ``FILE.mp4`` (needs ffmpeg).
+        fps : int, default 15
+            Frames per second.
+        trail : float, default 3.0
+            Length of the trail behind each robot in s (0: none).
+        frames : int, default 150
+            At most this many frames, spread evenly over the recorded samples.
+        size : (float, float), default (6.0, 6.0)
+            Figure size in inches (at 80 dpi).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+
+        Raises
+        ------
+        OutputError
+            When the file cannot be written or the writer (ffmpeg) is missing.
+        """
         import tempfile
 
         from .report.animate import animate
@@ -135,7 +297,26 @@ class Result(Outcome):
         return path
 
     def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
-        """Write trajectory.npz, summary.json (and plots) into ``folder``, atomically."""
+        """Write the results folder ``chainsym simulate`` writes, atomically.
+
+        Parameters
+        ----------
+        folder : str or os.PathLike
+            The results folder: new, or one chainsym wrote before (replaced as a whole).
+        plots : bool, default True
+            Also draw the PNG plots into it.
+
+        Returns
+        -------
+        pathlib.Path
+            The folder, holding trajectory.npz, summary.json and the plots (docs/spec.md,
+            "Results").
+
+        Raises
+        ------
+        OutputError
+            When the folder cannot be written (nothing half-written is left).
+        """
         from .report.results import write_results
         draw = self.plot if plots and self.data["t"].size > 1 else None
         return write_results(Path(folder), self.data, self.summary, draw)
@@ -143,9 +324,52 @@ class Result(Outcome):
 
 def simulate(spec, law: str | None = None, backend: str = "compiled", threads: int = 1,
              fast_math: bool = False, artifact=None) -> Result:
-    """Build (unless ``artifact`` is given) and run ``spec`` under ``law`` (default: the
-    spec's). A run that stops early (non-finite state, interruption) returns a Result with
-    ``complete`` False and the data up to that point."""
+    """Build the controller of ``spec`` (unless ``artifact`` is given) and run the team.
+
+    Parameters
+    ----------
+    spec : Spec
+        A spec from :func:`load_spec`; its ``simulation`` block gives t_final, dt and
+        record_every (change them with ``spec.with_values({"simulation.t_final": 5})``).
+    law : {"kinematic", "adaptive", "robust"}, optional
+        The control law (Theorem 1, 2 or 3); default the spec's ``controller.law``. Form B
+        specs take ``"kinematic"`` only.
+    backend : {"compiled", "vm"}, default "compiled"
+        Compiled C kernels, or CasADi's interpreter (no compiler needed; much slower).
+    threads : int, default 1
+        OpenMP threads over the agents (used from 256 agents on; identical results).
+    fast_math : bool, default False
+        Use the -ffast-math build (compiled backend only).
+    artifact : Artifact, optional
+        A built artifact (:func:`build`) to run instead of looking one up.
+
+    Returns
+    -------
+    Result
+        ``data`` (the recorded arrays: keys, shapes and units in :class:`Result`),
+        ``summary`` (errors per agent), ``complete``, ``reason``, ``warnings``; methods
+        ``save``, ``plot``, ``animate`` and ``to_dataframe``. A run that stops early
+        (non-finite state, an agent leaving the domain, interruption) returns a Result with
+        ``complete`` False and the data up to that point.
+
+    Raises
+    ------
+    SpecError
+        For an unknown law, a law the spec's form does not allow, bad ``threads``, or a
+        spec the derivation refuses.
+    BuildError
+        When the controller cannot be built (no C compiler: use ``backend="vm"``).
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 2})
+    >>> result = chainsym.simulate(spec, law="kinematic")
+    >>> result.complete
+    True
+    >>> result.summary.max_final_z_error < 1
+    True
+    """
     from .model.vocabulary import require_law
     from .runtime.simulate import simulate as _run
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")

@@ -182,6 +182,48 @@ class Simulation:
 
 @dataclass(frozen=True)
 class Spec:
+    """A validated, immutable chainsym spec: the robot model and the scenario.
+
+    Made by :func:`chainsym.load_spec` (never by hand); every later stage reads it.
+
+    Parameters
+    ----------
+    format, name, description : str
+        The spec's top-level fields (``name`` names the results folder).
+    model : FormA or FormB
+        The robot (form A: ``configuration``, ``velocities``, ``inputs``, ``parameters``,
+        ``position``/``heading`` indices) or a chained system (form B).
+    agents : Team
+        The team as arrays (``agents.names``, ``agents[j]`` one Agent on demand).
+    graph, leader, controller, simulation : records
+        The blocks of the same names (``simulation.t_final``, ``simulation.dt`` in s).
+    safety_distance : float, optional
+        team.safety_distance in m.
+    network : Network, optional
+        The network block; None for an ideal, fixed network.
+    source : str
+        The file it was loaded from.
+    document : dict
+        The plain YAML document, which :meth:`with_values` edits a copy of.
+
+    Attributes
+    ----------
+    n, m : int
+        The chained dimension and the number of agents.
+    form : {"A", "B"}
+    hash : str
+        SHA-256 of the canonical spec (what results and the cache are keyed by).
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle")
+    >>> spec.form, spec.n, spec.m, spec.agents.names[:2]
+    ('A', 3, 5, ('r1', 'r2'))
+    >>> spec.with_values({"simulation.t_final": 5}).simulation.t_final
+    5.0
+    """
+
     format: str
     name: str
     description: str
@@ -259,9 +301,30 @@ class Spec:
         return hashlib.sha256(text.encode()).hexdigest()
 
     def with_values(self, values: dict[str, Any]) -> "Spec":
-        """A new, validated Spec with the fields at the dotted paths changed, e.g.
-        ``spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5})``: the same
-        as editing the YAML (docs/spec.md, "Dotted paths"). Raises SpecError."""
+        """A new, validated Spec with the fields at dotted paths changed.
+
+        The same as editing the YAML (docs/spec.md, "Dotted paths"): an agent without its
+        own ``eps`` follows a change of ``controller.eps``, one with its own keeps it.
+
+        Parameters
+        ----------
+        values : dict of str to object
+            ``{dotted path: new value}``, e.g. ``{"controller.eps": 0.4,
+            "team.agents.r2.q0": [0, 1, 0]}``.
+
+        Returns
+        -------
+        Spec
+
+        Raises
+        ------
+        SpecError
+            For a path that names nothing, or a changed spec the loader refuses.
+
+        Examples
+        --------
+        >>> spec.with_values({"controller.eps": 0.4, "simulation.t_final": 5})  # doctest: +SKIP
+        """
         from ..specfile.paths import with_values     # the schema validates the result
         return with_values(self, values)
 

@@ -23,7 +23,21 @@ AGENTS_FILE = "agents.npz"
 
 @dataclass(frozen=True)
 class Summary:
-    """One run: what ran, how far it got, the errors reached and the checks' figures."""
+    """One run: what ran, how far it got, the errors reached and the checks' figures.
+
+    ``Result.summary`` is one; ``to_dict()`` gives summary.json (docs/spec.md lists its
+    keys), ``to_dataframe()`` the per-agent figures as a table, ``agents`` the same as a
+    sequence of ``AgentSummary`` records (``summary.agents[0].final_z_error``).
+
+    Attributes
+    ----------
+    max_final_z_error, max_final_x_error : float or None
+        The largest final ||z_j - x_d - c_j|| and ||x_j - x_d - c_j|| over the agents.
+    complete : bool
+        Whether the run reached t_final; ``reason`` says why not.
+    t_reached, dt, t_final : float
+        Times in s.
+    """
 
     spec_name: str
     spec_hash: str
@@ -88,6 +102,32 @@ class Summary:
         if not self.large:
             return None
         return {**self.agents.arrays(), **(self.context_arrays or {})}
+
+    def to_dataframe(self):
+        """The per-agent figures as a pandas DataFrame, one row per agent.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by agent name (index ``agent``, the spec's order); columns as in
+            summary.json's ``agents``: ``final_x_error``, ``peak_x_error``,
+            ``final_z_error``, ``peak_z_error`` (norms of x - x_d - c and z - x_d - c),
+            ``peak_input``; with ``model.position`` / ``model.heading`` the physical
+            errors ``final_position_error`` (m), ``final_heading_error`` (rad), ...; with
+            limits ``saturated_fraction.<input>`` and ``peak_demand.<input>``.
+
+        Raises
+        ------
+        OutputError
+            When pandas is not installed (``pip install 'chainsym[pandas]'``).
+
+        Examples
+        --------
+        >>> result.summary.to_dataframe()["final_z_error"].max()    # doctest: +SKIP
+        0.0123
+        """
+        from .frames import summary_frame
+        return summary_frame(self)
 
     def to_dict(self) -> dict:
         """The content of summary.json (without ``files``, which write_results adds)."""

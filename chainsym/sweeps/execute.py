@@ -59,14 +59,62 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
           settings: dict | None = None) -> list[dict]:
-    """Run ``spec`` for every combination of ``values`` ({dotted path: [values]}) and
-    seed (``seeds``: N for 0..N-1, "A..B", or a list; see chainsym.sweeps.grid for what a
-    seed changes) on Dask (``client``, or a LocalCluster of ``workers`` processes), and
-    return the table: a list of row dicts in grid order (``chainsym.sweeps.as_columns``
-    turns it into columns). With ``out`` the rows go to out/runs.csv as runs end (plus
-    sweep.json, plots and runs.parquet where pyarrow is installed); ``resume`` keeps the
-    rows already there and runs only the others. Every combination is validated first
-    (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
+    """Run ``spec`` for every combination of ``values`` and seed, on Dask.
+
+    Parameters
+    ----------
+    spec : Spec
+        The spec the runs start from.
+    values : mapping of str to sequence
+        ``{dotted path: [values]}`` (docs/spec.md, "Dotted paths"); the grid is their
+        product, in the order given.
+    seeds : int, str or sequence of int, optional
+        N for seeds 0..N-1, ``"A..B"`` (inclusive) or a list; a seed sets
+        ``team.initial.seed`` of a counted team, or offsets a listed team's initial states
+        (chainsym.sweeps.grid). Default: one run per combination, no seed.
+    client : dask.distributed.Client, optional
+        Where to run; default a LocalCluster of ``workers`` processes. A script that
+        starts one must guard its top level with ``if __name__ == "__main__":``.
+    law : {"kinematic", "adaptive", "robust"}, optional
+        Default the spec's controller.law.
+    out : str or os.PathLike, optional
+        A folder for runs.csv (written as runs end), sweep.json, heatmap.png, errors.png and
+        runs.parquet (where pyarrow is installed).
+    backend : {"compiled", "vm"}, default "compiled"
+    resume : bool, default False
+        Keep the rows already in ``out`` and run only the others (failed ones again).
+    workers : int, optional
+        Processes of the LocalCluster (default: the usable cores).
+    progress : bool, default False
+        Show a progress bar on stderr.
+    settings : dict, optional
+        Recorded in sweep.json (the command line passes its options).
+
+    Returns
+    -------
+    list of dict
+        One row per run in grid order: the swept values as numbers (or lists, strings as
+        given in YAML), ``seed``, ``status`` ('ok', 'incomplete' or 'failed'), ``reason``
+        and the figures (``max_final_z_error``, ...). ``chainsym.as_columns`` turns it into
+        columns, ``pandas.DataFrame(rows)`` into a table.
+
+    Raises
+    ------
+    SpecError
+        For a bad path, value, seed or combination (named; nothing runs), or a script
+        without a main guard starting a LocalCluster.
+    OutputError
+        When ``out`` holds files chainsym did not write, or another sweep holds its lock.
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 1})
+    >>> rows = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5]}, law="kinematic",
+    ...                       workers=2)                             # doctest: +SKIP
+    >>> [r["controller.eps"] for r in rows]                          # doctest: +SKIP
+    [0.3, 0.5]
+    """
     from ..model.vocabulary import require_law
     from ..pipeline import _backend
     from .grid import combinations, parse_seeds, yaml_text

@@ -231,7 +231,26 @@ class RunsFile:
 
 
 def as_columns(rows: list[dict]) -> dict[str, list]:
-    """The table as {column: [values...]} (e.g. for ``pandas.DataFrame(as_columns(t))``)."""
+    """A sweep's rows as columns.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The table :func:`chainsym.sweep` returns.
+
+    Returns
+    -------
+    dict of str to list
+        ``{column: [value per row]}``, columns in order of first appearance; a row without
+        a column gives None there.
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> chainsym.as_columns([{"controller.eps": 0.3, "status": "ok"},
+    ...                      {"controller.eps": 0.5, "status": "failed"}])
+    {'controller.eps': [0.3, 0.5], 'status': ['ok', 'failed']}
+    """
     names: list[str] = []
     for r in rows:
         names += [k for k in r if k not in names]
