@@ -20,6 +20,8 @@ model:
   configuration: [X, Y, theta]
   velocities: [u1, u2]
   inputs: [tau1, tau2]
+  position: [X, Y]            # m: physical errors, distances, the axes of paths.png
+  heading: theta              # rad
   disturbances:
     P: {expr: "0.2*sin(t)", bound: 0.2}
   kinematics:

@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BUNDLED_HASHES = {
     "car-like": "197cbd742fbb09f60779e0fb8fc0e8705dcda50282d58174a265cb0a8ef4374d",
     "chained4": "4160138092b7c5755cdf6ac3b14f06169c1bba6e7892295cb413dce6c0523c8b",
-    "paper-unicycle": "2a7eb0f1f7e59196b3d1fe99e229f51b813dbadbe17c780dc5ff4642f81897af",
+    "paper-unicycle": "deb341e22fd2c8be4b563103846e6bfa6e9eef7c0c143d3eb59b69a46d8ec25e",
     "paper-unicycle-slip": "b859e335b30dcf65028e6bb976b0caf9e8ae7e02be02a65221ba525ca2b4734b",
     "unicycle-incline": "d2ca61cc62cfc2b543fa67172dd2af88957886987e6a7aa385306bfc86a1c4b9",
     "unicycle-tan": "650e1db047dfb5f1afa4d190fdd7665b34ed896f10d25fd6ad1f548c23760752",

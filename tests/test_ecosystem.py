@@ -211,3 +211,60 @@ def test_schema_matches_the_loaders_mappings_and_choices(monkeypatch):
                             f"schema's {enums}")
     assert not problems, "chainsym/specfile/json_schema.py drifted from the loader:\n" + \
         "\n".join(problems)
+
+
+# ------------------------------------------------------------- docstrings and DataFrames
+
+PUBLIC = [name for name in chainsym._LAZY if name != "LAWS"]
+
+
+@pytest.mark.parametrize("name", PUBLIC)
+def test_public_names_have_numpydoc_docstrings(name):
+    doc = getattr(chainsym, name).__doc__ or ""
+    assert "Examples\n" in doc, f"chainsym.{name}: no Examples section"
+    if callable(getattr(chainsym, name)) and not isinstance(getattr(chainsym, name), type):
+        assert "Returns\n" in doc, f"chainsym.{name}: no Returns section"
+    if name in ("load_spec", "derive", "build", "simulate", "sweep"):
+        assert "Parameters\n" in doc and "Raises\n" in doc, name
+
+
+@pytest.fixture(scope="module")
+def short_run(build):
+    spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 0.2})
+    return chainsym.simulate(spec, law="kinematic", artifact=build(spec))
+
+
+def test_result_to_dataframe_is_long_with_units(short_run):
+    pd = pytest.importorskip("pandas")
+    df = short_run.to_dataframe()
+    assert list(df.columns) == ["t", "agent", "quantity", "value", "unit"]
+    data = short_run.data
+    N, m, n = data["x"].shape
+    rows = df[(df.agent == "r2") & (df.quantity == "x3")]
+    assert rows.value.tolist() == data["x"][:, 1, 2].tolist()
+    assert rows.t.tolist() == data["t"].tolist()
+    theta = df[(df.agent == "r1") & (df.quantity == "theta")]
+    assert theta.unit.unique().tolist() == ["rad"]
+    assert df[df.quantity == "X"].unit.unique().tolist() == ["m"]
+    assert df[df.quantity == "x1"].unit.unique().tolist() == [""]
+    assert set(df[df.agent == "leader"].quantity) >= {"x1", "x1_dot", "theta"}
+    wide = theta.pivot(index="t", columns="agent", values="value")
+    assert isinstance(wide, pd.DataFrame) and wide.shape == (N, 1)
+
+
+def test_summary_to_dataframe_has_one_row_per_agent(short_run):
+    pytest.importorskip("pandas")
+    df = short_run.summary.to_dataframe()
+    assert df.index.name == "agent" and list(df.index) == short_run.agents
+    first = short_run.summary.agents[0]
+    assert df.loc["r1", "final_z_error"] == first.final_z_error
+    assert "final_heading_error" in df.columns or first.final_heading_error is None
+
+
+def test_to_dataframe_without_pandas_is_a_chainsym_error(short_run, monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    with pytest.raises(chainsym.OutputError, match=r"chainsym\[pandas\]"):
+        short_run.to_dataframe()
+    with pytest.raises(chainsym.OutputError, match="pandas"):
+        short_run.summary.to_dataframe()
