@@ -147,7 +147,10 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     nested = {"dt_rate", "rate", "ok", "K", "Gamma", "gamma_a", "a_bar", "a_hat0", "decay",
               "floor", "directed", "edges", "leader"}
     top = set(re.findall(r"`(\w+)`", listed)) - per_agent - nested
-    assert set(saved) == top
+    # keys of a feature the spec uses (paper-unicycle declares model.position)
+    featured = {"min_distance", "min_distance_pair", "min_distance_t"} if s.has_position \
+        else set()
+    assert set(saved) == top | featured
     assert set(saved["agents"][0]) == per_agent
 
 

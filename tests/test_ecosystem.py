@@ -268,3 +268,45 @@ def test_to_dataframe_without_pandas_is_a_chainsym_error(short_run, monkeypatch)
         short_run.to_dataframe()
     with pytest.raises(chainsym.OutputError, match="pandas"):
         short_run.summary.to_dataframe()
+
+
+# ------------------------------------------------------------------------------- sweeps
+
+@pytest.mark.slow                  # a Dask cluster (about 20 s on a busy machine)
+def test_sweep_returns_the_swept_values_as_numbers(tmp_path, gen_root, monkeypatch):
+    from dask.distributed import Client, LocalCluster
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 0.1})
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        table = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5],
+                                      "controller.K": [[20, 20]]}, client=client,
+                               law="kinematic")
+    assert [r["controller.eps"] for r in table] == [0.3, 0.5]
+    assert all(r["controller.K"] == [20, 20] for r in table)
+    assert all(isinstance(r["max_final_z_error"], float) for r in table)
+
+
+def test_a_sweep_script_without_a_main_guard_is_one_line(tmp_path, gen_root):
+    import os
+    import subprocess
+    import sys
+    script = tmp_path / "my_sweep.py"
+    script.write_text("import chainsym\n"
+                      "spec = chainsym.load_spec('paper-unicycle')\n"
+                      "rows = chainsym.sweep(spec, {'controller.eps': [0.3, 0.5]}, workers=1)\n")
+    env = {**os.environ, "CHAINSYM_GENERATED": str(gen_root)}
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       cwd=tmp_path, env=env, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1, r.stderr
+    assert lines[0].startswith("chainsym: spec error: client: ")
+    assert 'if __name__ == "__main__":' in lines[0] and "line 3" in lines[0]
+    # under the guard the check passes (nothing is started here: the grid is refused first)
+    script.write_text("import chainsym\n"
+                      "if __name__ == '__main__':\n"
+                      "    spec = chainsym.load_spec('paper-unicycle')\n"
+                      "    chainsym.sweep(spec, {'controller.epz': [0.3]}, workers=1)\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       cwd=tmp_path, env=env, timeout=120)
+    assert "__main__" not in r.stderr and "controller.epz" in r.stderr

@@ -55,6 +55,76 @@ def _client(client, workers: int | None):
     return Client(cluster), True
 
 
+def _script_call() -> tuple[str, int, str] | None:
+    """(file, line, module name) of the top-level statement of the running script that led
+    to this call, or None outside a script (an interactive session, a notebook, -c)."""
+    import inspect
+    frame = inspect.currentframe()
+    found = None
+    while frame is not None:
+        g = frame.f_globals
+        if frame.f_code.co_name == "<module>" and g.get("__name__") in ("__main__",
+                                                                         "__mp_main__") \
+                and isinstance(g.get("__file__"), str):
+            found = (g["__file__"], frame.f_lineno, g["__name__"])
+        frame = frame.f_back
+    return found
+
+
+def _guarded(file: str, line: int) -> bool:
+    """Whether ``line`` of the script ``file`` lies inside an ``if __name__ ==
+    "__main__":`` block (True when the file cannot be read: give it the benefit)."""
+    import ast
+    try:
+        tree = ast.parse(Path(file).read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, ValueError, UnicodeDecodeError):
+        return True
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
+            names = [node.test.left, *node.test.comparators]
+            texts = {getattr(n, "id", None) for n in names} | \
+                {getattr(n, "value", None) for n in names}
+            if {"__name__", "__main__"} <= texts:
+                first, last = node.body[0].lineno, max(getattr(n, "end_lineno", n.lineno)
+                                                       for n in node.body)
+                if first <= line <= last:
+                    return True
+    return False
+
+
+def _require_main_guard() -> None:
+    """SpecError (one line when uncaught) for a sweep started at the top level of a script
+    without ``if __name__ == "__main__":``: Dask's worker processes import the script again
+    and would start sweeps of their own ("Nanny failed to start")."""
+    call = _script_call()
+    if call is None:
+        return
+    file, line, name = call
+    if name == "__main__" and _guarded(file, line):
+        return
+    err = SpecError("client", f"chainsym.sweep starts worker processes, which import "
+                    f"{Path(file).name} again: the call at line {line} is not under "
+                    "if __name__ == \"__main__\":",
+                    f"move the sweep (line {line} of {Path(file).name}) and what it needs "
+                    "under if __name__ == \"__main__\":, or pass client= a running "
+                    "dask.distributed.Client")
+    _one_line_if_uncaught(SpecError)
+    raise err
+
+
+def _one_line_if_uncaught(kind: type) -> None:
+    """Print an uncaught ``kind`` error as chainsym's one line (as the command line does),
+    not as a traceback; every other exception goes to the hook there was."""
+    previous = sys.excepthook
+
+    def hook(tp, value, tb):
+        if isinstance(value, kind):
+            print(f"chainsym: {value.kind}: {value}", file=sys.stderr)
+        else:
+            previous(tp, value, tb)
+    sys.excepthook = hook
+
+
 def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
@@ -127,6 +197,8 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     _backend(backend, False)
+    if client is None:
+        _require_main_guard()
     seed_list = parse_seeds(seeds)
     runs = combinations(spec, values, seed_list)
     paths = list(values)
@@ -174,16 +246,17 @@ def _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
                 cluster = cl.cluster
                 cl.close()
                 cluster.close()
-    table = []
+    table, shown = [], []
     kept = {r["run_id"]: r for r in store.rows} if store else {}
     for r in runs:
         row = rows.get(r.run_id) or kept.get(r.run_id)
         if row is not None:
-            table.append({c: row.get(c) for c in columns(paths)})
+            shown.append({c: row.get(c) for c in columns(paths)})   # values as YAML text
+            table.append({**shown[-1], **dict(r.values)})             # values as given
     if store:
         write_parquet(store.folder, store.rows, store.cols)
         from .plots import write_plots
-        write_plots(store.folder, table, paths, seed_list)
+        write_plots(store.folder, shown, paths, seed_list)
     return table
 
 
