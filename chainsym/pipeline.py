@@ -255,10 +255,20 @@ class Result(Outcome):
         list of pathlib.Path
             The PNG files written.
         """
+        from dataclasses import replace
+
+        from .errors import ChainsymError
+        from .report.plot_context import dense_path
         from .report.plots import plot_context, write_plots
+        ctx = plot_context(self.spec, self.law)
+        try:                  # paths.png from every step: the same run, recorded densely
+            art = build(self.spec, backend=self.summary.backend,
+                        fast_math="-ffast-math" in self.summary.flags)
+            ctx = replace(ctx, dense_path=dense_path(self.spec, self.law, art, self.data))
+        except ChainsymError:
+            pass
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
-                           self.agents, self.law, self.spec.form,
-                           plot_context(self.spec, self.law))
+                           self.agents, self.law, self.spec.form, ctx)
 
     def animate(self, out: str | os.PathLike[str], fps: int = 15, trail: float = 3.0,
                 frames: int = 150, size: tuple[float, float] = (6.0, 6.0)) -> Path:

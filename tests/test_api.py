@@ -151,7 +151,9 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     featured = {"min_distance", "min_distance_pair", "min_distance_t"} if s.has_position \
         else set()
     assert set(saved) == top | featured
-    assert set(saved["agents"][0]) == per_agent
+    physical = {"final_position_error", "peak_position_error", "final_heading_error",
+                "peak_heading_error"} if s.has_position else set()
+    assert set(saved["agents"][0]) == per_agent | physical
 
 
 def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spec, build,

@@ -115,10 +115,14 @@ def cmd_simulate(args) -> int:
             print(f"warning: {text}", file=sys.stderr)
         plots = None
         if not args.no_plots and res.data["t"].size > 1:
+            from dataclasses import replace
+
+            from ..report.plot_context import dense_path
             from ..report.plots import plot_context, write_plots
             names = spec.agents.names
             params = res.summary.inertia_parameters
             ctx = plot_context(spec, law)
+            ctx = replace(ctx, dense_path=dense_path(spec, law, art, res.data))
             plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
                                           spec.form, ctx)
         doc = res.summary.to_dict()

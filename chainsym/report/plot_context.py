@@ -28,6 +28,14 @@ class PlotContext:
     dt: float | None = None
     input_names: tuple[str, ...] = ()
     switch_times: tuple[float, ...] = ()
+    #: the agents' formation offsets c_j (m x n), None without any: errors are drawn as
+    #: ||x_j - x_d - c_j|| as the summary reports them
+    offsets: np.ndarray | None = None
+    #: "estimated" (adaptive: a_hat moves) or "nominal" (robust: the constant a_bar)
+    parameters_kind: str = "estimated"
+    #: the paths drawn from every step: (t, q (N x m x 2), qd (N x 2)) of the position, from
+    #: a second run recording every step (``dense_path``); None: the recorded samples
+    dense_path: tuple | None = None
 
 
 def plot_context(spec, law: str) -> PlotContext:
@@ -66,7 +74,41 @@ def plot_context(spec, law: str) -> PlotContext:
                 limits[int(i)] = (float(lo), float(hi))
             elif item[0] in inputs:                 # (name, (lo, hi))
                 limits[inputs.index(item[0])] = (float(item[1][0]), float(item[1][1]))
+    heading = getattr(model, "heading", None)
+    if heading is not None and len(config) > heading:      # model.heading is in radians
+        units.setdefault(config[heading], "rad")
     net = getattr(spec, "network", None)
     switches = tuple(s.step * sim.dt for s in net.schedule) if net is not None else ()
+    offsets = np.array(spec.agents.offsets(spec.n), dtype=float) if spec.has_offsets else None
     return PlotContext(config, position, units, true, limits, sim.record_every, sim.dt,
-                       tuple(inputs), switches)
+                       tuple(inputs), switches, offsets,
+                       "nominal" if law == "robust" else "estimated")
+
+
+#: most agent-steps a second run records densely for paths.png (positions only are kept)
+DENSE_PATH_LIMIT = 4_000_000
+
+
+def dense_path(spec, law: str, artifact, result_data) -> tuple | None:
+    """(t, q, qd) of the planar position at every step, for paths.png, from a second run
+    of the same spec with record_every 1 (the integration does not depend on what is
+    recorded: the same trajectory, every step of it); None when the record is already dense,
+    the model has no position, the run did not complete, or it would record more than
+    DENSE_PATH_LIMIT agent-steps."""
+    from ..model.spec import FormA
+    from ..runtime.simulate import simulate
+    model, sim = spec.model, spec.simulation
+    if not isinstance(model, FormA) or model.position is None or sim.record_every <= 1:
+        return None
+    t = np.asarray(result_data["t"])
+    if not t.size or abs(float(t[-1]) - sim.t_final) > 1e-9 * max(sim.t_final, 1.0) or \
+            spec.m * (sim.steps + 1) > DENSE_PATH_LIMIT:
+        return None
+    res = simulate(spec.with_simulation(record_every=1), law, artifact=artifact, threads=1,
+                   quiet=True)
+    if not res.stop.complete:
+        return None
+    ix, iy = model.position
+    q, qd = res.data["q"], res.data["qd"]
+    return (np.asarray(res.data["t"]), np.stack([q[:, :, ix], q[:, :, iy]], axis=-1),
+            np.stack([qd[:, ix], qd[:, iy]], axis=-1))

@@ -9,6 +9,7 @@ temporary name in the output folder and renamed into place.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Iterator, Mapping, Sequence
@@ -27,9 +28,35 @@ _SWITCH = dict(color="0.45", linestyle="--", linewidth=0.7, zorder=1)
 _NORM_CHUNK = 4_000_000  # elements per chunk when reducing over every agent
 
 
+_GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota",
+          "kappa", "lambda", "mu", "nu", "xi", "pi", "rho", "sigma", "tau", "upsilon", "phi",
+          "chi", "psi", "omega", "Gamma", "Delta", "Theta", "Lambda", "Xi", "Pi", "Sigma",
+          "Upsilon", "Phi", "Psi", "Omega"}
+_NAME_RE = re.compile(r"([A-Za-z]+?)_?([0-9]+|(?<=_)[A-Za-z0-9]+)?")
+
+
+def tex(name: str) -> str:
+    """A spec name as mathtext: ``tau1`` -> $\\tau_{1}$, ``theta_d`` -> $\\theta_{d}$,
+    ``X`` -> $X$; a name that is not of that shape is shown as it is (escaped)."""
+    m = _NAME_RE.fullmatch(str(name))
+    if m is None:
+        return _label(name)
+    base, sub = m.group(1), m.group(2)
+    if base.lower().endswith("_"):
+        return _label(name)
+    head = "\\" + base if base in _GREEK else (base if len(base) == 1 else
+                                               r"\mathrm{" + base + "}")
+    return f"${head}_{{{tex_sub(sub)}}}$" if sub else f"${head}$"
+
+
+def tex_sub(sub: str) -> str:
+    return "\\" + sub if sub in _GREEK else (sub if len(sub) == 1 or sub.isdigit() else
+                                             r"\mathrm{" + sub + "}")
+
+
 def _axis_name(name: str, units: Mapping[str, str]) -> str:
     unit = units.get(name)
-    return f"{name} [{unit}]" if unit else name
+    return f"{tex(name)} [{unit}]" if unit else tex(name)
 
 
 def select_agents(m: int, limit: int = MAX_AGENTS) -> np.ndarray:
@@ -149,7 +176,7 @@ def _panels(team, t, arr, ylabels, title, size, switches=()) -> Figure:
         ax.grid(True, alpha=0.3)
     team.legend(axes[0], leader=False)
     axes[0].set_title(title)
-    axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("$t$ [s]")
     return fig
 
 
@@ -234,9 +261,10 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         _agent_lines(ax, team, t, xs[:, :, i])
         ax.plot(t, xd[:, i], label="leader", **_LEADER)
         _mark_switches(ax, t, ctx.switch_times)
-        ax.set_title(f"x_{i + 1} of {team.who} and the leader {team.suffix()}")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"x_{i + 1}")
+        ax.set_title(f"chained state $x_{{{i + 1}}}$ of {team.who} and the leader's "
+                     f"$x_{{d,{i + 1}}}$ {team.suffix()}")
+        ax.set_xlabel("$t$ [s]")
+        ax.set_ylabel(f"$x_{{{i + 1}}}$")
         ax.grid(True, alpha=0.3)
         team.legend(ax)
         yield f"chained_x{i + 1}.png", fig
@@ -254,16 +282,20 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
                                         _axis_name(names[i1], ctx.units))
     else:
         px, py, lx, ly, what, xl, yl = (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1],
-                                        "paths in (x_1, x_2)", "x_1", "x_2")
+                                        "paths in $(x_1, x_2)$", "$x_1$", "$x_2$")
+    dense = ctx.dense_path if form == "A" else None
+    if dense is not None and dense[1].shape[1] == m and dense[1].shape[0] >= px.shape[0]:
+        px, py = dense[1][:, idx, 0], dense[1][:, idx, 1]      # every step, not decimated
+        lx, ly = dense[2][:, 0], dense[2][:, 1]
     for j, (c, name) in enumerate(zip(team.colors(), team.names)):
         ax.plot(px[:, j], py[:, j], color=c, linewidth=0.8, alpha=0.85, label=_label(name))
         ax.plot(px[0, j], py[0, j], "o", color=c, markersize=4)
     ax.plot(lx, ly, label="leader", **_LEADER)
     ax.plot(lx[0], ly[0], "s", color="black", markersize=5, zorder=6)
     beta = np.asarray(data["beta"])[:, idx, :] if "beta" in data else None
+    note = "" if dense is not None else _decimation_note(beta, ctx)
     ax.set_title(f"{what} of {team.who} and the leader {team.suffix()}\n"
-                 "(circles: start of each agent; square: leader start)"
-                 + _decimation_note(beta, ctx), fontsize=9)
+                 "(circles: start of each agent; square: leader start)" + note, fontsize=9)
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
     ax.set_aspect("equal", adjustable="datalim")
@@ -272,43 +304,92 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     yield "paths.png", fig
     del px, py
 
-    # tracking errors ||x_j - x_d||, ||z_j - x_d|| on log axes
+    # tracking errors ||x_j - x_d - c_j||, ||z_j - x_d - c_j|| on log axes (c_j the formation
+    # offsets: what the summary reports)
+    c = ctx.offsets if ctx.offsets is not None and ctx.offsets.shape == (m, n) else None
+    csub = np.zeros((len(idx), n)) if c is None else c[idx]
+    off = " - c_j" if c is not None else ""
     fig, axes = _new_figure((8.0, 7.0), rows=2)
     for ax, arr, sym in ((axes[0], xs, "x"), (axes[1], sub(z), "z")):
-        err = np.linalg.norm(arr - xd[:, None, :], axis=2)
+        err = np.linalg.norm(arr - xd[:, None, :] - csub[None], axis=2)
         _agent_lines(ax, team, t, _log_safe(err))
         _mark_switches(ax, t, ctx.switch_times)
         if team.sampled:
-            ax.plot(t, _log_safe(_norm_max_all(x if sym == "x" else z, xd)), color="0.3",
+            full = x if sym == "x" else z
+            if c is not None:
+                full = np.asarray(full) - c[None]
+            ax.plot(t, _log_safe(_norm_max_all(full, xd)), color="0.3",
                     linewidth=1.6, label=f"max over all {m} agents")
             ax.legend(handles=[h for h, lab in zip(*ax.get_legend_handles_labels())
                                if lab.startswith("max over")], fontsize=7, loc="best")
         else:
             team.legend(ax, leader=False)
         ax.set_yscale("log")
-        ax.set_ylabel(f"||{sym}_j - x_d||")
+        ax.set_ylabel(f"$\\|{sym}_j - x_d{off}\\|$")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_title(f"tracking errors of {team.who}, {law} law")
-    axes[1].set_xlabel("t [s]")
+    axes[0].set_title(f"tracking errors of {team.who}, {law} law" +
+                      (" ($c_j$: formation offsets)" if c is not None else ""))
+    axes[1].set_xlabel("$t$ [s]")
     yield "errors.png", fig
     del xs
 
     # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
-    inp = sub(_require(data, key, 3))
+    limits = ctx.input_limits if key != "eta" else {}
+    cmd_key = "u_cmd" if key == "u" else "tau_cmd"
+    demand = (key != "eta" and limits and cmd_key in data
+              and np.asarray(data[cmd_key]).shape == np.asarray(data[key]).shape)
+    # under saturation: the law's demand, against its limits (the received input is the
+    # demand clipped to them, a solid block where the demand chatters across a limit)
+    inp = sub(_require(data, cmd_key if demand else key, 3))
     names = (list(ctx.input_names) if key != "eta" and len(ctx.input_names) == inp.shape[2]
              else [f"{key}_{k + 1}" for k in range(inp.shape[2])])
-    fig = _panels(team, t, inp, names, f"{in_what} of {team.who}, {law} law", (8.0, 6.0),
-                  ctx.switch_times)
+    bound = max((max(abs(lo), abs(hi)) for lo, hi in limits.values()), default=0.0)
+    # a demand beyond ten times its limits: its magnitude on a log axis against them
+    logged = bool(demand and inp.size and bound > 0
+                  and float(np.nanmax(np.abs(inp))) > 10 * bound)
+    labels = [(f"|{tex(nm)}| demanded" if logged else tex(nm) + " demanded") if demand
+              else tex(nm) for nm in names]
+    title = (f"{'demanded ' if demand else ''}{in_what} of {team.who}, {law} law")
+    fig = _panels(team, t, _log_safe(np.abs(inp)) if logged else inp, labels, title,
+                  (8.0, 6.0), ctx.switch_times)
     in_axes = fig.axes[:inp.shape[2]]
-    limits = ctx.input_limits if key != "eta" else {}
-    for k, (lo, hi) in limits.items():   # the saturation limits, dotted
+    for k, (lo, hi) in limits.items():   # the saturation limits, red
         if k < len(in_axes):
-            for v in (lo, hi):
-                in_axes[k].axhline(v, color="red", linestyle=":", linewidth=1.2)
-    note = _zoom_inputs(in_axes, t, inp)
+            for v in ({abs(lo), abs(hi)} - {0.0} if logged else (lo, hi)):
+                in_axes[k].axhline(v, color="red", linestyle="--", linewidth=1.4, zorder=6)
+    if logged:
+        for ax in in_axes:
+            ax.set_yscale("log")
+            ax.set_ylim(bottom=min(ax.get_ylim()[0], bound / 100))   # the limit in view
+    if demand and not logged:
+        for k, ax in enumerate(in_axes):
+            if k in limits:
+                lo, hi = limits[k]
+                col = inp[:, :, k]
+                frac = float(np.mean((col < lo) | (col > hi))) if col.size else 0.0
+                peak = float(np.nanmax(np.abs(col))) if col.size else 0.0
+                span = hi - lo
+                if peak > max(abs(lo), abs(hi)) + span:     # the limits stay readable
+                    ax.set_ylim(lo - span, hi + span)
+                ax.text(0.99, 0.97, f"demand outside the limits at {100 * frac:.0f} % of "
+                        f"the samples; peak |demand| {peak:.3g}", transform=ax.transAxes,
+                        ha="right", va="top", fontsize=7, color="red",
+                        bbox=dict(facecolor="white", alpha=0.8, edgecolor="none"))
+    if logged:
+        for k, ax in enumerate(in_axes):
+            if k in limits:
+                lo, hi = limits[k]
+                col = inp[:, :, k]
+                frac = float(np.mean((col < lo) | (col > hi)))
+                ax.text(0.01, 0.02, f"demand outside the limits at {100 * frac:.0f} % of "
+                        f"the samples; peak |demand| {float(np.nanmax(np.abs(col))):.3g}",
+                        transform=ax.transAxes, ha="left", va="bottom", fontsize=7,
+                        color="red", bbox=dict(facecolor="white", alpha=0.8,
+                                               edgecolor="none"))
+    note = "" if demand else _zoom_inputs(in_axes, t, inp)
     if note or limits:
-        in_axes[0].set_title(f"{in_what} of {team.who}, {law} law" + note
-                             + ("\nred dotted: input limits" if limits else ""),
+        in_axes[0].set_title(title + note + ("\nred dashed: input limits; the robots receive "
+                                             "the demand clipped to them" if limits else ""),
                              fontsize=9)
     yield "inputs.png", fig
 
@@ -319,8 +400,14 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         pnames = list(parameter_names or ())
         if len(pnames) != p:
             pnames = [f"a_{k + 1}" for k in range(p)]
-        fig = _panels(team, t, a_hat, [f"estimate of {name}" for name in pnames],
-                      f"parameter estimates a_hat of {team.who}, {law} law"
+        nominal = ctx.parameters_kind == "nominal"
+        title = (rf"nominal parameters $\bar a$ of {team.who} (constant: the {law} law "
+                 "does not adapt)" if nominal else
+                 rf"parameter estimates $\hat a$ of {team.who}, {law} law")
+        fig = _panels(team, t, a_hat,
+                      [(r"$\bar a$: " if nominal else r"$\hat a$: ") + tex(name)
+                       for name in pnames],
+                      title
                       + ("\ndotted: each agent's true value" if ctx.true_parameters is not None
                          else ""), (8.0, max(3.0, 2.2 * p + 1.0)), ctx.switch_times)
         if ctx.true_parameters is not None and ctx.true_parameters.shape[1] == p:
