@@ -67,6 +67,24 @@ def _geometry(doc: dict, data: dict):
     return P, H, Pd, Hd, labels
 
 
+def _glyph_points(fig, ax, P: np.ndarray, Pd: np.ndarray) -> float:
+    """Marker size (points) of a robot's glyph, scaled to the team's spread: a third of
+    the median over the frames of the robots' RMS distance from their centroid (the
+    leader included), so that glyphs of a spread-out team do not hide each other; between
+    6 and 14 points (a team converged onto one point overlaps at any size)."""
+    pts = np.concatenate([P, Pd[:, None, :]], axis=1)                    # F x (m+1) x 2
+    width, height = fig.get_size_inches()
+    box = ax.get_position()
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    per_unit = min(box.width * width * 72 / max(x1 - x0, 1e-12),
+                   box.height * height * 72 / max(y1 - y0, 1e-12))
+    centre = np.nanmean(pts, axis=1, keepdims=True)
+    rms = np.sqrt(np.nanmean(np.sum((pts - centre) ** 2, axis=2), axis=1))
+    spread = float(np.nanmedian(rms)) if np.isfinite(rms).any() else 0.0
+    return float(np.clip(spread / 3 * per_unit, 6.0, 14.0))
+
+
 def _motion_heading(P: np.ndarray) -> np.ndarray:
     """Headings from the direction of motion (samples along axis 0)."""
     d = np.gradient(P, axis=0)
@@ -119,16 +137,20 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
     index = {n: j for j, n in enumerate(agent_names)}
 
     fig = Figure(figsize=tuple(size), dpi=DPI)
-    ax = fig.add_axes((0.14, 0.1, 0.82, 0.82))
+    ax = fig.add_axes((0.13, 0.1, 0.64, 0.8))       # the legend goes to the right of it
     allp = np.concatenate([P.reshape(-1, 2), Pd])
     lo, hi = np.nanmin(allp, axis=0), np.nanmax(allp, axis=0)
     pad = 0.08 * max(float(np.max(hi - lo)), 1e-6)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_aspect("equal", adjustable="box")
-    units = doc.get("position_units") or [None, None]
-    ax.set_xlabel(labels[0] + (f" [{units[0]}]" if units[0] else ""))
-    ax.set_ylabel(labels[1] + (f" [{units[1]}]" if units[1] else ""))
+    # metres where the spec declares model.position (summary.json then has min_distance)
+    units = doc.get("position_units") or (["m", "m"] if "min_distance" in doc else
+                                          [None, None])
+    from .plots import tex
+    ax.set_xlabel(tex(labels[0]) + (f" [{units[0]}]" if units[0] else ""))
+    ax.set_ylabel(tex(labels[1]) + (f" [{units[1]}]" if units[1] else ""))
+    ms = _glyph_points(fig, ax, P[idx], Pd[idx])
     ax.set_title(f"{doc.get('spec_name', '')}: {doc.get('law', '')} law")
     colors = [matplotlib.colormaps["tab10"](j % 10) for j in range(m)]
     link_lines = [ax.plot([], [], color="0.7", lw=0.8, zorder=1)[0] for _ in edges]
@@ -136,12 +158,15 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
     trails = [ax.plot([], [], color=colors[j], lw=1.0, alpha=0.6, zorder=2)[0]
               for j in range(m)]
     lead_trail = ax.plot([], [], color="k", lw=1.0, alpha=0.5, zorder=2)[0]
-    glyphs = [ax.plot([], [], ls="none", marker=">", ms=14, color=colors[j], zorder=3,
+    glyphs = [ax.plot([], [], ls="none", marker=">", ms=ms, color=colors[j], zorder=3,
+                      markeredgecolor="white", markeredgewidth=0.4,
                       label=agent_names[j] if j < len(agent_names) and j < 10 else None)[0]
               for j in range(m)]
-    lead_glyph = ax.plot([], [], ls="none", marker=">", ms=16, color="k", zorder=4, label="leader")[0]
+    lead_glyph = ax.plot([], [], ls="none", marker=">", ms=1.2 * ms, color="k", zorder=4,
+                         markeredgecolor="white", markeredgewidth=0.4, label="leader")[0]
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
-    ax.legend(loc="lower right", fontsize="small", ncol=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0.0,
+              fontsize="small", markerscale=8.0 / ms)
     dt_rec = float(t[1] - t[0]) if N > 1 else 1.0
     back = int(round(trail / dt_rec)) if dt_rec > 0 else 0
 

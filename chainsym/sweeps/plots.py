@@ -9,6 +9,25 @@ import math
 from pathlib import Path
 
 METRIC = "max_final_z_error"
+#: how the metric reads in a figure
+METRIC_LABEL = r"max final $\|z_j - x_d - c_j\|$ over the agents"
+
+
+def _short(path: str) -> str:
+    """The field name of a dotted path (``controller.eps`` -> ``eps``)."""
+    return path.rsplit(".", 1)[-1]
+
+
+def _norm(values):
+    """A colour scale that does not exaggerate: from 0 to the largest value, or
+    logarithmic when the values span more than a factor of 10."""
+    from matplotlib.colors import LogNorm, Normalize
+    lo, hi = min(values), max(values)
+    if lo > 0 and hi / lo > 10:
+        return LogNorm(vmin=lo, vmax=hi), "log"
+    if hi > 0 and lo >= 0:
+        return Normalize(vmin=0.0, vmax=hi), "linear from 0"
+    return Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1.0), "linear"
 
 
 def _finite(v) -> bool:
@@ -41,39 +60,47 @@ def write_plots(folder: Path, table: list[dict], paths: list[str], seeds) -> lis
                         and _finite(r.get(METRIC))]
                 if vals:
                     grid[i][j] = sum(vals) / len(vals)
-        fig, ax = plt.subplots(figsize=(1.5 + 1.4 * len(ys), 1.2 + 0.8 * len(xs)))
-        im = ax.imshow(grid, cmap="viridis", aspect="auto")
-        ax.set_xticks(range(len(ys)), [str(y) for y in ys])
-        ax.set_yticks(range(len(xs)), [str(x) for x in xs])
+        finite = [v for row in grid for v in row if math.isfinite(v)]
+        norm, scale = _norm(finite) if finite else (None, "")
+        fig, ax = plt.subplots(figsize=(max(5.0, 2.8 + 1.4 * len(ys)),
+                                        max(3.2, 1.6 + 0.8 * len(xs))))
+        im = ax.imshow(grid, cmap="viridis", aspect="auto", norm=norm)
+        ax.set_xticks(range(len(ys)), [f"{_short(b)} = {y}" for y in ys])
+        ax.set_yticks(range(len(xs)), [f"{_short(a)} = {x}" for x in xs])
         ax.set_xlabel(b)
         ax.set_ylabel(a)
-        finite = [v for row in grid for v in row if math.isfinite(v)]
-        mid = (min(finite) + max(finite)) / 2 if finite else 0.0
         for i in range(len(xs)):
             for j in range(len(ys)):
                 if math.isfinite(grid[i][j]):
-                    ax.text(j, i, f"{grid[i][j]:.3e}", ha="center", va="center",
-                            color="k" if grid[i][j] > mid else "w", fontsize=8)
-        fig.colorbar(im, ax=ax, label=f"{METRIC}" + (" (mean over seeds)" if seeds else ""))
-        ax.set_title("sweep: final tracking error")
+                    shade = norm(grid[i][j]) if norm is not None else 0.0
+                    ax.text(j, i, f"{grid[i][j]:.4g}", ha="center", va="center",
+                            color="k" if shade > 0.5 else "w", fontsize=8)
+        bar = fig.colorbar(im, ax=ax)
+        bar.set_label(METRIC_LABEL + ("\n(mean over seeds)" if seeds else "") +
+                      f"; colour scale {scale}", fontsize=8)
+        spread = (max(finite) - min(finite)) / max(abs(max(finite)), 1e-300) if finite else 0
+        ax.set_title(f"sweep: final tracking error over {_short(a)} and {_short(b)}\n"
+                     f"(the cells differ by up to {100 * spread:.3g} %)", fontsize=9)
         fig.tight_layout()
         fig.savefig(folder / "heatmap.png", dpi=110)
         plt.close(fig)
         made.append(folder / "heatmap.png")
     groups: dict = {}
     for r in table:
-        label = ", ".join(str(r.get(p)) for p in paths) or "spec"
+        label = ", ".join(f"{_short(p)}={r.get(p)}" for p in (varying or paths)) or "spec"
         if _finite(r.get(METRIC)):
             groups.setdefault(label, []).append(r[METRIC])
     if groups:
         fig, ax = plt.subplots(figsize=(max(4.0, 0.8 * len(groups) + 2), 3.5))
         for k, (label, vals) in enumerate(groups.items()):
             ax.scatter([k] * len(vals), vals, s=14)
-        if all(v > 0 for vs in groups.values() for v in vs):
+        every = [v for vs in groups.values() for v in vs]
+        if all(v > 0 for v in every) and max(every) / min(every) > 10:
             ax.set_yscale("log")
         ax.set_xticks(range(len(groups)), list(groups), rotation=30, ha="right", fontsize=7)
-        ax.set_ylabel(METRIC)
-        ax.set_title("error over seeds, per combination" if seeds else "error per run")
+        ax.set_ylabel(METRIC_LABEL.replace(" over the agents", ""))
+        ax.set_title("final tracking error over seeds, per combination" if seeds else
+                     "final tracking error per run", fontsize=9)
         fig.tight_layout()
         fig.savefig(folder / "errors.png", dpi=110)
         plt.close(fig)
