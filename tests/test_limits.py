@@ -234,8 +234,10 @@ def test_formation_offsets_are_the_body_frame_offsets():
     assert np.linalg.norm(c[0] - c[1]) == pytest.approx(0.5)
 
 
-def test_specs_without_the_fields_keep_their_hashes(paper_spec):
-    """No new field of the canonical form appears when a spec does not use it."""
+def test_specs_without_the_fields_keep_their_hashes():
+    """No new field of the canonical form appears when a spec does not use it (unicycle-tan
+    declares none of them; paper-unicycle declares position and heading)."""
+    paper_spec = load_spec(ROOT / "specs" / "unicycle-tan.yaml")
     canon = paper_spec.canonical()
     assert not {"input_limits", "velocity_limits", "position", "heading"} & set(canon["model"])
     assert "boundary_layer" not in canon["controller"] and "safety_distance" not in canon

@@ -79,7 +79,7 @@ def test_plots_form_a_adaptive(tmp_path: Path) -> None:
                         "errors.png", "inputs.png", "parameters.png"], tmp_path)
     figs = make_figures(data, ["m", "I"], names(5), "adaptive", "A")
     assert "tau" in figs["inputs.png"].axes[0].get_title()
-    assert "estimate of m" == figs["parameters.png"].axes[0].get_ylabel()
+    assert r"$\hat a$: $m$" == figs["parameters.png"].axes[0].get_ylabel()
 
 
 def test_plots_form_b_n4(tmp_path: Path) -> None:
@@ -89,7 +89,8 @@ def test_plots_form_b_n4(tmp_path: Path) -> None:
                 + ["paths.png", "errors.png", "inputs.png"], tmp_path)
     fig = make_figures(data, (), names(4), "kinematic", "B")["chained_x1.png"]
     ax = fig.axes[0]
-    assert ax.get_title() == "x_1 of every agent and the leader (kinematic law)"
+    assert ax.get_title() == ("chained state $x_{1}$ of every agent and the leader's "
+                              "$x_{d,1}$ (kinematic law)")
     assert len(ax.get_lines()) == 4 + 1
     leader = ax.get_lines()[-1]
     assert leader.get_linestyle() == "--" and leader.get_color() == "black"

@@ -21,10 +21,10 @@ def test_axes_named_from_the_spec_and_decimation_said():
                       record_every=20)
     figs = make_figures(_adaptive_data(), ("m", "I"), names(3), "adaptive", "A", ctx)
     ax = figs["paths.png"].axes[0]
-    assert ax.get_xlabel() == "X [m]" and ax.get_ylabel() == "Y [m]"
+    assert ax.get_xlabel() == "$X$ [m]" and ax.get_ylabel() == "$Y$ [m]"      # mathtext
     assert "decimated (one sample every 20 steps)" in ax.get_title()
     plain = make_figures(_adaptive_data(), ("m", "I"), names(3), "adaptive", "A")
-    assert plain["paths.png"].axes[0].get_xlabel() == "q_1"      # no context: generic
+    assert plain["paths.png"].axes[0].get_xlabel() == "$q_{1}$"  # no context: generic
 
 
 def test_estimates_with_true_values_and_inputs_zoomed_with_limits():
@@ -39,8 +39,8 @@ def test_estimates_with_true_values_and_inputs_zoomed_with_limits():
     lo, hi = iax[0].get_ylim()
     assert hi < 100 and lo > -100                  # the 5000 spike is off the scale
     assert "start-up peaks" in iax[0].get_title() and "input limits" in iax[0].get_title()
-    assert any(ln.get_linestyle() == ":" and ln.get_ydata()[0] == 8.0
-               for ln in iax[0].get_lines())
+    assert any(ln.get_linestyle() == "--" and ln.get_color() == "red"
+               and ln.get_ydata()[0] == 8.0 for ln in iax[0].get_lines())
 
 
 def test_plot_context_of_the_paper_spec(paper_spec):

@@ -16,17 +16,27 @@ def cmd_check(args) -> int:
     spec = load(args.spec)
     d = derive(spec)
     rows = [[c.name, "pass" if c.passed else "FAIL", c.figure] for c in d.checks]
+    fixes = [(c.name, c.fix or "see the figure") for c in d.checks if not c.passed]
     if spec.network is None or not spec.network.schedule:
         graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
         rows.append(["graph: every agent reachable from the leader",
                      "pass" if graph_ok else "FAIL", figure])
+        if not graph_ok:
+            fixes.append((rows[-1][0], "graph: add edges towards the agents not reached, or "
+                          "let them hear the leader (graph.leader)"))
     else:
         graph_ok = True
     net = _network_rows(spec)
     rows += [[name, status, figure] for name, status, figure, _ in net]
+    for name, status, _, _ in net:
+        if status == "FAIL":
+            fixes.append((name, _NETWORK_FIX.get(name.split(":")[0],
+                                                 "see docs/spec.md, network")))
     print(f"{spec.name}: form {spec.form}, n = {spec.n}, {spec.m} agents "
           f"(derivation {d.seconds:.2f} s)")
     print(table(rows, ["check", "result", "figure"]))
+    for name, fix in fixes:
+        print(f"FAIL {name}: fix: {fix}")
     for c in d.checks:
         if c.detail.startswith("warning: "):
             print(c.detail, file=sys.stderr)
@@ -38,6 +48,15 @@ def cmd_check(args) -> int:
     ok = d.passed and graph_ok and all(status != "FAIL" for _, status, _, _ in net)
     print("all checks pass" if ok else "some checks FAIL")
     return 0 if ok else 2
+
+
+#: the fixes of the network rows that can fail, by the row's name before its colon
+_NETWORK_FIX = {
+    "graphs together (joint)": "graph or network.schedule: add edges towards the agents not "
+                               "reached in any graph, or let them hear the leader in one",
+    "network": "network.delay: a shorter delay (fewer steps of history), or a larger "
+               "simulation.dt",
+}
 
 
 def _graph_row(spec, g) -> tuple[bool, str]:
@@ -151,7 +170,9 @@ def cmd_latex(args) -> int:
     d = derive(spec)
     from ..report.latex_spec import spec_sections
     from ..runtime.graph import build_csr
-    checks = [(c.name, c.passed, c.figure, c.detail) for c in d.checks]
+    checks = [(c.name, c.passed, c.figure,
+               c.detail if c.passed or not c.fix else
+               "; ".join(filter(None, [c.detail, f"fix: {c.fix}"]))) for c in d.checks]
     if spec.network is None or not spec.network.schedule:
         graph_ok, figure = _graph_row(spec, build_csr(spec.graph, spec.m))
         checks.append(("graph: every agent reachable from the leader", graph_ok, figure, ""))

@@ -7,6 +7,8 @@ figures), 130/143 a signal.
 
 from __future__ import annotations
 
+import numpy as np
+
 import math
 import os
 import sys
@@ -134,7 +136,7 @@ def cmd_simulate(args) -> int:
         late = latch.take()
     s = res.summary
     if not args.quiet:
-        _print_agents(s.agents)
+        _print_agents(s.agents, law=law, data=res.data, offsets=spec.has_offsets)
         if s.lost_fraction is not None:
             print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
                   f"({100 * s.lost_fraction:.3g} %)")
@@ -158,14 +160,42 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _print_agents(agents, shown: int = 20) -> None:
-    rows = [[a.name, f"{a.final_x_error:.3e}", f"{a.final_z_error:.3e}",
-             f"{a.peak_input:.3g}"] for a in agents[:shown]]
+def _print_agents(agents, shown: int = 20, law: str = "kinematic", data=None,
+                  offsets: bool = False) -> None:
+    """The per-agent table: chained errors (with the formation offsets c when the team has
+    them), physical errors in m and rad where the spec declares model.position / heading,
+    and the peak inputs in their own columns: the chained command |eta| (kinematic law), or
+    the velocities |u| and the actuator inputs |tau| (dynamic laws)."""
+    c = " - c" if offsets else ""
+    first = agents[0] if len(agents) else None
+    physical = [(key, head) for key, head in
+                (("final_position_error", "final position err [m]"),
+                 ("final_heading_error", "final heading err [rad]"))
+                if first is not None and getattr(first, key) is not None]
+    peak_u = None
+    if law != "kinematic" and data is not None and "u" in data and np.asarray(data["u"]).size:
+        peak_u = np.abs(np.asarray(data["u"])).max(axis=(0, 2))
+    header = ["agent", f"final |x - x_d{c}|", f"final |z - x_d{c}|",
+              *[h for _, h in physical]]
+    header += ["peak |eta|"] if law == "kinematic" else \
+        (["peak |u|"] if peak_u is not None else []) + ["peak |tau|"]
+    rows = []
+    for j, a in enumerate(agents[:shown]):
+        row = [a.name, _num(a.final_x_error), _num(a.final_z_error),
+               *[_num(getattr(a, key)) for key, _ in physical]]
+        if peak_u is not None:
+            row.append(f"{float(peak_u[j]):.3g}")
+        row.append(f"{a.peak_input:.3g}")
+        rows.append(row)
     if rows:
-        print(table(rows, ["agent", "final |x - x_d|", "final |z - x_d|", "peak |input|"]))
+        print(table(rows, header))
     if len(agents) > shown:
         where = "agents.npz" if len(agents) > LARGE_TEAM else "summary.json"
         print(f"... {len(agents) - shown} more agents in {where}")
+
+
+def _num(v) -> str:
+    return "-" if v is None else f"{v:.3e}"
 
 
 def divergence_hint(advice, law: str, dt: float) -> str:

@@ -29,6 +29,12 @@ class Check:
     passed: bool
     figure: str
     detail: str = ""
+    fix: str = ""           # what to change when it fails (the field and how)
+
+
+#: the fix of a transverse function that is not transverse (check and spec error alike)
+TRANSVERSE_FIX = ("controller.eps: for n = 4 take eps2 > 4 eps1 / 3; in general spread eps_k "
+                  "further apart")
 
 
 @dataclass(frozen=True)
@@ -138,9 +144,13 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
             else sp.ImmutableMatrix.zeros(n, 1)
         dyn = derive_dynamics(model, ct)
         checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual <= REL_TOL,
-                            f"N + N^T: {dyn.property1_figure}"))
+                            f"N + N^T: {dyn.property1_figure}",
+                            fix="model.dynamics.coriolis_matrix: take C from the Christoffel "
+                                "symbols of M(q) (docs/math.md)"))
         checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
-                            f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}"))
+                            f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}",
+                            fix="model.inertia_parameters: list parameters that M, C and G "
+                                "depend on linearly"))
         if dyn.disturbance_sup is not None:
             checks.append(_disturbance_check(spec, dyn))
         checks.append(_invertibility(spec, ct, dyn))
@@ -163,7 +173,8 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
             checks.append(Check(f"transversality eps={list(eps)}", bool(r.transverse),
                                 f"min |det G| = {r.min_abs_det:.3e}",
                                 f"{r.grid_points} grid points + local refinement"
-                                + ("; det G changes sign" if r.sign_change else "")))
+                                + ("; det G changes sign" if r.sign_change else ""),
+                                TRANSVERSE_FIX))
     return Derivation(spec, n, x, tr, z, Mz, chi, sp.ImmutableMatrix(phi), gamma_raw, ct, dyn,
                       tuple(results), tuple(checks), time.perf_counter() - t0, tuple(errata))
 
@@ -177,7 +188,7 @@ def require_transverse(d: Derivation) -> None:
             agents = [team.names[int(j)] for j in
                       np.flatnonzero(team.rows_equal("eps", r.eps))[:5]]
             path = "controller.eps"
-            hint = "for n = 4 take eps2 > 4 eps1 / 3; in general spread eps_k further apart"
+            hint = TRANSVERSE_FIX.split(": ", 1)[1]
             raise SpecError(path, f"the transverse function is not transverse for eps = "
                             f"{list(r.eps)} (agents {', '.join(agents[:5])}): min |det G| = "
                             f"{r.min_abs_det:.3g} at beta = {[round(b, 4) for b in r.argmin]}"
@@ -243,7 +254,9 @@ def _invertibility(spec: Spec, ct: ChainedTransform, dyn: ChainedDynamics) -> Ch
         figure += "; det " + " and det ".join(flips) + (" changes" if len(flips) == 1 else
                                                           " change") + \
             " sign over the sampled states (singular in between)"
-    return Check("B~, M~ invertible", bool(ok), figure, detail)
+    return Check("B~, M~ invertible", bool(ok), figure, detail,
+                 "model.dynamics.input_matrix / mass_matrix: make B and M regular over the "
+                 "states the robots visit, or narrow model.domain to where they are")
 
 
 def _disturbance_check(spec: Spec, dyn: ChainedDynamics) -> Check:
@@ -278,4 +291,6 @@ def _z_identity_check(n: int, tr: Transverse, z, chi) -> Check:
     rhs = sp.Matrix(chi) * sp.Matrix([v[0], v[1]] + [-b for b in db])
     eps_vals = {e: 0.3 * (k + 1) for k, e in enumerate(tr.eps)}
     res = max_abs_at_random(zdot - rhs, list(x) + list(v) + db + list(tr.beta), eps_vals)
-    return Check("z' = chi [v, -beta']", res < 1e-9, f"residual {res:.1e}")
+    return Check("z' = chi [v, -beta']", res < 1e-9, f"residual {res:.1e}",
+                 fix="none in the spec: chainsym's transverse derivation is wrong here; "
+                     "report it with the spec")

@@ -67,7 +67,7 @@ def _quantity_block(name: str, obj: object) -> str:
     expr = as_sympy(obj)
     lhs = LATEX_SYMBOLS.get(name, r"\mathrm{" + escape_text(name) + "}")
     head = (r"\subsection*{\texttt{" + escape_text(name) + "}}\n"
-            + (escape_text(QUANTITIES[name]) + ".\n" if name in QUANTITIES else ""))
+            + (prose(QUANTITIES[name]) + ".\n" if name in QUANTITIES else ""))
     tex = _latex(expr)
     if isinstance(expr, sp.MatrixBase):
         rows = [max(1, sum(_visible_width(_latex(e)) + 2 for e in expr.row(i)))
@@ -142,15 +142,23 @@ _PROSE_MATH = [
     (r"dM~/dt", r"\dot{\tilde M}"), (r"T\^T M T", r"T^\top M T"),
     (r"\|det ([A-Z])~?\|", None), (r"(?<![A-Za-z])([A-Z])~", None),
     (r"\b([A-Z])\^T\b", None),
-    (r"\beps(?=\b|=)", r"\varepsilon"), (r"\bDelta\b", r"\Delta"),
+    (r"\beps([0-9]+)\b", None), (r"\beps(?=\b|=)", r"\varepsilon"), (r"\bDelta\b", r"\Delta"),
     (r"\bdelta_k\b", r"\delta_k"), (r"\bbeta'", r"\dot\beta"), (r"\bbeta\b", r"\beta"),
     (r"\bchi\b", r"\chi"), (r"\bxi'", r"\dot\xi"), (r"\bxi\b", r"\xi"),
+    (r"\beta'", r"\dot\eta"),
+    (r"\b(theta|phi|psi|alpha|gamma|rho|tau|mu|eta|Gamma|Phi|Theta)(?:_([A-Za-z0-9]+))?"
+     r"(~|\b)", None), (r"\b([A-Z])_([a-z0-9]+)\b", None),
     (r"\b([a-z])_?([0-9]+|[jkd])(d?)\b", None), (r"\bx_d\b", "x_d"),
+    # code syntax: R**2, S^-1, m^2, [...]^T, 2*L
+    (r"\b([A-Za-z]\w*)\*\*\(?(-?[0-9]+)\)?", None), (r"\^\(?(-?[0-9]+)\)?", None),
+    (r"\^T\b", r"^\top"), (r"(?<=[\w)])\*(?=[\w(])", r"\,"),
 ]
 _PROSE_RE = re.compile("|".join(f"(?:{p})" for p, _ in _PROSE_MATH))
 
 
 def _prose_math(token: str) -> str:
+    if token == "*":                                   # a product in code syntax
+        return r"\,"
     for pat, tex in _PROSE_MATH:
         mo = re.fullmatch(pat, token)
         if not mo:
@@ -164,6 +172,20 @@ def _prose_math(token: str) -> str:
             return r"\tilde " + mo.group(1)
         if pat.startswith(r"\b([A-Z])\^T"):
             return mo.group(1) + r"^\top"
+        if pat.startswith(r"\b(theta"):
+            name, sub, tilde = mo.groups()
+            head = ("\\tilde\\" if tilde == "~" else "\\") + name
+            return head + (f"_{{{escape_text(sub)}}}" if sub else "")
+        if pat.startswith(r"\b([A-Z])_"):
+            return f"{mo.group(1)}_{{{escape_text(mo.group(2))}}}"
+        if pat.startswith(r"\beps("):
+            return r"\varepsilon_{" + mo.group(1) + "}"
+        if pat.startswith(r"\b([A-Za-z]\w*)\*\*"):
+            base, power = mo.groups()
+            return (escape_text(base) if len(base) == 1 else
+                    r"\mathrm{" + escape_text(base) + "}") + "^{" + power + "}"
+        if pat.startswith(r"\^\("):
+            return "^{" + mo.group(1) + "}"
         base, sub, d = mo.groups()
         return f"{base}_{{{sub}{d}}}" if len(sub + d) > 1 else f"{base}_{sub}"
     return escape_text(token)
@@ -227,7 +249,7 @@ def latex_document(title: str, spec_summary: dict, quantities: dict[str, object]
     rows = [[prose(name), "pass" if ok else "\\textbf{FAIL}", prose(fig),
              prose(detail)] for name, ok, fig, detail in checks]
     if rows:
-        out.append(_tabular("|p{4.2cm}|l|p{2.6cm}|p{7.2cm}|",
+        out.append(_tabular("|p{3.6cm}|l|p{4.4cm}|p{6.0cm}|",
                             ["\\textbf{check}", "\\textbf{result}", "\\textbf{figure}",
                              "\\textbf{detail}"], rows))
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .latex import PAPER_TITLE, _latex, _tabular, escape_text
+from .latex import PAPER_TITLE, _latex, _tabular, escape_text, prose
 
 
 # ---- the spec's own sections: the laws with its quantities, values, agents, graph ------------
@@ -37,7 +37,7 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
                "equations are wrong, chainsym uses the corrected forms listed in the last "
                "section.")
     if spec.description:
-        preface += "\n\n\\textit{Spec description:} " + escape_text(spec.description.strip())
+        preface += "\n\n\\textit{Spec description:} " + prose(spec.description.strip())
     gamma = ctl.gamma if ctl.gamma is not None else None
     if gamma is not None:
         gam_tex = r"\gamma = (" + ", ".join(_latex(g) for g in gamma) + ")"
