@@ -8,6 +8,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import chainsym
@@ -79,11 +80,9 @@ def test_help_and_doctor_name_the_cache(capsys):
 
 # ---------------------------------------------------------------------------- the schema
 
-jsonschema = pytest.importorskip("jsonschema")
-
-
 @pytest.fixture(scope="module")
 def validator():
+    jsonschema = pytest.importorskip("jsonschema")
     schema = spec_schema()
     jsonschema.Draft202012Validator.check_schema(schema)
     return jsonschema.Draft202012Validator(schema)
@@ -231,7 +230,7 @@ def test_public_names_have_numpydoc_docstrings(name):
 @pytest.fixture(scope="module")
 def short_run(build):
     spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 0.2})
-    return chainsym.simulate(spec, law="kinematic", artifact=build(spec))
+    return chainsym.simulate(spec, law="kinematic", artifact=build(spec, "vm"))   # no compile
 
 
 def test_result_to_dataframe_is_long_with_units(short_run):
@@ -310,3 +309,67 @@ def test_a_sweep_script_without_a_main_guard_is_one_line(tmp_path, gen_root):
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                        cwd=tmp_path, env=env, timeout=120)
     assert "__main__" not in r.stderr and "controller.epz" in r.stderr
+
+
+# ------------------------------------------------------------------ pictures and tables
+
+def test_dense_paths_are_the_recorded_run_at_every_step(short_run, build):
+    from chainsym.report.plot_context import dense_path
+    spec = short_run.spec
+    t, q, qd = dense_path(spec, "kinematic", build(spec, "vm"), short_run.data)
+    every = spec.simulation.record_every
+    assert every > 1 and q.shape[0] == (t.size) and t.size == spec.simulation.steps + 1
+    recorded = short_run.data["q"][:, :, list(spec.model.position)]
+    assert np.array_equal(q[::every], recorded)               # bitwise the same run
+    assert np.array_equal(qd[::every], short_run.data["qd"][:, list(spec.model.position)])
+
+
+def test_pictures_carry_offsets_units_and_nominal_parameters(paper_spec):
+    from chainsym.report.plots import make_figures, plot_context
+    from test_outputs import names, synthetic
+    form = paper_spec.with_values({"team.agents.r2.offset": [0.0, -0.3, 0.3]})
+    ctx = plot_context(form, "robust")
+    assert ctx.offsets is not None and ctx.units == {"X": "m", "Y": "m", "theta": "rad"}
+    data = synthetic(5, 3, "A", "robust")
+    figs = make_figures(data, ("m", "I"), names(5), "robust", "A", ctx)
+    err = figs["errors.png"].axes
+    assert err[1].get_ylabel() == r"$\|z_j - x_d - c_j\|$" and "offsets" in err[0].get_title()
+    par = figs["parameters.png"].axes
+    assert "nominal" in par[0].get_title() and par[0].get_ylabel().startswith(r"$\bar a$")
+    # the plotted error is the summary's: with the offset subtracted
+    z = np.asarray(data["z"])
+    want = np.linalg.norm(z[:, 1] - data["xd"] - ctx.offsets[1], axis=1)
+    line = err[1].get_lines()[1]
+    assert np.allclose(line.get_ydata(), np.where(want > 0, want, np.nan), equal_nan=True)
+
+
+def test_saturation_is_drawn_as_the_demand_against_its_limits():
+    from chainsym.report.plots import PlotContext, make_figures
+    from test_outputs import names, synthetic
+    data = synthetic(3, 3, "A", "adaptive")
+    data["tau_cmd"] = np.asarray(data["tau"]) * 1e3
+    data["tau"] = np.clip(data["tau_cmd"], -5.0, 5.0)
+    ctx = PlotContext(input_limits={0: (-5.0, 5.0), 1: (-5.0, 5.0)},
+                      input_names=("tau1", "tau2"))
+    ax = make_figures(data, ("m", "I"), names(3), "adaptive", "A", ctx)["inputs.png"].axes[0]
+    assert "demanded" in ax.get_ylabel() and ax.get_yscale() == "log"
+    assert any(ln.get_color() == "red" and ln.get_ydata()[0] == 5.0 for ln in ax.get_lines())
+
+
+def test_latex_text_is_typeset_as_mathematics():
+    from chainsym.report.latex import prose
+    assert prose("T = S^-1") == "T = S$^{-1}$"
+    assert prose("det B~ = -2*L/R**2") == r"det $\tilde B$ = -2$\,$L/$R^{2}$"
+    assert prose("theta_d = 2.4 sin(t)") == r"$\theta_{d}$ = 2.4 sin(t)"
+    assert "textasciicircum" not in prose("I = 5 kg m^2")
+
+
+def test_check_prints_a_fix_for_every_fail_row(tmp_path, capsys):
+    text = (ROOT / "specs" / "chained4.yaml").read_text()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("eps: [0.15, 0.3]", "eps: [0.15, 0.18]"))
+    assert main(["check", str(bad)]) == 2
+    out = capsys.readouterr().out
+    fails = [ln for ln in out.splitlines() if "  FAIL  " in ln]
+    fixes = [ln for ln in out.splitlines() if ln.startswith("FAIL ") and ": fix: " in ln]
+    assert fails and len(fixes) == len(fails) and "eps2 > 4 eps1 / 3" in fixes[0]
