@@ -61,10 +61,13 @@ def bundled_path(name: str) -> Path:
     stem = name[:-5] if name.endswith(".yaml") else name
     if stem in specs:
         return specs[stem]
+    import difflib
     names = ", ".join(specs) or "none (this installation ships no specs)"
-    raise SpecError("SPEC", f"no such file or bundled spec: {name}",
-                    f"give the path of a chainsym YAML spec, or one of the bundled specs: "
-                    f"{names} (chainsym examples lists them)")
+    close = difflib.get_close_matches(stem, list(specs), n=1)
+    guess = f"did you mean {close[0]}? Or " if close else ""
+    raise SpecError("SPEC", f"no such file: {name}, and no bundled spec of that name",
+                    f"{guess}give the path of a chainsym YAML spec, or one of the bundled "
+                    f"specs: {names} (chainsym examples lists them)")
 
 
 def resolve(source: str | os.PathLike[str]) -> str:

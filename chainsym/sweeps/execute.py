@@ -59,6 +59,10 @@ def _script_call() -> tuple[str, int, str] | None:
     """(file, line, module name) of the top-level statement of the running script that led
     to this call, or None outside a script (an interactive session, a notebook, -c)."""
     import inspect
+    main = sys.modules.get("__main__")
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    if name == "__main__" or name.endswith(".__main__"):
+        return None          # python -m package: worker processes do not run it again
     frame = inspect.currentframe()
     found = None
     while frame is not None:
