@@ -36,6 +36,10 @@ class PlotContext:
     #: the paths drawn from every step: (t, q (N x m x 2), qd (N x 2)) of the position, from
     #: a second run recording every step (``dense_path``); None: the recorded samples
     dense_path: tuple | None = None
+    #: model.position / model.heading as declared (configuration indices), None when not:
+    #: errors.png then adds the physical errors in m and rad
+    declared_position: tuple[int, int] | None = None
+    declared_heading: int | None = None
 
 
 def plot_context(spec, law: str) -> PlotContext:
@@ -82,7 +86,8 @@ def plot_context(spec, law: str) -> PlotContext:
     offsets = np.array(spec.agents.offsets(spec.n), dtype=float) if spec.has_offsets else None
     return PlotContext(config, position, units, true, limits, sim.record_every, sim.dt,
                        tuple(inputs), switches, offsets,
-                       "nominal" if law == "robust" else "estimated")
+                       "nominal" if law == "robust" else "estimated", None,
+                       tuple(position) if pos else None, heading)
 
 
 #: most agent-steps a second run records densely for paths.png (positions only are kept)

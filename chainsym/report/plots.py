@@ -309,7 +309,23 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     c = ctx.offsets if ctx.offsets is not None and ctx.offsets.shape == (m, n) else None
     csub = np.zeros((len(idx), n)) if c is None else c[idx]
     off = " - c_j" if c is not None else ""
-    fig, axes = _new_figure((8.0, 7.0), rows=2)
+    phys = {}
+    if form == "A" and (ctx.declared_position is not None or ctx.declared_heading is not None):
+        from .summary import physical_errors
+        phys = physical_errors(sub(_require(data, "q", 3)), _require(data, "qd", 2),
+                               ctx.declared_position, ctx.declared_heading,
+                               None if c is None else csub)
+    fig, axes = _new_figure((8.0, 7.0 + 2.6 * len(phys)), rows=2 + len(phys))
+    for ax, (kind, err) in zip(axes[2:], phys.items()):   # linear: they oscillate to 0
+        _agent_lines(ax, team, t, err)
+        _mark_switches(ax, t, ctx.switch_times)
+        ax.set_ylim(bottom=0.0)
+        hname = (ctx.configuration[ctx.declared_heading] if ctx.declared_heading is not None
+                 and ctx.declared_heading < len(ctx.configuration) else "heading")
+        ax.set_ylabel(("position error" + (" (to its formation place)" if c is not None
+                                           else "") + " [m]") if kind == "position" else
+                      f"heading error, {tex(hname)} [rad]", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
     for ax, arr, sym in ((axes[0], xs, "x"), (axes[1], sub(z), "z")):
         err = np.linalg.norm(arr - xd[:, None, :] - csub[None], axis=2)
         _agent_lines(ax, team, t, _log_safe(err))
@@ -329,7 +345,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_title(f"tracking errors of {team.who}, {law} law" +
                       (" ($c_j$: formation offsets)" if c is not None else ""))
-    axes[1].set_xlabel("$t$ [s]")
+    axes[-1].set_xlabel("$t$ [s]")
     yield "errors.png", fig
     del xs
 

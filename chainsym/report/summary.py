@@ -359,6 +359,29 @@ def _saturation(spec: Spec, law: str, data: dict, ez: np.ndarray, warnings: list
     return fracs, peaks
 
 
+def physical_errors(q: np.ndarray, qd: np.ndarray, position: tuple[int, int] | None,
+                    heading: int | None, c: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per sample and agent (N x m): ``position``, the distance (m) from each robot to its
+    place (the leader's position, plus R(theta_d)(c2, c3) for an agent with formation
+    offset c, docs/math.md section 10), and ``heading``, |theta_j - theta_d| wrapped to
+    [0, pi] (rad); each only when the model declares it. ``c``: offsets (m x n) or None."""
+    out: dict[str, np.ndarray] = {}
+    heading_d = qd[:, heading] if heading is not None else None
+    if position is not None:
+        ix, iy = position
+        P = np.stack([q[:, :, ix], q[:, :, iy]], axis=-1)                # N x m x 2
+        target = np.stack([qd[:, ix], qd[:, iy]], axis=-1)[:, None, :]    # N x 1 x 2
+        if c is not None and heading_d is not None:
+            # (c2, c3) is the offset in the leader's body frame (docs/math.md, section 10)
+            ca_, sa_ = np.cos(heading_d)[:, None], np.sin(heading_d)[:, None]
+            a, b = c[None, :, 1], c[None, :, 2]
+            target = target + np.stack([ca_ * a - sa_ * b, sa_ * a + ca_ * b], axis=-1)
+        out["position"] = np.linalg.norm(P - target, axis=2)
+    if heading_d is not None:
+        out["heading"] = np.abs(wrap_angle(q[:, :, heading] - heading_d[:, None]))
+    return out
+
+
 def _physical(spec: Spec, data: dict) -> dict:
     """Physical errors per agent and the closest pair of robots (form A with model.position
     and/or model.heading)."""
@@ -367,23 +390,17 @@ def _physical(spec: Spec, data: dict) -> dict:
         return {}
     q, qd = data["q"], data["qd"]
     out: dict = {"agents": {}}
-    heading_d = qd[:, model.heading] if model.heading is not None else None
+    errors = physical_errors(q, qd, model.position, model.heading,
+                             offsets(spec) if spec.has_offsets else None)
     if model.position is not None:
+        ep = errors["position"]
         ix, iy = model.position
-        P = np.stack([q[:, :, ix], q[:, :, iy]], axis=-1)                # N x m x 2
-        target = np.stack([qd[:, ix], qd[:, iy]], axis=-1)[:, None, :]    # N x 1 x 2
-        if spec.has_offsets and heading_d is not None:
-            # (c2, c3) is the offset in the leader's body frame (docs/math.md, section 10)
-            c = offsets(spec)
-            ca_, sa_ = np.cos(heading_d)[:, None], np.sin(heading_d)[:, None]
-            a, b = c[None, :, 1], c[None, :, 2]
-            target = target + np.stack([ca_ * a - sa_ * b, sa_ * a + ca_ * b], axis=-1)
-        ep = np.linalg.norm(P - target, axis=2)
+        P = np.stack([q[:, :, ix], q[:, :, iy]], axis=-1)
         out["agents"]["final_position_error"] = ep[-1]
         out["agents"]["peak_position_error"] = ep.max(axis=0)
         out["closest"] = closest_pair(P, data["t"], spec.agents.names)
-    if heading_d is not None:
-        eh = np.abs(wrap_angle(q[:, :, model.heading] - heading_d[:, None]))
+    if "heading" in errors:
+        eh = errors["heading"]
         out["agents"]["final_heading_error"] = eh[-1]
         out["agents"]["peak_heading_error"] = eh.max(axis=0)
     return out
