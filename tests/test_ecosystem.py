@@ -334,6 +334,7 @@ def test_pictures_carry_offsets_units_and_nominal_parameters(paper_spec):
     figs = make_figures(data, ("m", "I"), names(5), "robust", "A", ctx)
     err = figs["errors.png"].axes
     assert err[1].get_ylabel() == r"$\|z_j - x_d - c_j\|$" and "offsets" in err[0].get_title()
+    assert len(err) == 4 and "[m]" in err[2].get_ylabel() and "[rad]" in err[3].get_ylabel()
     par = figs["parameters.png"].axes
     assert "nominal" in par[0].get_title() and par[0].get_ylabel().startswith(r"$\bar a$")
     # the plotted error is the summary's: with the offset subtracted
