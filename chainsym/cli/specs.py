@@ -48,8 +48,9 @@ def cmd_examples(args) -> int:
         width = max(len(n) for n in specs)
         for name, path in specs.items():
             print(f"{name:<{width}}  {_summary(path)}")
+        example = "paper-unicycle" if "paper-unicycle" in specs else next(iter(specs))
         print(f"({len(specs)} specs in {bundled_dir()}; use one by name, e.g. chainsym check "
-              f"{'paper-unicycle' if 'paper-unicycle' in specs else next(iter(specs))}, or copy it: chainsym examples NAME --out FILE)")
+              f"{example}, or copy it: chainsym examples NAME --out FILE)")
         return 0
     path = bundled_path(args.name)
     text = path.read_text(encoding="utf-8")

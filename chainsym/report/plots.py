@@ -212,8 +212,8 @@ def _zoom_inputs(axes, t: np.ndarray, inp: np.ndarray) -> str:
             notes.append(f"{peak:.3g}")
     if not notes:
         return ""
-    return (f"\ny-axes show t >= {t[0] + 0.05 * (t[-1] - t[0]):.3g} s; start-up peaks |.| = "
-            + ", ".join(notes) + " are off the scale")
+    return (f"\ny-axes show $t \\geq$ {t[0] + 0.05 * (t[-1] - t[0]):.3g} s; start-up peaks "
+            "$|\\cdot|$ = " + ", ".join(notes) + " are off the scale")
 
 
 def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
@@ -240,10 +240,10 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
                           f"xd {xd.shape}, z {z.shape}")
     team = _Team(m, agent_names, law)
     # check every array before drawing anything, so a bad file writes no plot at all
-    key, in_what = ("eta", "chained velocity command eta") if law == "kinematic" else \
-        ("tau", "actuator inputs tau")
+    key, in_what = ("eta", r"chained velocity command $\eta$") if law == "kinematic" else \
+        ("tau", r"actuator inputs $\tau$")
     if law == "kinematic" and ctx.input_limits and "u" in data:
-        key, in_what = "u", "velocities u the robots received"
+        key, in_what = "u", "velocities $u$ the robots received"
     more = [(key, 3)] + ([("q", 3), ("qd", 2)] if form == "A" else [])
     more += [("a_hat", 3)] if "a_hat" in data else []
     for k, nd in more:
