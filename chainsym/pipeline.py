@@ -208,6 +208,8 @@ class Result(Outcome):
     summary: Summary                # .to_dict() is what summary.json holds
     stop: StopReason                # why the run stopped: kind, t, agent
     advice: list[Advice] = field(default_factory=list)   # the warnings, with their figures
+    #: the artifact it ran on (plot() runs it again, recording every step, for paths.png)
+    artifact: Any = field(default=None, repr=False, compare=False)
 
 
     @property
@@ -261,12 +263,12 @@ class Result(Outcome):
         from .report.plot_context import dense_path
         from .report.plots import plot_context, write_plots
         ctx = plot_context(self.spec, self.law)
-        try:                  # paths.png from every step: the same run, recorded densely
-            art = build(self.spec, backend=self.summary.backend,
-                        fast_math="-ffast-math" in self.summary.flags)
-            ctx = replace(ctx, dense_path=dense_path(self.spec, self.law, art, self.data))
-        except ChainsymError:
-            pass
+        if self.artifact is not None:    # paths.png from every step of the same run
+            try:
+                ctx = replace(ctx, dense_path=dense_path(self.spec, self.law, self.artifact,
+                                                         self.data))
+            except ChainsymError:
+                pass
         return write_plots(self.data, self.summary.inertia_parameters, Path(folder),
                            self.agents, self.law, self.spec.form, ctx)
 
@@ -389,4 +391,4 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     if artifact is None:
         artifact = build(spec, backend=backend, fast_math=fast_math)
     res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
-    return Result(spec, law, res.data, res.summary, res.stop, list(res.advice))
+    return Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact)
