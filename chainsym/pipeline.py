@@ -212,6 +212,12 @@ class Result(Outcome):
     artifact: Any = field(default=None, repr=False, compare=False)
 
 
+    def __repr__(self) -> str:
+        s = self.summary
+        return (f"Result(spec={self.spec.name!r}, law={self.law!r}, agents={self.spec.m}, "
+                f"samples={self.data['t'].size}, complete={self.complete}, "
+                f"max_final_z_error={s.max_final_z_error!r})")
+
     @property
     def agents(self) -> list[str]:
         """The agents' names, in the order of the arrays' agent axis."""

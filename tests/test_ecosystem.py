@@ -251,6 +251,12 @@ def test_result_to_dataframe_is_long_with_units(short_run):
     assert isinstance(wide, pd.DataFrame) and wide.shape == (N, 1)
 
 
+def test_result_repr_is_one_short_line(short_run):
+    text = repr(short_run)
+    assert text.startswith("Result(spec='paper-unicycle', law='kinematic', agents=5")
+    assert len(text) < 200 and "\n" not in text
+
+
 def test_summary_to_dataframe_has_one_row_per_agent(short_run):
     pytest.importorskip("pandas")
     df = short_run.summary.to_dataframe()
