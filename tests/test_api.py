@@ -170,7 +170,7 @@ def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spe
     figs = plots.make_figures(res.data, res.summary.inertia_parameters, res.agents,
                               "adaptive", "A")
     labels = [ax.get_ylabel() for ax in figs["parameters.png"].axes]
-    assert labels == ["estimate of m", "estimate of I"]
+    assert labels == [r"$\hat a$: $m$", r"$\hat a$: $I$"]
     seen = []
     real = plots.write_plots
 
