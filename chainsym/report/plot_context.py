@@ -90,8 +90,9 @@ def plot_context(spec, law: str) -> PlotContext:
                        tuple(position) if pos else None, heading)
 
 
-#: most agent-steps a second run records densely for paths.png (positions only are kept)
-DENSE_PATH_LIMIT = 4_000_000
+#: most agent-steps a second run records densely for paths.png (it records every array,
+#: about 20 numbers per agent-step, before the positions alone are kept: ~80 MB at most)
+DENSE_PATH_LIMIT = 500_000
 
 
 def dense_path(spec, law: str, artifact, result_data) -> tuple | None:
