@@ -76,6 +76,9 @@ def test_help_and_doctor_name_the_cache(capsys):
     from chainsym.cli.parser import build_parser
     text = build_parser().format_help()
     assert "CHAINSYM_GENERATED" in text and "chainsym check paper-unicycle" in text
+    main(["doctor"])
+    out = capsys.readouterr().out
+    assert re.search(r"^cache: +/", out, re.M) and re.search(rf"^specs: +{len(SPECS)} bundled", out, re.M)
 
 
 # ---------------------------------------------------------------------------- the schema
