@@ -78,7 +78,8 @@ def test_help_and_doctor_name_the_cache(capsys):
     assert "CHAINSYM_GENERATED" in text and "chainsym check paper-unicycle" in text
     main(["doctor"])
     out = capsys.readouterr().out
-    assert re.search(r"^cache: +/", out, re.M) and re.search(rf"^specs: +{len(SPECS)} bundled", out, re.M)
+    assert re.search(r"^cache: +/", out, re.M)
+    assert re.search(rf"^specs: +{len(SPECS)} bundled", out, re.M)
 
 
 # ---------------------------------------------------------------------------- the schema
