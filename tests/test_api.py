@@ -148,8 +148,13 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     nested = {"dt_rate", "rate", "ok", "K", "Gamma", "gamma_a", "a_bar", "a_hat0", "decay",
               "floor", "directed", "edges", "leader"}
     top = set(re.findall(r"`(\w+)`", listed)) - per_agent - nested
-    assert set(saved) == top
-    assert set(saved["agents"][0]) == per_agent
+    # keys of a feature the spec uses (paper-unicycle declares model.position)
+    featured = {"min_distance", "min_distance_pair", "min_distance_t"} if s.has_position \
+        else set()
+    assert set(saved) == top | featured
+    physical = {"final_position_error", "peak_position_error", "final_heading_error",
+                "peak_heading_error"} if s.has_position else set()
+    assert set(saved["agents"][0]) == per_agent | physical
 
 
 def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spec, build,
@@ -166,7 +171,7 @@ def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spe
     figs = plots.make_figures(res.data, res.summary.inertia_parameters, res.agents,
                               "adaptive", "A")
     labels = [ax.get_ylabel() for ax in figs["parameters.png"].axes]
-    assert labels == ["estimate of m", "estimate of I"]
+    assert labels == [r"$\hat a$: $m$", r"$\hat a$: $I$"]
     seen = []
     real = plots.write_plots
 

@@ -65,18 +65,143 @@ def _client(client, workers: int | None):
     return Client(cluster), True
 
 
+def _script_call() -> tuple[str, int, str] | None:
+    """(file, line, module name) of the top-level statement of the running script that led
+    to this call, or None outside a script (an interactive session, a notebook, -c)."""
+    import inspect
+    main = sys.modules.get("__main__")
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    if name == "__main__" or name.endswith(".__main__"):
+        return None          # python -m package: worker processes do not run it again
+    frame = inspect.currentframe()
+    found = None
+    while frame is not None:
+        g = frame.f_globals
+        if frame.f_code.co_name == "<module>" and g.get("__name__") in ("__main__",
+                                                                         "__mp_main__") \
+                and isinstance(g.get("__file__"), str):
+            found = (g["__file__"], frame.f_lineno, g["__name__"])
+        frame = frame.f_back
+    return found
+
+
+def _guarded(file: str, line: int) -> bool:
+    """Whether ``line`` of the script ``file`` lies inside an ``if __name__ ==
+    "__main__":`` block (True when the file cannot be read: give it the benefit)."""
+    import ast
+    try:
+        tree = ast.parse(Path(file).read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, ValueError, UnicodeDecodeError):
+        return True
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
+            names = [node.test.left, *node.test.comparators]
+            texts = {getattr(n, "id", None) for n in names} | \
+                {getattr(n, "value", None) for n in names}
+            if {"__name__", "__main__"} <= texts:
+                first, last = node.body[0].lineno, max(getattr(n, "end_lineno", n.lineno)
+                                                       for n in node.body)
+                if first <= line <= last:
+                    return True
+    return False
+
+
+def _require_main_guard() -> None:
+    """SpecError (one line when uncaught) for a sweep started at the top level of a script
+    without ``if __name__ == "__main__":``: Dask's worker processes import the script again
+    and would start sweeps of their own ("Nanny failed to start")."""
+    call = _script_call()
+    if call is None:
+        return
+    file, line, name = call
+    if name == "__main__" and _guarded(file, line):
+        return
+    err = SpecError("client", f"chainsym.sweep starts worker processes, which import "
+                    f"{Path(file).name} again: the call at line {line} is not under "
+                    "if __name__ == \"__main__\":",
+                    f"move the sweep (line {line} of {Path(file).name}) and what it needs "
+                    "under if __name__ == \"__main__\":, or pass client= a running "
+                    "dask.distributed.Client")
+    _one_line_if_uncaught(SpecError)
+    raise err
+
+
+def _one_line_if_uncaught(kind: type) -> None:
+    """Print an uncaught ``kind`` error as chainsym's one line (as the command line does),
+    not as a traceback; every other exception goes to the hook there was."""
+    previous = sys.excepthook
+
+    def hook(tp, value, tb):
+        if isinstance(value, kind):
+            print(f"chainsym: {value.kind}: {value}", file=sys.stderr)
+        else:
+            previous(tp, value, tb)
+    sys.excepthook = hook
+
+
 def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
           settings: dict | None = None, scheduler: str | None = None) -> list[dict]:
-    """Run ``spec`` for every combination of ``values`` ({dotted path: [values]}) and
-    seed (``seeds``: N for 0..N-1, "A..B", or a list; see chainsym.sweeps.grid for what a
-    seed changes) on Dask (``client``, or a LocalCluster of ``workers`` processes), and
-    return the table: a list of row dicts in grid order (``chainsym.sweeps.as_columns``
-    turns it into columns). With ``out`` the rows go to out/runs.csv as runs end (plus
-    sweep.json, plots and runs.parquet where pyarrow is installed); ``resume`` keeps the
-    rows already there and runs only the others. Every combination is validated first
-    (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
+    """Run ``spec`` for every combination of ``values`` and seed, on Dask.
+
+    Parameters
+    ----------
+    spec : Spec
+        The spec the runs start from.
+    values : mapping of str to sequence
+        ``{dotted path: [values]}`` (docs/spec.md, "Dotted paths"); the grid is their
+        product, in the order given.
+    seeds : int, str or sequence of int, optional
+        N for seeds 0..N-1, ``"A..B"`` (inclusive) or a list; a seed sets
+        ``team.initial.seed`` of a counted team, or offsets a listed team's initial states
+        (chainsym.sweeps.grid). Default: one run per combination, no seed.
+    client : dask.distributed.Client, optional
+        Where to run; default a LocalCluster of ``workers`` processes. A script that
+        starts one must guard its top level with ``if __name__ == "__main__":``.
+    law : {"kinematic", "adaptive", "robust"}, optional
+        Default the spec's controller.law.
+    out : str or os.PathLike, optional
+        A folder for runs.csv (written as runs end), sweep.json, heatmap.png, errors.png and
+        runs.parquet (where pyarrow is installed).
+    backend : {"compiled", "vm"}, default "compiled"
+    resume : bool, default False
+        Keep the rows already in ``out`` and run only the others (failed ones again).
+    workers : int, optional
+        Processes of the LocalCluster (default: the usable cores).
+    progress : bool, default False
+        Show a progress bar on stderr.
+    settings : dict, optional
+        Recorded in sweep.json (the command line passes its options).
+    scheduler : str, optional
+        A Dask scheduler's address (``tcp://host:8786``) to connect to after the grid is
+        validated, within CHAINSYM_SCHEDULER_TIMEOUT seconds (instead of ``client``).
+
+    Returns
+    -------
+    list of dict
+        One row per run in grid order: the swept values as numbers (or lists, strings as
+        given in YAML), ``seed``, ``status`` ('ok', 'incomplete' or 'failed'), ``reason``
+        and the figures (``max_final_z_error``, ...). ``chainsym.as_columns`` turns it into
+        columns, ``pandas.DataFrame(rows)`` into a table.
+
+    Raises
+    ------
+    SpecError
+        For a bad path, value, seed or combination (named; nothing runs), or a script
+        without a main guard starting a LocalCluster.
+    OutputError
+        When ``out`` holds files chainsym did not write, or another sweep holds its lock.
+
+    Examples
+    --------
+    >>> import chainsym
+    >>> spec = chainsym.load_spec("paper-unicycle").with_values({"simulation.t_final": 1})
+    >>> rows = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5]}, law="kinematic",
+    ...                       workers=2)                             # doctest: +SKIP
+    >>> [r["controller.eps"] for r in rows]                          # doctest: +SKIP
+    [0.3, 0.5]
+    """
     from ..model.vocabulary import require_law
     from ..artifacts.backends import backend as backend_of
     from .grid import combinations, grid_size, parse_seeds, yaml_text
@@ -89,6 +214,8 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     backend = backend_of(backend).name
+    if client is None and scheduler is None:
+        _require_main_guard()
     seed_list = parse_seeds(seeds)
     if progress and all(isinstance(v, (list, tuple)) for v in values.values()):
         total = grid_size(values, seed_list)
@@ -157,17 +284,18 @@ def _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
                 cluster = cl.cluster
                 cl.close()
                 cluster.close()
-    table = []
+    table, shown = [], []
     kept = {r["run_id"]: r for r in store.rows} if store else {}
     for r in runs:
         row = rows.get(r.run_id) or kept.get(r.run_id)
         if row is not None:
-            table.append({c: row.get(c) for c in columns(paths)})
+            shown.append({c: row.get(c) for c in columns(paths)})   # values as YAML text
+            table.append({**shown[-1], **dict(r.values)})             # values as given
     if store:
         write_parquet(store.folder, store.rows, store.cols)
         from .plots import write_plots
         try:
-            write_plots(store.folder, table, paths, seed_list)
+            write_plots(store.folder, shown, paths, seed_list)
         except OSError as exc:
             raise OutputError(f"cannot write the sweep's plots into {store.folder}: "
                               f"{exc.strerror or exc}", "free some space; every row is in "
