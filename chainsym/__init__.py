@@ -10,6 +10,8 @@ compiled C -> fixed-step multi-agent integrator -> results, plots, LaTeX
     result = chainsym.simulate(spec, law="kinematic")
     result.summary.max_final_z_error, result.data["x"].shape
     result.save("results/eps-0.4")
+    ctrl = chainsym.controller(spec, law="adaptive")      # drive your own plant
+    tau = ctrl.step(0.0, q, u)                              # (m, 2), held over ctrl.period
     table = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5]}, seeds=4)   # on Dask
 
 Every error chainsym raises is a ``ChainsymError`` (``SpecError``, ``BuildError``,
@@ -27,7 +29,8 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "load_spec": "pipeline", "derive": "pipeline", "build": "pipeline",
-    "simulate": "pipeline", "Result": "pipeline",
+    "simulate": "pipeline", "Result": "pipeline", "controller": "pipeline",
+    "Controller": "runtime.controller",
     "Spec": "model.spec", "LAWS": "model.vocabulary",
     "sweep": "sweeps.execute", "as_columns": "sweeps.store",
 }

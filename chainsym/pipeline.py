@@ -131,3 +131,24 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
         artifact = build(spec, backend=backend, fast_math=fast_math)
     res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
     return Result(spec, law, res.data, res.summary, res.stop, list(res.advice))
+
+
+def controller(spec, law: str | None = None, backend: str = "compiled", artifact=None):
+    """The team's controller under ``law`` (default: the spec's), to drive any plant: a
+    ``chainsym.runtime.controller.Controller`` (``step(t, q, u=None)``, ``period``,
+    ``reset()``, ``state``, ``agent(j)``), built on the artifact of ``spec`` (built on a
+    miss; ``backend="vm"`` for a machine without a C compiler).
+
+    Examples
+    --------
+    >>> ctrl = chainsym.controller(spec, law="adaptive")
+    >>> tau = ctrl.step(0.0, q, u)        # (m, 2) torques to hold over ctrl.period
+    """
+    from .model.vocabulary import require_law
+    from .runtime.controller import Controller
+    if isinstance(spec, (str, os.PathLike)):
+        spec = load_spec(spec)
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    if artifact is None:
+        artifact = build(spec, backend=backend)
+    return Controller(spec, law, artifact)
