@@ -141,12 +141,12 @@ def cmd_prune(args) -> int:
 
 
 def cmd_export(args) -> int:
-    """Write the kinematic law of one robot as a self-contained C folder (--out)."""
-    from ..artifacts.export import check_export_destination, export
+    """Write one robot's controller under --law as a self-contained C folder (--out)."""
+    from ..export import check_export_destination, export
     spec = load(args.spec)
     out = Path(args.out)
     check_export_destination(out)       # refused before the derivation, not after it
     r = export(spec, out, law=args.law)
-    print(f"wrote {out}: {r['name']}_law ({len(r['files'])} files, {r['vectors']} test "
-          f"vectors); build and check with: make -C {out} check")
+    print(f"wrote {out}: the {r['law']} controller {r['name']}_step ({len(r['files'])} "
+          f"files, {r['vectors']} test vectors); build and check with: make -C {out} check")
     return 0

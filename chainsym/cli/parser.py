@@ -91,15 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     g.set_defaults(func=cmd_generate)
 
-    ex = _sub(sub, "export", "write one robot's kinematic controller as a self-contained C "
-              "folder (sources, header, Makefile, example, test vectors)",
-              ["chainsym export specs/paper-unicycle.yaml --out export/paper",
+    ex = _sub(sub, "export", "write one robot's controller (any law) as a self-contained C "
+              "folder: its control period in the robot's own terms (q, u measured, the "
+              "neighbours' messages in, velocities or torques out), header, Makefile, test "
+              "vectors",
+              ["chainsym export specs/paper-unicycle.yaml --law adaptive --out export/paper",
                "make -C export/paper check"], dbg)
     ex.add_argument("spec", help=spec_help)
     ex.add_argument("--out", required=True, help="folder to write (new, or one chainsym "
                     "export wrote) (required)")
-    ex.add_argument("--law", choices=["kinematic"], default="kinematic",
-                    help="the law exported (the kinematic law core)")
+    ex.add_argument("--law", choices=["kinematic", "adaptive", "robust"], default=None,
+                    help="the law exported (default: the spec's controller.law)")
     ex.set_defaults(func=cmd_export)
 
     pr = _sub(sub, "prune", "remove cache entries this chainsym can never use again",

@@ -256,6 +256,14 @@ class Controller:
                             "give an index of team.agents or a name")
         return Agent(self, int(j))
 
+    def links(self, j: int, step: int | None = None) -> tuple[list[int], np.ndarray, float]:
+        """(neighbours, a_ji, b_j) of agent j in the graph in force at period ``step``
+        (default: the next one): whom j hears, in the order its messages are taken."""
+        k = self._k if step is None else int(step)
+        G = self._graphs[self.net.graph_at(k) if self.net is not None else 0]
+        r0, r1 = G.rowptr[j], G.rowptr[j + 1]
+        return G.col[r0:r1].tolist(), G.w[r0:r1].copy(), float(G.b[j])
+
     # ---- the pieces -----------------------------------------------------------------------
     def _out_entry(self) -> str:
         L = self.L
@@ -369,23 +377,17 @@ class Agent:
         self._w = c._w0[self.j:self.j + 1].copy()
         self._sd = np.array(c.spec.leader.init, dtype=float)
 
-    def _graph(self) -> CSRGraph:
-        c = self.ctrl
-        return c._graphs[c.net.graph_at(self._k) if c.net is not None else 0]
-
     @property
     def neighbours(self) -> list[int]:
-        G = self._graph()
-        return G.col[G.rowptr[self.j]:G.rowptr[self.j + 1]].tolist()
+        return self.ctrl.links(self.j, self._k)[0]
 
     @property
     def weights(self) -> np.ndarray:
-        G = self._graph()
-        return G.w[G.rowptr[self.j]:G.rowptr[self.j + 1]].copy()
+        return self.ctrl.links(self.j, self._k)[1]
 
     @property
     def b(self) -> float:
-        return float(self._graph().b[self.j])
+        return self.ctrl.links(self.j, self._k)[2]
 
     @property
     def beta(self) -> np.ndarray:
