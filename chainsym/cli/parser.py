@@ -10,6 +10,7 @@ import argparse
 from .. import __version__
 from ..model.vocabulary import LAWS
 from .build import cmd_doctor, cmd_export, cmd_generate, cmd_prune
+from .cosim import add_parser as add_cosim
 from .derivation import cmd_check, cmd_latex, cmd_show
 from .run import cmd_animate, cmd_simulate
 from .sweep import add_parser as add_sweep
@@ -143,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.set_defaults(func=cmd_simulate)
 
     add_sweep(sub, dbg)
+    add_cosim(sub, _sub, spec_help, dbg, LAWS)
     an = _sub(sub, "animate", "animate a results folder: robots as oriented glyphs, the "
               "leader, the graph's links, trails and the time",
               ["chainsym animate results/paper-unicycle/kinematic",

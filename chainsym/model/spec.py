@@ -181,6 +181,22 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class MujocoPlant:
+    """plant.mujoco: the MuJoCo co-simulation's settings (chainsym cosim)."""
+
+    friction: float = 0.8            # wheel-ground sliding friction coefficient
+    model: str | None = None         # the user's MJCF file (relative to the spec's folder)
+    substeps: int = 2                # MuJoCo steps per control period
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The plant block: a physics engine for chainsym cosim (None: not given)."""
+
+    mujoco: MujocoPlant | None = None
+
+
+@dataclass(frozen=True)
 class Spec:
     format: str
     name: str
@@ -193,6 +209,7 @@ class Spec:
     simulation: Simulation
     safety_distance: float | None = _optional()      # team.safety_distance (m)
     network: Network | None = _optional()            # None: an ideal, fixed network
+    plant: Plant | None = _optional()                # chainsym cosim's engine (plant block)
     source: str = field(default="", compare=False)   # file it came from, for messages
     #: the plain YAML document it was built from (``with_values`` edits a copy of it)
     document: Any = field(default=None, compare=False, repr=False)

@@ -151,6 +151,7 @@ class Controller:
         self._nx = (NetExchange(self.net, n, self.dynamic)
                     if self.net is not None and self.net.exchanges else None)
         self._gi = -1
+        self._o = np.full((self.m, self.L.nout), np.nan)
 
     @property
     def state(self) -> ControllerState:
@@ -160,6 +161,14 @@ class Controller:
         return ControllerState(self._k * self.period, self._k, self._w[:, :nb].copy(),
                                self._w[:, nb:].copy(), self._z.copy(), self._zd.copy(),
                                self._sd.copy())
+
+    @property
+    def outputs(self) -> dict[str, np.ndarray]:
+        """The last step's recorded outputs, each (m, size): x (chained coordinates), z, eta
+        and (form A) u_cmd, tau, v (... as trajectory.npz records them; nan before the first
+        step)."""
+        L = self.L
+        return {name: self._o[:, L.slot("out", name)].copy() for name in L.names("out")}
 
     def leader(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The leader's reference (x_d, x_d') at the next period's time."""
@@ -229,6 +238,7 @@ class Controller:
                 self._zd = ZD
             self._z = Z
             o = core.call("out", S, E, ED, expect, C, G)
+            self._o = o
             out = o[:, L.slot("out", self._out_entry())]
             if not np.all(np.isfinite(out)):
                 bad = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])

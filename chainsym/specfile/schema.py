@@ -21,6 +21,7 @@ from ..model.spec import FormA, Spec
 from .schema_base import describe
 from .schema_model import ModelReader
 from .schema_network import NetworkReader, scheduled
+from .schema_plant import PlantReader
 from .schema_run import RunReader
 from .schema_team import TeamReader
 from .yamlsafe import Located
@@ -32,8 +33,8 @@ FORMAT = "chainsym/1"
 _SPEC_NAME_RE = re.compile(r"[a-z0-9_-]{1,64}")
 
 _TOP_KEYS = ("format", "name", "description", "model", "team", "graph", "leader",
-             "controller", "simulation")
-_OPTIONAL_TOP_KEYS = ("description", "network")
+             "controller", "simulation", "network", "plant")
+_OPTIONAL_TOP_KEYS = ("description", "network", "plant")
 
 
 def build_spec(located: Located, source: str = "") -> Spec:
@@ -41,7 +42,7 @@ def build_spec(located: Located, source: str = "") -> Spec:
     return _Builder(located).spec(source)
 
 
-class _Builder(ModelReader, RunReader, TeamReader, NetworkReader):
+class _Builder(ModelReader, RunReader, TeamReader, NetworkReader, PlantReader):
     """One spec's validation: the top level here, the parts in the readers it combines."""
 
     def spec(self, source: str) -> Spec:
@@ -74,7 +75,8 @@ class _Builder(ModelReader, RunReader, TeamReader, NetworkReader):
         simulation = self.simulation(top["simulation"], "simulation", model, len(agents))
         network = (None if top.get("network") is None else
                    self.network(top["network"], "network", agents, graph, simulation, model))
+        plant = None if top.get("plant") is None else self.plant(top["plant"], "plant")
         return Spec(format=FORMAT, name=name, description=description, model=model,
                     agents=agents, graph=graph, leader=leader, controller=controller,
                     simulation=simulation, safety_distance=self.safety_distance,
-                    network=network, source=source, document=top)
+                    network=network, plant=plant, source=source, document=top)
