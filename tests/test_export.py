@@ -16,6 +16,12 @@ needs_cc = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make"
 STRICT = "CFLAGS=-O2 -Wall -Wextra -Werror"
 
 
+@pytest.fixture(autouse=True)
+def _cache_root(gen_root, monkeypatch):
+    """export builds through the pipeline: into the run's cache root, not generated/."""
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+
+
 def _make(folder, *targets):
     return subprocess.run(["make", "-C", str(folder), "CC=gcc", STRICT, *targets],
                           capture_output=True, text=True, timeout=120)

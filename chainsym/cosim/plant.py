@@ -30,6 +30,9 @@ GRAVITY = 9.81
 
 
 def import_mujoco():
+    import os
+    # off-screen rendering of the frame without a display (render() copes without it)
+    os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import mujoco
     except ImportError as exc:
@@ -77,6 +80,10 @@ def template_xml(spec, q0: np.ndarray, timestep: float) -> str:
     colours = ["0.20 0.45 0.80 1", "0.85 0.40 0.15 1", "0.20 0.65 0.30 1",
                "0.70 0.20 0.60 1", "0.55 0.55 0.15 1"]
     span = float(np.abs(q0[:, :2]).max()) if q0.size else 1.0
+    # model.input_limits are the motors' ranges
+    lim = {i: (lo, hi) for i, lo, hi in (spec.model.input_limits or ())}
+    rng = [f' ctrllimited="true" ctrlrange="{lim[k][0]:g} {lim[k][1]:g}"' if k in lim else ""
+           for k in range(2)]
     for j, name in enumerate(spec.agents.names):
         m, I = _param(spec, j, "m"), _param(spec, j, "I")
         R, L = _param(spec, j, "R"), _param(spec, j, "L")
@@ -93,8 +100,8 @@ def template_xml(spec, q0: np.ndarray, timestep: float) -> str:
             mass=mc, ixx=izz / 2, iyy=izz / 2, izz=izz, R=R, L=L, mw=mw, iw=iw,
             bx=0.6 * L, by=0.8 * L, bz=0.3 * R, rc=rc, cx=0.5 * L, cz=-(R - rc) + 0.002,
             ww=0.15 * R, mu=st.friction, rgba=colours[j % len(colours)]))
-        acts += [f'    <motor name="{name}_tau1" joint="{name}_wheel_r" gear="1"/>',
-                 f'    <motor name="{name}_tau2" joint="{name}_wheel_l" gear="1"/>']
+        acts += [f'    <motor name="{name}_tau{k + 1}" joint="{name}_wheel_{side}" gear="1"'
+                 f'{rng[k]}/>' for k, side in enumerate("rl")]
     world = Template((HERE / "world.xml").read_text())
     # contacts as stiff as the step allows (MuJoCo wants solref >= 2 timesteps)
     return world.substitute(spec=spec.name, mu=st.friction, timestep=timestep,
@@ -148,8 +155,9 @@ class MujocoFleet:
         i = self.mj.mj_name2id(self.model, kind, name)
         if i < 0:
             raise SpecError("plant.mujoco.model", f"the MuJoCo model has no {field} "
-                            f"'{name}'", "name the robot's free joint NAME_root-less body "
-                            "NAME and its actuators NAME_tau1, NAME_tau2 (README)")
+                            f"'{name}'", "give each robot NAME a body NAME with a free joint and "
+                            "actuators NAME_tau1, NAME_tau2 (README, 'Use the controller "
+                            "outside chainsym')")
         return i
 
     def _wire(self, spec) -> None:

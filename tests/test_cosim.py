@@ -1,0 +1,101 @@
+"""chainsym cosim: the MuJoCo fleet answers torques as chainsym's model says, the command
+writes a results folder like simulate's whose summary says honestly how the controller
+fared, and the plant block is validated. Skips, saying so, only when mujoco does not
+import (make setup installs it: the cosim extra)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import PAPER, ROOT
+
+mujoco = pytest.importorskip("mujoco", reason="mujoco is not installed (pip install "
+                                              "'chainsym[cosim]'; make setup does)")
+
+
+def _spec(extra: str = ""):
+    import chainsym
+    return chainsym.load_spec(PAPER.read_text() + "\nplant: {mujoco: {friction: 0.8}}\n"
+                              + extra)
+
+
+def test_the_mujoco_robot_answers_torques_as_the_model_says():
+    """m u1' = (tau1 + tau2) / R and I u2' = L (tau1 - tau2) / R with the spec's own
+    parameters of each robot (the template's wheels carry 1 % of the mass each)."""
+    from chainsym.cosim.plant import MujocoFleet
+    spec = _spec()
+    q0 = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])
+    fleet = MujocoFleet(spec, q0, np.zeros((5, 2)), 1e-3)
+    mass, inertia, R, L = spec.agents.parameters.T
+    for tau, k in ((np.array([0.4, 0.4]), 0), (np.array([0.3, -0.3]), 1)):
+        fleet._start(q0, np.zeros((5, 2)))
+        for _ in range(100):
+            fleet.apply(np.tile(tau, (5, 1)))
+            assert fleet.advance()
+        _, u = fleet.measure()
+        want = (0.1 * (tau[0] + tau[1]) / (R * mass) if k == 0 else
+                0.1 * L * (tau[0] - tau[1]) / (R * inertia))
+        np.testing.assert_allclose(u[:, k], want, rtol=0.03)
+        assert np.abs(u[:, 1 - k]).max() < 1e-3 * np.abs(want).max() + 1e-9
+        assert np.abs(fleet.slip()[:, 0]).max() < 1e-3
+
+
+def test_cosim_writes_a_results_folder_and_says_what_failed(tmp_path, gen_root):
+    out = tmp_path / "mj"
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root), MUJOCO_GL="egl")
+    r = subprocess.run([sys.executable, "-m", "chainsym", "cosim", str(PAPER), "--plant",
+                        "mujoco", "--law", "adaptive", "--t-final", "0.3", "--out", str(out)],
+                       capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
+    assert r.returncode in (0, 3), r.stderr
+    assert "wrote" in r.stdout and "largest chained error" in r.stdout
+    with np.load(out / "trajectory.npz") as d:
+        for key in ("t", "q", "u", "tau", "x", "z", "xd", "beta", "a_hat", "slip"):
+            assert key in d.files, key
+        assert d["q"].shape[1:] == (5, 3) and d["tau"].shape[1:] == (5, 2)
+    doc = json.loads((out / "summary.json").read_text())
+    c = doc["cosim"]
+    assert c["engine"].startswith("mujoco") and c["friction"] == 0.8
+    assert set(c["agents"]) == {"r1", "r2", "r3", "r4", "r5"}
+    for fig in ("peak_torque", "peak_torque_reference", "traction_torque",
+                "peak_lateral_slip", "final_x_error_reference"):
+        assert fig in c["agents"]["r1"]
+    # the paper team's law asks hundreds of N m per wheel; 0.8 passes about 2 N m on
+    assert any("friction 0.8" in t for t in c["assumptions_failed"])
+    assert all(t in doc["warnings"] for t in c["assumptions_failed"])
+    assert (out / "paths.png").is_file()
+    a = subprocess.run([sys.executable, "-m", "chainsym", "animate", str(out), "--frames", "4",
+                        "--out", str(tmp_path / "a.gif")], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert a.returncode == 0, a.stderr
+    assert (tmp_path / "a.gif").stat().st_size > 0
+
+
+def test_the_plant_block_is_validated():
+    from chainsym.errors import SpecError
+    spec = _spec()
+    assert spec.plant.mujoco.friction == 0.8 and spec.plant.mujoco.substeps == 2
+    import chainsym
+    base = PAPER.read_text()
+    with pytest.raises(SpecError, match=r"^plant\.mujoco\.frict .*did you mean 'friction'"):
+        chainsym.load_spec(base + "\nplant: {mujoco: {frict: 0.8}}\n")
+    with pytest.raises(SpecError, match=r"^plant\.mujoco\.friction"):
+        chainsym.load_spec(base + "\nplant: {mujoco: {friction: 0}}\n")
+    with pytest.raises(SpecError, match=r"^plant\.bullet"):
+        chainsym.load_spec(base + "\nplant: {bullet: {}}\n")
+    assert chainsym.load_spec(PAPER).plant is None
+
+
+def test_cosim_refuses_what_it_cannot_run(tmp_path):
+    from chainsym.cosim.plant import check_supported
+    from chainsym.errors import SpecError
+    import chainsym
+    with pytest.raises(SpecError, match="^--law: the MuJoCo robots are torque-driven"):
+        check_supported(_spec(), "kinematic")
+    with pytest.raises(SpecError, match="^plant.mujoco: chainsym cosim runs planar"):
+        check_supported(chainsym.load_spec(ROOT / "specs" / "chained4.yaml"), "kinematic")
