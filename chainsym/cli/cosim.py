@@ -22,9 +22,12 @@ def add_parser(sub, sub_fn, spec_help: str, dbg, laws) -> None:
                     "controller.law; the MuJoCo robots take torques: adaptive or robust)")
     cs.add_argument("--t-final", type=float, dest="t_final", metavar="SECONDS",
                     help="length of the run in s (default: the spec's simulation.t_final)")
+    cs.add_argument("--record-every", type=int, dest="record_every", metavar="N",
+                    help="record one sample every N periods (default: the spec's "
+                         "simulation.record_every)")
     cs.add_argument("--out", help="results folder (default: results/<spec>/<law>-mujoco)")
     cs.add_argument("--no-plots", action="store_true", help="write no PNG plots")
-    cs.set_defaults(func=cmd_cosim, dt=None, record_every=None)
+    cs.set_defaults(func=cmd_cosim, dt=None)
 
 
 def cmd_cosim(args) -> int:

@@ -227,6 +227,15 @@ class MujocoFleet:
                                      - (u1 + (1 if s == 0 else -1) * self.L[j] * u2))
         return out
 
+    def snapshot(self) -> tuple:
+        d = self.data
+        return d.time, d.qpos.copy(), d.qvel.copy(), d.act.copy(), self.theta.copy()
+
+    def restore(self, snap: tuple) -> None:
+        d = self.data
+        d.time, d.qpos[:], d.qvel[:], d.act[:], self.theta = snap
+        self.mj.mj_forward(self.model, d)
+
     def apply(self, tau: np.ndarray) -> None:
         self.data.ctrl[self.act.ravel()] = np.asarray(tau, dtype=float).ravel()
 

@@ -76,10 +76,12 @@ def cosim(spec, law: str | None = None, out: Path | None = None, artifact=None,
                 rec["tau"].append(fleet.torques())
             break
         fleet.apply(tau)
+        snap = fleet.snapshot()
         stable = fleet.advance()
         if k % every == 0:
             rec["tau"].append(fleet.torques())       # what the actuators delivered
         if not stable:
+            fleet.restore(snap)            # MuJoCo reset the state: show the last sane one
             stop = (f"MuJoCo's state became unstable (huge accelerations) between t = "
                     f"{t:.6g} s and {t + dt:.6g} s")
             break
@@ -112,6 +114,7 @@ def _report(spec, law, data, rd, ref, fleet, complete, stop) -> dict:
     mj = fleet.mj
     st = settings(spec)
     ex, er = _err(spec, data), _err(spec, rd)
+    er = er[:max(1, ex.shape[0])]          # chainsym's plant over the same time
     m = spec.m
     mu = st.friction
     slip = data["slip"] if data["slip"].size else np.full((0, m, 3), np.nan)
