@@ -133,11 +133,13 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     return Result(spec, law, res.data, res.summary, res.stop, list(res.advice))
 
 
-def controller(spec, law: str | None = None, backend: str = "compiled", artifact=None):
+def controller(spec, law: str | None = None, backend: str | None = None, artifact=None):
     """The team's controller under ``law`` (default: the spec's), to drive any plant: a
     ``chainsym.runtime.controller.Controller`` (``step(t, q, u=None)``, ``period``,
     ``reset()``, ``state``, ``agent(j)``), built on the artifact of ``spec`` (built on a
-    miss; ``backend="vm"`` for a machine without a C compiler).
+    miss). ``backend``: "compiled" (the generated library), "vm" (CasADi's interpreter), or
+    None: compiled, and the vm when this machine has no C compiler. ``spec``: a Spec, or
+    a path or YAML text for ``load_spec``.
 
     Examples
     --------
@@ -150,5 +152,13 @@ def controller(spec, law: str | None = None, backend: str = "compiled", artifact
         spec = load_spec(spec)
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     if artifact is None:
+        if backend is None:
+            from .artifacts.compiler import find_compiler
+            from .errors import BuildError
+            try:
+                find_compiler()
+                backend = "compiled"
+            except BuildError:
+                backend = "vm"
         artifact = build(spec, backend=backend)
     return Controller(spec, law, artifact)
