@@ -64,8 +64,10 @@ def _drive(spec, law, build, t_final, dt):
 # dynamic laws are taken at 5 kHz: at the spec's 1 kHz the held torques of that transient
 # destabilise the paper team by t = 0.09 s (README, "Use the controller outside chainsym").
 @pytest.mark.parametrize("which, law, t_final, dt, bound", [
-    ("paper", "kinematic", 0.1, 1e-3, 0.1), ("chained4", "kinematic", 0.05, 1e-3, 0.25),
-    ("paper", "adaptive", 0.03, 2e-4, 0.02), ("paper", "robust", 0.03, 2e-4, 0.02)])
+    ("paper", "kinematic", 0.1, 1e-3, 0.1),
+    pytest.param("chained4", "kinematic", 0.05, 1e-3, 0.25, marks=pytest.mark.slow),
+    ("paper", "adaptive", 0.03, 2e-4, 0.02),
+    pytest.param("paper", "robust", 0.03, 2e-4, 0.02, marks=pytest.mark.slow)])
 def test_a_held_plant_tracks_as_simulate_does_to_the_holds_order(which, law, t_final, dt,
                                                                   bound, paper_spec,
                                                                   chained4_spec, build):

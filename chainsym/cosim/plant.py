@@ -39,7 +39,15 @@ def import_mujoco():
         raise BuildError(f"chainsym cosim needs MuJoCo, which does not import here ({exc})",
                          "install it: pip install 'chainsym[cosim]' (or pip install "
                          "mujoco)") from None
+    # MuJoCo's own warnings (e.g. an unstable state) would print and append to
+    # MUJOCO_LOG.TXT in the working folder; chainsym reports them in the summary instead
+    if hasattr(mujoco, "set_mju_user_warning"):
+        mujoco.set_mju_user_warning(_warned.append)
     return mujoco
+
+
+#: MuJoCo's warning texts of this process, newest last
+_warned: list[str] = []
 
 
 def _param(spec, j: int, name: str) -> float:
