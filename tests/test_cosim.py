@@ -34,7 +34,7 @@ def test_the_mujoco_robot_answers_torques_as_the_model_says():
     fleet = MujocoFleet(spec, q0, np.zeros((5, 2)), 1e-3)
     mass, inertia, R, L = spec.agents.parameters.T
     for tau, k in ((np.array([0.4, 0.4]), 0), (np.array([0.3, -0.3]), 1)):
-        fleet._start(q0, np.zeros((5, 2)))
+        fleet.place(q0, None)
         for _ in range(100):
             fleet.apply(np.tile(tau, (5, 1)))
             assert fleet.advance()

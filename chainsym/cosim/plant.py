@@ -157,7 +157,7 @@ class MujocoFleet:
         self.L = np.array([_param(spec, j, "L") if "L" in dict(spec.model.parameters) else
                            np.nan for j in range(spec.m)])
         self._wire(spec)
-        self._start(q0, u0)
+        self.place(q0, u0)
 
     def _id(self, kind, name: str, field: str) -> int:
         i = self.mj.mj_name2id(self.model, kind, name)
@@ -188,7 +188,8 @@ class MujocoFleet:
             wheels.append([int(M.jnt_dofadr[i]) if i >= 0 else -1 for i in ids])
         self.wheel = np.array(wheels)
 
-    def _start(self, q0: np.ndarray, u0: np.ndarray | None) -> None:
+    def place(self, q0: np.ndarray, u0: np.ndarray | None) -> None:
+        """Every robot at its pose q0 (m, 3) with velocities u0 (m, 2) (None: at rest)."""
         mj, d = self.mj, self.data
         mj.mj_resetData(self.model, d)
         for j, (a, v) in enumerate(zip(self.qadr, self.vadr)):
