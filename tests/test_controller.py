@@ -147,3 +147,33 @@ def test_the_vm_backend_gives_the_same_inputs(chained4_spec, build):
             for be in ("compiled", "vm"))
     x = spec.agents.init
     np.testing.assert_allclose(a.step(0.0, x), b.step(0.0, x), rtol=1e-12, atol=1e-12)
+
+
+def test_the_network_block_acts_on_the_controllers_exchanges(build):
+    """loss 0 and noise 0 through the network exchange give the ideal exchange's inputs; a
+    delay, loss and noise change them, reproducibly (the seed), and the schedule's graph is
+    the one in force at each period."""
+    import chainsym
+    from conftest import ROOT
+    spec = chainsym.load_spec(ROOT / "specs" / "chained4-network.yaml").with_simulation(
+        t_final=6.0)
+    art = build(spec)
+    x = spec.agents.init
+
+    def run(s, periods=40):
+        ctrl = chainsym.controller(s, artifact=art)
+        return np.array([ctrl.step(k * ctrl.period, x) for k in range(periods)]), ctrl
+    lossy, c1 = run(spec)
+    again, _ = run(spec)
+    np.testing.assert_array_equal(lossy, again)
+    clean = spec.with_values({"network.delay": None, "network.loss": 0.0,
+                              "network.noise": 0.0})
+    ideal = spec.with_values({"network": None})
+    a, _ = run(clean)
+    b, _ = run(ideal, 40)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert np.abs(lossy - b).max() > 1e-6
+    # from t = 5 s the first schedule entry is in force: c2 alone hears the leader
+    assert c1.links(1, step=int(round(5.0 / c1.period)))[2] == 1.0
+    assert c1.links(0, step=int(round(5.0 / c1.period)))[2] == 0.0
+    assert c1.links(0, step=0)[2] == 1.0
