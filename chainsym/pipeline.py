@@ -385,3 +385,34 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
         artifact = build(spec, backend=backend, fast_math=fast_math)
     res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
     return Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact)
+
+
+def controller(spec, law: str | None = None, backend: str | None = None, artifact=None):
+    """The team's controller under ``law`` (default: the spec's), to drive any plant: a
+    ``chainsym.runtime.controller.Controller`` (``step(t, q, u=None)``, ``period``,
+    ``reset()``, ``state``, ``agent(j)``), built on the artifact of ``spec`` (built on a
+    miss). ``backend``: "compiled" (the generated library), "vm" (CasADi's interpreter), or
+    None: compiled, and the vm when this machine has no C compiler. ``spec``: a Spec, or
+    a path or YAML text for ``load_spec``.
+
+    Examples
+    --------
+    >>> ctrl = chainsym.controller(spec, law="adaptive")
+    >>> tau = ctrl.step(0.0, q, u)        # (m, 2) torques to hold over ctrl.period
+    """
+    from .model.vocabulary import require_law
+    from .runtime.controller import Controller
+    if isinstance(spec, (str, os.PathLike)):
+        spec = load_spec(spec)
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    if artifact is None:
+        if backend is None:
+            from .artifacts.compiler import find_compiler
+            from .errors import BuildError
+            try:
+                find_compiler()
+                backend = "compiled"
+            except BuildError:
+                backend = "vm"
+        artifact = build(spec, backend=backend)
+    return Controller(spec, law, artifact)

@@ -11,6 +11,7 @@ from ..version import __version__
 from ..artifacts.backends import NAMES as BACKEND_NAMES
 from ..model.vocabulary import LAWS
 from .build import cmd_doctor, cmd_export, cmd_generate, cmd_prune
+from .cosim import add_parser as add_cosim
 from .derivation import cmd_check, cmd_latex, cmd_show
 from .run import cmd_animate, cmd_simulate
 from .specs import cmd_examples, cmd_schema
@@ -120,15 +121,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     g.set_defaults(func=cmd_generate)
 
-    ex = _sub(sub, "export", "write one robot's kinematic controller as a self-contained C "
-              "folder (sources, header, Makefile, example, test vectors)",
-              ["chainsym export paper-unicycle --out export/paper",
+    ex = _sub(sub, "export", "write one robot's controller (any law) as a self-contained C "
+              "folder: its control period in the robot's own terms (q, u measured, the "
+              "neighbours' messages in, velocities or torques out), header, Makefile, test "
+              "vectors",
+              ["chainsym export paper-unicycle --law adaptive --out export/paper",
                "make -C export/paper check"], dbg)
     ex.add_argument("spec", help=spec_help)
     ex.add_argument("--out", required=True, help="folder to write (new, or one chainsym "
                     "export wrote) (required)")
-    ex.add_argument("--law", choices=["kinematic"], default="kinematic",
-                    help="the law exported (the kinematic law core)")
+    ex.add_argument("--law", choices=["kinematic", "adaptive", "robust"], default=None,
+                    help="the law exported (default: the spec's controller.law)")
     ex.set_defaults(func=cmd_export)
 
     pr = _sub(sub, "prune", "remove cache entries this chainsym can never use again",
@@ -170,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.set_defaults(func=cmd_simulate)
 
     add_sweep(sub, dbg)
+    add_cosim(sub, _sub, spec_help, dbg, LAWS)
     an = _sub(sub, "animate", "animate a results folder: robots as oriented glyphs, the "
               "leader, the graph's links, trails and the time",
               ["chainsym animate results/paper-unicycle/kinematic",
