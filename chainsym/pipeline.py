@@ -388,17 +388,40 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
 
 
 def controller(spec, law: str | None = None, backend: str | None = None, artifact=None):
-    """The team's controller under ``law`` (default: the spec's), to drive any plant: a
-    ``chainsym.runtime.controller.Controller`` (``step(t, q, u=None)``, ``period``,
-    ``reset()``, ``state``, ``agent(j)``), built on the artifact of ``spec`` (built on a
-    miss). ``backend``: "compiled" (the generated library), "vm" (CasADi's interpreter), or
-    None: compiled, and the vm when this machine has no C compiler. ``spec``: a Spec, or
-    a path or YAML text for ``load_spec``.
+    """The team's controller, to drive any plant (docs/math.md, section 14).
+
+    Parameters
+    ----------
+    spec : Spec, str or os.PathLike
+        A Spec, or what ``load_spec`` takes (a path, a bundled spec's name, YAML text).
+    law : {"kinematic", "adaptive", "robust"}, optional
+        Default: the spec's controller.law.
+    backend : {"compiled", "vm"}, optional
+        The generated library, or CasADi's interpreter; default compiled, and the vm on a
+        machine without a C compiler.
+    artifact : Artifact, optional
+        An artifact of ``spec`` already built (default: ``build`` it, a cache hit when it
+        exists).
+
+    Returns
+    -------
+    Controller
+        ``step(t, q, u=None)`` returns the inputs to hold over the next ``period`` (the
+        spec's dt): torques (m, 2) for the adaptive and robust laws, velocities u (m, 2)
+        for the form-A kinematic law, chained v for form B; ``reset()``, ``state``,
+        ``agent(j)`` (one robot fed its neighbours' messages).
+
+    Raises
+    ------
+    SpecError
+        For a law the spec's form does not run.
+    BuildError
+        When the artifact cannot be built.
 
     Examples
     --------
-    >>> ctrl = chainsym.controller(spec, law="adaptive")
-    >>> tau = ctrl.step(0.0, q, u)        # (m, 2) torques to hold over ctrl.period
+    >>> ctrl = chainsym.controller(spec, law="adaptive")     # doctest: +SKIP
+    >>> tau = ctrl.step(0.0, q, u)     # (m, 2) torques over ctrl.period  # doctest: +SKIP
     """
     from .model.vocabulary import require_law
     from .runtime.controller import Controller

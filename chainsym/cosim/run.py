@@ -23,7 +23,7 @@ def cosim(spec, law: str | None = None, out: Path | None = None, artifact=None,
     from ..pipeline import build, simulate
     from ..report.plots import plot_context, write_plots
     from ..report.results import check_destination, write_results
-    from ..report.summary import summarise
+    from ..runtime.summary import summarise
     from ..runtime.controller import Controller
     law = require_law(spec.form, spec.controller.law if law is None else law, "--law")
     check_supported(spec, law)

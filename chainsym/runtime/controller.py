@@ -106,6 +106,14 @@ class Controller:
     delta : numpy.ndarray
         The bound on |x_d'| per chained channel the laws use (``controller.delta``, or
         ``auto``: its largest value over the spec's run, as in ``simulate``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ctrl = chainsym.controller("paper-unicycle", law="kinematic")   # doctest: +SKIP
+    >>> q = np.array([a.q0 for a in ctrl.spec.agents])                 # doctest: +SKIP
+    >>> u = ctrl.step(0.0, q)      # (m, 2) velocities to hold for ctrl.period  # doctest: +SKIP
+    >>> one = ctrl.agent(0)        # agent 0 alone, fed its neighbours' messages  # doctest: +SKIP
     """
 
     def __init__(self, spec: Spec, law: str, artifact: Artifact):

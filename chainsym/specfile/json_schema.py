@@ -205,10 +205,20 @@ def _defs() -> dict[str, dict]:
                      {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0},
                       "minItems": 1}],
            "description": "n = 3: a number > 0; n > 3: a list of n - 2 increasing numbers"}
+    mujoco = _obj([], {
+        "friction": {"type": "number", "exclusiveMinimum": 0,
+                     "description": "wheel-ground sliding friction coefficient (0.8)"},
+        "model": {"type": "string", "minLength": 1,
+                  "description": "your own MJCF file, relative to the spec's folder"},
+        "substeps": {"type": "integer", "minimum": 1, "maximum": 1000,
+                     "description": "MuJoCo steps per control period (2)"},
+    }, "MuJoCo, for chainsym cosim")
+    plant = _obj([], {"mujoco": mujoco}, "the physics engine chainsym cosim runs the fleet on")
     return {"expr": expr, "interval": interval, "signal": signal, "eps": eps,
             "model_form_a": form_a, "model_form_b": form_b, "agent": agent, "team": team,
             "graph": graph, "schedule_entry": entry, "leader": leader,
-            "controller": controller, "simulation": simulation, "network": network}
+            "controller": controller, "simulation": simulation, "network": network,
+            "plant": plant}
 
 
 def spec_schema() -> dict:
@@ -221,7 +231,7 @@ def spec_schema() -> dict:
         "model": {"oneOf": [_ref("model_form_a"), _ref("model_form_b")]},
         "team": _ref("team"), "graph": _ref("graph"), "leader": _ref("leader"),
         "controller": _ref("controller"), "simulation": _ref("simulation"),
-        "network": _ref("network"),
+        "network": _ref("network"), "plant": _ref("plant"),
     }
     keys = set(_TOP_KEYS) | set(_OPTIONAL_TOP_KEYS)
     assert set(top) == keys, sorted(keys ^ set(top))
