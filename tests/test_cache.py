@@ -35,8 +35,8 @@ from chainsym.specfile import load_spec_text
 from test_emit import SPEC_FILES, artifact, cache_root, specs  # noqa: F401
 
 EXPECTED_FILES = {"compiled": {"chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h",
-                               "libchainsym.so"},
-                  "vm": {"functions.casadi"}}
+                               "libchainsym.so", "closed_loop.casadi"},
+                  "vm": {"functions.casadi", "closed_loop.casadi"}}
 
 
 def expected_files(man: dict) -> set[str]:

@@ -21,7 +21,7 @@ from .compiler import Compiler, compile_shared
 from .keys import builder, versions
 from .manifest import (FORMAT, CheckInfo, CompilerInfo, FunctionInfo, KernelInfo, Manifest, Port,
                        file_sha256, write)
-from .names import DRIVER, GEN_C, GEN_H, KERNEL_COMMON, LIB, VM_FILE, kernel_file
+from .names import CHECKS_FILE, DRIVER, GEN_C, GEN_H, KERNEL_COMMON, LIB, VM_FILE, kernel_file
 from .verify import import_casadi
 
 
@@ -105,6 +105,13 @@ def build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp:
         times["codegen_s"] = time.perf_counter() - t0
         times["compile_s"] = 0.0
         artifacts.append(VM_FILE)
+    # the closed-loop functions of the stiffness checks: evaluated at recorded samples only,
+    # in CasADi's interpreter for either backend (so the compiled library is unchanged)
+    ser = ca.FileSerializer(str(tmp / CHECKS_FILE))
+    for law in sorted(em.checks):
+        ser.pack(em.checks[law])
+    del ser
+    artifacts.append(CHECKS_FILE)
     manifest = Manifest(
         format=FORMAT, key=key, spec_name=spec.name, model_hash=spec.model_hash(),
         backend=backend, builder=builder(),

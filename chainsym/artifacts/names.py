@@ -24,6 +24,8 @@ GEN_C = "chainsym_gen.c"
 GEN_H = "chainsym_gen.h"
 LIB = "libchainsym.so"
 VM_FILE = "functions.casadi"
+#: every law's closed-loop function (the stiffness checks), serialised for both backends
+CHECKS_FILE = "closed_loop.casadi"
 MANIFEST = "manifest.json"
 MANIFEST_PART = "manifest.json.part"
 TAG = "CACHEDIR.TAG"
@@ -44,7 +46,7 @@ def kernel_file(law: str) -> str:
 
 #: the file names chainsym writes into an entry (or its temporary build folder)
 _SOURCES = {GEN_C, GEN_H, DRIVER.name, KERNEL_COMMON.name, *(kernel_file(law) for law in LAW_TAGS)}
-OWN_FILES = frozenset(_SOURCES | {LIB, VM_FILE, MANIFEST, MANIFEST_PART}
+OWN_FILES = frozenset(_SOURCES | {LIB, VM_FILE, CHECKS_FILE, MANIFEST, MANIFEST_PART}
                       | {n[:-2] + ".o" for n in _SOURCES if n.endswith(".c")})
 
 

@@ -17,7 +17,7 @@ eta_dot, matrices, regressor, plant) are emitted too, for inspection and tests.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import sympy as sp
@@ -38,6 +38,9 @@ class Emitted:
     functions: dict[str, ca.Function]     # name (without prefix) -> Function
     layouts: dict[str, Layout]            # law -> layout
     stage_names: dict[str, dict[str, str]]  # law -> {pre, mid, post, out} -> function name
+    #: law -> closed_loop_<tag>: one agent's closed loop with its neighbours held (the
+    #: runtime's stiffness checks; serialised beside the artifact, never compiled)
+    checks: dict[str, ca.Function] = field(default_factory=dict)
 
 
 def _trig_expanded(m) -> sp.Matrix:
@@ -142,16 +145,16 @@ def emit(d: Derivation) -> Emitted:
     fns: dict[str, ca.Function] = {"law_core": core, "transverse": b.transverse(),
                                    "eta_dot": b.eta_dot(core)}
     laws = LAWS_BY_FORM[spec.form]
-    layouts, stages = {}, {}
+    layouts, stages, checks = {}, {}, {}
     for law in laws:
         L = make_layout(spec, law)
         layouts[law] = L
-        names = _stage_functions(b, L, core, fns)
+        names = _stage_functions(b, L, core, fns, checks)
         stages[law] = names
     fns["leader"] = _leader(b, layouts[laws[0]])
     if b.form_a:
         fns.update(_dynamics_blocks(b, layouts["adaptive"]))
-    return Emitted(fns, layouts, stages)
+    return Emitted(fns, layouts, stages, checks)
 
 
 def _agent_env(b: _Builder, s: ca.SX, c: ca.SX, t: ca.SX):
@@ -186,7 +189,8 @@ def _pack(L: Layout, part: str, **values: ca.SX) -> ca.SX:
                         for k, size in L.entries(part) if size])
 
 
-def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> dict[str, str]:
+def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
+                     checks: dict | None = None) -> dict[str, str]:
     spec, n, d = b.spec, b.n, b.d
     size = {"s": L.ns, "e": n, "ed": n, "t": 1, "c": L.nc, "g": L.ng}
     inp = {k: ca.SX.sym(k, size[k]) for k in abi.STAGE_INPUTS}
@@ -291,9 +295,39 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict) -> di
         names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}"}
     fns[f"out_{tag}"] = ca.Function(f"out_{tag}", args, [outv], argn, ["out"])
     fns[f"gam_{tag}"] = ca.Function(f"gam_{tag}", args, [gam], argn, ["gamma"])
+    if checks is not None:
+        M_t = (matrix_to_casadi(sp.Matrix(d.dynamics.M_tilde), envh) if b.form_a and L.dynamic
+               else ca.SX.zeros(2, 2))
+        checks[L.law] = _closed_loop(tag, L, inp, z_ex, sdot,
+                                     zdot if b.form_a and L.dynamic else None, M_t)
     names["out"] = f"out_{tag}"
     names["gam"] = f"gam_{tag}"
     return names
+
+
+def _closed_loop(tag: str, L: Layout, inp: dict, z_ex: ca.SX, sdot: ca.SX,
+                 zdot: ca.SX | None, M_t: ca.SX) -> ca.Function:
+    """closed_loop_<tag>(s, r, rd, t, c, g, w) -> (J, sdot, M~): one agent's closed-loop
+    right-hand side with its neighbours held and its exact Jacobian J = d sdot / ds.
+
+    With the neighbours (and the leader) frozen, e = w (z - c) - r and e' = w z' - rd,
+    where w = sum_i a_ji + b_j, r = sum_i a_ji (z_i - c_i) + b_j x_d and rd = sum_i a_ji z_i'
+    + b_j x_d' (docs/math.md, section 5): the plant, the law, beta' and a_hat' of one agent
+    as one function of its own state. M~ (dynamic laws; else 0) is for the modes' names."""
+    s, e, ed = inp["s"], inp["e"], inp["ed"]
+    n = e.numel()
+    r, rd, w = ca.SX.sym("r", n), ca.SX.sym("rd", n), ca.SX.sym("w")
+    e_cl = w * z_ex - r
+    if zdot is not None:
+        ed_cl = w * ca.substitute(zdot, e, e_cl) - rd
+        f_cl = ca.substitute([sdot], [e, ed], [e_cl, ed_cl])[0]
+    else:
+        f_cl = ca.substitute(sdot, e, e_cl)
+    M_cl = ca.substitute(_vec(M_t), e, e_cl)
+    J = ca.jacobian(f_cl, s)
+    ins = [s, r, rd, inp["t"], inp["c"], inp["g"], w]
+    return ca.Function(f"closed_loop_{tag}", ins, [J, f_cl, M_cl],
+                       ["s", "r", "rd", "t", "c", "g", "w"], ["J", "sdot", "M_tilde"])
 
 
 def _clip(w: ca.SX, limits, g: ca.SX, L: Layout, entry: str) -> ca.SX:

@@ -67,6 +67,11 @@ class Summary:
     #: did not count them)
     messages_lost: int | None = None
     messages: int | None = None
+    #: the closed loop's checks (runtime/closedloop.py): summary.json's stiffness.closed_loop
+    #: (peak dt * rho, its mode, agent and t) and ``transient`` (per agent at t = 0)
+    closed_loop: dict | None = None
+    #: --check-dt: the step-error estimate (runtime/dtcheck.py), summary.json's dt_check
+    dt_check: dict | None = None
 
     @property
     def lost_fraction(self) -> float | None:
@@ -102,7 +107,13 @@ class Summary:
             "max_final_z_error": self.max_final_z_error,
             **({"agent_statistics": self.agents.statistics(), "agents_file": AGENTS_FILE}
                if self.large else {"agents": self.agents.entries()}),
-            "stiffness": self.stiffness.to_dict(), "warnings": list(self.warnings),
+            "stiffness": {**self.stiffness.to_dict(),
+                          **({"closed_loop": self.closed_loop.get("closed_loop")}
+                             if self.closed_loop is not None else {})},
+            **({"transient": self.closed_loop["transient"]}
+               if self.closed_loop is not None and "transient" in self.closed_loop else {}),
+            **({"dt_check": self.dt_check} if self.dt_check is not None else {}),
+            "warnings": list(self.warnings),
             "threads": self.threads, "flags": list(self.flags),
             "inertia_parameters": list(self.inertia_parameters),
             "max_beta_step": self.max_beta_step,
@@ -189,7 +200,8 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
               complete: bool, reason: str | None, backend: str, artifact: str,
               delta: np.ndarray, stiffness: Stiffness, warnings: list[str], threads: int,
               flags: list[str], max_beta_step: float | None = None,
-              messages_lost: int | None = None, messages: int | None = None) -> Summary:
+              messages_lost: int | None = None, messages: int | None = None,
+              closed_loop: dict | None = None) -> Summary:
     """The summary of ``data`` (the recorded arrays of a run of ``spec`` under ``law``);
     ``messages_lost`` and ``messages`` are the engine's counts of the network's messages
     over the steps simulated (summary.json's network.lost_fraction; null when None)."""
@@ -242,7 +254,7 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         has_position=isinstance(spec.model, FormA) and spec.model.position is not None,
         network=network_summary(spec, data["t"], ex, ez),
         messages_lost=None if messages_lost is None else int(messages_lost),
-        messages=None if messages is None else int(messages))
+        messages=None if messages is None else int(messages), closed_loop=closed_loop)
 
 
 def network_summary(spec: Spec, t: np.ndarray, ex: np.ndarray, ez: np.ndarray

@@ -18,13 +18,15 @@ class StopKind(str, Enum):
     NONFINITE = "non-finite state"
     EVALUATION = "evaluation failure"
     OUTSIDE = "left the model's domain"
+    STEP = "step too large for the closed loop"
     SIGINT = "SIGINT"
     SIGTERM = "SIGTERM"
 
     @property
     def failure(self) -> bool:
         """The state or the law went wrong (as against a complete run or a signal)."""
-        return self in (StopKind.NONFINITE, StopKind.EVALUATION, StopKind.OUTSIDE)
+        return self in (StopKind.NONFINITE, StopKind.EVALUATION, StopKind.OUTSIDE,
+                        StopKind.STEP)
 
     @property
     def signal(self) -> bool:
@@ -40,6 +42,9 @@ class StopReason:
     t: float
     agent: str | None = None
     detail: str | None = None        # OUTSIDE: "theta = 1.41 is not in [-1.4, 1.4]"
+    #: STEP: the engine's own finding when the closed-loop check explained it (e.g.
+    #: "non-finite state at t = 0.004 s"), else None
+    symptom: str | None = None
 
     @property
     def complete(self) -> bool:
@@ -51,6 +56,10 @@ class StopReason:
         if self.kind is StopKind.OUTSIDE:
             return (f"agent {self.agent} left the model's domain at t = {self.t:.6g} s: "
                     f"{self.detail}")
+        if self.kind is StopKind.STEP:
+            text = (f"the step is too large for the closed loop at t = {self.t:.6g} s, "
+                    f"agent {self.agent}, mode {self.detail}")
+            return text + (f" (then: {self.symptom})" if self.symptom else "")
         if self.kind.failure:
             return f"{self.kind.value} at t = {self.t:.6g} s in agent {self.agent}"
         if self.kind.signal:
@@ -66,8 +75,12 @@ class Advice:
     """A warning from the checks before the loop, with the figures behind it.
 
     ``cause`` is ``"stiffness"`` (dt times the estimated closed-loop rate is beyond RK4's
-    stable range) or ``"turn rate"`` (beta' at t = 0 turns too far per step); ``figure`` is
-    dt * rate or the radians per step, ``rate`` the rate (1/s or rad/s)."""
+    stable range), ``"closed loop"`` (dt times the spectral radius of an agent's closed-loop
+    Jacobian is beyond RK4's boundary: ``agent``, ``mode``, ``boundary``), ``"turn rate"``
+    (beta' at t = 0 turns too far per step) or ``"transient"`` (the demand or the Lyapunov
+    parts at t = 0: ``note`` holds the text); ``figure`` is dt * rate or the radians per
+    step, ``rate`` the rate (1/s or rad/s). Every Advice of one run proposes the same
+    ``suggested_dt`` (``unify_steps``): a round divisor of t_final."""
 
     cause: str
     figure: float
@@ -75,6 +88,10 @@ class Advice:
     suggested_dt: float
     suggested_floor: float | None = None
     t: float = 0.0                      # turn rate: when beta' was that fast
+    agent: str | None = None            # closed loop: the agent and the mode
+    mode: str | None = None
+    boundary: float | None = None       # closed loop: RK4's boundary on the mode's ray
+    note: str | None = None             # transient: the warning's text
 
     @property
     def shown_dt(self) -> float:
@@ -84,6 +101,14 @@ class Advice:
 
     @property
     def text(self) -> str:
+        if self.cause == "transient":
+            return f"transient: {self.note}"
+        if self.cause == "closed loop":
+            when = "0" if self.t == 0 else f"{self.t:.4g} s"
+            return (f"stiffness: the closed loop of agent {self.agent} at t = {when} has dt * "
+                    f"rho = {self.figure:.3g} (rho {self.rate:.3g}/s, mode {self.mode}), beyond "
+                    f"RK4's stable boundary {self.boundary:.3g}; try --dt "
+                    f"{self.suggested_dt:.6g}")
         if self.cause == "stiffness":
             text = (f"stiffness: dt * rate = {self.figure:.2f} (rate {self.rate:.3g}/s) is "
                     f"beyond RK4's stable range (~2.5); try --dt {self.suggested_dt:.6g}")
@@ -97,6 +122,24 @@ class Advice:
 
     def __str__(self) -> str:
         return self.text
+
+
+def unify_steps(advice: list[Advice], dt: float, t_final: float,
+                extra: tuple[float, ...] = ()) -> tuple[list[Advice], float | None]:
+    """One step for every warning and error of a run: the largest round divisor of t_final
+    (model.limits.nice_step) not above the smallest step any check proposes (``extra``:
+    steps from checks that are not Advice, e.g. the closed loop at the stop); the advice
+    with that step, and the step (None when no check proposes one below dt)."""
+    from dataclasses import replace
+
+    from ..model.limits import nice_step
+    want = [a.suggested_dt for a in advice if a.cause != "transient" and
+            0 < a.suggested_dt < dt] + [s for s in extra if 0 < s < dt]
+    if not want:
+        return advice, None
+    step = nice_step(t_final, min(want))
+    return [replace(a, suggested_dt=step) if a.cause != "transient" else a
+            for a in advice], step
 
 
 class Outcome:

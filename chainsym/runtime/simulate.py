@@ -31,7 +31,7 @@ from .exchange import net_setup
 from .network import message_count
 from .graph import CSRGraph, build_csr
 from .initial import constants, globals_vector, heading_notes, initial_state
-from .outcome import Advice, Outcome, StopKind, StopReason
+from .outcome import Advice, Outcome, StopKind, StopReason, unify_steps
 from .preflight import (Stiffness, check_agents, check_invertible, column_blocks,
                         stiffness_estimate, turn_rate_advice, turn_step_advice)
 from .turns import beta_rate as _beta_rate, beta_steps as _beta_steps
@@ -71,6 +71,9 @@ class SimulationResult(Outcome):
     stiffness: Stiffness | None = None
     artifact: Artifact | None = None
     advice: list[Advice] = field(default_factory=list)
+    #: the one step every warning and error of the run proposes (None: no check asks for
+    #: a smaller one)
+    suggested_dt: float | None = None
 
 
 def _empty_graph() -> CSRGraph:
@@ -142,26 +145,64 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     if res.status != OK:
         raise SimulationError("the initial state gives a non-finite control",
                               "check the initial states and eps")
+    watch = _closed_loop(run)
+    if watch is not None:
+        first = watch.at(0)
+        if first is not None and first.beyond:
+            advice.append(_closed_loop_advice(run, first))
+        advice += transient_advice(run, watch)
     rec.take(0, 0)
     stop, wall = _loop(run, rec, latch, _progress(spec.simulation.steps, quiet,
-                                                  progress_stream))
+                                                  progress_stream), watch)
     data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
     artifact = run.artifact
     beta_step, beta_t = _beta_steps(run, data) if spec.m else (0.0, 0.0)
     late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
     if late is not None and not any(a.cause == "turn rate" for a in advice):
         advice.append(late)
+    extra = ()
+    if watch is not None:
+        cause = watch.onset or (watch.peak if watch.peak is not None and watch.peak.beyond
+                                else None)
+        extra = () if cause is None else (cause.step_that_holds(),)
+    advice, one_dt = unify_steps(advice, run.dt, spec.simulation.t_final, extra)
     try:
         summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
                             artifact.backend, str(artifact.path), run.delta, stiff,
                             [a.text for a in advice] + heading_notes(spec), int(threads),
                             list(artifact.manifest.flags), max_beta_step=beta_step,
+                            closed_loop=None if watch is None else watch.to_dict(),
                             **_net_counts(run, rec.steps_done))
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
                               "simulation.record_every, or lower --t-final") from None
-    return SimulationResult(data, summary, stop, stiff, artifact, advice)
+    return SimulationResult(data, summary, stop, stiff, artifact, advice, one_dt)
+
+
+def _closed_loop(run):
+    """The run's closed-loop checks (runtime/closedloop.py), None without agents or when
+    the artifact has no closed-loop function."""
+    from .closedloop import ClosedLoop, load_closed_loop
+    if not run.spec.m:
+        return None
+    fn = load_closed_loop(run.artifact, run.law)
+    return None if fn is None else ClosedLoop(run, fn)
+
+
+def _closed_loop_advice(run, s) -> Advice:
+    return Advice("closed loop", s.dt_rho, s.rho, s.step_that_holds(), t=s.t,
+                  agent=run.spec.agents.names[s.agent], mode=s.mode, boundary=s.boundary)
+
+
+def transient_advice(run, watch) -> list[Advice]:
+    """The transient's cost at t = 0 (runtime/transient.py): warnings, and the per-agent
+    figures kept on ``watch.transient`` for the summary."""
+    from .transient import transient
+    rows, notes = transient(run, watch)
+    watch.transient = rows
+    return [Advice("transient", 0.0, 0.0, run.dt, note=n) for n in notes]
+
 
 @dataclass
 class _Run:
@@ -248,12 +289,32 @@ def _first_outputs(run: _Run):
         res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
     return res
 
-def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, float]:
+#: the last finite state is kept for teams whose state has at most this many numbers: a
+#: copy of S before each engine call (about CALL_SECONDS of work) lets a failing call be
+#: run again up to the step before the failure
+SNAPSHOT_NUMBERS = 1 << 20
+#: the closed-loop checks run at about this many of the recorded samples, evenly spread,
+#: and at every sample once dt * rho has come within HOT_RATIO of RK4's boundary
+WATCH_SAMPLES = 200
+HOT_RATIO = 0.3
+#: the run is stopped when dt * rho is beyond RK4's boundary at this many checked samples
+#: in a row, or beyond FAR_RATIO times it at one (a brief excursion just past the boundary
+#: is survived: the car-like robot at dt = 1e-6 passes 1.1 times it and completes)
+BEYOND_CHECKS = 3
+FAR_RATIO = 2.0
+
+
+def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
+          watch=None) -> tuple[StopReason, float]:
     """Integrate from sample to sample; returns why the loop stopped and its wall time.
 
     Python is entered between engine calls only: one call per recorded sample, a long gap
     between samples cut into calls of about CALL_SECONDS each (see _Pacer). A signal stops
-    the loop at the step reached, which is recorded."""
+    the loop at the step reached, which is recorded. A failing call (non-finite state,
+    outside model.domain) is run again from a copy of its starting state up to the step
+    before the failure, whose state (the last finite one) is recorded; the closed-loop
+    checks (``watch``) at recorded samples stop the run when dt * rho passes RK4's
+    boundary, and name the step as the cause of a failure they explain."""
     spec, eng, dt, m = run.spec, run.eng, run.dt, run.spec.m
     S, sd, out, xd_out, xd_max = run.S, run.sd, run.out, run.xd_out, run.xd_max
     samples = rec.samples
@@ -261,12 +322,18 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
     step = 0                  # the step the state S (and out, xd_out) is at
     res = None
     pace = _Pacer(20_000 // max(1, m))
+    net = spec.network
+    keep = S.size <= SNAPSHOT_NUMBERS and not (net is not None and net.exchanges)
+    stride = max(1, -(-(len(samples) - 1) // WATCH_SAMPLES))
+    hot, beyond = False, 0
     t0 = time.perf_counter()
     try:
         for k in range(1, len(samples)):
             target = samples[k]
             while step < target and not latch.pending:
                 nst = min(pace.n, target - step)
+                if keep:
+                    S0, sd0 = S.copy(), sd.copy()
                 t1 = time.perf_counter()
                 res = eng.run(step, nst, S, sd, out, xd_out, xd_max)
                 pace.update(nst, time.perf_counter() - t1)
@@ -282,9 +349,21 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
                 if res.status == OUTSIDE:
                     stop = StopReason(StopKind.OUTSIDE, tbad, who,
                                       _outside(run, S, res.bad_agent))
-                    break
-                kind = StopKind.NONFINITE if res.status == NONFINITE else StopKind.EVALUATION
-                stop = StopReason(kind, tbad, who)
+                else:
+                    kind = (StopKind.NONFINITE if res.status == NONFINITE
+                            else StopKind.EVALUATION)
+                    stop = StopReason(kind, tbad, who)
+                onset = None
+                if keep and res.bad_step > step:
+                    onset = _onset(run, watch, S0, sd0, step, res.bad_step - 1)
+                    S[:], sd[:] = S0, sd0
+                    last = res.bad_step - 1
+                    again = eng.run(step, last - step, S, sd, out, xd_out, xd_max)
+                    if again.status == OK:
+                        step = last
+                        if step > samples[rec.done_k]:
+                            rec.take(k, step)
+                stop = _explain(run, watch, stop, step, onset)
                 break
             if step < target:                     # a signal: stop at the step reached
                 stop = StopReason(StopKind(latch.take()), step * dt)
@@ -292,12 +371,71 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar) -> tuple[StopReason, 
                     rec.take(k, step)
                 break
             rec.take(k, target)
+            if watch is not None and (hot or k % stride == 0 or k == len(samples) - 1):
+                st = watch.at(target)
+                hot = st is not None and st.ratio > HOT_RATIO
+                beyond = beyond + 1 if st is not None and st.beyond else 0
+                if beyond >= BEYOND_CHECKS or (st is not None and st.ratio > FAR_RATIO):
+                    stop = _step_stop(run, watch.onset or st)
+                    break
     finally:
         wall = time.perf_counter() - t0
         if bar is not None:
             bar.close()
     run.step = step
     return stop, wall
+
+
+def _step_stop(run: _Run, st, symptom: str | None = None) -> StopReason:
+    detail = (f"{st.mode}: dt * rho = {st.dt_rho:.3g} (rho {st.rho:.3g}/s) is beyond RK4's "
+              f"stable boundary {st.boundary:.3g}")
+    return StopReason(StopKind.STEP, st.t, run.spec.agents.names[st.agent], detail, symptom)
+
+
+def _explain(run: _Run, watch, stop: StopReason, step: int, onset=None) -> StopReason:
+    """A failure the closed-loop check explains (dt * rho beyond RK4's boundary before it,
+    at ``onset`` or at the last finite state ``step``) becomes a STEP stop naming the
+    onset and keeping the engine's finding as a symptom."""
+    if watch is None:
+        return stop
+    st = watch.onset or onset or watch.at(step)
+    if st is None or not st.beyond:
+        return stop
+    watch.onset = st
+    if watch.peak is None or st.ratio > watch.peak.ratio:
+        watch.peak = st
+    return _step_stop(run, st, stop.text)
+
+
+def _onset(run: _Run, watch, S0: np.ndarray, sd0: np.ndarray, step0: int, last: int):
+    """The first step in (step0, last] at which dt * rho is beyond RK4's boundary (found by
+    bisection, running the engine again from the copy (S0, sd0) at step0), as a Stiff; None
+    when it is not beyond at ``last`` either. The engine's buffers are left to the caller."""
+    if watch is None or last <= step0:
+        return None
+    S, sd = run.S, run.sd
+
+    def probe(p: int):
+        S[:], sd[:] = S0, sd0
+        if run.eng.run(step0, p - step0, S, sd, run.out, run.xd_out, run.xd_max).status != OK:
+            return None
+        return watch.probe(p)
+
+    top = probe(last)
+    if top is None or not top.beyond:
+        return None
+    lo, hi = step0, last                  # beyond at hi, not known to be at lo
+    found = top
+    for _ in range(64):
+        if hi - lo <= 1:
+            break
+        mid = (lo + hi) // 2
+        st = probe(mid)
+        if st is not None and st.beyond:
+            hi, found = mid, st
+        else:
+            lo = mid
+    return found
 
 
 def _outside(run: _Run, S: np.ndarray, j: int) -> str:
