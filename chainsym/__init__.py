@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import importlib
 
-from .errors import BuildError, ChainsymError, OutputError, SimulationError, SpecError
+from .errors import (BuildError, ChainsymError, ChainsymWarning, OutputError, SimulationError,
+                     SpecError)
 
 __version__ = "0.1.0"
 
@@ -32,7 +33,8 @@ _LAZY = {
     "sweep": "sweeps.execute", "as_columns": "sweeps.store",
 }
 
-__all__ = sorted([*_LAZY, "ChainsymError", "SpecError", "BuildError", "SimulationError",
+__all__ = sorted([*_LAZY, "ChainsymError", "ChainsymWarning", "SpecError", "BuildError",
+                  "SimulationError",
                   "OutputError", "__version__"])
 
 

@@ -81,10 +81,18 @@ class BuildError(ChainsymError):
 
 
 class SimulationError(ChainsymError):
-    """The simulation stopped (non-finite state, singular matrix, interruption)."""
+    """The simulation stopped (non-finite state, singular matrix, a step too large for the
+    closed loop). ``result`` is the partial result when the API raised it for a run that
+    did not complete (``chainsym.simulate``), else None."""
 
     exit_status = 3
     kind = "simulation error"
+    result = None
+
+
+class ChainsymWarning(UserWarning):
+    """A check's warning (stiffness, transient, unused setting), issued through Python's
+    ``warnings`` by the API besides being kept in the result."""
 
 
 class OutputError(ChainsymError):
@@ -98,6 +106,7 @@ class Interruption(ChainsymError):
     """SIGINT or SIGTERM stopped the command; the message says what was kept."""
 
     kind = "interrupted"
+    result = None
 
     def __init__(self, signame: str, message: str, hint: str | None = None):
         super().__init__(message, hint)

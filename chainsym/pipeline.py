@@ -117,17 +117,83 @@ class Result(Outcome):
 
 
 def simulate(spec, law: str | None = None, backend: str = "compiled", threads: int = 1,
-             fast_math: bool = False, artifact=None) -> Result:
-    """Build (unless ``artifact`` is given) and run ``spec`` under ``law`` (default: the
-    spec's). A run that stops early (non-finite state, interruption) returns a Result with
-    ``complete`` False and the data up to that point."""
+             fast_math: bool = False, artifact=None, *, t_final: float | None = None,
+             dt: float | None = None, check_dt: bool = False,
+             allow_incomplete: bool = False) -> Result:
+    """Build (unless ``artifact`` is given) and run ``spec`` under ``law``.
+
+    Parameters
+    ----------
+    spec : Spec
+        From ``load_spec``.
+    law : {"kinematic", "adaptive", "robust"}, optional
+        Default: the spec's ``controller.law``.
+    backend : {"compiled", "vm"}
+    threads : int
+        OpenMP threads over agents (used from 256 agents on; results are identical).
+    fast_math : bool
+        Build with -ffast-math (compiled backend).
+    artifact : Artifact, optional
+        An artifact from ``build`` (skips the cache look-up).
+    t_final, dt : float, optional
+        The run's length and step in s (default: the spec's ``simulation``); ``dt`` must
+        divide ``t_final``.
+    check_dt : bool
+        Run again at dt/2 (same recording times) and with the initial state moved by one
+        ulp: ``result.summary.dt_check`` holds the step-error estimate per agent and
+        whether rounding alone moves the run more than the step does.
+    allow_incomplete : bool
+        Return a run that did not complete (``result.complete`` False) instead of raising.
+
+    Returns
+    -------
+    Result
+        The recorded arrays (``data``), the ``summary``, why it stopped (``stop``) and the
+        checks' ``advice``. Every warning is also issued as a ``ChainsymWarning``.
+
+    Raises
+    ------
+    SpecError
+        A bad law, threads, t_final or dt.
+    SimulationError
+        The run did not complete (a non-finite state, an agent outside model.domain, a
+        step too large for the closed loop); the partial Result, with the last finite
+        state, is the exception's ``result``. Not raised with ``allow_incomplete``.
+    Interruption
+        SIGINT or SIGTERM stopped the run (its partial Result is ``result``), unless
+        ``allow_incomplete``.
+    """
+    import warnings
+
+    from .errors import ChainsymWarning, Interruption, SimulationError
+    from .model.limits import override_run
     from .model.vocabulary import require_law
+    from .runtime.outcome import stop_hint
     from .runtime.simulate import simulate as _run
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise SpecError("threads", f"must be a whole number >= 1, got {threads!r}",
                         "pass e.g. threads=2")
+    spec = override_run(spec, t_final=t_final, dt=dt,
+                        names={"t_final": "t_final", "dt": "dt", "record_every": "dt"})
     if artifact is None:
         artifact = build(spec, backend=backend, fast_math=fast_math)
-    res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
-    return Result(spec, law, res.data, res.summary, res.stop, list(res.advice))
+    res = _run(spec, law, artifact=artifact, threads=threads, quiet=True,
+               check_dt=bool(check_dt))
+    result = Result(spec, law, res.data, res.summary, res.stop, list(res.advice))
+    for text in res.summary.warnings:
+        warnings.warn(text, ChainsymWarning, stacklevel=2)
+    if not result.complete and not allow_incomplete:
+        message = (f"simulation stopped: {res.stop.text}; the partial results (up to the last "
+                   f"finite state, t = {res.summary.t_reached:.6g} s) are this error's "
+                   "result")
+        if res.stop.kind.signal:
+            err = Interruption(res.stop.kind.value, message)
+        else:
+            err = SimulationError(message, stop_hint(res.stop, res.advice, law,
+                                                     spec.simulation.dt, res.suggested_dt,
+                                                     api=True)
+                                  + "; or pass allow_incomplete=True to get it returned")
+        err.result = result
+        raise err
+    return result

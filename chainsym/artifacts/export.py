@@ -104,7 +104,10 @@ def test_vectors(spec, d, law_fn, progress=None) -> tuple[list[tuple[int, list, 
     every = max(1, steps // SAMPLES)
     short = spec.with_simulation(t_final=steps * sim.dt, record_every=every)
     art = build(short, backend="vm")
-    res = simulate(short, "kinematic", backend="vm", artifact=art)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = simulate(short, "kinematic", backend="vm", artifact=art, allow_incomplete=True)
     data = res.data
     L = make_layout(spec, "kinematic")
     em = emit(d)

@@ -137,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "256 agents on, with results identical to one thread")
     sm.add_argument("--fast-math", action="store_true", dest="fast_math", help=FAST_HELP)
     sm.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    sm.add_argument("--check-dt", action="store_true", dest="check_dt",
+                    help="run again at dt/2 (same recording times) and with the initial "
+                         "state moved by one ulp: summary.json's dt_check holds the step "
+                         "error estimate per agent and the rounding-sensitivity flag")
     sm.add_argument("--quiet", action="store_true", help="print only the last line")
     sm.set_defaults(func=cmd_simulate)
 

@@ -7,7 +7,6 @@ figures), 130/143 a signal.
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 from ..errors import SimulationError, SpecError
 from ..model.team import LARGE_TEAM
 from ..model.vocabulary import require_law
-from ..runtime.outcome import StopKind
+from ..runtime.outcome import stop_hint
 from .build import build_artifact
 from .common import load, table
 
@@ -23,44 +22,10 @@ from .common import load, table
 def _overrides(spec, args):
     """The spec with --t-final, --dt and --record-every applied, held to the spec's own
     limits (steps, recorded memory): a SpecError names the flag."""
-    from ..model.limits import check_run_size, dividing_step, step_remainder
-    flags = {"t_final": "--t-final", "dt": "--dt", "record_every": "--record-every"}
-    changes = {}
-    for key in ("t_final", "dt"):
-        val = getattr(args, key)
-        if val is not None:
-            if not math.isfinite(val) or val <= 0:
-                raise SpecError(flags[key], f"must be a positive number, got {val}",
-                                "give e.g. --dt 1e-3" if key == "dt" else
-                                "give e.g. --t-final 20")
-            changes[key] = val
-    if args.record_every is not None:
-        if args.record_every < 1:
-            raise SpecError("--record-every", "must be a whole number >= 1", "give e.g. 10")
-        changes["record_every"] = args.record_every
-    if not changes:
-        return spec
-    sim = spec.simulation
-    t_final = changes.get("t_final", sim.t_final)
-    dt = changes.get("dt", sim.dt)
-    record_every = changes.get("record_every", sim.record_every)
-    steps_flag = flags["t_final"] if "t_final" in changes else flags["dt"]
-    end = step_remainder(t_final, dt)
-    if end is not None:
-        flag = "--dt" if "dt" in changes else "--t-final"
-        raise SpecError(flag, f"dt = {dt:g} s does not divide t_final = {t_final:g} s (a "
-                        f"whole number of steps ends at t = {end:.6g} s)",
-                        f"give --dt {dividing_step(t_final, dt):.6g}, which divides it"
-                        if flag == "--dt" else f"give a --t-final that is a multiple of "
-                        f"dt = {dt:g}, e.g. {max(1, round(t_final / dt)) * dt:g}")
-    if dt > t_final:
-        raise SpecError("--dt" if "dt" in changes else "--t-final",
-                        "the step is longer than the run", "give a smaller --dt")
-    check_run_size(t_final, dt, record_every, spec.model, spec.m,
-                   paths={"steps": steps_flag,
-                          "record_every": flags["record_every"] if "record_every" in changes
-                          else steps_flag})
-    return spec.with_simulation(**changes)
+    from ..model.limits import override_run
+    return override_run(spec, args.t_final, args.dt, args.record_every,
+                        names={"t_final": "--t-final", "dt": "--dt",
+                               "record_every": "--record-every"})
 
 
 def _threads(text: str) -> int:
@@ -108,7 +73,8 @@ def cmd_simulate(args) -> int:
     # SIGINT and SIGTERM are acted on between engine calls during the run, and held from
     # its end until the results are in place (then: exit 130/143, the results kept)
     with SignalLatch() as latch:
-        res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet)
+        res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet,
+                       check_dt=bool(getattr(args, "check_dt", False)))
         for advice in res.advice:
             print(f"warning: {advice.text}", file=sys.stderr)
         for text in res.summary.warnings[len(res.advice):]:   # found by the run itself
@@ -125,7 +91,8 @@ def cmd_simulate(args) -> int:
         doc["options"] = {"law": law, "t_final": args.t_final, "dt": args.dt,
                           "record_every": args.record_every, "backend": args.backend,
                           "threads": args.threads, "fast_math": bool(args.fast_math),
-                          "no_plots": bool(args.no_plots)}
+                          "no_plots": bool(args.no_plots),
+                          "check_dt": bool(getattr(args, "check_dt", False))}
         write_results(out_dir, res.data, doc, plots, agents=res.summary.agent_arrays())
         late = latch.take()
     s = res.summary
@@ -134,19 +101,16 @@ def cmd_simulate(args) -> int:
         if s.lost_fraction is not None:
             print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
                   f"({100 * s.lost_fraction:.3g} %)")
-    print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s.t_reached:g} s, "
+    last = "" if res.complete else " (the last finite state)"
+    print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s.t_reached:g} s{last}, "
           f"{s.steps} steps in {s.wall_time_s:.2f} s; results in {out_dir}")
     if not res.complete:
         message = (f"simulation stopped: {res.stop.text}; partial results saved in {out_dir} "
                    "(summary.json says complete: false)")
         if res.stop.kind.signal:
             raise Interruption(res.stop.kind.value, message)
-        if res.stop.kind is StopKind.OUTSIDE:
-            raise SimulationError(message, "the model holds inside model.domain only: start "
-                                  "the agents nearer the leader, keep the leader inside the "
-                                  "domain, or use gains and eps that keep the transient "
-                                  "smaller")
-        raise SimulationError(message, divergence_hint(res.advice, law, spec.simulation.dt))
+        raise SimulationError(message, stop_hint(res.stop, res.advice, law,
+                                                 spec.simulation.dt, res.suggested_dt))
     if late:
         # the signal came in the run's last engine call or while its results were written
         raise Interruption(late, f"{late} arrived at the end of the run; the complete "
@@ -165,20 +129,9 @@ def _print_agents(agents, shown: int = 20) -> None:
 
 
 def divergence_hint(advice, law: str, dt: float) -> str:
-    """What to try after a failure: the smallest step the advice suggests (as its warning
-    showed it) when below dt, else a quarter of dt; more smoothing; and for the dynamic laws
-    an invertible B~ and M~."""
-    suggested = [a.shown_dt for a in advice if 0 < a.shown_dt < dt]
-    if suggested:
-        text = f"try --dt {min(suggested):.6g} (the stiffness estimate)"
-    else:
-        text = f"try a smaller --dt (e.g. {dt / 4:.6g})"
-    text += " or a larger controller.smoothing.floor"
-    if law != "kinematic":
-        text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "
-                 "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
-    return text
-
+    """What to try after a failure (runtime.outcome.divergence_hint)."""
+    from ..runtime.outcome import divergence_hint as hint
+    return hint(advice, law, dt)
 
 
 def cmd_animate(args) -> int:

@@ -115,3 +115,52 @@ def nice_step(t_final: float, dt_max: float) -> float:
                 return v
     return dividing_step(t_final, dt_max)
 
+
+
+def override_run(spec, t_final: float | None = None, dt: float | None = None,
+                 record_every: int | None = None, names: Mapping[str, str] | None = None):
+    """``spec`` with the run's t_final, dt and record_every changed (None: kept), held to
+    the spec's own limits (a divisor step, steps, recorded memory). ``names`` says how the
+    caller names each setting in a SpecError (the CLI: --t-final, --dt, --record-every;
+    the API: its keywords); a fix naming a step proposes one that divides t_final."""
+    names = {"t_final": "t_final", "dt": "dt", "record_every": "record_every",
+             **(names or {})}
+    flag = names.get
+    changes = {}
+    for key, val in (("t_final", t_final), ("dt", dt)):
+        if val is not None:
+            if isinstance(val, bool) or not isinstance(val, (int, float)) \
+                    or not math.isfinite(val) or val <= 0:
+                raise SpecError(flag(key), f"must be a positive number, got {val!r}",
+                                f"give e.g. {flag(key)} 1e-3" if key == "dt" else
+                                f"give e.g. {flag(key)} 20")
+            changes[key] = float(val)
+    if record_every is not None:
+        if isinstance(record_every, bool) or not isinstance(record_every, int) \
+                or record_every < 1:
+            raise SpecError(flag("record_every"), "must be a whole number >= 1",
+                            "give e.g. 10")
+        changes["record_every"] = record_every
+    if not changes:
+        return spec
+    sim = spec.simulation
+    t_final = changes.get("t_final", sim.t_final)
+    dt = changes.get("dt", sim.dt)
+    record_every = changes.get("record_every", sim.record_every)
+    steps_flag = flag("t_final") if "t_final" in changes else flag("dt")
+    end = step_remainder(t_final, dt)
+    if end is not None:
+        which = "dt" if "dt" in changes else "t_final"
+        raise SpecError(flag(which), f"dt = {dt:g} s does not divide t_final = {t_final:g} s "
+                        f"(a whole number of steps ends at t = {end:.6g} s)",
+                        f"give {flag('dt')} {nice_step(t_final, dt):.6g}, which divides it"
+                        if which == "dt" else f"give a {flag('t_final')} that is a multiple "
+                        f"of dt = {dt:g}, e.g. {max(1, round(t_final / dt)) * dt:g}")
+    if dt > t_final:
+        raise SpecError(flag("dt") if "dt" in changes else flag("t_final"),
+                        "the step is longer than the run", f"give a smaller {flag('dt')}")
+    check_run_size(t_final, dt, record_every, spec.model, spec.m,
+                   paths={"steps": steps_flag,
+                          "record_every": flag("record_every") if "record_every" in changes
+                          else steps_flag})
+    return spec.with_simulation(**changes)

@@ -150,27 +150,33 @@ class ClosedLoop:
             return eng.net.graphs[eng.net.graph_at(step)]
         return self.run.graph
 
+    def _coupling(self, G):
+        """The graph's (A, b, w = sum_i a_ji + b_j), kept per graph."""
+        key = id(G)
+        if key not in self._maps:
+            A = G.scipy()
+            self._maps[key] = (A, G.b, np.asarray(A.sum(axis=1)).ravel() + G.b)
+        return self._maps[key]
+
     def evaluate(self, step: int, S: np.ndarray | None = None) -> dict:
         """Per checked agent at step ``step``: J's eigenvalues, sdot and M~."""
         run, L = self.run, self.run.L
         n, m = L.n, run.spec.m
         S = run.S if S is None else S
         t = step * run.dt
-        G = self._graph(step)
+        A, b, w = self._coupling(self._graph(step))
         xd, xdd = run.xd_out[:n], run.xd_out[n:]
         zeros = np.zeros((n, m))
         T = np.full((1, m), t)
         Gl = np.tile(run.glob[:, None], (1, m))
         Z = np.asarray(self._map(self.pre, m)(*abi.stage_args(
             s=S.T, e=zeros, ed=zeros, t=T, c=run.C.T, g=Gl)))       # n x m
-        A = G.scipy()
-        w = np.asarray(A.sum(axis=1)).ravel() + G.b
-        r = A @ Z.T + np.outer(G.b, xd)                                 # m x n
+        r = A @ Z.T + np.outer(b, xd)                                   # m x n
         if L.dynamic:
             E = Z.T * w[:, None] - r
             ZD = np.asarray(self._map(self.mid, m)(*abi.stage_args(
                 s=S.T, e=E.T, ed=zeros, t=T, c=run.C.T, g=Gl)))
-            rd = A @ ZD.T + np.outer(G.b, xdd)
+            rd = A @ ZD.T + np.outer(b, xdd)
         else:
             rd = np.zeros_like(r)
         idx = np.arange(m) if self.idx is None else self.idx

@@ -158,3 +158,41 @@ class Outcome:
     @property
     def warnings(self) -> list[str]:
         return [a.text for a in self.advice]
+
+
+def stop_hint(stop: StopReason, advice: list[Advice], law: str, dt: float,
+              suggested: float | None = None, api: bool = False) -> str:
+    """The fix for a run that stopped: for a step too large, the one step the run proposes
+    (``suggested``, a divisor of t_final); for an agent outside model.domain, where to
+    start; else the divergence hint (the advice's step, or a quarter of dt)."""
+    flag = "dt=" if api else "--dt "
+    if stop.kind is StopKind.STEP:
+        step = suggested if suggested is not None else dt / 4
+        return (f"give {flag}{step:.6g} (a divisor of t_final at which the mode sits inside "
+                "RK4's stable range where it first left it; the mode grows with the gains, "
+                "Gamma and 1/eps)")
+    if stop.kind is StopKind.OUTSIDE:
+        text = ("the model holds inside model.domain only: start the agents nearer the "
+                "leader, keep the leader inside the domain, or use gains and eps that keep "
+                "the transient smaller")
+        if suggested is not None:
+            text += f"; the checks also propose {flag}{suggested:.6g}"
+        return text
+    return divergence_hint(advice, law, dt, api)
+
+
+def divergence_hint(advice: list[Advice], law: str, dt: float, api: bool = False) -> str:
+    """What to try after a failure: the smallest step the advice suggests (as its warning
+    showed it) when below dt, else a quarter of dt; more smoothing; and for the dynamic laws
+    an invertible B~ and M~."""
+    flag = "dt=" if api else "--dt "
+    suggested = [a.shown_dt for a in advice if a.cause != "transient" and 0 < a.shown_dt < dt]
+    if suggested:
+        text = f"try {flag}{min(suggested):.6g} (the stiffness estimate)"
+    else:
+        text = f"try a smaller {'dt' if api else '--dt'} (e.g. {dt / 4:.6g})"
+    text += " or a larger controller.smoothing.floor"
+    if law != "kinematic":
+        text += (f"; the {law} law also needs B~ and M~ to stay invertible along the path "
+                 "(`chainsym check SPEC` shows min |det B~| and |det M~|)")
+    return text

@@ -113,19 +113,54 @@ def leader_velocity_bound(artifact: Artifact, law: str, L: Layout, spec: Spec, s
 
 def simulate(spec: Spec, law: str | None = None, backend: str = "compiled",
              artifact: Artifact | None = None, threads: int = 1, quiet: bool = True,
-             progress_stream=None) -> SimulationResult:
+             progress_stream=None, check_dt: bool = False) -> SimulationResult:
     """Run the spec's scenario; returns the recorded data whether or not it completed
     (``complete`` is False after a non-finite state or an interruption).
 
     SIGINT and SIGTERM are recorded while the run is set up and acted on between two engine
     calls of about CALL_SECONDS each: during the leader pre-pass (delta: auto) they raise
     Interruption (nothing has been recorded yet); in the main loop they end the run with
-    the data up to the step reached, that step's state included."""
+    the data up to the step reached, that step's state included.
+
+    ``check_dt``: a complete run is repeated at dt/2 (same recording times) and at dt with
+    the initial state moved by one ulp; the summary's ``dt_check`` holds the step-error
+    estimate (runtime/dtcheck.py)."""
     with SignalLatch() as latch:
-        return _simulate(spec, law, backend, artifact, threads, quiet, progress_stream, latch)
+        res = _simulate(spec, law, backend, artifact, threads, quiet, progress_stream, latch)
+        if check_dt:
+            res = _check_dt(res, spec, law, threads, latch)
+        return res
+
+
+def _check_dt(res: SimulationResult, spec, law, threads, latch) -> SimulationResult:
+    """The run with summary.dt_check (and its rounding warning) added."""
+    from dataclasses import replace
+
+    from .dtcheck import dt_check, dt_check_warning
+    law = law or spec.controller.law
+    sim = spec.simulation
+    if not res.complete:
+        check = {"max_error_estimate": None, "agents": {}, "t_worst": None,
+                 "note": "not checked: the run did not complete"}
+    else:
+        try:
+            half_spec = spec.with_simulation(dt=sim.dt / 2, record_every=2 * sim.record_every)
+        except SpecError as exc:
+            check = {"max_error_estimate": None, "agents": {}, "t_worst": None,
+                     "note": f"not checked: the run at dt/2 is too large ({exc.message})"}
+        else:
+            half = _simulate(half_spec, law, None, res.artifact, threads, True, None, latch)
+            nudged = _simulate(spec, law, None, res.artifact, threads, True, None, latch,
+                               nudge=True)
+            check = dt_check(spec, res.artifact.manifest.layout(law), res.data, half.data,
+                             half.complete, nudged.data if nudged.complete else None, sim.dt)
+    warn = dt_check_warning(check)
+    warnings = res.summary.warnings + ((warn,) if warn else ())
+    return replace(res, summary=replace(res.summary, dt_check=check, warnings=warnings))
+
 
 def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
-              latch: SignalLatch) -> SimulationResult:
+              latch: SignalLatch, nudge: bool = False) -> SimulationResult:
     if not 1 <= int(threads) <= max_threads():
         raise SpecError("threads", f"must be between 1 and {max_threads()} (the usable "
                         f"cores times {THREADS_PER_CORE}), got {threads}",
@@ -136,6 +171,9 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     stiff = _stiffness(run)
     advice = [a for a in (stiff.advice(),) if a is not None]
     res = _first_outputs(run)
+    if nudge:                             # --check-dt's rounding run: one ulp up
+        run.S[:] = np.nextafter(run.S, np.inf)
+        res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
     if res.status == OK and spec.m:
         turn = _beta_rate(run.artifact, run.fns, spec, run.L, run.graph, run.S, run.C,
                           run.glob, run.out, run.xd_out)
@@ -156,7 +194,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                                                   progress_stream), watch)
     data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
     artifact = run.artifact
-    beta_step, beta_t = _beta_steps(run, data) if spec.m else (0.0, 0.0)
+    beta_step, beta_t = _beta_steps(run, _before_failure(data, stop)) if spec.m else (0.0, 0.0)
     late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
     if late is not None and not any(a.cause == "turn rate" for a in advice):
         advice.append(late)
@@ -178,6 +216,19 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                               f"{spec.m} agents", "raise --record-every or "
                               "simulation.record_every, or lower --t-final") from None
     return SimulationResult(data, summary, stop, stiff, artifact, advice, one_dt)
+
+
+def _before_failure(data: dict, stop: StopReason) -> dict:
+    """The samples a check of the run's transient may use: a failed run's without the
+    states that were already blowing up (after the onset of a step too large, or the last
+    finite state of another failure)."""
+    if not stop.kind.failure or data["t"].size < 2:
+        return data
+    t = data["t"]
+    keep = int(np.searchsorted(t, stop.t, side="right")) if stop.kind is StopKind.STEP \
+        else t.size - 1
+    keep = max(1, keep)
+    return {k: v[:keep] for k, v in data.items()}
 
 
 def _closed_loop(run):
@@ -295,7 +346,7 @@ def _first_outputs(run: _Run):
 SNAPSHOT_NUMBERS = 1 << 20
 #: the closed-loop checks run at about this many of the recorded samples, evenly spread,
 #: and at every sample once dt * rho has come within HOT_RATIO of RK4's boundary
-WATCH_SAMPLES = 200
+WATCH_SAMPLES = 64
 HOT_RATIO = 0.3
 #: the run is stopped when dt * rho is beyond RK4's boundary at this many checked samples
 #: in a row, or beyond FAR_RATIO times it at one (a brief excursion just past the boundary

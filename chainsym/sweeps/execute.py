@@ -26,9 +26,13 @@ def run_task(spec, law: str, backend: str, spec_name: str, key: str, blob: bytes
     from ..pipeline import simulate
     from .ship import install
     from .store import metric_names
+    import warnings
     try:
         art = install(spec_name, key, blob)
-        res = simulate(spec, law=law, backend=backend, artifact=art)
+        with warnings.catch_warnings():    # a row keeps its reason; workers print nothing
+            warnings.simplefilter("ignore")
+            res = simulate(spec, law=law, backend=backend, artifact=art,
+                           allow_incomplete=True)
     except ChainsymError as exc:
         return {"status": "failed", "reason": f"{exc.kind}: {exc}"}
     row = {k: getattr(res.summary, k) for k in metric_names()}
