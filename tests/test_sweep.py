@@ -115,7 +115,8 @@ def test_local_cluster_sweep_rows_equal_the_runs_done_alone(short, tmp_path, gen
     out = tmp_path / "sweep"
     with LocalCluster(n_workers=2, processes=False, threads_per_worker=1,
                       dashboard_address=None) as cluster, Client(cluster) as client:
-        table = chainsym.sweep(short, SETS, seeds=4, client=client, law="kinematic", out=out)
+        table = chainsym.sweep(short, SETS, seeds=4, client=client, law="kinematic", out=out,
+                               allow_unused=True)
     assert len(table) == 24 and len({r["run_id"] for r in table}) == 24
     assert all(r["status"] == "complete" for r in table)
     rows = _rows(out / "runs.csv")
@@ -201,7 +202,7 @@ def test_real_cluster_with_its_own_cache_a_killed_worker_and_resume(tmp_path, ge
     wcache = tmp_path / "worker-cache"
     procs = []
     spec_args = [str(PAPER), *CLI_SETS, "--set", "simulation.t_final=3", "--seeds", "4",
-                 "--law", "kinematic", "--quiet"]
+                 "--law", "kinematic", "--allow-unused", "--quiet"]
     try:
         procs.append(subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1",
                                        "--port", str(port), "--no-dashboard"],

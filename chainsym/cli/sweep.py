@@ -10,6 +10,8 @@ rows written so far are kept: rerun with --resume).
 from __future__ import annotations
 
 import argparse
+import sys
+import warnings
 from pathlib import Path
 
 from ..errors import Interruption, SimulationError, SpecError
@@ -17,7 +19,7 @@ from .common import load
 
 EXAMPLE = """examples:
   chainsym sweep specs/paper-unicycle.yaml --set controller.eps=0.3,0.5 \\
-      --set 'controller.K=[20,20],[50,50],[80,80]' --seeds 4 --law kinematic \\
+      --set 'controller.K=[20,20],[50,50],[80,80]' --seeds 4 --law adaptive \\
       --set simulation.t_final=2
   writes 24 rows to results/paper-unicycle/sweep/runs.csv and heatmap.png (eps x K)
 
@@ -49,7 +51,25 @@ def add_parser(sub, parents=()) -> None:
     sw.add_argument("--resume", action="store_true",
                     help="keep the rows already in runs.csv and run only the others")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--allow-unused", action="store_true", dest="allow_unused",
+                    help="run a --set path the law does not use (its rows are the same)")
     sw.set_defaults(func=cmd_sweep)
+
+
+def refuse_unused(values, law: str, form: str, where: str, allow: bool) -> None:
+    """A SpecError for swept paths the law does not read (model/usage.py), unless ``allow``
+    (then a warning on stderr)."""
+    from ..model.usage import unused_by, unused_message
+    items = unused_by(list(values), law, form)
+    if not items:
+        return
+    text = unused_message(items, law)
+    if allow:
+        print(f"warning: {text}: its rows are the same", file=sys.stderr)
+        return
+    raise SpecError(where, f"{text}: every row would be the same",
+                    f"sweep a field the {law} law uses, pick the law that uses it with --law, "
+                    "or pass --allow-unused")
 
 
 def cmd_sweep(args) -> int:
@@ -67,7 +87,10 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise SpecError("--workers", f"must be >= 1, got {args.workers}", "give e.g. 2")
     law = args.law or spec.controller.law
-    combinations(spec, values, seeds)          # every combination validated before any run
+    refuse_unused(values, law, spec.form, "--set", bool(args.allow_unused))
+    with warnings.catch_warnings():            # named once, above
+        warnings.simplefilter("ignore")
+        combinations(spec, values, seeds)      # every combination validated before any run
     out = Path(args.out) if args.out else Path("results") / spec.name / "sweep"
     client = None
     if args.scheduler != "local":
@@ -75,7 +98,7 @@ def cmd_sweep(args) -> int:
     try:
         table = sweep(spec, values, seeds=seeds, client=client, law=law, out=out,
                       backend=args.backend, resume=args.resume, workers=args.workers,
-                      progress=not args.quiet,
+                      progress=not args.quiet, allow_unused=True,
                       settings={"spec": str(args.spec), "scheduler": args.scheduler,
                                 "workers": args.workers})
     except KeyboardInterrupt:

@@ -82,6 +82,7 @@ class Stiff:
     dt_rho: float
     boundary: float
     mode: str
+    amp: float = 1.0            # |R(dt lambda)|: RK4's amplification per step of the mode
 
     @property
     def ratio(self) -> float:
@@ -90,6 +91,10 @@ class Stiff:
     @property
     def beyond(self) -> bool:
         return not self.ratio <= 1.0
+
+    def growth(self, lam_dt: complex | None = None) -> float:
+        """log |R(dt lambda)| per step of RK4 for this eigenvalue (> 0: it grows)."""
+        return math.log(max(self.amp, 1e-300))
 
     def step_that_holds(self) -> float:
         """The largest step at which this eigenvalue sits at 80 % of the boundary."""
@@ -237,7 +242,8 @@ class ClosedLoop:
         li = lam[a, i]
         s = Stiff(step * dt, int(ev["idx"][a]), float(abs(li)), float(dt * abs(li)),
                   float(rk4_boundary(np.array([li]))[0]),
-                  self.mode(li, ev["vec"][a][:, i], ev["M"][a], int(ev["idx"][a])))
+                  self.mode(li, ev["vec"][a][:, i], ev["M"][a], int(ev["idx"][a])),
+                  float(_rk4_R(np.array([dt * li]))[0]))
         return s
 
     def mode(self, lam: complex, vec: np.ndarray, M: np.ndarray, j: int = 0) -> str:

@@ -12,6 +12,7 @@ controller sees the plant's true chained velocity. The leader is integrated in t
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -348,11 +349,18 @@ SNAPSHOT_NUMBERS = 1 << 20
 #: and at every sample once dt * rho has come within HOT_RATIO of RK4's boundary
 WATCH_SAMPLES = 64
 HOT_RATIO = 0.3
-#: the run is stopped when dt * rho is beyond RK4's boundary at this many checked samples
-#: in a row, or beyond FAR_RATIO times it at one (a brief excursion just past the boundary
-#: is survived: the car-like robot at dt = 1e-6 passes 1.1 times it and completes)
-BEYOND_CHECKS = 3
+#: the run is stopped when RK4's amplification of the worst mode, |R(dt lambda)| per step,
+#: accumulated over the checked samples (each counting the steps since the previous check,
+#: at most GROWTH_STEPS of them; a mode back inside the boundary damps the sum), passes
+#: exp(GROWTH_LIMIT), or at once when dt * rho is beyond FAR_RATIO times the boundary: a
+#: brief excursion just past the boundary is survived (the car-like robot at dt = 1e-6
+#: passes 1.08 times it and completes)
+GROWTH_LIMIT = math.log(1e6)
+GROWTH_STEPS = 16
 FAR_RATIO = 2.0
+#: once dt * rho is within HOT_RATIO of the boundary the checks come HOT_FACTOR times as
+#: often
+HOT_FACTOR = 8
 
 
 def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
@@ -376,7 +384,8 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
     net = spec.network
     keep = S.size <= SNAPSHOT_NUMBERS and not (net is not None and net.exchanges)
     stride = max(1, -(-(len(samples) - 1) // WATCH_SAMPLES))
-    hot, beyond = False, 0
+    hot_stride = max(1, stride // HOT_FACTOR)
+    hot, growth, checked = False, 0.0, 0
     t0 = time.perf_counter()
     try:
         for k in range(1, len(samples)):
@@ -422,11 +431,15 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
                     rec.take(k, step)
                 break
             rec.take(k, target)
-            if watch is not None and (hot or k % stride == 0 or k == len(samples) - 1):
+            if watch is not None and (k % (hot_stride if hot else stride) == 0
+                                      or k == len(samples) - 1):
                 st = watch.at(target)
-                hot = st is not None and st.ratio > HOT_RATIO
-                beyond = beyond + 1 if st is not None and st.beyond else 0
-                if beyond >= BEYOND_CHECKS or (st is not None and st.ratio > FAR_RATIO):
+                if st is None:
+                    continue
+                hot = st.ratio > HOT_RATIO
+                growth = max(0.0, growth + min(target - checked, GROWTH_STEPS) * st.growth())
+                checked = target
+                if growth > GROWTH_LIMIT or st.ratio > FAR_RATIO:
                     stop = _step_stop(run, watch.onset or st)
                     break
     finally:

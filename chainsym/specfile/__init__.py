@@ -19,12 +19,32 @@ __all__ = ["load_spec", "load_spec_text", "parse_expr_safe", "Spec", "Located"]
 def load_spec(path: str | os.PathLike[str]) -> Spec:
     """Read, validate and build the spec in the YAML file at ``path``."""
     source = os.fspath(path)
-    return build_spec(read_yaml_file(source), source=source)
+    return _checked(build_spec(read_yaml_file(source), source=source))
 
 
 def load_spec_text(text: str, source: str = "<string>") -> Spec:
     """Validate and build a spec from YAML ``text``; ``source`` names it in ``Spec.source``."""
-    return build_spec(read_yaml_text(text), source=source)
+    return _checked(build_spec(read_yaml_text(text), source=source))
+
+
+def _checked(spec: Spec) -> Spec:
+    """The spec, after a ChainsymWarning for the settings no law of its form reads (a form-B
+    spec has the kinematic law only: its K, Gamma, a_hat0, a_bar, gamma_a, boundary_layer
+    change nothing). A form-A spec may hold every law's settings: --law picks the law, and
+    with_values and sweep name what that law leaves unused."""
+    if spec.form != "B" or not isinstance(spec.document, dict):
+        return spec
+    from .paths import warn_unused
+    doc = spec.document
+    paths = [f"controller.{k}" for k in (doc.get("controller") or {})]
+    team = doc.get("team") or {}
+    for k, agent in enumerate(team.get("agents") or []):
+        if isinstance(agent, dict):
+            paths += [f"team.agents.{k}.{f}" for f in agent]
+    if isinstance(team.get("defaults"), dict):
+        paths += [f"team.defaults.{f}" for f in team["defaults"]]
+    warn_unused(paths, "kinematic", "B", f"{spec.source}", stacklevel=4)
+    return spec
 
 
 def build_document(document: dict, source: str = "<document>") -> Spec:

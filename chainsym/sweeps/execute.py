@@ -62,7 +62,7 @@ def _client(client, workers: int | None):
 def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
-          settings: dict | None = None) -> list[dict]:
+          settings: dict | None = None, allow_unused: bool = False) -> list[dict]:
     """Run ``spec`` for every combination of ``values`` ({dotted path: [values]}) and
     seed (``seeds``: N for 0..N-1, "A..B", or a list; see chainsym.sweeps.grid for what a
     seed changes) on Dask (``client``, or a LocalCluster of ``workers`` processes), and
@@ -70,7 +70,9 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     turns it into columns). With ``out`` the rows go to out/runs.csv as runs end (plus
     sweep.json, plots and runs.parquet where pyarrow is installed); ``resume`` keeps the
     rows already there and runs only the others. Every combination is validated first
-    (SpecError naming it); a run that fails is a row with status 'failed' and its reason."""
+    (SpecError naming it); a run that fails is a row with status 'failed' and its reason.
+    A path the law does not read (``controller.K`` under the kinematic law: every row the
+    same) is a SpecError unless ``allow_unused``."""
     from ..model.vocabulary import require_law
     from ..pipeline import _backend
     from .grid import combinations, parse_seeds, yaml_text
@@ -83,8 +85,18 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     _backend(backend, False)
+    if not allow_unused:
+        from ..model.usage import unused_by, unused_message
+        items = unused_by([str(p) for p in values], law, spec.form)
+        if items:
+            raise SpecError("values", f"{unused_message(items, law)}: every row would be the "
+                            "same", f"sweep a field the {law} law uses, pass law= the law "
+                            "that uses it, or allow_unused=True")
     seed_list = parse_seeds(seeds)
-    runs = combinations(spec, values, seed_list)
+    import warnings
+    with warnings.catch_warnings():           # the unused paths are named above
+        warnings.simplefilter("ignore")
+        runs = combinations(spec, values, seed_list)
     paths = list(values)
     ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
                      seed_list)
