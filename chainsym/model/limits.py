@@ -126,14 +126,18 @@ def override_run(spec, t_final: float | None = None, dt: float | None = None,
     names = {"t_final": "t_final", "dt": "dt", "record_every": "record_every",
              **(names or {})}
     flag = names.get
+
+    def give(key: str, value: str) -> str:      # --dt 0.001 (a flag) or dt=0.001 (keyword)
+        name = flag(key)
+        return f"{name} {value}" if name.startswith("-") else f"{name}={value}"
     changes = {}
     for key, val in (("t_final", t_final), ("dt", dt)):
         if val is not None:
             if isinstance(val, bool) or not isinstance(val, (int, float)) \
                     or not math.isfinite(val) or val <= 0:
                 raise SpecError(flag(key), f"must be a positive number, got {val!r}",
-                                f"give e.g. {flag(key)} 1e-3" if key == "dt" else
-                                f"give e.g. {flag(key)} 20")
+                                f"give e.g. {give(key, '1e-3')}" if key == "dt" else
+                                f"give e.g. {give(key, '20')}")
             changes[key] = float(val)
     if record_every is not None:
         if isinstance(record_every, bool) or not isinstance(record_every, int) \
@@ -153,7 +157,7 @@ def override_run(spec, t_final: float | None = None, dt: float | None = None,
         which = "dt" if "dt" in changes else "t_final"
         raise SpecError(flag(which), f"dt = {dt:g} s does not divide t_final = {t_final:g} s "
                         f"(a whole number of steps ends at t = {end:.6g} s)",
-                        f"give {flag('dt')} {nice_step(t_final, dt):.6g}, which divides it"
+                        f"give {give('dt', f'{nice_step(t_final, dt):.6g}')}, which divides it"
                         if which == "dt" else f"give a {flag('t_final')} that is a multiple "
                         f"of dt = {dt:g}, e.g. {max(1, round(t_final / dt)) * dt:g}")
     if dt > t_final:
