@@ -145,7 +145,13 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     per_agent = {"name", "final_x_error", "peak_x_error", "final_z_error", "peak_z_error",
                  "peak_input"}
     nested = {"dt_rate", "rate", "ok", "K", "Gamma", "gamma_a", "a_bar", "a_hat0", "decay",
-              "floor", "directed", "edges", "leader"}
+              "floor", "directed", "edges", "leader",
+              # stiffness.closed_loop, transient (per agent), dt_check (with --check-dt only)
+              "closed_loop", "peak_dt_rho", "peak_rho", "boundary", "mode", "agent", "t",
+              "initial_dt_rho", "initial_mode", "initial_agent", "tau", "u", "beta_dot",
+              "V_z", "V_v", "V_a", "V", "dt_check", "max_error_estimate", "error_estimate",
+              "t_worst", "agent_worst", "quantities", "dt_half", "half_complete", "rounding",
+              "max_change", "sensitive", "note"}
     top = set(re.findall(r"`(\w+)`", listed)) - per_agent - nested
     assert set(saved) == top
     assert set(saved["agents"][0]) == per_agent
