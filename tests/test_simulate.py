@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -134,10 +135,14 @@ def test_divergence_saves_partial_results(tmp_path, gen_root, paper_spec, build)
     assert "non-finite state at t =" in r.stderr and "agent r" in r.stderr
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()       # stiffness warnings, then the one-line error
-    assert all(x.startswith("warning: stiffness") for x in lines[:-1]) and len(lines) <= 3
+    assert all(x.startswith("warning: stiffness") for x in lines[:-1]) and len(lines) <= 4
     assert lines[-1].startswith("chainsym: simulation error:")
+    # the closed-loop check names the step as the cause, the engine's finding as its symptom
+    assert "the step is too large for the closed loop at t = 0 s" in lines[-1]
+    assert len(set(re.findall(r"--dt ([0-9.e-]+)", r.stderr))) == 1   # one proposed step
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and "non-finite" in summary["reason"]
+    assert summary["t_reached"] > 0
     with np.load(out / "trajectory.npz") as data:
         assert data["t"].size >= 1 and np.all(np.isfinite(data["x"]))
 
@@ -151,6 +156,10 @@ def test_interruption_saves_partial_results(tmp_path, gen_root, paper_spec, buil
     doc["controller"]["delta"] = [1.0, 1.5, 1.5]
     spec_file = tmp_path / "paper.yaml"
     spec_file.write_text(yaml.safe_dump(doc))
+    # an explicit delta is another model hash: build it here, so that the ten seconds below
+    # are spent in the loop and not in the compiler (a loaded machine compiles for longer)
+    from chainsym.specfile import load_spec
+    build(load_spec(spec_file))
     proc = subprocess.Popen([sys.executable, "-m", "chainsym", "simulate", str(spec_file),
                              "--t-final", "100000", "--record-every", "500", "--no-plots",
                              "--quiet", "--out", str(out)], cwd=ROOT, env=_env(gen_root),

@@ -164,3 +164,19 @@ def test_cli_sweep_refuses_an_unused_path(capsys):
     err = capsys.readouterr().err
     assert code == 2 and "controller.K is not used by the kinematic law" in err
     assert "--allow-unused" in err and len(err.strip().splitlines()) == 1
+
+
+def test_robust_boundary_layer_stiffness_is_flagged(paper_spec, build):
+    """The issue's second case: a boundary layer of 20 is still stiff inside the layer
+    (slope gamma_a |Y|^2 / phi): flagged before the run with that mode (measured on the
+    paper robot at dt 1e-3: dt * rho = 529 at t = 0)."""
+    spec = paper_spec.with_values({"controller.boundary_layer": 20,
+                                   "simulation.t_final": 0.1})
+    art = build(spec, "vm")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        res = chainsym.simulate(spec, "robust", backend="vm", artifact=art,
+                                allow_incomplete=True)
+    adv = [a for a in res.advice if a.cause == "closed loop"]
+    assert adv and adv[0].mode.startswith("boundary layer") and adv[0].figure > 100
+    assert any("boundary layer" in str(w.message) for w in seen)

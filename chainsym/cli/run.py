@@ -101,7 +101,7 @@ def cmd_simulate(args) -> int:
         if s.lost_fraction is not None:
             print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
                   f"({100 * s.lost_fraction:.3g} %)")
-    last = "" if res.complete else " (the last finite state)"
+    last = " (the last finite state)" if res.stop.kind.failure else ""
     print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s.t_reached:g} s{last}, "
           f"{s.steps} steps in {s.wall_time_s:.2f} s; results in {out_dir}")
     if not res.complete:
