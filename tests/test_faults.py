@@ -320,8 +320,10 @@ def test_non_finite_state_names_time_agent_and_what_to_try(gen_root, paper_spec,
     errors = [ln for ln in r.stderr.splitlines() if not ln.startswith("warning:")]
     line = _one_line("\n".join(errors))
     assert re.search(r"non-finite state at t = [0-9.e+-]+ s in agent r\d", line), line
-    assert "fix: try --dt" in line and "smoothing.floor" in line
-    assert "B~" in line and "chainsym check" in line
+    # dt = 0.05 is beyond RK4's boundary for the closed loop: the step is named as the cause
+    # (the non-finite state is its symptom) and the fix is one step that divides t_final
+    assert "the step is too large for the closed loop at t = " in line
+    assert re.search(r"fix: give --dt ([0-9.e+-]+)", line), line
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False and _leftovers(out) == []
 

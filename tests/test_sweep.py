@@ -283,7 +283,9 @@ def test_a_diverging_run_is_a_failed_row_not_an_aborted_sweep(short, tmp_path, g
     assert set(rows) == {"0.001", "0.05"}
     assert rows["0.001"]["status"] == "complete" and rows["0.001"]["reason"] == ""
     assert rows["0.05"]["status"] == "failed"
-    assert rows["0.05"]["reason"].startswith("non-finite state at t = ")
+    # the closed-loop check names the step as the cause, the non-finite state its symptom
+    assert rows["0.05"]["reason"].startswith("the step is too large for the closed loop")
+    assert "non-finite state at t = " in rows["0.05"]["reason"]
     assert "simulation.dt=0.05" in (out / "failures.txt").read_text()
 
 
