@@ -180,3 +180,16 @@ def test_robust_boundary_layer_stiffness_is_flagged(paper_spec, build):
     adv = [a for a in res.advice if a.cause == "closed loop"]
     assert adv and adv[0].mode.startswith("boundary layer") and adv[0].figure > 100
     assert any("boundary layer" in str(w.message) for w in seen)
+
+
+def test_check_dt_flags_the_sign_laws_rounding_sensitivity(paper_spec, build):
+    """The robust law's sign(Y^T v~) starts at v~ = 0 (matched velocities): one ulp of the
+    initial state moves the run as much as the step does (measured to t = 2: 0.43 against a
+    step error estimate of 0.66); the kinematic law moves by ~1e-14."""
+    spec = paper_spec.with_values({"simulation.t_final": 0.5})
+    art = build(spec)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        res = chainsym.simulate(spec, "robust", artifact=art, check_dt=True)
+    assert res.summary.dt_check["rounding"]["sensitive"] is True
+    assert any(str(w.message).startswith("rounding:") for w in seen)

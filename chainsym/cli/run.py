@@ -98,6 +98,17 @@ def cmd_simulate(args) -> int:
     s = res.summary
     if not args.quiet:
         _print_agents(s.agents)
+        chk = s.dt_check
+        if chk is not None:
+            if chk.get("max_error_estimate") is None:
+                print(f"dt check: {chk.get('note', 'not checked')}")
+            else:
+                rnd = chk.get("rounding") or {}
+                print(f"dt check: step error estimate {chk['max_error_estimate']:.3g} (agent "
+                      f"{chk['agent_worst']} at t = {chk['t_worst']:.6g} s; from a run at "
+                      f"dt/2)" + (f"; one ulp moves the run by {rnd['max_change']:.3g}"
+                                  f"{' (rounding-sensitive)' if rnd.get('sensitive') else ''}"
+                                  if rnd else ""))
         if s.lost_fraction is not None:
             print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
                   f"({100 * s.lost_fraction:.3g} %)")

@@ -159,7 +159,7 @@ class ClosedLoop:
         """The graph's (A, b, w = sum_i a_ji + b_j), kept per graph."""
         key = id(G)
         if key not in self._maps:
-            A = G.scipy()
+            A = G.scipy().tocsr()
             self._maps[key] = (A, G.b, np.asarray(A.sum(axis=1)).ravel() + G.b)
         return self._maps[key]
 
@@ -171,27 +171,42 @@ class ClosedLoop:
         t = step * run.dt
         A, b, w = self._coupling(self._graph(step))
         xd, xdd = run.xd_out[:n], run.xd_out[n:]
-        zeros = np.zeros((n, m))
-        T = np.full((1, m), t)
-        Gl = np.tile(run.glob[:, None], (1, m))
-        Z = np.asarray(self._map(self.pre, m)(*abi.stage_args(
-            s=S.T, e=zeros, ed=zeros, t=T, c=run.C.T, g=Gl)))       # n x m
-        r = A @ Z.T + np.outer(b, xd)                                   # m x n
-        if L.dynamic:
-            E = Z.T * w[:, None] - r
-            ZD = np.asarray(self._map(self.mid, m)(*abi.stage_args(
-                s=S.T, e=E.T, ed=zeros, t=T, c=run.C.T, g=Gl)))
-            rd = A @ ZD.T + np.outer(b, xdd)
-        else:
-            rd = np.zeros_like(r)
         idx = np.arange(m) if self.idx is None else self.idx
+        # the agents whose z (and z') the checked ones hear: one hop (two for z', which
+        # needs the neighbours' e); every agent when all are checked
+        if self.idx is None:
+            hop1 = hop2 = idx
+        else:
+            hop1 = np.union1d(idx, A[idx].indices)
+            hop2 = np.union1d(hop1, A[hop1].indices) if L.dynamic else hop1
+
+        def stage(f, rows, E=None):
+            k = rows.size
+            zeros = np.zeros((n, k))
+            return np.asarray(self._map(f, k)(*abi.stage_args(
+                s=S[rows].T, e=zeros if E is None else E.T, ed=zeros, t=np.full((1, k), t),
+                c=run.C[rows].T, g=np.tile(run.glob[:, None], (1, k))))).T      # k x n
+
+        Z = np.zeros((m, n))
+        Z[hop2] = stage(self.pre, hop2)
+        rows = hop1 if L.dynamic else idx
+        r_rows = A[rows] @ Z + np.outer(b[rows], xd)
+        if L.dynamic:
+            ZD = np.zeros((m, n))
+            ZD[hop1] = stage(self.mid, hop1, Z[hop1] * w[hop1][:, None] - r_rows)
+            pos = np.searchsorted(hop1, idx)
+            r = r_rows[pos]
+            rd = A[idx] @ ZD + np.outer(b[idx], xdd)
+        else:
+            r = r_rows
+            rd = np.zeros_like(r)
         ns = L.ns
         out = {"idx": idx, "lam": [], "vec": [], "sdot": [], "M": [], "e": []}
         for j0, j1 in column_blocks(idx.size, 4096):
             sel = idx[j0:j1]
             k = sel.size
             J, sdot, M = self._map(self.fn, k)(
-                S[sel].T, r[sel].T, rd[sel].T, np.full((1, k), t), run.C[sel].T,
+                S[sel].T, r[j0:j1].T, rd[j0:j1].T, np.full((1, k), t), run.C[sel].T,
                 np.tile(run.glob[:, None], (1, k)), w[sel][None, :])
             J = np.asarray(J).reshape(ns, k, ns).transpose(1, 0, 2)
             with np.errstate(all="ignore"):
@@ -205,7 +220,7 @@ class ClosedLoop:
             out["M"].append(np.asarray(M).T.reshape(k, 2, 2))
         for key in ("lam", "vec", "sdot", "M"):
             out[key] = np.concatenate(out[key]) if out[key] else np.zeros((0,))
-        out["r"], out["w"], out["Z"] = r[idx], w[idx], Z.T[idx]
+        out["r"], out["w"], out["Z"] = r, w[idx], Z[idx]
         out["xd"] = xd.copy()
         return out
 

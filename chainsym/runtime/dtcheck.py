@@ -3,7 +3,7 @@
 RK4's global error is C dt^4, so for the states x_dt and x_dt/2 recorded at the same times
 the error of the run at dt is about |x_dt - x_dt/2| * 16/15 (Richardson). The run is also
 repeated at dt with its initial state moved by one ulp: when that moves the recorded states
-by more than the step error, the answer is set by rounding, not by the step (the sign law of
+by more than a tenth of the step error, the answer is set by rounding, not by the step (the sign law of
 the robust controller, docs/math.md section 12), and a smaller dt cannot make it more
 accurate.
 """
@@ -16,6 +16,11 @@ from ..model.team import LARGE_TEAM
 
 #: with a large team, the per-agent entries list only this many agents (the worst)
 SHOWN_AGENTS = 20
+#: a one-ulp change of the initial state that moves the run by more than this share of the
+#: step error estimate makes the run rounding-sensitive: a well-conditioned run moves by
+#: about 1e-14, and a run whose sign law is discontinuous (docs/math.md section 12) by as
+#: much as its step error, which then no longer measures the accuracy
+ROUNDING_SHARE = 0.1
 
 
 def state_keys(run_layout, data: dict) -> list[str]:
@@ -61,7 +66,7 @@ def dt_check(spec, layout, data: dict, half: dict, half_complete: bool,
         r = float(rnd.max()) if rnd.size else 0.0
         out["rounding"] = {"max_change": r, "t_worst": float(t[np.unravel_index(
             int(np.argmax(rnd)), rnd.shape)[0]]) if rnd.size else None,
-            "sensitive": bool(r > out["max_error_estimate"])}
+            "sensitive": bool(r > ROUNDING_SHARE * out["max_error_estimate"])}
     else:
         out["rounding"] = None
     return out
@@ -72,8 +77,8 @@ def dt_check_warning(check: dict) -> str | None:
     rnd = check.get("rounding")
     if rnd and rnd["sensitive"]:
         return (f"rounding: moving the initial state by one ulp changes the recorded states by "
-                f"{rnd['max_change']:.3g} (at t = {rnd['t_worst']:.4g} s), more than the step "
-                f"error estimate {check['max_error_estimate']:.3g}: the run follows its "
+                f"{rnd['max_change']:.3g} (at t = {rnd['t_worst']:.4g} s), more than a tenth "
+                f"of the step error estimate {check['max_error_estimate']:.3g}: the run follows its "
                 "rounding; a smaller dt will not make it more accurate (use "
                 "controller.boundary_layer for the robust law)")
     return None
