@@ -83,6 +83,7 @@ class Stiff:
     boundary: float
     mode: str
     amp: float = 1.0            # |R(dt lambda)|: RK4's amplification per step of the mode
+    re_dt: float = 0.0          # dt Re(lambda): the mode's own growth per step
 
     @property
     def ratio(self) -> float:
@@ -92,9 +93,13 @@ class Stiff:
     def beyond(self) -> bool:
         return not self.ratio <= 1.0
 
-    def growth(self, lam_dt: complex | None = None) -> float:
-        """log |R(dt lambda)| per step of RK4 for this eigenvalue (> 0: it grows)."""
-        return math.log(max(self.amp, 1e-300))
+    def growth(self) -> float:
+        """What RK4 adds to the mode's own growth per step beyond the boundary: log |R(dt
+        lambda)| - dt Re(lambda) (0 inside the boundary, where the step follows the mode:
+        a closed loop that grows by itself, e.g. with its messages lost, is no step error)."""
+        if not self.beyond:
+            return 0.0
+        return max(0.0, math.log(max(self.amp, 1e-300)) - self.re_dt)
 
     def step_that_holds(self) -> float:
         """The largest step at which this eigenvalue sits at 80 % of the boundary."""
@@ -258,7 +263,7 @@ class ClosedLoop:
         s = Stiff(step * dt, int(ev["idx"][a]), float(abs(li)), float(dt * abs(li)),
                   float(rk4_boundary(np.array([li]))[0]),
                   self.mode(li, ev["vec"][a][:, i], ev["M"][a], int(ev["idx"][a])),
-                  float(_rk4_R(np.array([dt * li]))[0]))
+                  float(_rk4_R(np.array([dt * li]))[0]), float(dt * li.real))
         return s
 
     def mode(self, lam: complex, vec: np.ndarray, M: np.ndarray, j: int = 0) -> str:

@@ -349,9 +349,10 @@ SNAPSHOT_NUMBERS = 1 << 20
 #: and at every sample once dt * rho has come within HOT_RATIO of RK4's boundary
 WATCH_SAMPLES = 64
 HOT_RATIO = 0.3
-#: the run is stopped when RK4's amplification of the worst mode, |R(dt lambda)| per step,
-#: accumulated over the checked samples (each counting the steps since the previous check,
-#: at most GROWTH_STEPS of them; a mode back inside the boundary damps the sum), passes
+#: the run is stopped when RK4's amplification of the worst mode beyond its own growth,
+#: |R(dt lambda)| / exp(dt Re lambda) per step, accumulated over consecutive checked samples
+#: beyond the boundary (each counting the steps since the previous check, at most
+#: GROWTH_STEPS of them; a check inside the boundary starts the sum again), passes
 #: exp(GROWTH_LIMIT), or at once when dt * rho is beyond FAR_RATIO times the boundary: a
 #: brief excursion just past the boundary is survived (the car-like robot at dt = 1e-6
 #: passes 1.08 times it and completes)
@@ -437,7 +438,9 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
                 if st is None:
                     continue
                 hot = st.ratio > HOT_RATIO
-                growth = max(0.0, growth + min(target - checked, GROWTH_STEPS) * st.growth())
+                # RK4's own amplification beyond the boundary, over consecutive checks
+                growth = (growth + min(target - checked, GROWTH_STEPS) * st.growth()
+                          if st.beyond else 0.0)
                 checked = target
                 if growth > GROWTH_LIMIT or st.ratio > FAR_RATIO:
                     stop = _step_stop(run, watch.onset or st)
