@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import sys
 import traceback
+import warnings
 
 from ..errors import BuildError, ChainsymError
 from .parser import build_parser
@@ -19,7 +20,21 @@ from .parser import build_parser
 __all__ = ["main", "build_parser"]
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """chainsym's own warnings (ChainsymWarning) as the CLI prints its checks' warnings:
+    ``warning: ...`` on one line of stderr; others as Python shows them."""
+    from ..errors import ChainsymWarning
+    if issubclass(category, ChainsymWarning):
+        print(f"warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _python_show(message, category, filename, lineno, file, line)
+
+
+_python_show = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
+    warnings.showwarning = _show_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     args.debug = bool(getattr(args, "debug", False))

@@ -206,7 +206,7 @@ class ClosedLoop:
             r = r_rows
             rd = np.zeros_like(r)
         ns = L.ns
-        out = {"idx": idx, "lam": [], "vec": [], "sdot": [], "M": [], "e": []}
+        out = {"idx": idx, "lam": [], "vec": [], "sdot": [], "M": []}
         for j0, j1 in column_blocks(idx.size, 4096):
             sel = idx[j0:j1]
             k = sel.size
