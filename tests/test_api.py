@@ -28,7 +28,7 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
     text = (ROOT / "README.md").read_text()
     section = re.search(r"## Python API(.*?)\n## ", text, re.S).group(1)
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
-    assert len(blocks) == 2                 # the tour, then the lossy network
+    assert len(blocks) == 3                 # the tour, the failing run, the lossy network
     code = "\n".join(blocks)
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "paper-unicycle.yaml").write_text(PAPER.read_text())
@@ -41,7 +41,8 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
     assert lines[1].startswith("True ['r1', 'r2', 'r3', 'r4', 'r5'] (")
     assert float(lines[2]) >= 0
     assert (tmp_path / "results" / "api-example" / "summary.json").is_file()
-    lost, err = (float(v) for v in lines[3].split())
+    assert float(lines[3]) >= 0             # --check-dt's estimate (the run completes)
+    lost, err = (float(v) for v in lines[4].split())
     assert 0.15 < lost < 0.25 and err >= 0
 
 

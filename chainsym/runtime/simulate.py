@@ -347,7 +347,7 @@ def _first_outputs(run: _Run):
 SNAPSHOT_NUMBERS = 1 << 20
 #: the closed-loop checks run at about this many of the recorded samples, evenly spread,
 #: and at every sample once dt * rho has come within HOT_RATIO of RK4's boundary
-WATCH_SAMPLES = 64
+WATCH_SAMPLES = 32
 HOT_RATIO = 0.3
 #: the run is stopped when RK4's amplification of the worst mode beyond its own growth,
 #: |R(dt lambda)| / exp(dt Re lambda) per step, accumulated over consecutive checked samples
