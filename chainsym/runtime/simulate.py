@@ -2,8 +2,11 @@
 
 ``simulate`` runs named steps: ``_set_up`` (artifact, invertibility check, delta, engine),
 ``_stiffness`` and the turn-rate check (preflight.py: Advice), ``_first_outputs`` (t = 0),
-a ``Record`` (record.py), ``_loop`` (which returns a StopReason, outcome.py) and the
-Summary (report/summary.py).
+the closed loop's checks at t = 0 (closedloop.py: stiffness; transient.py: demand and
+Lyapunov parts), a ``Record`` (record.py), ``_loop`` (which returns a StopReason,
+outcome.py, and checks the closed loop at recorded samples) and the Summary
+(report/summary.py); every Advice then proposes one step (outcome.unify_steps). With
+``check_dt`` the run is repeated at dt/2 and one ulp off (dtcheck.py).
 
 The plant is the spec's own physical model (form A: kinematics and dynamics with each agent's
 true parameters and the disturbance signals) or the chained system with phi (form B); the
