@@ -193,3 +193,18 @@ def test_check_dt_flags_the_sign_laws_rounding_sensitivity(paper_spec, build):
         res = chainsym.simulate(spec, "robust", artifact=art, check_dt=True)
     assert res.summary.dt_check["rounding"]["sensitive"] is True
     assert any(str(w.message).startswith("rounding:") for w in seen)
+
+
+def test_unphysical_initial_demand_is_warned(build):
+    """Limits of 1 N m against an initial demand of ~160 N m: a transient warning names the
+    agent and the limit before the run."""
+    import yaml
+    doc = yaml.safe_load(PAPER.read_text())
+    doc["model"]["input_limits"] = {"tau1": [-1, 1], "tau2": [-1, 1]}
+    doc["simulation"].update(t_final=0.02, dt=1e-3, record_every=10)
+    spec = chainsym.load_spec(yaml.safe_dump(doc))
+    res = chainsym.simulate(spec, "adaptive", backend="vm", artifact=build(spec, "vm"),
+                            allow_incomplete=True)
+    demand = [w for w in res.warnings if "demands |tau|" in w]
+    assert demand and "model.input_limits" in demand[0]
+    assert res.summary.to_dict()["transient"]["r1"]["tau"] > 10
