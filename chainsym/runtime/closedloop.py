@@ -26,7 +26,8 @@ from ..artifacts.names import CHECKS_FILE
 from ..codegen import abi
 from .preflight import check_agents, column_blocks
 
-#: the agents a team's checks evaluate along the run (all of a team of at most this many)
+#: the agents a team's checks evaluate along the run (all of a team of at most this many;
+#: of a larger one, half evenly spread and half those with the largest initial state)
 WATCH_AGENTS = 256
 
 MODES = {
@@ -139,7 +140,9 @@ class ClosedLoop:
         self.stage = load_functions(art, want)
         self.pre = self.stage[stages["pre"]]
         self.mid = self.stage[stages["mid"]] if L.dynamic else None
-        self.idx = check_agents(spec.m, limit=WATCH_AGENTS)
+        # a large team: half evenly spread, half the agents with the largest initial state
+        self.idx = check_agents(spec.m, np.abs(run.S).max(axis=1) if spec.m else None,
+                                limit=WATCH_AGENTS)
         self.transient: dict | None = None   # runtime/transient.py, per agent at t = 0
         self.peak: Stiff | None = None
         self.first: Stiff | None = None
