@@ -202,6 +202,9 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
     if late is not None and not any(a.cause == "turn rate" for a in advice):
         advice.append(late)
+    if watch is not None and watch.peak is not None and watch.peak.beyond and \
+            not any(a.cause == "closed loop" for a in advice):
+        advice.append(_closed_loop_advice(run, watch.peak))    # passed later, and went on
     extra = ()
     if watch is not None:
         cause = watch.onset or (watch.peak if watch.peak is not None and watch.peak.beyond
@@ -359,9 +362,13 @@ HOT_RATIO = 0.3
 #: exp(GROWTH_LIMIT), or at once when dt * rho is beyond FAR_RATIO times the boundary: a
 #: brief excursion just past the boundary is survived (the car-like robot at dt = 1e-6
 #: passes 1.08 times it and completes)
+#: The stop also needs the agent's state to have grown BLOWUP-fold since the first check
+#: beyond: a mode the closed loop's own nonlinearity holds (a boundary layer, a lossy
+#: exchange, beta turning) chatters without diverging and is reported, not stopped.
 GROWTH_LIMIT = math.log(1e6)
 GROWTH_STEPS = 16
 FAR_RATIO = 2.0
+BLOWUP = 10.0
 #: once dt * rho is within HOT_RATIO of the boundary the checks come HOT_FACTOR times as
 #: often
 HOT_FACTOR = 8
@@ -389,7 +396,7 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
     keep = S.size <= SNAPSHOT_NUMBERS and not (net is not None and net.exchanges)
     stride = max(1, -(-(len(samples) - 1) // WATCH_SAMPLES))
     hot_stride = max(1, stride // HOT_FACTOR)
-    hot, growth, checked = False, 0.0, 0
+    hot, growth, checked, size0 = False, 0.0, 0, math.inf
     t0 = time.perf_counter()
     try:
         for k in range(1, len(samples)):
@@ -442,10 +449,16 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
                     continue
                 hot = st.ratio > HOT_RATIO
                 # RK4's own amplification beyond the boundary, over consecutive checks
+                if st.beyond and growth == 0.0:
+                    size0 = float(np.max(np.abs(S[st.agent])))
                 growth = (growth + min(target - checked, GROWTH_STEPS) * st.growth()
                           if st.beyond else 0.0)
                 checked = target
-                if growth > GROWTH_LIMIT or st.ratio > FAR_RATIO:
+                # ... confirmed by the agent's state: a mode held by the closed loop's own
+                # nonlinearity (sat(s / phi), a lossy exchange, beta's turning) chatters
+                # without growing, and the run goes on (the peak is reported)
+                if (growth > GROWTH_LIMIT or st.ratio > FAR_RATIO) and \
+                        float(np.max(np.abs(S[st.agent]))) > BLOWUP * max(1.0, size0):
                     stop = _step_stop(run, watch.onset or st)
                     break
     finally:
