@@ -162,6 +162,12 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     Interruption
         SIGINT or SIGTERM stopped the run (its partial Result is ``result``), unless
         ``allow_incomplete``.
+
+    Examples
+    --------
+    >>> spec = chainsym.load_spec("specs/paper-unicycle.yaml")       # doctest: +SKIP
+    >>> res = chainsym.simulate(spec, "kinematic", t_final=2.0, check_dt=True)  # +SKIP
+    >>> res.summary.dt_check["max_error_estimate"]                    # doctest: +SKIP
     """
     import warnings
 
