@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import importlib
 
-from .errors import BuildError, ChainsymError, OutputError, SimulationError, SpecError
+from .errors import (BuildError, ChainsymError, ChainsymWarning, OutputError, SimulationError,
+                     SpecError)
 
 from .version import __version__
 
@@ -36,7 +37,8 @@ _LAZY = {
     "examples": "specfile.bundled",
 }
 
-__all__ = sorted([*_LAZY, "ChainsymError", "SpecError", "BuildError", "SimulationError",
+__all__ = sorted([*_LAZY, "ChainsymError", "ChainsymWarning", "SpecError", "BuildError",
+                  "SimulationError",
                   "OutputError", "__version__"])
 
 

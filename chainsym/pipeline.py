@@ -328,7 +328,9 @@ class Result(Outcome):
 
 
 def simulate(spec, law: str | None = None, backend: str = "compiled", threads: int = 1,
-             fast_math: bool = False, artifact=None) -> Result:
+             fast_math: bool = False, artifact=None, *, t_final: float | None = None,
+             dt: float | None = None, check_dt: bool = False,
+             allow_incomplete: bool = False) -> Result:
     """Build the controller of ``spec`` (unless ``artifact`` is given) and run the team.
 
     Parameters
@@ -347,23 +349,38 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
         Use the -ffast-math build (compiled backend only).
     artifact : Artifact, optional
         A built artifact (:func:`build`) to run instead of looking one up.
+    t_final, dt : float, optional
+        The run's length and step in s (default: the spec's ``simulation``); ``dt`` must
+        divide ``t_final``.
+    check_dt : bool
+        Run again at dt/2 (same recording times) and with the initial state moved by one
+        ulp: ``result.summary.dt_check`` holds the step-error estimate per agent and
+        whether rounding alone moves the run more than the step does.
+    allow_incomplete : bool
+        Return a run that did not complete (``result.complete`` False) instead of raising.
 
     Returns
     -------
     Result
         ``data`` (the recorded arrays: keys, shapes and units in :class:`Result`),
-        ``summary`` (errors per agent), ``complete``, ``reason``, ``warnings``; methods
-        ``save``, ``plot``, ``animate`` and ``to_dataframe``. A run that stops early
-        (non-finite state, an agent leaving the domain, interruption) returns a Result with
-        ``complete`` False and the data up to that point.
+        ``summary`` (errors per agent), ``stop`` (why it stopped), ``advice``,
+        ``complete``, ``reason``, ``warnings``; methods ``save``, ``plot``, ``animate`` and
+        ``to_dataframe``. Every warning is also issued as a ``ChainsymWarning``.
 
     Raises
     ------
     SpecError
-        For an unknown law, a law the spec's form does not allow, bad ``threads``, or a
-        spec the derivation refuses.
+        For an unknown law, a law the spec's form does not allow, bad ``threads``,
+        ``t_final`` or ``dt``, or a spec the derivation refuses.
     BuildError
         When the controller cannot be built (no C compiler: use ``backend="vm"``).
+    SimulationError
+        The run did not complete (a non-finite state, an agent outside model.domain, a
+        step too large for the closed loop); the partial Result, with the last finite
+        state, is the exception's ``result``. Not raised with ``allow_incomplete``.
+    Interruption
+        SIGINT or SIGTERM stopped the run (its partial Result is ``result``), unless
+        ``allow_incomplete``.
 
     Examples
     --------
@@ -375,16 +392,40 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     >>> result.summary.max_final_z_error < 1
     True
     """
+    import warnings
+
+    from .errors import ChainsymWarning, Interruption, SimulationError
+    from .model.limits import override_run
     from .model.vocabulary import require_law
+    from .runtime.outcome import stop_hint
     from .runtime.simulate import simulate as _run
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise SpecError("threads", f"must be a whole number >= 1, got {threads!r}",
                         "pass e.g. threads=2")
+    spec = override_run(spec, t_final=t_final, dt=dt,
+                        names={"t_final": "t_final", "dt": "dt", "record_every": "dt"})
     if artifact is None:
         artifact = build(spec, backend=backend, fast_math=fast_math)
-    res = _run(spec, law, artifact=artifact, threads=threads, quiet=True)
-    return Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact)
+    res = _run(spec, law, artifact=artifact, threads=threads, quiet=True,
+               check_dt=bool(check_dt))
+    result = Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact)
+    for text in res.summary.warnings:
+        warnings.warn(text, ChainsymWarning, stacklevel=2)
+    if not result.complete and not allow_incomplete:
+        message = (f"simulation stopped: {res.stop.text}; the partial results (up to the last "
+                   f"finite state, t = {res.summary.t_reached:.6g} s) are this error's "
+                   "result")
+        if res.stop.kind.signal:
+            err = Interruption(res.stop.kind.value, message)
+        else:
+            err = SimulationError(message, stop_hint(res.stop, res.advice, law,
+                                                     spec.simulation.dt, res.suggested_dt,
+                                                     api=True)
+                                  + "; or pass allow_incomplete=True to get it returned")
+        err.result = result
+        raise err
+    return result
 
 
 def controller(spec, law: str | None = None, backend: str | None = None, artifact=None):

@@ -29,7 +29,7 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
     text = (ROOT / "README.md").read_text()
     section = re.search(r"## Python API(.*?)\n## ", text, re.S).group(1)
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
-    assert len(blocks) == 2                 # the tour, then the lossy network
+    assert len(blocks) == 3                 # the tour, the failing run, the lossy network
     code = "\n".join(blocks)
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "paper-unicycle.yaml").write_text(PAPER.read_text())
@@ -42,7 +42,8 @@ def test_readme_example_runs_as_written(tmp_path, gen_root):
     assert lines[1].startswith("True ['r1', 'r2', 'r3', 'r4', 'r5'] (")
     assert float(lines[2]) >= 0
     assert (tmp_path / "results" / "api-example" / "summary.json").is_file()
-    lost, err = (float(v) for v in lines[3].split())
+    assert float(lines[3]) >= 0             # --check-dt's estimate (the run completes)
+    lost, err = (float(v) for v in lines[4].split())
     assert 0.15 < lost < 0.25 and err >= 0
 
 
@@ -146,7 +147,13 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     per_agent = {"name", "final_x_error", "peak_x_error", "final_z_error", "peak_z_error",
                  "peak_input"}
     nested = {"dt_rate", "rate", "ok", "K", "Gamma", "gamma_a", "a_bar", "a_hat0", "decay",
-              "floor", "directed", "edges", "leader"}
+              "floor", "directed", "edges", "leader",
+              # stiffness.closed_loop, transient (per agent), dt_check (with --check-dt only)
+              "closed_loop", "peak_dt_rho", "peak_rho", "boundary", "mode", "agent", "t",
+              "initial_dt_rho", "initial_mode", "initial_agent", "tau", "u", "beta_dot",
+              "V_z", "V_v", "V_a", "V", "dt_check", "max_error_estimate", "error_estimate",
+              "t_worst", "agent_worst", "quantities", "dt_half", "half_complete", "rounding",
+              "max_change", "sensitive", "note"}
     top = set(re.findall(r"`(\w+)`", listed)) - per_agent - nested
     # keys of a feature the spec uses (paper-unicycle declares model.position)
     featured = {"min_distance", "min_distance_pair", "min_distance_t"} if s.has_position \

@@ -35,8 +35,8 @@ from conftest import SPEC_FILES
 from conftest import cli as _cli, cli_env as _env
 
 EXPECTED_FILES = {"compiled": {"chainsym_gen.c", "chainsym_gen.h", "driver.c", "kernel_common.h",
-                               "libchainsym.so"},
-                  "vm": {"functions.casadi"}}
+                               "libchainsym.so", "closed_loop.casadi"},
+                  "vm": {"functions.casadi", "closed_loop.casadi"}}
 
 
 def expected_files(man: dict) -> set[str]:

@@ -17,6 +17,7 @@ from .keys import builder, versions
 from .manifest import (FORMAT, CheckInfo, CompilerInfo, FunctionInfo, Manifest, Port,
                        file_sha256, write)
 from .backends import backend as backend_of
+from .names import CHECKS_FILE
 from .verify import import_casadi
 
 
@@ -60,6 +61,14 @@ def build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp:
     written, kernels = backend_of(backend).write(spec, em, fns, prefix, key, tmp, comp,
                                                  flags, times)
     artifacts: list[str] = list(written)
+    # the closed-loop functions of the stiffness checks: evaluated at recorded samples only,
+    # in CasADi's interpreter for either backend (so the compiled library is unchanged)
+    ca = import_casadi()
+    ser = ca.FileSerializer(str(tmp / CHECKS_FILE))
+    for law in sorted(em.checks):
+        ser.pack(em.checks[law])
+    del ser
+    artifacts.append(CHECKS_FILE)
     manifest = Manifest(
         format=FORMAT, key=key, spec_name=spec.name, model_hash=spec.model_hash(),
         backend=backend, builder=builder(),

@@ -31,7 +31,11 @@ def cosim(spec, law: str | None = None, out: Path | None = None, artifact=None,
     out = Path(out) if out is not None else Path("results") / spec.name / f"{law}-mujoco"
     check_destination(out)
     artifact = artifact or build(spec)
-    ref = simulate(spec, law, artifact=artifact)             # chainsym's own plant
+    import warnings
+    with warnings.catch_warnings():        # the reference's advice is not the co-simulation's
+        warnings.simplefilter("ignore")
+        ref = simulate(spec, law, artifact=artifact,            # chainsym's own plant
+                       allow_incomplete=True)
     rd = ref.data
     ctrl = Controller(spec, law, artifact)
     dt, steps, every = ctrl.period, spec.simulation.steps, spec.simulation.record_every

@@ -22,7 +22,10 @@ def record(spec, law: str, artifact) -> tuple[list[dict], dict]:
     sim = spec.simulation
     periods = min(PERIODS, sim.steps)
     short = spec.with_simulation(t_final=periods * sim.dt, record_every=1)
-    res = simulate(short, law, artifact=artifact)
+    import warnings
+    with warnings.catch_warnings():        # the vectors need states, not the run's advice
+        warnings.simplefilter("ignore")
+        res = simulate(short, law, artifact=artifact, allow_incomplete=True)
     data = res.data
     ctrl = Controller(spec, law, artifact)
     key = "q" if spec.form == "A" else "x"

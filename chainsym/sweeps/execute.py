@@ -30,9 +30,13 @@ def run_task(spec, law: str, backend: str, spec_name: str, key: str, blob: bytes
     from ..pipeline import simulate
     from .ship import install
     from .store import metric_names
+    import warnings
     try:
         art = install(spec_name, key, blob)
-        res = simulate(spec, law=law, backend=backend, artifact=art)
+        with warnings.catch_warnings():    # a row keeps its reason; workers print nothing
+            warnings.simplefilter("ignore")
+            res = simulate(spec, law=law, backend=backend, artifact=art,
+                           allow_incomplete=True)
     except ChainsymError as exc:
         return {"status": "failed", "reason": f"{exc.kind}: {exc}"}
     row = {k: getattr(res.summary, k) for k in metric_names()}
@@ -142,7 +146,8 @@ def _one_line_if_uncaught(kind: type) -> None:
 def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
           law: str | None = None, out=None, backend: str = "compiled",
           resume: bool = False, workers: int | None = None, progress: bool = False,
-          settings: dict | None = None, scheduler: str | None = None) -> list[dict]:
+          settings: dict | None = None, scheduler: str | None = None,
+          allow_unused: bool = False) -> list[dict]:
     """Run ``spec`` for every combination of ``values`` and seed, on Dask.
 
     Parameters
@@ -176,6 +181,9 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     scheduler : str, optional
         A Dask scheduler's address (``tcp://host:8786``) to connect to after the grid is
         validated, within CHAINSYM_SCHEDULER_TIMEOUT seconds (instead of ``client``).
+    allow_unused : bool, default False
+        Sweep a path the law does not read (``controller.K`` under the kinematic law:
+        every row the same); refused with a SpecError otherwise.
 
     Returns
     -------
@@ -214,6 +222,13 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
     law = require_law(spec.form, spec.controller.law if law is None else law, "law")
     backend = backend_of(backend).name
+    if not allow_unused:
+        from ..model.usage import unused_by, unused_message
+        items = unused_by([str(p) for p in values], law, spec.form)
+        if items:
+            raise SpecError("values", f"{unused_message(items, law)}: every row would be the "
+                            "same", f"sweep a field the {law} law uses, pass law= the law "
+                            "that uses it, or allow_unused=True")
     if client is None and scheduler is None:
         _require_main_guard()
     seed_list = parse_seeds(seeds)
@@ -222,7 +237,10 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
         if total >= ESTIMATE_FROM:
             print(f"validating {total:,} runs (about {total * VALIDATE_S:.0f} s)",
                   file=sys.stderr)
-    runs = combinations(spec, values, seed_list)
+    import warnings
+    with warnings.catch_warnings():           # the unused paths are named above
+        warnings.simplefilter("ignore")
+        runs = combinations(spec, values, seed_list)
     paths = list(values)
     if scheduler is not None:
         if client is not None:
@@ -233,7 +251,7 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
         try:
             return sweep(spec, values, seeds=seed_list, client=client, law=law, out=out,
                          backend=backend, resume=resume, workers=workers,
-                         progress=progress, settings=settings)
+                         progress=progress, settings=settings, allow_unused=True)
         finally:
             client.close()
     ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
