@@ -64,3 +64,14 @@ def unused_by(paths: Iterable[str], law: str, form: str = "A") -> list[tuple[str
 
 def unused_message(items: list[tuple[str, str]], law: str) -> str:
     return "; ".join(f"{p} is not used by the {law} law ({why})" for p, why in items)
+
+
+def warn_unused(paths, law: str, form: str, who: str, stacklevel: int = 3) -> None:
+    """A ChainsymWarning naming the paths the law ``law`` does not read (see unused_by)."""
+    import warnings
+
+    from ..errors import ChainsymWarning
+    items = unused_by(paths, law, form)
+    if items:
+        warnings.warn(f"{who}: {unused_message(items, law)}; changing it changes nothing "
+                      "in a run of that law", ChainsymWarning, stacklevel=stacklevel)

@@ -34,7 +34,7 @@ def _checked(spec: Spec) -> Spec:
     with_values and sweep name what that law leaves unused."""
     if spec.form != "B" or not isinstance(spec.document, dict):
         return spec
-    from .paths import warn_unused
+    from ..model.usage import warn_unused
     doc = spec.document
     paths = [f"controller.{k}" for k in (doc.get("controller") or {})]
     team = doc.get("team") or {}

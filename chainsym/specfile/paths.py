@@ -95,18 +95,7 @@ def with_values(spec: Spec, values: Mapping[str, Any]) -> Spec:
     for path, value in values.items():
         set_path(doc, path, value)
     new = build_document(doc, source=spec.source)
+    from ..model.usage import warn_unused
     warn_unused([p for p in values if isinstance(p, str)], new.controller.law, new.form,
                 "with_values")
     return new
-
-
-def warn_unused(paths, law: str, form: str, who: str, stacklevel: int = 3) -> None:
-    """A ChainsymWarning naming the paths the law ``law`` does not read (model/usage.py)."""
-    import warnings
-
-    from ..errors import ChainsymWarning
-    from ..model.usage import unused_by, unused_message
-    items = unused_by(paths, law, form)
-    if items:
-        warnings.warn(f"{who}: {unused_message(items, law)}; changing it changes nothing "
-                      "in a run of that law", ChainsymWarning, stacklevel=stacklevel)
