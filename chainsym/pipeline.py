@@ -197,6 +197,8 @@ class Result(Outcome):
     advice: list[Advice] = field(default_factory=list)   # the warnings, with their figures
     #: the artifact it ran on (plot() runs it again, recording every step, for paths.png)
     artifact: Any = field(default=None, repr=False, compare=False)
+    #: the step the run's advice proposes (None when it proposes none)
+    suggested_dt: float | None = field(default=None, repr=False, compare=False)
 
 
     def __repr__(self) -> str:
@@ -301,7 +303,8 @@ class Result(Outcome):
                                  frames=frames, size=size)
         return path
 
-    def save(self, folder: str | os.PathLike[str], plots: bool = True) -> Path:
+    def save(self, folder: str | os.PathLike[str], plots: bool = True,
+             options: dict | None = None) -> Path:
         """Write the results folder ``chainsym simulate`` writes, atomically.
 
         Parameters
@@ -310,6 +313,8 @@ class Result(Outcome):
             The results folder: new, or one chainsym wrote before (replaced as a whole).
         plots : bool, default True
             Also draw the PNG plots into it.
+        options : dict, optional
+            Recorded as summary.json's ``options`` (the command line passes its flags).
 
         Returns
         -------
@@ -324,13 +329,18 @@ class Result(Outcome):
         """
         from .report.results import write_results
         draw = self.plot if plots and self.data["t"].size > 1 else None
-        return write_results(Path(folder), self.data, self.summary, draw)
+        doc = self.summary.to_dict()
+        if options is not None:
+            doc["options"] = dict(options)
+        return write_results(Path(folder), self.data, doc, draw,
+                             agents=self.summary.agent_arrays())
 
 
 def simulate(spec, law: str | None = None, backend: str = "compiled", threads: int = 1,
              fast_math: bool = False, artifact=None, *, t_final: float | None = None,
              dt: float | None = None, check_dt: bool = False,
-             allow_incomplete: bool = False) -> Result:
+             allow_incomplete: bool = False, progress: bool = False,
+             warn: bool = True) -> Result:
     """Build the controller of ``spec`` (unless ``artifact`` is given) and run the team.
 
     Parameters
@@ -358,6 +368,11 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
         whether rounding alone moves the run more than the step does.
     allow_incomplete : bool
         Return a run that did not complete (``result.complete`` False) instead of raising.
+    progress : bool
+        A progress bar on stderr while the run goes.
+    warn : bool
+        Issue each of the run's warnings as a ``ChainsymWarning`` (they are in
+        ``result.summary.warnings`` either way; the command line prints them itself).
 
     Returns
     -------
@@ -407,10 +422,11 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
                         names={"t_final": "t_final", "dt": "dt", "record_every": "dt"})
     if artifact is None:
         artifact = build(spec, backend=backend, fast_math=fast_math)
-    res = _run(spec, law, artifact=artifact, threads=threads, quiet=True,
+    res = _run(spec, law, artifact=artifact, threads=threads, quiet=not progress,
                check_dt=bool(check_dt))
-    result = Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact)
-    for text in res.summary.warnings:
+    result = Result(spec, law, res.data, res.summary, res.stop, list(res.advice), artifact,
+                    res.suggested_dt)
+    for text in (res.summary.warnings if warn else ()):
         warnings.warn(text, ChainsymWarning, stacklevel=2)
     if not result.complete and not allow_incomplete:
         message = (f"simulation stopped: {res.stop.text}; the partial results (up to the last "

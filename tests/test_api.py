@@ -164,6 +164,7 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     assert set(saved["agents"][0]) == per_agent | physical
 
 
+@pytest.mark.slow
 def test_parameter_plot_is_labelled_with_the_models_inertia_parameters(paper_spec, build,
                                                                       gen_root, tmp_path,
                                                                       monkeypatch):

@@ -322,6 +322,7 @@ def test_manifest_accessors(artifact):
 
 
 # ---- concurrency and the command line -----------------------------------------------------
+@pytest.mark.slow
 def test_concurrent_generate_processes(specs, tmp_path):
     spec = specs("chained4")
     root = tmp_path / "gen"

@@ -60,6 +60,7 @@ def test_show_all_quantities_roundtrip():
         assert not free & {"X", "Y", "theta"}, (name, free)
 
 
+@pytest.mark.slow
 def test_show_json_srepr_flag_and_misuse():
     r = _cli("show", str(CHAINED4), "f", "--format", "json", "--srepr")
     assert r.returncode == 0, r.stderr

@@ -46,6 +46,7 @@ def test_the_mujoco_robot_answers_torques_as_the_model_says():
         assert np.abs(fleet.slip()[:, 0]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_cosim_writes_a_results_folder_and_says_what_failed(tmp_path, gen_root):
     out = tmp_path / "mj"
     env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root), MUJOCO_GL="egl")

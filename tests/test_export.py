@@ -107,6 +107,7 @@ def test_export_honours_input_limits_and_the_boundary_layer(paper_spec, tmp_path
     assert np.any(np.isclose(np.abs(taus[:, 0]), 80)) or np.any(np.isclose(np.abs(taus[:, 1]), 60))
 
 
+@pytest.mark.slow
 @needs_cc
 def test_export_names_do_not_follow_the_cache_key(chained4_spec, tmp_path):
     from chainsym.artifacts.keys import cache_key
@@ -144,6 +145,7 @@ def test_export_refuses_a_folder_it_did_not_write(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_export_replaces_its_own_folder(chained4_spec, tmp_path):
     out = tmp_path / "exp"
     _export(chained4_spec, out)

@@ -207,6 +207,7 @@ def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 
+@pytest.mark.slow
 def test_two_concurrent_simulate_runs_into_one_folder(gen_root, paper_spec, build, tmp_path):
     build(paper_spec)
     out = tmp_path / "res"
@@ -243,6 +244,7 @@ def failing_cc(tmp_path) -> Path:
     return cc
 
 
+@pytest.mark.slow
 def test_failing_compiler_is_exit_4_with_the_kept_source(tmp_path, failing_cc):
     gen = tmp_path / "gen"
     env = _env(gen, CC=str(failing_cc))

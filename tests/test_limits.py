@@ -63,6 +63,7 @@ def test_input_limits_clip_the_plant_and_match_the_reference(build):
     _input_limits_case(build, T_FINAL)
 
 
+@pytest.mark.slow
 def test_input_limits_clip_the_plant_and_match_the_reference_short(build):
     _input_limits_case(build, 1.0)
 
@@ -200,6 +201,7 @@ def test_boundary_layer_robust_matches_the_reference_over_10_s(build):
     assert max(worst.values()) <= 1e-8, worst
 
 
+@pytest.mark.slow
 def test_features_one_and_two_threads_bitwise_equal(gen_root):
     """A counted team of 300 (threads are used from 256 agents) in a formation, with limits."""
     doc = yaml.safe_load(PAPER.read_text())
@@ -249,6 +251,7 @@ def test_specs_without_the_fields_keep_their_hashes():
     assert spec.hash != paper_spec.hash and spec.model_hash() != paper_spec.model_hash()
 
 
+@pytest.mark.slow
 def test_cli_warns_when_saturated_error_grows(tmp_path):
     doc = _small_team()
     doc["model"]["input_limits"] = {"tau1": [-20, 20], "tau2": [-20, 20]}

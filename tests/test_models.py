@@ -48,6 +48,7 @@ def _car_text(form: str = "tan", domain: bool = True) -> str:
     return text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("form", list(CAR_FORMS))
 def test_car_checks_pass_in_every_form(form):
     d = derive(load_spec_text(_car_text(form)))
@@ -160,6 +161,7 @@ def test_car_chained_trajectory_matches_form_b(build):
 
 @pytest.mark.parametrize("law, backend", [("adaptive", "compiled"), ("robust", "compiled"),
                                           ("adaptive", "vm")])
+@pytest.mark.slow
 def test_slip_force_matches_independent_reference(build, law, backend):
     spec = load_spec(SLIP).with_simulation(t_final=0.3, dt=1e-3, record_every=10,
                                            initial_velocity="rest")
@@ -223,6 +225,7 @@ def _tight_domain_car():
     return load_spec_text(text).with_simulation(t_final=0.5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["compiled", "vm"])
 def test_leaving_the_domain_stops_the_run(build, backend):
     """c2's heading passes -0.8 at t ~ 0.15 s: the run stops there, naming the agent, the
@@ -279,6 +282,7 @@ def test_max_beta_step_in_summary(paper_spec, build):
     assert step >= 0.5 * db
 
 
+@pytest.mark.slow
 def test_late_beta_transient_is_warned(build):
     """eps (0.1, 0.2) and dt 1e-3 on the car: beta' is modest at t = 0 and far beyond 1 rad
     per step later; the warning gives the time."""

@@ -104,6 +104,7 @@ def test_switching_schedule_matches_reference(build, t_final, t1, t2):
                                                               round(t2 / DT)]
 
 
+@pytest.mark.slow
 def test_delay_of_50_steps_matches_reference(build):
     doc = chained4({"delay": 50 * DT})
     spec, res, ref, err = against_reference(build, doc)
@@ -122,6 +123,7 @@ def test_loss_and_noise_match_reference(build):
     assert res.summary.messages_lost == int(ref["messages_lost"])
 
 
+@pytest.mark.slow
 def test_everything_at_once_matches_reference(build):
     """Delay, loss, noise and a switch together, over 4 s."""
     doc = chained4({**LOSSY, "delay": 8 * DT, "schedule": schedule()[:1]}, t_final=4.0,

@@ -100,6 +100,7 @@ def test_plots_reject_bad_input(tmp_path: Path) -> None:
         write_plots(data, (), tmp_path, names(3), "kinematic", "A")
 
 
+@pytest.mark.slow
 def test_plots_do_not_touch_pyplot() -> None:
     code = ("import sys, tempfile, pathlib\n"
             "sys.path.insert(0, 'tests')\n"

@@ -254,6 +254,7 @@ def test_file_size_limit_publishes_nothing(tmp_path):
     assert r.returncode == 0 and "cache hit" in r.stdout, r.stderr
 
 
+@pytest.mark.slow
 def test_file_size_limit_stopping_the_compiler(tmp_path):
     root = tmp_path / "gen"
 
@@ -465,6 +466,7 @@ def test_cache_write_failure_is_a_one_line_build_error(fault, tmp_path, monkeypa
     assert status == 0 and "built in" in out, stderr
 
 
+@pytest.mark.slow
 def test_cache_root_that_is_a_file(tmp_path):
     blocker = tmp_path / "blocker"
     blocker.write_text("user data\n")

@@ -334,6 +334,7 @@ def test_unreadable_spec_is_one_line(tmp_path, monkeypatch, capsys):
         spec.chmod(stat.S_IRUSR | stat.S_IWUSR)
 
 
+@pytest.mark.slow
 def test_stdin_pipe_is_read_and_dash_is_not_special(tmp_path):
     """`chainsym check /dev/stdin` reads a pipe on stdin; `-` is an ordinary (missing) path;
     a terminal or device on stdin is refused, not waited for."""

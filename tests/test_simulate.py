@@ -136,6 +136,7 @@ def test_divergence_saves_partial_results(tmp_path, gen_root, paper_spec, build)
         assert data["t"].size >= 1 and np.all(np.isfinite(data["x"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)])
 def test_interruption_saves_partial_results(tmp_path, gen_root, paper_spec, build, sig, status):
     build(paper_spec)

@@ -7,12 +7,11 @@ figures), 130/143 a signal.
 
 from __future__ import annotations
 
-import numpy as np
-
-import math
 import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import SimulationError, SpecError
 from ..model.team import LARGE_TEAM
@@ -51,9 +50,9 @@ def _threads(text: str) -> int:
 
 def cmd_simulate(args) -> int:
     from ..errors import Interruption
-    from ..report.results import check_destination, write_results
+    from ..pipeline import simulate
+    from ..report.results import check_destination
     from ..runtime.signals import SignalLatch
-    from ..runtime.simulate import simulate
     spec = load(args.spec)
     law = args.law or spec.controller.law
     require_law(spec.form, law, "--law")
@@ -76,31 +75,15 @@ def cmd_simulate(args) -> int:
     # SIGINT and SIGTERM are acted on between engine calls during the run, and held from
     # its end until the results are in place (then: exit 130/143, the results kept)
     with SignalLatch() as latch:
-        res = simulate(spec, law, artifact=art, threads=threads, quiet=args.quiet,
-                       check_dt=bool(getattr(args, "check_dt", False)))
-        for advice in res.advice:
-            print(f"warning: {advice.text}", file=sys.stderr)
-        for text in res.summary.warnings[len(res.advice):]:   # found by the run itself
+        res = simulate(spec, law, threads=threads, artifact=art, check_dt=args.check_dt,
+                       allow_incomplete=True, progress=not args.quiet, warn=False)
+        for text in res.summary.warnings:      # the checks' advice, then the run's own
             print(f"warning: {text}", file=sys.stderr)
-        plots = None
-        if not args.no_plots and res.data["t"].size > 1:
-            from dataclasses import replace
-
-            from ..report.plot_context import dense_path
-            from ..report.plots import plot_context, write_plots
-            names = spec.agents.names
-            params = res.summary.inertia_parameters
-            ctx = plot_context(spec, law)
-            ctx = replace(ctx, dense_path=dense_path(spec, law, art, res.data))
-            plots = lambda d: write_plots(res.data, params, d, names, law,  # noqa: E731
-                                          spec.form, ctx)
-        doc = res.summary.to_dict()
-        doc["options"] = {"law": law, "t_final": args.t_final, "dt": args.dt,
-                          "record_every": args.record_every, "backend": args.backend,
-                          "threads": args.threads, "fast_math": bool(args.fast_math),
-                          "no_plots": bool(args.no_plots),
-                          "check_dt": bool(getattr(args, "check_dt", False))}
-        write_results(out_dir, res.data, doc, plots, agents=res.summary.agent_arrays())
+        res.save(out_dir, plots=not args.no_plots, options={
+            "law": law, "t_final": args.t_final, "dt": args.dt,
+            "record_every": args.record_every, "backend": args.backend,
+            "threads": args.threads, "fast_math": bool(args.fast_math),
+            "no_plots": bool(args.no_plots), "check_dt": bool(args.check_dt)})
         late = latch.take()
     s = res.summary
     if not args.quiet:

@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..artifacts.cache import Artifact, generate
+from ..artifacts.cache import Artifact
 from ..codegen import abi
 from ..codegen.layout import Layout
-from ..errors import Interruption, SimulationError, SpecError
+from ..errors import BuildError, Interruption, SimulationError, SpecError
 from ..model.spec import Spec
 from ..model.vocabulary import require_law
 from .summary import Summary, summarise
@@ -291,10 +291,12 @@ class _Run:
 
 def _set_up(spec: Spec, law: str, backend: str, artifact: Artifact | None, threads: int,
             latch: SignalLatch) -> _Run:
-    """Build or take the artifact, refuse singular dynamics, find delta and make the engine."""
+    """Take the artifact, refuse singular dynamics, find delta and make the engine."""
     sim = spec.simulation
     dt, steps = sim.dt, sim.steps
-    artifact = artifact or generate(spec, backend=backend)
+    if artifact is None:                 # the runtime runs artifacts, it never builds one
+        raise BuildError("no artifact to run", "build it first: chainsym.build(spec), or call "
+                         "chainsym.simulate, which builds on a miss")
     L = artifact.manifest.layout(law)
     n, m = spec.n, spec.m
     graph = build_csr(spec.graph, m)
