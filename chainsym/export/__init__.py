@@ -18,7 +18,6 @@ import keyword
 import os
 import re
 import shutil
-import uuid
 from pathlib import Path
 from string import Template
 
@@ -100,44 +99,42 @@ def export(spec, out, law: str | None = None) -> dict:
 
 # ---- the folder ---------------------------------------------------------------------------
 def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
+    """Write the folder beside ``out`` and put it in place (fileio.publish_dir: a previous
+    export is replaced only whole, anything else at ``out`` never); returns its files."""
+    import tempfile
+
     import casadi as ca
+
+    from ..fileio import publish_dir, temp_sibling
     parent = out.parent if str(out.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
                           "choose a writable --out") from exc
-    tmp = parent / f".{out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp = temp_sibling(out, "tmp")
     try:
         tmp.mkdir()
         cg = ca.CodeGenerator(f"{ident}_core.c", {"with_header": True})
         for f in (fns.z, fns.zd, fns.core):
             if f is not None:
                 cg.add(f)
-        cg.generate(str(tmp) + os.sep)
-        banner = texts["banner"]
-        c = tmp / f"{ident}_core.c"
-        c.write_text(banner + "\n" + _PRAGMA + c.read_text())
-        h = tmp / f"{ident}_core.h"
-        h.write_text(banner + "\n" + h.read_text())
+        # CasADi takes its folder as text: it writes into a folder whose name is plain
+        # ASCII (a name that is not UTF-8 would send its files to the current folder)
+        with tempfile.TemporaryDirectory(prefix="chainsym-export-") as gen:
+            cg.generate(gen + os.sep)
+            banner = texts["banner"]
+            for name in (f"{ident}_core.c", f"{ident}_core.h"):
+                body = (Path(gen) / name).read_text()
+                pragma = _PRAGMA if name.endswith(".c") else ""
+                (tmp / name).write_text(banner + "\n" + pragma + body)
         for name, text in texts.items():
             if name != "banner":
                 (tmp / name).write_text(text)
         (tmp / MARKER).write_text(f"written by chainsym {__version__} export; chainsym "
                                   "export may replace this folder\n")
         files = sorted(p.name for p in tmp.iterdir())
-        check_export_destination(out)
-        if out.exists():
-            old = parent / f".{out.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-            os.rename(out, old)
-            try:
-                os.rename(tmp, out)
-            except OSError:
-                os.rename(old, out)          # put the old folder back
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(tmp, out)
+        publish_dir(tmp, out, _replaceable, _refusal)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
@@ -146,6 +143,22 @@ def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return files
+
+
+def _replaceable(path: Path) -> bool:
+    """A folder an export may replace: a real folder, empty or holding the marker."""
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        names = os.listdir(path)
+    except OSError:
+        return False
+    return not names or MARKER in names
+
+
+def _refusal(path: Path) -> OutputError:
+    return OutputError(f"cannot export to {path}: it exists and is not a chainsym export",
+                       _REFUSE)
 
 
 def _fill(name: str, **values) -> str:
