@@ -76,6 +76,10 @@ class ChainedTransform:
     residual: float                          # max |d/dv r| / (1 + sum |terms|), 0 if symbolic
     residual_figure: str = ""                # how the chained-form check was decided
     domain: tuple = ()                       # ((symbol, lo, hi), ...) of model.domain
+    #: how the transform came about: "given", "given state, derived input" or "found"
+    origin: str = "given"
+    #: the search's record when model.chained was left out (chained_search.FoundTransform)
+    found: object = None
 
     def to_chained(self, expr):
         """Rewrite an expression of q in chained coordinates x, where the inverse map allows."""
@@ -112,7 +116,64 @@ def identity_check(expr, symbols, fixed, domain) -> tuple[float, str, dict]:
                    f"max |r| = {worst:.1e})"), point
 
 
-def derive_chained(model: FormA) -> ChainedTransform:
+def derived_input(model: FormA, state) -> tuple[sp.Expr, sp.Expr]:
+    """v1 = x1', v2 = x2' along the kinematics with the disturbances at zero, in q and u."""
+    q = [sym(s) for s in model.configuration]
+    h = sp.Matrix(model.kinematics).subs({sym(dd.name): 0 for dd in model.disturbances})
+    _check_size([sp.Matrix([state[i]]).jacobian(q) * h for i in (0, 1)],
+                "model.chained.state", "its derivative along the kinematics")
+    return tuple(simplify_quick((sp.Matrix([state[i]]).jacobian(q) * h)[0]) for i in (0, 1))
+
+
+def derive_chained(model: FormA, budget: float | None = None) -> ChainedTransform:
+    """The chained transform of ``model``, checked: the given one, the given state with
+    the input derived (v = (x1', x2')), or one found from the kinematics
+    (``chained_search``) when model.chained is left out."""
+    from dataclasses import replace
+    if not model.chained_given:
+        from .chained_search import SEARCH_BUDGET_S, find_chained
+        found = find_chained(model, SEARCH_BUDGET_S if budget is None else budget)
+        ct = _derive_chained(replace(model, chained_state=found.state,
+                                     chained_input=found.input))
+        return replace(ct, origin="found", found=found)
+    if not model.chained_input:
+        vin = derived_input(model, model.chained_state)
+        ct = _derive_chained(replace(model, chained_input=vin))
+        return replace(ct, origin="given state, derived input")
+    try:
+        return _derive_chained(model)
+    except SpecError as exc:
+        if exc.path != "model.chained.state":
+            raise
+        _input_difference(model)        # names the input when the state alone is fine
+        raise
+
+
+def _input_difference(model: FormA) -> None:
+    """When the given state passes with the derived input, the given input is the fault: a
+    SpecError naming the first component that differs and the difference."""
+    from dataclasses import replace
+    try:
+        vin = derived_input(model, model.chained_state)
+        _derive_chained(replace(model, chained_input=vin))
+    except SpecError:
+        return
+    c = sp.Matrix(model.chained_state)
+    x = chained_symbols(model.n)
+    q = [sym(s) for s in model.configuration]
+    given = [sp.sympify(e).subs(dict(zip(x, c))) for e in model.chained_input]
+    for i in (0, 1):
+        diff = simplify_quick(given[i] - vin[i])
+        if not is_zero(diff, q + [sym(u) for u in model.velocities], _fixed_params(model),
+                       domain=model_domain(model)):
+            raise SpecError(f"model.chained.input[{i}]", f"v{i + 1} is not x{i + 1}' along "
+                            f"the kinematics: given {brief(model.chained_input[i])}, derived "
+                            f"{brief(vin[i])} (difference {brief(diff)})",
+                            f"write v{i + 1} = {brief(vin[i])}, or leave model.chained.input "
+                            "out to have it derived")
+
+
+def _derive_chained(model: FormA) -> ChainedTransform:
     n = model.n
     q = tuple(sym(s) for s in model.configuration)
     u = tuple(sym(s) for s in model.velocities)

@@ -127,6 +127,12 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     model = spec.model
     if isinstance(model, FormA):
         ct = derive_chained(model)
+        if ct.found is not None:
+            checks += search_checks(ct.found)
+        elif ct.origin != "given":
+            checks.append(Check("chained input v = (x1', x2')", True, "derived",
+                                "model.chained.input left out: v1 = x1', v2 = x2' along the "
+                                "kinematics with the disturbances at zero"))
         checks.append(Check("chained form", True, f"residual {ct.residual_figure}",
                             "x' - g1 v1 - g2 v2 does not depend on v"))
         checks.append(Check("inverse transform", True,
@@ -166,6 +172,29 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
                                 + ("; det G changes sign" if r.sign_change else "")))
     return Derivation(spec, n, x, tr, z, Mz, chi, sp.ImmutableMatrix(phi), gamma_raw, ct, dyn,
                       tuple(results), tuple(checks), time.perf_counter() - t0, tuple(errata))
+
+
+def search_checks(found) -> list[Check]:
+    """The rows of ``chainsym check`` for a transform found by the search."""
+    from .chained_search import N_SCORE, _domain_text
+    n = len(found.state)
+    rows = [Check("chained transform search", True,
+                  f"found in {found.seconds:.2f} s, generator {found.generator}, "
+                  f"{found.tried} candidate h1 tried"),
+            Check("D0 rank (growth vector)", found.growth[-1] == n,
+                  f"rank {found.growth[-1]} of n = {n}, growth vector {found.growth}"),
+            Check("D1 involutive", not found.d1_figure.startswith("D1 ="), found.d1_figure),
+            Check("D2 involutive", not found.d2_figure.startswith("D2 ="), found.d2_figure),
+            Check("first integrals h1, h2", True, f"h1 = {found.h1}, h2 = {found.h2}")]
+    detail = ""
+    if found.proposed_domain:
+        detail = (f"warning: the chained transform found is singular where "
+                  f"{found.singular.split(' at ', 1)[-1]}; give model.domain, e.g. "
+                  f"domain: {_domain_text(found.proposed_domain)}")
+    rows.append(Check("transform regular over the domain", True, found.regular_figure,
+                      detail))
+    del N_SCORE
+    return rows
 
 
 def require_transverse(d: Derivation) -> None:

@@ -49,8 +49,10 @@ class FormA:
     coriolis_matrix: sp.ImmutableMatrix             # C(q, u), 2x2
     gravity: sp.ImmutableMatrix                     # G(q), 2x1
     disturbance_bound: sp.Expr                      # rho >= ||D||
-    chained_state: tuple[sp.Expr, ...]              # x1..xn as functions of q
-    chained_input: tuple[sp.Expr, ...]              # v1, v2 as functions of q, u, x
+    #: x1..xn as functions of q; () when model.chained is left out (the derivation finds it)
+    chained_state: tuple[sp.Expr, ...]
+    #: v1, v2 as functions of q, u, x; () when left out (derived as x1', x2')
+    chained_input: tuple[sp.Expr, ...]
     #: actuator saturation (input index, lo, hi) of the inputs listed in model.input_limits
     input_limits: tuple[tuple[int, float, float], ...] | None = _optional()
     #: saturation of the kinematic law's commanded velocities (velocity index, lo, hi)
@@ -69,7 +71,12 @@ class FormA:
 
     @property
     def n(self) -> int:
-        return len(self.chained_state)
+        return len(self.chained_state) or len(self.configuration)
+
+    @property
+    def chained_given(self) -> bool:
+        """Whether model.chained.state is given (else the derivation searches for it)."""
+        return bool(self.chained_state)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -101,6 +101,12 @@ class AgentReader(Reader):
             raise self.error(path, "formation needs the model's position and heading",
                              "declare model.position: [X, Y] and model.heading: theta (form "
                              "A), or give each agent an offset in chained coordinates")
+        if not model.chained_given:
+            raise self.error(path, "formation needs model.chained.state: the offsets are "
+                             "mapped to chained coordinates when the spec is read, before "
+                             "the derivation finds a transform",
+                             "give model.chained.state (chainsym show SPEC chained_state "
+                             "prints the one found), or give each agent an offset")
         body = formation_offsets(kind, s, m)
         subs0 = {sym(q): 0 for q in model.configuration}
         subs0.update({sym(p): v for p, v in model.parameters})

@@ -25,8 +25,10 @@ MAX_N = 99
 IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 
 _FORM_A_REQUIRED = ("parameters", "inertia_parameters", "configuration", "velocities",
-                    "inputs", "kinematics", "dynamics", "chained")
-_FORM_A_KEYS = _FORM_A_REQUIRED + ("disturbances", "domain", "input_limits",
+                    "inputs", "kinematics", "dynamics")
+#: model.chained is optional: absent, the derivation finds the transform from the
+#: kinematics (derivation.chained_search); model.chained.input is optional beside state
+_FORM_A_KEYS = _FORM_A_REQUIRED + ("chained", "disturbances", "domain", "input_limits",
                                     "velocity_limits", "position", "heading")
 
 
@@ -215,17 +217,29 @@ class ModelReader(Reader):
                                child_path(dyn_path, "disturbance_bound"), {**qup, **t_sym}))
 
         cpath = child_path(path, "chained")
-        chained = self.mapping(data["chained"], cpath, required=("state", "input"))
-        spath = child_path(cpath, "state")
-        states = self.seq(chained["state"], spath, min_len=3, max_len=MAX_N,
-                          what="chained state expressions")
-        chained_state = tuple(self.expr(v, index_path(spath, i), qp)
-                              for i, v in enumerate(states))
-        x_syms = {str(s): s for s in chained_symbols(len(states))}
-        in_path = child_path(cpath, "input")
-        inputs_raw = self.seq(chained["input"], in_path, length=2, what="expressions (v1, v2)")
-        chained_input = tuple(self.expr(v, index_path(in_path, i), {**qup, **x_syms})
-                              for i, v in enumerate(inputs_raw))
+        chained_state: tuple = ()
+        chained_input: tuple = ()
+        if data.get("chained") is not None:
+            chained = self.mapping(data["chained"], cpath, required=("state",),
+                                   optional=("input",))
+            spath = child_path(cpath, "state")
+            states = self.seq(chained["state"], spath, min_len=3, max_len=MAX_N,
+                              what="chained state expressions")
+            chained_state = tuple(self.expr(v, index_path(spath, i), qp)
+                                  for i, v in enumerate(states))
+            x_syms = {str(s): s for s in chained_symbols(len(states))}
+            in_path = child_path(cpath, "input")
+            if chained.get("input") is not None:
+                inputs_raw = self.seq(chained["input"], in_path, length=2,
+                                      what="expressions (v1, v2)")
+                chained_input = tuple(self.expr(v, index_path(in_path, i),
+                                                {**qup, **x_syms})
+                                      for i, v in enumerate(inputs_raw))
+        elif len(configuration) < 3 or len(configuration) > MAX_N:
+            raise self.error(child_path(path, "configuration"),
+                             f"a chained transform needs 3 to {MAX_N} configuration "
+                             f"coordinates, got {len(configuration)}",
+                             "give 3 or more coordinates, or model.chained.state")
         input_limits = self.limits(data.get("input_limits"), child_path(path, "input_limits"),
                                    inputs, "inputs")
         velocity_limits = self.limits(data.get("velocity_limits"),

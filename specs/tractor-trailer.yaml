@@ -1,0 +1,50 @@
+format: chainsym/1
+name: tractor-trailer
+description: >
+  A car-like tractor (rear-axle position X, Y, heading theta, steering angle phi, wheelbase
+  l; u1 the rear-axle speed, u2 the steering rate) towing one trailer hitched at the
+  tractor's rear axle (trailer heading theta1, hitch-to-axle length d1). The spec gives no
+  chained transform: chainsym finds it from the kinematics (x1, x5 = the trailer axle's
+  position). model.domain keeps the steering and the hitch angle where the transform is
+  regular. The dynamics are the tractor's alone (a light trailer): M, C as for car-like.
+model:
+  parameters: {m: 4.0, J: 0.5, Js: 0.05, l: 0.3, d1: 0.4, R: 0.05}
+  inertia_parameters: [m, J, Js]
+  configuration: [X, Y, theta, phi, theta1]
+  velocities: [u1, u2]
+  inputs: [tau1, tau2]
+  kinematics:
+    X: "u1*cos(theta)"
+    Y: "u1*sin(theta)"
+    theta: "u1*tan(phi)/l"
+    phi: "u2"
+    theta1: "u1*sin(theta - theta1)/d1"
+  dynamics:
+    mass_matrix: [["m + J*tan(phi)**2/l**2", 0], [0, "Js"]]
+    coriolis_matrix: [["J*tan(phi)*u2/(l**2*cos(phi)**2)", 0], [0, 0]]
+    input_matrix: [["1/R", 0], [0, 1]]
+  domain: {theta: [-0.7, 0.7], phi: [-0.8, 0.8], theta1: [-0.7, 0.7]}
+team:
+  agents:
+    - {name: t1, q0: [-0.6, 0.3, 0.1, 0.0, 0.05]}
+    - {name: t2, q0: [-0.3, -0.4, -0.1, 0.05, -0.05]}
+    - {name: t3, q0: [0.3, 0.2, 0.05, -0.05, 0.0]}
+graph:
+  edges: [[t1, t2], [t2, t3]]
+  leader: {t1: 1.0, t3: 1.0}
+leader:
+  q0: [0.0, 0.0, 0.0, 0.0, 0.0]
+  velocities: {u1: "0.5", u2: "0.1*cos(t)"}
+controller:
+  law: kinematic
+  eps: [0.2, 0.4, 0.8]
+  smoothing: {decay: 1.0, floor: 1.0e-4}
+  K: [10.0, 1.0]
+  Gamma: [0.05, 0.05, 0.05]
+  a_bar: [4.0, 0.5, 0.05]
+  gamma_a: 1.0
+simulation:
+  t_final: 5.0
+  dt: 1.0e-3
+  record_every: 50
+  initial_velocity: matched
