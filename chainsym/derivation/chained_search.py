@@ -424,12 +424,15 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
     # candidates: the null-space functions, then position-like ones plus or minus another
     base = list(N1)
     has_pos = [any(c != 0 and terms[k].pos is not None for k, c in enumerate(r)) for r in base]
-    cands = list(base)
+    # a function times a parameter is no new h1 (it only scales one): such a function
+    # enters only as the correction of a position-like one (X - d1 cos(theta1))
+    scaled = [all(terms[k].par is not None for k, c in enumerate(r) if c != 0) for r in base]
+    cands = [r for r, sc in zip(base, scaled) if not sc]
     for i, r in enumerate(base):
         if not has_pos[i]:
             continue
         for j, s in enumerate(base):
-            if j != i and not has_pos[j]:
+            if j != i and not has_pos[j] and not scaled[i]:
                 cands += [r + s, r - s]
     LA = np.einsum("pkn,pn->pk", grads, GA)              # L_ga of every term
     nominal = np.zeros(len(q))
@@ -512,7 +515,7 @@ def _involutive(q, params, fields, Q, Pm, name) -> str | None:
 
 #: Expressions up to this many operations are simplified (``simplify_quick``); larger ones
 #: are left as derived (correct, only longer: its cost grows fast with the size).
-TIDY_MAX_OPS = 150
+TIDY_MAX_OPS = 400
 
 
 def _tidy(e: sp.Expr) -> sp.Expr:
@@ -523,22 +526,78 @@ def _lie(f: sp.Matrix, e: sp.Expr, q) -> sp.Expr:
     return sum((sp.diff(e, qq) * f[i] for i, qq in enumerate(q)), sp.S(0))
 
 
+def relative_angles(model: FormA, q):
+    """(p, fwd, back): coordinates p in which every angle difference q_i - q_j of the
+    kinematics is one coordinate (q_i is replaced by a_i = q_i - q_j), the substitution
+    q -> p and back. The Lie derivatives of a trailer's chain stay short in p: cos(theta)
+    of a tractor is cos(a + theta1) there, which expands into products the reduction
+    modulo sin^2 + cos^2 = 1 can cancel."""
+    pairs = []
+    for e in model.kinematics:
+        for f in e.atoms(sp.sin, sp.cos, sp.tan):
+            arg = f.args[0]
+            terms = sp.Add.make_args(arg)
+            if len(terms) == 2 and all(t.is_Symbol or (-t).is_Symbol for t in terms):
+                pos = [t for t in terms if t.is_Symbol]
+                neg = [-t for t in terms if not t.is_Symbol]
+                if len(pos) == 1 and len(neg) == 1 and pos[0] in q and neg[0] in q:
+                    pairs.append((pos[0], neg[0]))
+    rel: dict = {}
+    for i, j in sorted(set(pairs), key=lambda ij: (q.index(ij[0]), q.index(ij[1]))):
+        if i in rel or j == i:
+            continue
+        # no cycle: j must not depend on i through rel
+        k, seen = j, set()
+        while k in rel and k not in seen:
+            seen.add(k)
+            k = rel[k][1]
+        if k == i:
+            continue
+        rel[i] = (sp.Dummy(f"a_{i}", real=True), j)
+    if not rel:
+        return list(q), {}, {}
+
+    def expand(s):
+        return rel[s][0] + expand(rel[s][1]) if s in rel else s
+    fwd = {s: expand(s) for s in rel}
+    back = {a: s - j for s, (a, j) in rel.items()}
+    p = [rel[s][0] if s in rel else s for s in q]
+    return p, fwd, back
+
+
+def _in_p(g: sp.Matrix, q, p, fwd, back) -> sp.Matrix:
+    """The components of the vector field g (in q) in the coordinates p."""
+    if not fwd:
+        return g
+    pq = sp.Matrix([e.xreplace(back) for e in p])
+    return (pq.jacobian(q) * g).applyfunc(lambda e: _tidy(e.xreplace(fwd)))
+
+
 def _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud):
     """The transform from (h1, h2), checked numerically; its regularity score over the
-    domain; None when it is not of chained form."""
+    domain; None when it is not of chained form. The chain x(k-1) = L_g^1 x(k) is
+    differentiated in the coordinates of ``relative_angles`` and written back in q."""
     n = len(q)
-    Lh1 = _tidy(_lie(ga, h1, q))
-    if Lh1 == 0:
+    p, fwd, back = relative_angles(model, list(q))
+    gaP, g1P, g2P = (_in_p(g, q, p, fwd, back) for g in (ga, g1, g2))
+    H1, H2 = (_tidy(h.xreplace(fwd)) if fwd else h for h in (h1, h2))
+    LhP = _tidy(_lie(gaP, H1, p))
+    if LhP == 0:
         return None
-    gh = (ga / Lh1).applyfunc(_tidy)
-    x = [None] * n
-    x[0], x[n - 1] = h1, h2
+    gh = (gaP / LhP).applyfunc(_tidy)
+    xP = [None] * n
+    xP[0], xP[n - 1] = H1, H2
     for k in range(n - 1, 1, -1):
         bud.check()
-        x[k - 1] = _tidy(_lie(gh, x[k], q))
+        xP[k - 1] = _tidy(_lie(gh, xP[k], p))
     bud.check()
-    s11, s12 = _tidy(_lie(g1, h1, q)), _tidy(_lie(g2, h1, q))
-    s21, s22 = _tidy(_lie(g1, x[1], q)), _tidy(_lie(g2, x[1], q))
+    sP = [_tidy(_lie(g1P, H1, p)), _tidy(_lie(g2P, H1, p)), _tidy(_lie(g1P, xP[1], p)),
+          _tidy(_lie(g2P, xP[1], p))]
+    to_q = (lambda e: e.xreplace(back)) if back else (lambda e: e)
+    x = [h1] + [to_q(e) for e in xP[1:n - 1]] + [h2]
+    s11, s12, s21, s22 = (to_q(e) for e in sP)
+    Lh1 = to_q(LhP)
+    gh = gh.applyfunc(to_q)
     v1 = s11 * u[0] + s12 * u[1]
     v2 = s21 * u[0] + s22 * u[1]
     S = sp.Matrix([[s11, s12], [s21, s22]])
@@ -585,15 +644,7 @@ def _finish(model, best, growth, seconds, tried) -> FoundTransform:
     q = [sym(s) for s in model.configuration]
     params = [sym(p) for p, _ in model.parameters]
     n = len(q)
-    Q, Pm = _points(model, np.random.default_rng(11), 12, 1.0, False)
-    gh, gb = best["gh"], best["gb"]
-    chain = [gb]
-    for _ in range(n - 2):
-        chain.append(bracket(gh, chain[-1], q).applyfunc(simplify_quick))
-    d1 = _involutive(q, params, chain, Q, Pm, "D1")
-    d2 = _involutive(q, params, chain[:n - 2], Q, Pm, "D2") if n >= 4 else None
-    d1f = d1 or f"involutive, rank {n - 1} (D1 = ker dh1 with g1 / L_g1 h1)"
-    d2f = d2 or f"involutive, rank {n - 2}"
+    d1f, d2f = _distribution_figures(model, q, params, best)
     frac = best["raw_score"]
     figure = (f"regular at {frac:.0%} of {N_SCORE} points of the domain"
               + ("" if model.domain else " (no model.domain: coordinates in [-2, 2])"))
@@ -614,6 +665,46 @@ def _finish(model, best, growth, seconds, tried) -> FoundTransform:
     return FoundTransform(best["x"], best["v"], best["label"], best["h1"], best["h2"],
                           tuple(best.get("growth", growth)), d1f, d2f, figure, singular,
                           proposed, seconds, tried)
+
+
+def _distribution_figures(model, q, params, best) -> tuple[str, str]:
+    """Ranks of D1 = D0 ∩ ker dh1 and D2 = V ∩ ker dh1 at sample points and how far dh2
+    is from annihilating D2: D1 is the kernel of the exact form dh1 and D2 that of dh1 and
+    dh2, so both are involutive (Frobenius) where their ranks are n - 1 and n - 2."""
+    n = len(q)
+    ga, gb = best["ga"], best["gb"]
+    chain = [gb]
+    for _ in range(n - 2):
+        chain.append(bracket(ga, chain[-1], q))
+    Q, Pm = _points(model, np.random.default_rng(11), 16, 1.0, False)
+    F = _Fields(q, params, [ga] + chain)(Q, Pm)             # (P, n, n)
+    dh = sp.lambdify(list(q) + list(params), [sp.diff(best[k], s) for k in ("h1", "h2")
+                                               for s in q], "numpy")
+    with np.errstate(all="ignore"):
+        vals = dh(*Q.T, *Pm.T)
+    D = np.stack([np.broadcast_to(np.asarray(v, dtype=float), (Q.shape[0],))
+                  for v in vals], 1).reshape(Q.shape[0], 2, n)
+    r1 = r2 = 10 ** 9
+    worst = 0.0
+    for p in range(Q.shape[0]):
+        for k, cols in ((1, n), (2, n - 1)):
+            V = F[p][:, :cols]
+            a = D[p, 0] @ V
+            _, _, vt = np.linalg.svd(a[None, :])
+            K = V @ vt[1:].T
+            rk = _rank(K)
+            if k == 1:
+                r1 = min(r1, rk)
+            else:
+                r2 = min(r2, rk)
+                sc = np.linalg.norm(D[p, 1]) * np.linalg.norm(K, axis=0).max() + 1e-300
+                worst = max(worst, float(np.max(np.abs(D[p, 1] @ K)) / sc))
+    d1 = (f"involutive: D1 = ker dh1, rank {r1} = n - 1 at every sample point"
+          if r1 == n - 1 else f"D1 = span{{g2, ..., ad^{n - 2} g2}} has rank {r1} < n - 1")
+    d2 = (f"involutive: D2 = ker dh1 ∩ ker dh2, rank {r2} = n - 2, max |dh2.D2| = "
+          f"{worst:.1e}" if r2 == n - 2 and worst < 1e-6 else
+          f"D2 = span{{g2, ..., ad^{n - 3} g2}} has rank {r2}, |dh2.D2| = {worst:.1e}")
+    return d1, d2
 
 
 def _domain_text(domain) -> str:
