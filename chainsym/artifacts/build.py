@@ -14,6 +14,8 @@ import shutil
 import time
 from pathlib import Path
 
+import sympy as sp
+
 from .. import __version__
 from ..model.spec import Spec
 from ..model.vocabulary import LAW_TAGS
@@ -39,6 +41,19 @@ def _describe(f, symbol: str) -> FunctionInfo:
         tuple(Port(f.name_in(i), int(f.numel_in(i))) for i in range(f.n_in())),
         tuple(Port(f.name_out(i), int(f.numel_out(i))) for i in range(f.n_out())),
         int(f.n_instructions()))
+
+
+def chained_record(ct) -> dict | None:
+    """The manifest's record of the chained transform (None for form B)."""
+    if ct is None:
+        return None
+    rec = {"origin": ct.origin, "state": [str(e) for e in ct.state_map],
+           "input": [str(e) for e in sp.Matrix(ct.S) * sp.Matrix(ct.u)]}
+    f = ct.found
+    if f is not None:
+        rec.update(generator=f.generator, h1=str(f.h1), h2=str(f.h2), growth=list(f.growth),
+                   search_s=round(float(f.seconds), 3))
+    return rec
 
 
 def derive(spec: Spec):
@@ -116,6 +131,7 @@ def build(spec: Spec, backend: str, comp: Compiler | None, flags, key: str, tmp:
         kernels=kernels, times=times,
         checks=tuple(CheckInfo(c.name, bool(c.passed), c.figure) for c in d.checks),
         artifacts={name: file_sha256(tmp / name) for name in artifacts},
+        chained=chained_record(d.chained),
     ).signed()
     write(tmp, manifest)
     return manifest

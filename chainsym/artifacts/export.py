@@ -14,6 +14,8 @@ is replaced only when it holds the marker file ``.chainsym-export`` (or is empty
 
 from __future__ import annotations
 
+import sympy as sp
+
 import keyword
 import os
 import re
@@ -220,11 +222,15 @@ def _ports(spec, d) -> dict[str, list[tuple[str, int, str]]]:
     n = spec.n
     model = spec.model
     if spec.form == "A":
-        xs = ", ".join(f"x{i + 1} = {e}" for i, e in enumerate(model.chained_state))
+        ct = d.chained
+        state = ct.state_map if ct is not None else model.chained_state
+        vin = (list(model.chained_input) if model.chained_input or ct is None else
+               list(sp.Matrix(ct.S) * sp.Matrix(ct.u)))
+        xs = ", ".join(f"x{i + 1} = {e}" for i, e in enumerate(state))
         xmean = (f"chained coordinates of this robot from its configuration "
                  f"({', '.join(model.configuration)}): {xs}; units of those expressions")
         vmean = (f"chained-form inputs (v1, v2); the robot's velocities "
-                 f"({', '.join(model.velocities)}) follow from v = ({', '.join(str(v) for v in model.chained_input)})"
+                 f"({', '.join(model.velocities)}) follow from v = ({', '.join(str(v) for v in vin)})"
                  " solved for them (chainsym show SPEC T gives u = T(q) eta)")
     else:
         xmean = "chained state x1..xn of this robot (the spec's units)"

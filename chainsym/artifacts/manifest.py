@@ -121,6 +121,9 @@ class Manifest:
     checks: tuple[CheckInfo, ...]
     artifacts: Mapping[str, str]
     manifest_sha256: str = ""
+    #: form A: the chained transform the artifact was built from, {origin, state, input,
+    #: and for a found one generator, h1, h2, growth, search_s} (str forms); None otherwise
+    chained: Mapping[str, Any] | None = None
 
     # ---- the accessors the runtime uses --------------------------------------------------
     def _law(self, table: Mapping, law: str, what: str):
@@ -164,6 +167,8 @@ class Manifest:
                        for c in self.checks],
             "artifacts": dict(self.artifacts),
         }
+        if self.chained is not None:
+            d["chained"] = dict(self.chained)
         if self.manifest_sha256:
             d["manifest_sha256"] = self.manifest_sha256
         return d
@@ -195,7 +200,8 @@ class Manifest:
                 checks=tuple(CheckInfo(c["name"], c["passed"], c["figure"])
                              for c in d["checks"]),
                 artifacts=dict(d["artifacts"]),
-                manifest_sha256=d.get("manifest_sha256", ""))
+                manifest_sha256=d.get("manifest_sha256", ""),
+                chained=None if d.get("chained") is None else dict(d["chained"]))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ManifestError(f"{type(exc).__name__}: {exc}") from exc
         if sorted(man.function_order) != sorted(man.functions) \

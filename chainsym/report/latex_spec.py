@@ -23,6 +23,20 @@ def _math_list(exprs) -> str:
     return ", ".join("$" + _latex(e) + "$" for e in exprs)
 
 
+def _origin_text(ct) -> str:
+    """How the chained transform came about, for the report's sentence on it."""
+    if ct is None or ct.origin == "given":
+        return ""
+    if ct.found is None:
+        return ", given in the spec, with $v = (\\dot x_1, \\dot x_2)$ derived along the kinematics"
+    f = ct.found
+    return (", found by chainsym from the kinematics (Murray--Sastry construction, "
+            "docs/math.md): generator $" + escape_text(f.generator).replace(" ", "\\,") + "$, $h_1 = "
+            + _latex(f.h1) + "$, $h_2 = " + _latex(f.h2) + "$, growth vector $("
+            + ", ".join(str(g) for g in f.growth) + ")$, and $v = (\\dot x_1, \\dot x_2) = ("
+            + ", ".join(_latex(e) for e in f.input) + ")$")
+
+
 def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     """(preface, sections) of the report of ``spec`` and its derivation ``d``: the paper
     named by its title, the three laws written with this spec's quantities, the parameter
@@ -69,9 +83,11 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
         "This is the report's law (13) with $+\\Delta$ (see the errata).\n")
     if spec.form == "A":
         p = len(model.inertia_parameters)
+        ct = d.chained
+        state = ct.state_map if ct is not None else model.chained_state
         kin += ("The kinematic law commands the velocities $u = T(q)\\,\\eta$; the chained "
-                "coordinates are $x = (" + ", ".join(_latex(e) for e in model.chained_state)
-                + ")$.\n")
+                "coordinates are $x = (" + ", ".join(_latex(e) for e in state) + ")$"
+                + _origin_text(ct) + ".\n")
         common = (r"\tilde v_j = v_j - \eta_j, \qquad \Lambda_j = \chi_j[:, 1{:}2]^\top e_j,"
                   r"\qquad \rho = " + _latex(model.disturbance_bound))
         ada = ("\\begin{align*}\n" + common + r",\\" "\n"
