@@ -386,6 +386,8 @@ def find_chained(model: FormA, budget: float = SEARCH_BUDGET_S) -> FoundTransfor
             raise SpecError("model.chained", f"no chained transform found within the search "
                             f"budget of {budget:g} s ({tried} candidates tried)",
                             "give model.chained.state (x1..xn as functions of q)") from None
+    if best is None and failures and all(f[0] == 0 for f in failures):
+        _refuse_rank(model, q, params, g1, g2, Q, Pm, failures)
     if best is None:
         failures.sort(key=lambda f: -f[0])
         if failures:
@@ -495,6 +497,65 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
             failures.append((1, f"no first integral h2 of D2 found in the search (generator "
                              f"{label}, {tried} candidates h1)",
                              "give model.chained.state (x1..xn as functions of q)"))
+
+
+def lie_growth(q, params, g1, g2, Q, Pm) -> tuple[int, ...]:
+    """The growth vector of the Lie algebra filtration L1 = span{g1, g2},
+    L(k+1) = L(k) + [L1, L(k)] (ranks at a sample point); full rank n means controllable."""
+    n = len(q)
+    level, fields, growth = [g1, g2], [g1, g2], []
+    for _ in range(n):
+        F = _Fields(q, params, fields)(Q[:3], Pm[:3])
+        growth.append(max(_rank(F[p]) for p in range(F.shape[0])))
+        if growth[-1] >= n or (len(growth) > 1 and growth[-1] == growth[-2]):
+            break
+        new = []
+        for g in (g1, g2):
+            for f in level:
+                b = bracket(g, f, q)
+                if not b.is_zero_matrix:
+                    new.append(b)
+        # keep the brackets that raise the rank
+        keep: list = []
+
+        def rank_of(fs):
+            F = _Fields(q, params, fs)(Q[:3], Pm[:3])
+            return max(_rank(F[p]) for p in range(F.shape[0]))
+        current = growth[-1]
+        for b in new:
+            r = rank_of(fields + keep + [b])
+            if r > current:
+                keep.append(b)
+                current = r
+        if not keep:
+            growth.append(growth[-1])
+            break
+        fields += keep
+        level = keep
+    return tuple(growth)
+
+
+def _refuse_rank(model, q, params, g1, g2, Q, Pm, failures) -> None:
+    """Every generator left D0 short of rank n: not controllable when the Lie brackets do
+    not span R^n either; else no chained form, named by the first bracket that leaves D1
+    (with u1 as the generator)."""
+    n = len(q)
+    growth = lie_growth(q, params, g1, g2, Q, Pm)
+    if growth[-1] < n:
+        raise SpecError("model.kinematics", f"the system is not controllable: the Lie "
+                        f"brackets of g1, g2 span {growth[-1]} of n = {n} directions (growth "
+                        f"vector {growth}), so D0 has rank {growth[-1]} < n",
+                        "the kinematics must steer every coordinate: drop a coordinate no "
+                        "input moves, or check the kinematics")
+    chain = [g2]
+    for _ in range(n - 2):
+        chain.append(bracket(g1, chain[-1], q))
+    d1 = _involutive(q, params, chain, Q, Pm, "D1")
+    if d1 is not None:
+        raise SpecError("model.kinematics", f"no chained form: with u1 as the generator {d1} "
+                        f"(and no input combination gives D0 of rank n: growth vector "
+                        f"{growth})", "a system of chained form has growth vector (2, 3, "
+                        f"..., {n}); check the kinematics, or give model.chained.state")
 
 
 def _involutive(q, params, fields, Q, Pm, name) -> str | None:
