@@ -41,7 +41,7 @@ controller:
   a_bar: [4.0, 0.5, 0.05]
   gamma_a: 1.0
 simulation:
-  t_final: 5.0
+  t_final: 15.0
   dt: 1.0e-4
   record_every: 100
   initial_velocity: matched

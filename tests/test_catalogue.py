@@ -33,7 +33,8 @@ EXPECT_RE = re.compile(r"^# expect: (?P<path>.+?) \| (?P<message>.+)$")
 
 #: Faults that only the derivation finds (the loader accepts the file).
 DERIVATION = {"34-not-chained-form", "35-chained-input-singular", "36-nonlinear-inertia",
-              "37-non-transverse-eps"}
+              "37-non-transverse-eps", "90-chained-input-not-derivative",
+              "91-chained-search-not-controllable", "92-chained-search-singular-in-domain"}
 #: Cases run through a real `python -m chainsym generate` subprocess.
 SUBPROCESS = DERIVATION | {"01-yaml-syntax", "03-unsafe-python-tag", "04-alias-bomb",
                            "14-zero-mass", "24-expr-import-call", "09-unsafe-name",

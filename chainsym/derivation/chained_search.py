@@ -55,6 +55,9 @@ MAX_DEN = 12
 #: Limit of the h1 and h2 candidates tried per generator.
 MAX_H1 = 60
 MAX_H2 = 6
+#: The search ends after this many verified transforms when none is regular over the whole
+#: domain (the most regular one is taken), so that its result does not depend on the budget.
+MAX_FOUND = 4
 
 
 class SearchTimeout(Exception):
@@ -375,7 +378,7 @@ def find_chained(model: FormA, budget: float = SEARCH_BUDGET_S) -> FoundTransfor
                 continue
             _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms,
                               grads, Q, Pm, Qs, Pms, growth, bud, failures, found, counter)
-            if any(c["raw_score"] >= 1.0 for c in found):
+            if any(c["raw_score"] >= 1.0 for c in found) or len(found) >= MAX_FOUND:
                 break
     except SearchTimeout:
         timed_out = True
@@ -479,7 +482,7 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
             if cand is not None:
                 cand["growth"] = growth
                 out.append(cand)
-                if cand["raw_score"] >= 1.0:
+                if cand["raw_score"] >= 1.0 or len(out) >= MAX_FOUND:
                     return
     if len(out) == start:
         # involutivity of the raw D1, D2, for the refusal message
