@@ -123,7 +123,8 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     ``complete`` False and the data up to that point."""
     from .model.vocabulary import require_law
     from .runtime.simulate import simulate as _run
-    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law",
+                      getattr(spec.model, "dynamics_given", True))
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise SpecError("threads", f"must be a whole number >= 1, got {threads!r}",
                         "pass e.g. threads=2")

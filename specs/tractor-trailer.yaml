@@ -6,10 +6,9 @@ description: >
   tractor's rear axle (trailer heading theta1, hitch-to-axle length d1). The spec gives no
   chained transform: chainsym finds it from the kinematics (x1, x5 = the trailer axle's
   position). model.domain keeps the steering and the hitch angle where the transform is
-  regular. The dynamics are the tractor's alone (a light trailer): M, C as for car-like.
+  regular. No model.dynamics: the spec runs the kinematic law only.
 model:
-  parameters: {m: 4.0, J: 0.5, Js: 0.05, l: 0.3, d1: 0.4, R: 0.05}
-  inertia_parameters: [m, J, Js]
+  parameters: {l: 0.3, d1: 0.4}
   configuration: [X, Y, theta, phi, theta1]
   velocities: [u1, u2]
   inputs: [tau1, tau2]
@@ -19,10 +18,6 @@ model:
     theta: "u1*tan(phi)/l"
     phi: "u2"
     theta1: "u1*sin(theta - theta1)/d1"
-  dynamics:
-    mass_matrix: [["m + J*tan(phi)**2/l**2", 0], [0, "Js"]]
-    coriolis_matrix: [["J*tan(phi)*u2/(l**2*cos(phi)**2)", 0], [0, 0]]
-    input_matrix: [["1/R", 0], [0, 1]]
   domain: {theta: [-0.7, 0.7], phi: [-0.8, 0.8], theta1: [-0.7, 0.7]}
 team:
   agents:
@@ -40,9 +35,6 @@ controller:
   eps: [0.2, 0.4, 0.8]
   smoothing: {decay: 1.0, floor: 1.0e-4}
   K: [10.0, 1.0]
-  Gamma: [0.05, 0.05, 0.05]
-  a_bar: [4.0, 0.5, 0.05]
-  gamma_a: 1.0
 simulation:
   t_final: 5.0
   dt: 1.0e-3

@@ -88,7 +88,7 @@ def cmd_simulate(args) -> int:
     from ..runtime.simulate import simulate
     spec = load(args.spec)
     law = args.law or spec.controller.law
-    require_law(spec.form, law, "--law")
+    require_law(spec.form, law, "--law", getattr(spec.model, "dynamics_given", True))
     spec = _overrides(spec, args)
     threads = _threads(args.threads)
     out_dir = Path(args.out) if args.out else Path("results") / spec.name / law

@@ -142,6 +142,8 @@ def emit(d: Derivation) -> Emitted:
     fns: dict[str, ca.Function] = {"law_core": core, "transverse": b.transverse(),
                                    "eta_dot": b.eta_dot(core)}
     laws = LAWS_BY_FORM[spec.form]
+    if not getattr(spec.model, "dynamics_given", True):
+        laws = ("kinematic",)             # no model.dynamics: the kinematic law only
     layouts, stages = {}, {}
     for law in laws:
         L = make_layout(spec, law)
@@ -149,7 +151,7 @@ def emit(d: Derivation) -> Emitted:
         names = _stage_functions(b, L, core, fns)
         stages[law] = names
     fns["leader"] = _leader(b, layouts[laws[0]])
-    if b.form_a:
+    if b.form_a and d.dynamics is not None:
         fns.update(_dynamics_blocks(b, layouts["adaptive"]))
     return Emitted(fns, layouts, stages)
 

@@ -142,16 +142,22 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
         phi = ct.phi
         gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
             else sp.ImmutableMatrix.zeros(n, 1)
-        dyn = derive_dynamics(model, ct)
-        checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual <= REL_TOL,
-                            f"N + N^T: {dyn.property1_figure}"))
-        checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
-                            f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}"))
-        if dyn.disturbance_sup is not None:
-            checks.append(_disturbance_check(spec, dyn))
-        checks.append(_invertibility(spec, ct, dyn))
-        if _is_unicycle_like(dyn):
-            errata += ERRATA_UNICYCLE
+        if not model.dynamics_given:
+            checks.append(Check("dynamics", True, "none given: the kinematic law only",
+                                "model.dynamics left out; the adaptive and robust laws "
+                                "refuse"))
+        else:
+            dyn = derive_dynamics(model, ct)
+            checks.append(Check("Property 1 (dM~/dt - 2C~ skew)",
+                                dyn.property1_residual <= REL_TOL,
+                                f"N + N^T: {dyn.property1_figure}"))
+            checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
+                                f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}"))
+            if dyn.disturbance_sup is not None:
+                checks.append(_disturbance_check(spec, dyn))
+            checks.append(_invertibility(spec, ct, dyn))
+            if _is_unicycle_like(dyn):
+                errata += ERRATA_UNICYCLE
     else:
         phi_l = [sp.S(0)] * n
         bounds = [sp.S(0)] * n

@@ -66,6 +66,9 @@ class FormA:
     #: d(q, u, t, disturbances) of M u' + C u + G = B tau + d, simulated in the plant only
     disturbance_force: sp.ImmutableMatrix | None = field(default=None,
                                                          metadata={"omit_empty": True})
+    #: False when model.dynamics is left out: M, B stand at the identity, C, G at zero and
+    #: only the kinematic law runs (the dynamic laws refuse)
+    dynamics_given: bool = _optional(True)
 
     form = "A"
 

@@ -128,7 +128,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                         f"cores times {THREADS_PER_CORE}), got {threads}",
                         "give e.g. threads = 2")
     law = law or spec.controller.law
-    require_law(spec.form, law, "law")
+    require_law(spec.form, law, "law", getattr(spec.model, "dynamics_given", True))
     run = _set_up(spec, law, backend, artifact, threads, latch)
     stiff = _stiffness(run)
     advice = [a for a in (stiff.advice(),) if a is not None]

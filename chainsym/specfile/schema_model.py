@@ -24,11 +24,13 @@ MAX_N = 99
 
 IDENT_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 
-_FORM_A_REQUIRED = ("parameters", "inertia_parameters", "configuration", "velocities",
-                    "inputs", "kinematics", "dynamics")
+_FORM_A_REQUIRED = ("parameters", "configuration", "velocities", "inputs", "kinematics")
 #: model.chained is optional: absent, the derivation finds the transform from the
-#: kinematics (derivation.chained_search); model.chained.input is optional beside state
-_FORM_A_KEYS = _FORM_A_REQUIRED + ("chained", "disturbances", "domain", "input_limits",
+#: kinematics (derivation.chained_search); model.chained.input is optional beside state.
+#: model.dynamics (with inertia_parameters) is optional for a spec run only under the
+#: kinematic law.
+_FORM_A_KEYS = _FORM_A_REQUIRED + ("inertia_parameters", "dynamics", "chained",
+                                    "disturbances", "domain", "input_limits",
                                     "velocity_limits", "position", "heading")
 
 
@@ -87,6 +89,10 @@ class ModelReader(Reader):
                              "chained_form: {n: ...}")
         self.mapping(data, path, required=_FORM_A_REQUIRED, optional=_FORM_A_KEYS,
                      hints={"n": "form B: put n under chained_form"})
+        if data.get("dynamics") is not None and data.get("inertia_parameters") is None:
+            raise self.error(child_path(path, "inertia_parameters"),
+                             "missing required key 'inertia_parameters'",
+                             "list the parameters the dynamics are linear in, e.g. [m, I]")
         return self.form_a(data, path)
 
     def declare(self, name: Any, path: str, declared: dict[str, str]) -> str:
@@ -132,7 +138,9 @@ class ModelReader(Reader):
                                            child_path(path, "parameters"), declared)
         names = [p for p, _ in parameters]
         ipath = child_path(path, "inertia_parameters")
-        items = self.seq(data["inertia_parameters"], ipath, min_len=1, what="parameter names")
+        dynamics_given = data.get("dynamics") is not None
+        items = (self.seq(data["inertia_parameters"], ipath, min_len=1, what="parameter names")
+                 if data.get("inertia_parameters") is not None else [])
         inertia: list[str] = []
         for i, item in enumerate(items):
             sub = index_path(ipath, i)
@@ -193,6 +201,10 @@ class ModelReader(Reader):
             kinematics.append(self.expr(kin[q], sub, kin_allowed))
 
         dyn_path = child_path(path, "dynamics")
+        if not dynamics_given:
+            # the kinematic law only: M, B at the identity, C, G at zero (never used)
+            data = {**data, "dynamics": {"mass_matrix": [[1, 0], [0, 1]],
+                                         "input_matrix": [[1, 0], [0, 1]]}}
         dyn = self.mapping(data["dynamics"], dyn_path,
                            required=("mass_matrix", "input_matrix"),
                            optional=("coriolis_matrix", "gravity", "disturbance_bound",
@@ -265,7 +277,7 @@ class ModelReader(Reader):
                      gravity=gravity, disturbance_bound=rho, chained_state=chained_state,
                      chained_input=chained_input, input_limits=input_limits,
                      velocity_limits=velocity_limits, position=position, heading=heading,
-                     domain=domain, disturbance_force=force)
+                     domain=domain, disturbance_force=force, dynamics_given=dynamics_given)
 
     def limits(self, value: Any, path: str, names: Sequence[str], what: str
                ) -> tuple[tuple[int, float, float], ...] | None:

@@ -34,7 +34,7 @@ class RunReader(Reader):
         n = model.n
         law_path = child_path(path, "law")
         law = self.string(data["law"], law_path)
-        problem = law_problem(model.form, law)
+        problem = law_problem(model.form, law, getattr(model, "dynamics_given", True))
         if problem is not None:
             raise self.error(law_path, *problem)
         eps = (None if data.get("eps") is None else

@@ -77,7 +77,8 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     if not isinstance(values, Mapping):
         raise SpecError("values", "expected {dotted path: [values]}",
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
-    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law",
+                      getattr(spec.model, "dynamics_given", True))
     _backend(backend, False)
     seed_list = parse_seeds(seeds)
     runs = combinations(spec, values, seed_list)
