@@ -6,7 +6,9 @@ description: >
   tractor's rear axle (trailer heading theta1, hitch-to-axle length d1). The spec gives no
   chained transform: chainsym finds it from the kinematics (x1, x5 = the trailer axle's
   position). model.domain keeps the steering and the hitch angle where the transform is
-  regular. No model.dynamics: the spec runs the kinematic law only.
+  regular (|theta - theta1| < pi/2: no jackknife). No model.dynamics: the spec runs the
+  kinematic law only. The leader drives straight at 0.5 m/s; the tractors start near it
+  (a larger transient leaves the domain).
 model:
   parameters: {l: 0.3, d1: 0.4}
   configuration: [X, Y, theta, phi, theta1]
@@ -21,22 +23,22 @@ model:
   domain: {theta: [-0.7, 0.7], phi: [-0.8, 0.8], theta1: [-0.7, 0.7]}
 team:
   agents:
-    - {name: t1, q0: [-0.6, 0.3, 0.1, 0.0, 0.05]}
-    - {name: t2, q0: [-0.3, -0.4, -0.1, 0.05, -0.05]}
-    - {name: t3, q0: [0.3, 0.2, 0.05, -0.05, 0.0]}
+    - {name: t1, q0: [-0.1, 0.05, 0.0, 0.0, 0.0]}
+    - {name: t2, q0: [-0.05, -0.05, 0.0, 0.0, 0.0]}
+    - {name: t3, q0: [0.05, 0.02, 0.0, 0.0, 0.0]}
 graph:
   edges: [[t1, t2], [t2, t3]]
   leader: {t1: 1.0, t3: 1.0}
 leader:
   q0: [0.0, 0.0, 0.0, 0.0, 0.0]
-  velocities: {u1: "0.5", u2: "0.1*cos(t)"}
+  velocities: {u1: "0.5", u2: "0.0"}
 controller:
   law: kinematic
   eps: [0.2, 0.4, 0.8]
   smoothing: {decay: 1.0, floor: 1.0e-4}
   K: [10.0, 1.0]
 simulation:
-  t_final: 5.0
+  t_final: 10.0
   dt: 1.0e-3
   record_every: 50
   initial_velocity: matched

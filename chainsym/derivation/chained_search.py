@@ -44,7 +44,7 @@ from ..model.symbols import sym
 from .numeric import simplify_quick
 
 #: Seconds the search may take (the derivation's other steps are not counted).
-SEARCH_BUDGET_S = 8.0
+SEARCH_BUDGET_S = 20.0
 #: Random points of the linear systems and of the regularity score.
 N_POINTS = 48
 N_SCORE = 256
@@ -346,7 +346,10 @@ def find_chained(model: FormA, budget: float = SEARCH_BUDGET_S) -> FoundTransfor
     terms = _ansatz(n, angles, len(params))
     terms = [t for t in terms if t.par is None or t.par in used_par]
     rng = np.random.default_rng(20260525)
-    Q, Pm = _points(model, rng, N_POINTS, 1.0, True)
+    # enough points that the h1 system (n - 2 rows per point for n >= 5) is overdetermined
+    per_point = max(1, n - 2) if n >= 5 else 1
+    Q, Pm = _points(model, rng, max(N_POINTS, -(-5 * len(terms) // (2 * per_point))), 1.0,
+                    True)
     Qs, Pms = _points(model, np.random.default_rng(7), N_SCORE, 2.0, False)
     grads = _term_grad(terms, Q, Pm)             # (P, K, n)
     failures: list[tuple[int, str, str]] = []    # (stage, message, fix)
@@ -365,7 +368,7 @@ def find_chained(model: FormA, budget: float = SEARCH_BUDGET_S) -> FoundTransfor
             allf = _Fields(q, params, [ga] + chain)
             F = allf(Q, Pm)                       # (P, n, n)
             growth = tuple(_rank(F[0][:, :k]) for k in range(2, n + 1))
-            rank = max(_rank(F[p]) for p in range(min(8, N_POINTS)))
+            rank = max(_rank(F[p]) for p in range(min(8, Q.shape[0])))
             if len(growth) > len(growth_any) or (growth and growth[-1] > (growth_any or (0,))[-1]):
                 growth_any = growth
             if rank < n:
