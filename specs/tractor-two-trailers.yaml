@@ -2,12 +2,12 @@ format: chainsym/1
 name: tractor-two-trailers
 description: >
   A car-like tractor (rear-axle position X, Y, heading theta, steering angle phi, wheelbase
-  l; u1 the rear-axle speed, u2 the steering rate) towing one trailer hitched at the
-  tractor's rear axle (trailer heading theta1, hitch-to-axle length d1). The spec gives no
-  chained transform: chainsym finds it from the kinematics (x1, x5 = the trailer axle's
-  position). model.domain keeps the steering and the hitch angle where the transform is
-  regular (no jackknife). No model.dynamics: the spec runs the kinematic law only.
-  The leader drives straight at 0.5 m/s; the tractors start near it.
+  l; u1 the rear-axle speed, u2 the steering rate) towing two trailers, each hitched at the
+  axle of the one before (headings theta1, theta2, hitch-to-axle lengths d1, d2). The spec
+  gives no chained transform: chainsym finds it from the kinematics (x1, x6 = the last
+  trailer axle's position). model.domain keeps the steering and the hitch angles where the
+  transform is regular (no jackknife). No model.dynamics: the spec runs the kinematic law
+  only. The leader drives straight at 0.5 m/s; the tractors start near it.
 model:
   parameters: {l: 0.3, d1: 0.4, d2: 0.4}
   configuration: [X, Y, theta, phi, theta1, theta2]
