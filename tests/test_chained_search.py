@@ -240,3 +240,39 @@ def test_kinematic_law_converges_on_auto_specs(name, gen_root, monkeypatch):
     z = res.data["z"]
     start = float(np.max(np.abs(z[0] - res.data["xd"][0])))
     assert s["max_final_z_error"] < 0.1 < start
+
+
+def test_spec_without_dynamics_runs_the_kinematic_law_only():
+    from chainsym.model.vocabulary import require_law
+    spec = load_spec(SPECS / "tractor-trailer.yaml")
+    assert not spec.model.dynamics_given and spec.n == 5
+    assert require_law(spec.form, "kinematic", "law", spec.model.dynamics_given) == "kinematic"
+    with pytest.raises(SpecError) as err:
+        require_law(spec.form, "adaptive", "--law", spec.model.dynamics_given)
+    assert str(err.value).startswith("--law: the adaptive law needs the robot's dynamics")
+
+
+def test_simulate_refuses_a_dynamic_law_without_dynamics():
+    import chainsym
+    spec = load_spec(SPECS / "tractor-trailer.yaml")
+    with pytest.raises(SpecError) as err:
+        chainsym.simulate(spec, law="robust")
+    assert "model.dynamics" in str(err.value)
+
+
+def test_dynamics_without_inertia_parameters_is_refused():
+    text = (SPECS / "car-like.yaml").read_text().replace("  inertia_parameters: [m, J, Js]\n",
+                                                          "")
+    with pytest.raises(SpecError) as err:
+        load_spec(text)
+    assert str(err.value).startswith("model.inertia_parameters")
+    assert "missing required key" in str(err.value)
+
+
+@pytest.mark.slow
+def test_kinematic_law_converges_on_the_tractor_trailer(gen_root, monkeypatch):
+    import chainsym
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    res = chainsym.simulate(load_spec(SPECS / "tractor-trailer.yaml"), law="kinematic")
+    s = res.summary.to_dict()
+    assert s["complete"] and s["max_final_z_error"] < 0.1

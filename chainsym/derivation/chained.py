@@ -133,8 +133,10 @@ def derive_chained(model: FormA, budget: float | None = None) -> ChainedTransfor
     if not model.chained_given:
         from .chained_search import SEARCH_BUDGET_S, find_chained
         found = find_chained(model, SEARCH_BUDGET_S if budget is None else budget)
+        # the search has already differentiated the found maps: the size budget, a guard
+        # against a user's expression that would stall SymPy, is not applied to them
         ct = _derive_chained(replace(model, chained_state=found.state,
-                                     chained_input=found.input))
+                                     chained_input=found.input), size_checked=False)
         return replace(ct, origin="found", found=found)
     if not model.chained_input:
         vin = derived_input(model, model.chained_state)
@@ -173,7 +175,7 @@ def _input_difference(model: FormA) -> None:
                             "out to have it derived")
 
 
-def _derive_chained(model: FormA) -> ChainedTransform:
+def _derive_chained(model: FormA, size_checked: bool = True) -> ChainedTransform:
     n = model.n
     q = tuple(sym(s) for s in model.configuration)
     u = tuple(sym(s) for s in model.velocities)
@@ -187,9 +189,10 @@ def _derive_chained(model: FormA) -> ChainedTransform:
     h = sp.Matrix(model.kinematics)
     c = sp.Matrix(model.chained_state)
     J = c.jacobian(q)
-    _check_size([J[i, :] for i in range(n)], "model.chained.state", "its derivative")
-    _check_size([(J[i, :] * h)[0] for i in range(n)], "model.chained.state",
-                "its derivative along the kinematics")
+    if size_checked:
+        _check_size([J[i, :] for i in range(n)], "model.chained.state", "its derivative")
+        _check_size([(J[i, :] * h)[0] for i in range(n)], "model.chained.state",
+                    "its derivative along the kinematics")
     vin = sp.Matrix(model.chained_input).subs(dict(zip(x, c)))
     S = vin.jacobian(u)
     lin = identity_check(vin - S * sp.Matrix(u), q + u, fixed, dom)[0]

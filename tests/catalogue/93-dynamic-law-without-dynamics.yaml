@@ -1,0 +1,63 @@
+# expect: controller.law | the adaptive law needs the robot's dynamics, and this spec gives no model.dynamics
+format: chainsym/1
+name: paper-unicycle
+description: >
+  Section IV of the report "Distributed Tracking Control of Multiple Nonholonomic Mechanical Systems with Non-ideal Nonholonomic Constraints": five wheeled robots (36)-(38) with slip P = 0.2 sin t along
+  the wheel axis, tracking a leader over a communication graph. The report leaves the graph,
+  initial states, leader path, eps, gains and robot parameters open; chainsym's choices are:
+  an undirected graph r1-r2-r3-r4-r5 with a chord r1-r4 (weight 0.5), the leader heard by
+  r1, r3 and r5 (r2 and r4 only hear neighbours); a leader at 0.3 m/s whose heading
+  theta_d = 2.405 sin(0.3 t) traces a closed figure-eight through the origin (2.405 is the
+  first zero of the Bessel function J0, so the mean drift vanishes and the chained
+  coordinates x_d stay bounded); eps = 0.3; smoothing decay 1 with floor 1e-4 (docs/math.md,
+  section 12: with floor 0 a fixed step of 1 ms loses stability late in the run); gains
+  K = 50, Gamma = 0.1; velocities matched to the kinematic law at t = 0 (from rest, the
+  dynamic laws start with eta' of order 1e4); robot parameters spread by up to 20 % around
+  m = 10 kg, I = 5 kg m^2, R = 0.05 m, L = 0.25 m.
+
+model:
+  parameters: {m: 10.0, I: 5.0, R: 0.05, L: 0.25}
+  configuration: [X, Y, theta]
+  velocities: [u1, u2]
+  inputs: [tau1, tau2]
+  disturbances:
+    P: {expr: "0.2*sin(t)", bound: 0.2}
+  kinematics:
+    X: "u1*cos(theta) + P*sin(theta)"
+    Y: "u1*sin(theta) - P*cos(theta)"
+    theta: "u2"
+  chained:
+    state: ["-theta", "X*cos(theta) + Y*sin(theta)", "-X*sin(theta) + Y*cos(theta)"]
+    input: ["-u2", "u1 + x3*u2"]
+
+team:
+  agents:
+    - {name: r1, q0: [-1.0, 0.5, 0.3]}
+    - {name: r2, q0: [0.8, -0.9, -0.4]}
+    - {name: r3, q0: [1.2, 1.0, 0.6]}
+    - {name: r4, q0: [-0.6, -1.2, -0.2]}
+    - {name: r5, q0: [0.3, 1.4, 0.1]}
+
+graph:
+  directed: false
+  edges: [[r1, r2], [r2, r3], [r3, r4], [r4, r5], [r1, r4, 0.5]]
+  leader: {r1: 1.0, r3: 1.0, r5: 1.0}
+
+leader:
+  q0: [0.0, 0.0, 0.0]
+  velocities: {u1: "0.3", u2: "0.7215*cos(0.3*t)"}
+
+controller:
+  law: adaptive
+  eps: 0.3
+  gamma: auto
+  delta: auto
+  smoothing: {decay: 1.0, floor: 1.0e-4}
+  K: [50.0, 50.0]
+
+simulation:
+  t_final: 20.0
+  dt: 1.0e-3
+  method: rk4
+  record_every: 20
+  initial_velocity: matched
