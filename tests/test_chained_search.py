@@ -276,3 +276,20 @@ def test_kinematic_law_converges_on_the_tractor_trailer(gen_root, monkeypatch):
     res = chainsym.simulate(load_spec(SPECS / "tractor-trailer.yaml"), law="kinematic")
     s = res.summary.to_dict()
     assert s["complete"] and s["max_final_z_error"] < 0.1
+
+
+@pytest.mark.slow
+def test_a_cache_hit_does_not_search_again(build, monkeypatch):
+    """The key hashes the spec (model.chained left out), so a hit never derives: the
+    search is not run again, and the manifest records the transform found."""
+    import chainsym.derivation.chained_search as search
+    spec = load_spec(SPECS / "paper-unicycle-auto.yaml")
+    first = build(spec)
+    assert first.manifest.chained["origin"] == "found"
+    assert first.manifest.chained["h1"] == "theta"
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the search ran on a cache hit")
+    monkeypatch.setattr(search, "find_chained", refuse)
+    again = build(spec)
+    assert again.hit and again.path == first.path

@@ -803,7 +803,8 @@ def _singular_report(model, best):
                         for v in f(*pts.T, *p0)]
             bad = np.zeros(ts.size, bool)
             for v, b in zip(vals, base):
-                bad |= ~np.isfinite(v) | (np.sign(v) != np.sign(b)) | (np.abs(v) < 1e-9)
+                bad |= ~np.isfinite(v) | (np.sign(v) != np.sign(b)) | (np.abs(v) < 1e-9) \
+                    | (np.abs(v) > 1e6 * (1 + abs(b)))          # a pole between two samples
             k = int(np.argmax(bad)) if bad.any() else -1
             lim.append(ts[k] if k >= 0 else None)
         if any(x is not None for x in lim):
