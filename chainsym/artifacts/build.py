@@ -35,12 +35,40 @@ def _rename(f, name: str):
     return ca.Function(name, ins, ca.cse(f.call(ins)), f.name_in(), f.name_out())
 
 
+#: CasADi operation names by class, for the operation counts of the manifest
+_OP_CLASSES = {"add": ("ADD", "SUB", "NEG"), "mul": ("MUL", "SQ", "TWICE"),
+               "div": ("DIV", "INV"),
+               "libm": ("SIN", "COS", "TAN", "SQRT", "EXP", "LOG", "POW", "CONSTPOW", "ATAN2",
+                        "ASIN", "ACOS", "ATAN", "SINH", "COSH", "TANH", "ASINH", "ACOSH",
+                        "ATANH", "ERF", "HYPOT", "FMOD", "EXPM1", "LOG1P", "ERFINV")}
+_FREE_OPS = ("ASSIGN", "CONST", "INPUT", "OUTPUT", "PARAMETER")
+
+
+def op_counts(f) -> dict[str, int] | None:
+    """Operations of one call of the SX function ``f`` by class: add (+, -, negation), mul
+    (*, squares), div (/, 1/x), libm (sin, cos, sqrt, pow, ...) and other (comparisons,
+    fabs, fmin, ...); None for a function without an instruction list."""
+    ca = import_casadi()
+    code = {getattr(ca, f"OP_{name}"): cls for cls, names in _OP_CLASSES.items()
+            for name in names if hasattr(ca, f"OP_{name}")}
+    free = {getattr(ca, f"OP_{name}") for name in _FREE_OPS}
+    out = {"add": 0, "mul": 0, "div": 0, "libm": 0, "other": 0}
+    try:
+        for k in range(f.n_instructions()):
+            op = f.instruction_id(k)
+            if op not in free:
+                out[code.get(op, "other")] += 1
+    except (RuntimeError, NotImplementedError, AttributeError):
+        return None
+    return out
+
+
 def _describe(f, symbol: str) -> FunctionInfo:
     return FunctionInfo(
         symbol,
         tuple(Port(f.name_in(i), int(f.numel_in(i))) for i in range(f.n_in())),
         tuple(Port(f.name_out(i), int(f.numel_out(i))) for i in range(f.n_out())),
-        int(f.n_instructions()))
+        int(f.n_instructions()), op_counts(f))
 
 
 def chained_record(ct) -> dict | None:

@@ -45,17 +45,23 @@ class FunctionInfo:
     inputs: tuple[Port, ...]
     outputs: tuple[Port, ...]
     ops: int
+    #: operations of one call by class (add, mul, div, libm, other), None when unknown
+    counts: Mapping[str, int] | None = None
 
     @classmethod
     def from_dict(cls, d: Mapping) -> FunctionInfo:
         return cls(d["symbol"], tuple(Port(p["name"], p["size"]) for p in d["inputs"]),
-                   tuple(Port(p["name"], p["size"]) for p in d["outputs"]), d["ops"])
+                   tuple(Port(p["name"], p["size"]) for p in d["outputs"]), d["ops"],
+                   None if d.get("counts") is None else dict(d["counts"]))
 
     def to_dict(self) -> dict:
-        return {"symbol": self.symbol,
-                "inputs": [{"name": p.name, "size": p.size} for p in self.inputs],
-                "outputs": [{"name": p.name, "size": p.size} for p in self.outputs],
-                "ops": self.ops}
+        d = {"symbol": self.symbol,
+             "inputs": [{"name": p.name, "size": p.size} for p in self.inputs],
+             "outputs": [{"name": p.name, "size": p.size} for p in self.outputs],
+             "ops": self.ops}
+        if self.counts is not None:
+            d["counts"] = dict(self.counts)
+        return d
 
 
 @dataclass(frozen=True)

@@ -47,8 +47,12 @@ def cmd_generate(args) -> int:
     for name, info in man.functions.items():
         ins = ", ".join(f"{i.name}[{i.size}]" for i in info.inputs)
         outs = ", ".join(f"{o.name}[{o.size}]" for o in info.outputs)
-        rows.append([name, info.ops, ins, outs])
-    print(table(rows, ["function", "ops", "inputs", "outputs"]))
+        c = info.counts or {}
+        rows.append([name, info.ops, *(c.get(k, "-") for k in ("add", "mul", "div", "libm")),
+                     ins, outs])
+    print(table(rows, ["function", "ops", "add", "mul", "div", "libm", "inputs", "outputs"]))
+    print("(ops: CasADi instructions of one call, inputs and constants included; add, mul, "
+          "div, libm: its arithmetic by class, per call of the function)")
     t = man.times
     print(f"times     derive {t['derive_s']:.2f} s, emit {t['emit_s']:.2f} s, codegen "
           f"{t['codegen_s']:.2f} s, compile {t['compile_s']:.2f} s (at build)")
