@@ -84,9 +84,9 @@ class ModelReader(Reader):
             if unknown:
                 self.mapping(data, path, optional=_FORM_A_KEYS + ("chained_form",))
             raise self.error(path, "model needs either the form A fields or chained_form",
-                             "give parameters, inertia_parameters, configuration, "
-                             "velocities, inputs, kinematics, dynamics and chained, or "
-                             "chained_form: {n: ...}")
+                             "give parameters, configuration, velocities, inputs and "
+                             "kinematics (with dynamics, inertia_parameters and chained "
+                             "optional), or chained_form: {n: ...}")
         self.mapping(data, path, required=_FORM_A_REQUIRED, optional=_FORM_A_KEYS,
                      hints={"n": "form B: put n under chained_form"})
         if data.get("dynamics") is not None and data.get("inertia_parameters") is None:
