@@ -293,3 +293,23 @@ def test_a_cache_hit_does_not_search_again(build, monkeypatch):
     monkeypatch.setattr(search, "find_chained", refuse)
     again = build(spec)
     assert again.hit and again.path == first.path
+
+
+@pytest.mark.slow
+def test_tractor_with_two_trailers_transform():
+    """n = 6: the search finds the last trailer's axle; checked on the search's own output
+    (the full derivation of this transform is too slow for a test)."""
+    spec = _spec("two-trailers", ["X", "Y", "theta", "phi", "theta1", "theta2"], ["u1", "u2"],
+                 '{X: "u1*cos(theta)", Y: "u1*sin(theta)", theta: "u1*tan(phi)/l", '
+                 'phi: "u2", theta1: "u1*sin(theta - theta1)/d1", '
+                 'theta2: "u1*cos(theta - theta1)*sin(theta1 - theta2)/d2"}',
+                 "{m: 1.0, l: 0.3, d1: 0.4, d2: 0.4}",
+                 "{theta: [-0.5, 0.5], phi: [-0.8, 0.8], theta1: [-0.5, 0.5], "
+                 "theta2: [-0.5, 0.5]}")
+    found = find_chained(spec.model, budget=60.0)
+    assert str(found.h1) == "X - d1*cos(theta1) - d2*cos(theta2)"
+    assert found.growth == (2, 3, 4, 5, 6)
+    u = sp.Matrix([sym("u1"), sym("u2")])
+    S = sp.Matrix([[sp.diff(v, uu) for uu in u] for v in found.input])
+    ct = type("Found", (), {"state_map": sp.Matrix(found.state), "S": S})
+    assert _independent_check(spec.model, ct, samples=20) < 1e-6

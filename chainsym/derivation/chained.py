@@ -204,7 +204,9 @@ def _derive_chained(model: FormA, size_checked: bool = True) -> ChainedTransform
     if detS == 0 or is_zero(detS, q, fixed, domain=dom):
         raise SpecError("model.chained.input", f"the chained input map S = dv/du is singular "
                         f"(det S = {brief(detS)})", "choose v1, v2 that determine the velocities")
-    T = S.inv()
+    # a found S can be long: its 2x2 inverse from the adjugate, without the pivot search
+    # (and its simplification) of S.inv()
+    T = S.inv() if size_checked else S.adjugate() / detS
     xdot = J * h.subs(dict(zip(u, T * sp.Matrix(v))))
     target = group.g1(list(c)) * v[0] + group.g2(n) * v[1]
     r = xdot - target
