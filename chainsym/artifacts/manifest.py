@@ -45,17 +45,23 @@ class FunctionInfo:
     inputs: tuple[Port, ...]
     outputs: tuple[Port, ...]
     ops: int
+    #: operations of one call by class (add, mul, div, libm, other), None when unknown
+    counts: Mapping[str, int] | None = None
 
     @classmethod
     def from_dict(cls, d: Mapping) -> FunctionInfo:
         return cls(d["symbol"], tuple(Port(p["name"], p["size"]) for p in d["inputs"]),
-                   tuple(Port(p["name"], p["size"]) for p in d["outputs"]), d["ops"])
+                   tuple(Port(p["name"], p["size"]) for p in d["outputs"]), d["ops"],
+                   None if d.get("counts") is None else dict(d["counts"]))
 
     def to_dict(self) -> dict:
-        return {"symbol": self.symbol,
-                "inputs": [{"name": p.name, "size": p.size} for p in self.inputs],
-                "outputs": [{"name": p.name, "size": p.size} for p in self.outputs],
-                "ops": self.ops}
+        d = {"symbol": self.symbol,
+             "inputs": [{"name": p.name, "size": p.size} for p in self.inputs],
+             "outputs": [{"name": p.name, "size": p.size} for p in self.outputs],
+             "ops": self.ops}
+        if self.counts is not None:
+            d["counts"] = dict(self.counts)
+        return d
 
 
 @dataclass(frozen=True)
@@ -121,6 +127,9 @@ class Manifest:
     checks: tuple[CheckInfo, ...]
     artifacts: Mapping[str, str]
     manifest_sha256: str = ""
+    #: form A: the chained transform the artifact was built from, {origin, state, input,
+    #: and for a found one generator, h1, h2, growth, search_s} (str forms); None otherwise
+    chained: Mapping[str, Any] | None = None
 
     # ---- the accessors the runtime uses --------------------------------------------------
     def _law(self, table: Mapping, law: str, what: str):
@@ -164,6 +173,8 @@ class Manifest:
                        for c in self.checks],
             "artifacts": dict(self.artifacts),
         }
+        if self.chained is not None:
+            d["chained"] = dict(self.chained)
         if self.manifest_sha256:
             d["manifest_sha256"] = self.manifest_sha256
         return d
@@ -195,7 +206,8 @@ class Manifest:
                 checks=tuple(CheckInfo(c["name"], c["passed"], c["figure"])
                              for c in d["checks"]),
                 artifacts=dict(d["artifacts"]),
-                manifest_sha256=d.get("manifest_sha256", ""))
+                manifest_sha256=d.get("manifest_sha256", ""),
+                chained=None if d.get("chained") is None else dict(d["chained"]))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ManifestError(f"{type(exc).__name__}: {exc}") from exc
         if sorted(man.function_order) != sorted(man.functions) \

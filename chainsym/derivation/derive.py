@@ -133,6 +133,12 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     model = spec.model
     if isinstance(model, FormA):
         ct = derive_chained(model)
+        if ct.found is not None:
+            checks += search_checks(ct.found)
+        elif ct.origin != "given":
+            checks.append(Check("chained input v = (x1', x2')", True, "derived",
+                                "model.chained.input left out: v1 = x1', v2 = x2' along the "
+                                "kinematics with the disturbances at zero"))
         checks.append(Check("chained form", True, f"residual {ct.residual_figure}",
                             "x' - g1 v1 - g2 v2 does not depend on v"))
         checks.append(Check("inverse transform", True,
@@ -142,20 +148,26 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
         phi = ct.phi
         gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
             else sp.ImmutableMatrix.zeros(n, 1)
-        dyn = derive_dynamics(model, ct)
-        checks.append(Check("Property 1 (dM~/dt - 2C~ skew)", dyn.property1_residual <= REL_TOL,
-                            f"N + N^T: {dyn.property1_figure}",
-                            fix="model.dynamics.coriolis_matrix: take C from the Christoffel "
-                                "symbols of M(q) (docs/math.md)"))
-        checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
-                            f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}",
-                            fix="model.inertia_parameters: list parameters that M, C and G "
-                                "depend on linearly"))
-        if dyn.disturbance_sup is not None:
-            checks.append(_disturbance_check(spec, dyn))
-        checks.append(_invertibility(spec, ct, dyn))
-        if _is_unicycle_like(dyn):
-            errata += ERRATA_UNICYCLE
+        if not model.dynamics_given:
+            checks.append(Check("dynamics", True, "none given: the kinematic law only",
+                                "model.dynamics left out; the adaptive and robust laws "
+                                "refuse"))
+        else:
+            dyn = derive_dynamics(model, ct)
+            checks.append(Check("Property 1 (dM~/dt - 2C~ skew)",
+                                dyn.property1_residual <= REL_TOL,
+                                f"N + N^T: {dyn.property1_figure}",
+                                fix="model.dynamics.coriolis_matrix: take C from the "
+                                    "Christoffel symbols of M(q) (docs/math.md)"))
+            checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
+                                f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}",
+                                fix="model.inertia_parameters: list parameters that M, C "
+                                    "and G depend on linearly"))
+            if dyn.disturbance_sup is not None:
+                checks.append(_disturbance_check(spec, dyn))
+            checks.append(_invertibility(spec, ct, dyn))
+            if _is_unicycle_like(dyn):
+                errata += ERRATA_UNICYCLE
     else:
         phi_l = [sp.S(0)] * n
         bounds = [sp.S(0)] * n
@@ -177,6 +189,29 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
                                 TRANSVERSE_FIX))
     return Derivation(spec, n, x, tr, z, Mz, chi, sp.ImmutableMatrix(phi), gamma_raw, ct, dyn,
                       tuple(results), tuple(checks), time.perf_counter() - t0, tuple(errata))
+
+
+def search_checks(found) -> list[Check]:
+    """The rows of ``chainsym check`` for a transform found by the search."""
+    from .chained_search import N_SCORE, _domain_text
+    n = len(found.state)
+    rows = [Check("chained transform search", True,
+                  f"found in {found.seconds:.2f} s, generator {found.generator}, "
+                  f"{found.tried} candidate h1 tried"),
+            Check("D0 rank (growth vector)", found.growth[-1] == n,
+                  f"rank {found.growth[-1]} of n = {n}, growth vector {found.growth}"),
+            Check("D1 involutive", not found.d1_figure.startswith("D1 ="), found.d1_figure),
+            Check("D2 involutive", not found.d2_figure.startswith("D2 ="), found.d2_figure),
+            Check("first integrals h1, h2", True, f"h1 = {found.h1}, h2 = {found.h2}")]
+    detail = ""
+    if found.proposed_domain:
+        detail = (f"warning: the chained transform found is singular where "
+                  f"{found.singular.split(' at ', 1)[-1]}; give model.domain, e.g. "
+                  f"domain: {_domain_text(found.proposed_domain)}")
+    rows.append(Check("transform regular over the domain", True, found.regular_figure,
+                      detail))
+    del N_SCORE
+    return rows
 
 
 def require_transverse(d: Derivation) -> None:

@@ -220,7 +220,8 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     if not isinstance(values, Mapping):
         raise SpecError("values", "expected {dotted path: [values]}",
                         "pass e.g. {'controller.eps': [0.3, 0.5]}")
-    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law",
+                      getattr(spec.model, "dynamics_given", True))
     backend = backend_of(backend).name
     if not allow_unused:
         from ..model.usage import unused_by, unused_message
