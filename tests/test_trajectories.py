@@ -25,7 +25,8 @@ T_FINAL = 0.25
 
 
 def _laws(spec) -> list[str]:
-    return ["kinematic", "adaptive", "robust"] if spec.form == "A" else ["kinematic"]
+    dynamic = spec.form == "A" and getattr(spec.model, "dynamics_given", True)
+    return ["kinematic", "adaptive", "robust"] if dynamic else ["kinematic"]
 
 
 def _fingerprint(name: str) -> dict:
@@ -54,7 +55,10 @@ def test_bundled_trajectories_are_bitwise_the_golden_ones(name, gen_root, monkey
         doc[name] = got
         GOLDEN.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
         return
-    want = json.loads(GOLDEN.read_text())[name]
+    golden = json.loads(GOLDEN.read_text())
+    assert name in golden, (f"no golden hashes for the bundled spec {name}: add them with "
+                            "CHAINSYM_UPDATE_GOLDEN=1 (a new spec's first run)")
+    want = golden[name]
     if want["target"] != got["target"]:
         pytest.skip(f"golden hashes made for -march {want['target']}, this is {got['target']}")
     for law, arrays in want["laws"].items():
