@@ -30,6 +30,19 @@ needs_make = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("mak
                                 reason="gcc and make are needed")
 
 
+#: parametrized cases kept out of make test's three minutes (whole functions carry
+#: @pytest.mark.slow; these are single cases of functions whose other cases stay fast)
+SLOW_CASES = {
+    "tests/test_cli.py::test_latex_has_the_laws_values_and_every_check[spec1]",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.nodeid in SLOW_CASES:
+            item.add_marker(pytest.mark.slow)
+
+
 # ---- the command line ------------------------------------------------------------------
 def cli_env(gen_root: Path | None = None, **extra) -> dict:
     """The environment of a ``python -m chainsym`` subprocess: this checkout first on

@@ -26,6 +26,7 @@ def _spec(m, law, phi=None):
 
 @pytest.mark.parametrize("law,variant,phi", [("adaptive", "ada-scalar", None),
                                              ("robust", "rob-scalar", 5e4)])
+@pytest.mark.slow
 def test_dynamic_hand_c_matches_chainsym(build, tmp_path, law, variant, phi):
     spec = _spec(12, law, phi)
     art = build(spec)

@@ -327,6 +327,7 @@ def singular_spec(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_check_fails_on_a_singular_b_tilde(singular_spec, gen_root, tmp_path):
     r = _cli("check", str(singular_spec), env=_env(gen_root), cwd=tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)

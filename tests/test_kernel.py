@@ -181,6 +181,7 @@ def test_non_finite_state_stops_every_thread_at_the_same_step(build):
     assert one.data["t"].size == two.data["t"].size
 
 
+@pytest.mark.slow
 def test_vectorised_build_agrees_with_the_strict_build(build, gen_root):
     from chainsym.artifacts.cache import generate
     spec = _team_spec(40, "kinematic")

@@ -241,6 +241,7 @@ def test_leaving_the_domain_stops_the_run(build, backend):
     assert np.all(res.data["q"][:, :, 2] >= -0.8)
 
 
+@pytest.mark.slow
 def test_domain_stop_same_in_both_backends(build):
     spec = _tight_domain_car()
     a = simulate(spec, "kinematic", artifact=build(spec, "compiled"))
