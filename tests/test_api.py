@@ -132,8 +132,8 @@ def test_api_run_equals_the_cli_run(paper_spec, gen_root, tmp_path, monkeypatch)
 
 
 def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_path):
-    """Result.summary has attributes; summary.json holds its to_dict() plus ``files``, with
-    the keys docs/spec.md lists."""
+    """Result.summary has attributes; summary.json holds its to_dict() plus ``files`` and
+    ``trajectory_sha256``, with the keys docs/spec.md lists."""
     import json
     spec = paper_spec.with_values(SHORT)
     res = chainsym.simulate(spec, law="kinematic", artifact=build(spec))
@@ -141,7 +141,8 @@ def test_summary_is_a_record_whose_dict_is_summary_json(paper_spec, build, tmp_p
     assert s.complete and s.reason is None and s.law == "kinematic" and s.m == 5
     assert s.max_final_z_error == max(a.final_z_error for a in s.agents)
     saved = json.loads((res.save(tmp_path / "r", plots=False) / "summary.json").read_text())
-    assert saved == {**s.to_dict(), "files": saved["files"]}
+    assert saved == {**s.to_dict(), "files": saved["files"],
+                     "trajectory_sha256": saved["trajectory_sha256"]}
     doc = (ROOT / "docs" / "spec.md").read_text()
     listed = re.search(r"\*\*`summary.json`\*\* keys:(.*?)Errors are", doc, re.S).group(1)
     per_agent = {"name", "final_x_error", "peak_x_error", "final_z_error", "peak_z_error",

@@ -286,9 +286,11 @@ def test_summary_without_network_is_unchanged():
     assert d == _summarise(spec, _synthetic(spec)).to_dict()
 
 
-def _switch_lines(ax):
-    return [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"
-            and ln.get_linewidth() < 1.0]
+def _switch_times(ax) -> list[float]:
+    """The x of every graph-switch mark (one LineCollection of vertical segments)."""
+    from matplotlib.collections import LineCollection
+    return sorted(float(seg[0][0]) for c in ax.collections if isinstance(c, LineCollection)
+                  and str(c.get_label()).startswith("graph switch") for seg in c.get_segments())
 
 
 def test_time_plots_mark_the_switches():
@@ -299,14 +301,13 @@ def test_time_plots_mark_the_switches():
     figs = make_figures(_synthetic(spec), (), names, "kinematic", "B", ctx)
     for name in ("chained_x1.png", "errors.png", "inputs.png"):
         for ax in figs[name].axes:
-            xs = sorted(float(ln.get_xdata()[0]) for ln in _switch_lines(ax))
-            assert xs == [0.5, 1.0], name
-    assert not _switch_lines(figs["paths.png"].axes[0])
+            assert _switch_times(ax) == [0.5, 1.0], name
+    assert not _switch_times(figs["paths.png"].axes[0])
     plain = load(doc())
     assert plot_context(plain, "kinematic").switch_times == ()
     figs = make_figures(_synthetic(plain), (), names, "kinematic", "B",
                         plot_context(plain, "kinematic"))
-    assert not any(_switch_lines(ax) for f in figs.values() for ax in f.axes)
+    assert not any(_switch_times(ax) for f in figs.values() for ax in f.axes)
 
 
 # ---- chainsym check -------------------------------------------------------------------------

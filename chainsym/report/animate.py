@@ -21,26 +21,73 @@ from ..errors import OutputError, SpecError
 
 #: dots per inch of the frames: a W x H inch figure gives frames of W*DPI x H*DPI pixels
 DPI = 80
+#: most bytes the frames of one animation may hold (one byte a pixel once quantised)
+MAX_FRAME_BYTES = 1 << 30
+#: the comment chainsym writes into its GIFs (an existing GIF without it is not replaced)
+GIF_COMMENT = b"chainsym animation"
 
 
 def _load(folder: Path) -> tuple[dict, dict]:
+    """(summary.json, trajectory.npz arrays) of a results folder, checked to belong to
+    each other; a SpecError naming what is wrong otherwise."""
+    import zipfile
     folder = Path(folder)
     summ, traj = folder / "summary.json", folder / "trajectory.npz"
+    hint = "simulate again to rewrite the results folder"
     if not folder.is_dir() or not summ.is_file() or not traj.is_file():
         raise SpecError("RESULTS", f"{folder} is not a chainsym results folder (it needs "
                         "summary.json and trajectory.npz)", "give the folder chainsym "
                         "simulate wrote, e.g. results/<spec>/<law>")
     try:
         doc = json.loads(summ.read_text())
+    except (OSError, ValueError) as exc:
+        raise SpecError("RESULTS", f"cannot read {summ}: {exc}", hint) from None
+    if not isinstance(doc, dict):
+        raise SpecError("RESULTS", f"{summ} is not a chainsym summary (it holds a "
+                        f"{type(doc).__name__}, not a mapping)", hint)
+    want = doc.get("trajectory_sha256")
+    if want is not None and _sha256(traj) != want:
+        raise SpecError("RESULTS", f"{summ} does not belong to {traj.name} (the "
+                        "trajectory's checksum differs: another run's files)", hint)
+    try:
         with np.load(traj, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SpecError("RESULTS", f"cannot read {folder}: {exc}", "simulate again to "
-                        "rewrite the results folder") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise SpecError("RESULTS", f"cannot read {traj}: it is damaged or not a chainsym "
+                        f"trajectory ({type(exc).__name__}: {str(exc)[:80]})", hint) from None
     if "t" not in data or data["t"].size < 2:
         raise SpecError("RESULTS", f"{folder} holds fewer than two recorded samples",
                         "simulate with a smaller --record-every or a longer --t-final")
+    states = data.get("q", data.get("x"))
+    m = len(doc.get("agent_names") or doc.get("agents") or [])
+    if states is None or states.ndim != 3 or (m and states.shape[1] != m):
+        raise SpecError("RESULTS", f"{summ} does not belong to {traj.name} ({m} agents in "
+                        f"the summary, arrays of shape "
+                        f"{None if states is None else states.shape})", hint)
     return doc, data
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _ours(out: Path) -> bool:
+    """Whether the file at ``out`` is an animation chainsym wrote (a GIF carrying its
+    comment, or a file inside a chainsym results folder)."""
+    from .results import is_results_folder
+    if is_results_folder(out.parent):
+        return True
+    try:
+        with open(out, "rb") as fh:
+            head = fh.read(1 << 16)
+    except OSError:
+        return False
+    return head.startswith(b"GIF8") and GIF_COMMENT in head
 
 
 def _geometry(doc: dict, data: dict):
@@ -91,13 +138,32 @@ def _motion_heading(P: np.ndarray) -> np.ndarray:
     return np.arctan2(d[..., 1], d[..., 0])
 
 
+def _gif_writer():
+    """A PillowWriter that keeps each frame quantised (one byte a pixel, not four) and
+    writes chainsym's comment into the GIF."""
+    from matplotlib.animation import PillowWriter
+
+    class GifWriter(PillowWriter):
+        def grab_frame(self, **savefig_kwargs):
+            super().grab_frame(**savefig_kwargs)
+            self._frames[-1] = self._frames[-1].convert("RGB").quantize(256)
+
+        def finish(self):
+            self._frames[0].save(self.outfile, save_all=True,
+                                 append_images=self._frames[1:],
+                                 duration=int(1000 / self.fps), loop=0,
+                                 comment=GIF_COMMENT)
+    return GifWriter
+
+
 def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
             trail: float = 3.0, frames: int = 150, size: tuple[float, float] = (6.0, 6.0)
             ) -> tuple[Path, str, int]:
     """Write the animation of the results folder ``results``; returns (file, writer, frames)
     where writer is "pillow" (GIF) or "ffmpeg" (MP4)."""
     import matplotlib
-    from matplotlib.animation import FFMpegWriter, PillowWriter
+    from matplotlib.animation import FFMpegWriter
+    _GifWriter = _gif_writer()
     from matplotlib.figure import Figure
     from matplotlib.markers import MarkerStyle
     from matplotlib.transforms import Affine2D
@@ -124,17 +190,35 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
     if out.exists() and not out.is_file():
         raise OutputError(f"cannot write {out}: it is not a regular file",
                           "give --out a new file or a regular file to replace")
+    if out.exists() and not _ours(out):
+        raise OutputError(f"cannot write {out}: it exists and chainsym did not write it",
+                          "give --out a new file, or remove that one yourself")
+    pixels = int(size[0] * DPI) * int(size[1] * DPI)
+    if pixels * frames > MAX_FRAME_BYTES and suffix == ".gif":
+        fit = max(2, MAX_FRAME_BYTES // pixels)
+        raise SpecError("--frames", f"{frames} frames of {int(size[0] * DPI)} x "
+                        f"{int(size[1] * DPI)} pixels need about "
+                        f"{pixels * frames / 2 ** 30:.2g} GiB (more than "
+                        f"{MAX_FRAME_BYTES / 2 ** 30:g} GiB)",
+                        f"give --frames {fit} or a smaller --size")
     t = data["t"]
     P, H, Pd, Hd, labels = _geometry(doc, data)
     if H is None:
         H, Hd = _motion_heading(P), _motion_heading(Pd)
-    N, m = P.shape[0], P.shape[1]
-    idx = np.unique(np.linspace(0, N - 1, min(frames, N)).round().astype(int))
     agent_names = doc.get("agent_names") or [a.get("name", f"agent {j + 1}") for j, a in
                                             enumerate(doc.get("agents", []))]
-    edges = doc.get("graph", {}).get("edges", [])
-    pinned = doc.get("graph", {}).get("leader", [])
+    from .plots import MAX_AGENTS, select_agents
+    drawn = select_agents(P.shape[1], MAX_AGENTS)       # as the plots sample a large team
+    if drawn.size < P.shape[1]:
+        P, H = P[:, drawn], H[:, drawn]
+        agent_names = [agent_names[j] for j in drawn] if agent_names else agent_names
+    N, m = P.shape[0], P.shape[1]
+    idx = np.unique(np.linspace(0, N - 1, min(frames, N)).round().astype(int))
     index = {n: j for j, n in enumerate(agent_names)}
+    # the links and pins among the agents drawn (a line each: the drawn team's only)
+    edges = [e for e in doc.get("graph", {}).get("edges", [])
+             if e[0] in index and e[1] in index]
+    pinned = [e for e in doc.get("graph", {}).get("leader", []) if e[0] in index]
 
     fig = Figure(figsize=tuple(size), dpi=DPI)
     ax = fig.add_axes((0.13, 0.1, 0.64, 0.8))       # the legend goes to the right of it
@@ -192,7 +276,7 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
                 line.set_data([Pd[k, 0], P[k, j, 0]], [Pd[k, 1], P[k, j, 1]])
         stamp.set_text(f"t = {t[k]:7.2f} s")
 
-    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
+    writer = _GifWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
     kind = "pillow" if suffix == ".gif" else "ffmpeg"
     tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
     try:

@@ -137,8 +137,12 @@ def _mark_switches(ax, t: np.ndarray, switches: Sequence[float]) -> None:
     """Thin dashed vertical lines at the graph switches within the recorded times (the
     first one labelled for the legend)."""
     shown = [s for s in switches if t.size and t[0] <= s <= t[-1]]
-    for k, s in enumerate(shown):
-        ax.axvline(s, label="graph switch" if k == 0 else None, **_SWITCH)
+    if shown:      # one collection, however many switches (a line each cost minutes)
+        ax.vlines(shown, 0, 1, transform=ax.get_xaxis_transform(),
+                  label="graph switch" if len(shown) == 1 else
+                  f"graph switches ({len(shown):,})", colors=_SWITCH["color"],
+                  linestyles=_SWITCH["linestyle"], linewidths=_SWITCH["linewidth"],
+                  zorder=_SWITCH["zorder"])
 
 
 def _norm_max_all(a: np.ndarray, ref: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ write are held until the folder is in place (see ``chainsym.runtime.signals``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -75,6 +76,8 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
                 save = (np.savez if sum(np.asarray(v).nbytes for v in data.values())
                         > STORE_LIMIT else np.savez_compressed)
                 save(fh, **data)
+            # what ties summary.json to this trajectory (chainsym animate checks it)
+            doc["trajectory_sha256"] = _sha256(tmp / "trajectory.npz")
             files = ["trajectory.npz", "summary.json", MARKER]
             if agents is not None:
                 with open(tmp / AGENTS_FILE, "wb") as fh:
@@ -105,6 +108,14 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
 
 
 # ---- what may be replaced ---------------------------------------------------------------
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def is_results_folder(path: Path) -> bool:
     """True for a real folder chainsym may replace: empty, holding the marker file, or
     holding a chainsym run's summary.json."""

@@ -111,7 +111,7 @@ class Controller:
     --------
     >>> import numpy as np
     >>> ctrl = chainsym.controller("paper-unicycle", law="kinematic")   # doctest: +SKIP
-    >>> q = np.array([a.q0 for a in ctrl.spec.agents])                 # doctest: +SKIP
+    >>> q = ctrl.spec.agents.init      # (m, nq) the measured poses     # doctest: +SKIP
     >>> u = ctrl.step(0.0, q)      # (m, 2) velocities to hold for ctrl.period  # doctest: +SKIP
     >>> one = ctrl.agent(0)        # agent 0 alone, fed its neighbours' messages  # doctest: +SKIP
     """
