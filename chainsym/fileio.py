@@ -132,6 +132,15 @@ def atomic_write(path: Path, data: str | bytes, hint: str = "choose a writable l
         raise OutputError(f"cannot write {_shown(path)}: {why}", hint) from exc
 
 
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (read a MiB at a time)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def _shown(path: Path) -> str:
     """``path`` as text that can always be printed (undecodable bytes escaped)."""
     return os.fsencode(path).decode("utf-8", "backslashreplace")

@@ -22,6 +22,7 @@ from typing import Any, Mapping
 
 from ..codegen.layout import Layout
 from ..errors import BuildError
+from ..fileio import file_sha256  # noqa: F401  (the manifest's checksums; re-exported)
 from .names import MANIFEST, MANIFEST_PART, is_real_dir, is_regular
 
 FORMAT = "chainsym-manifest/1"
@@ -226,14 +227,6 @@ def digest(manifest: Mapping) -> str:
     """SHA-256 of a manifest's canonical JSON without its own digest field."""
     body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def write(folder: Path, manifest: Manifest) -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError, SpecError
+from ..fileio import file_sha256
 
 #: dots per inch of the frames: a W x H inch figure gives frames of W*DPI x H*DPI pixels
 DPI = 80
@@ -46,7 +47,7 @@ def _load(folder: Path) -> tuple[dict, dict]:
         raise SpecError("RESULTS", f"{summ} is not a chainsym summary (it holds a "
                         f"{type(doc).__name__}, not a mapping)", hint)
     want = doc.get("trajectory_sha256")
-    if want is not None and _sha256(traj) != want:
+    if want is not None and file_sha256(traj) != want:
         raise SpecError("RESULTS", f"{summ} does not belong to {traj.name} (the "
                         "trajectory's checksum differs: another run's files)", hint)
     try:
@@ -65,15 +66,6 @@ def _load(folder: Path) -> tuple[dict, dict]:
                         f"the summary, arrays of shape "
                         f"{None if states is None else states.shape})", hint)
     return doc, data
-
-
-def _sha256(path: Path) -> str:
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _ours(out: Path) -> bool:

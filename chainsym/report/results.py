@@ -25,7 +25,6 @@ write are held until the folder is in place (see ``chainsym.runtime.signals``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -36,8 +35,8 @@ import numpy as np
 
 from ..version import __version__
 from ..errors import OutputError
-from ..fileio import (LEFTOVER_RE, alive, publish_dir, rename_quietly, temp_prefix,
-                      temp_sibling)
+from ..fileio import (LEFTOVER_RE, alive, file_sha256, publish_dir, rename_quietly,
+                      temp_prefix, temp_sibling)
 from ..runtime.signals import SignalLatch
 from ..runtime.summary import AGENTS_FILE, Summary
 
@@ -77,7 +76,7 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
                         > STORE_LIMIT else np.savez_compressed)
                 save(fh, **data)
             # what ties summary.json to this trajectory (chainsym animate checks it)
-            doc["trajectory_sha256"] = _sha256(tmp / "trajectory.npz")
+            doc["trajectory_sha256"] = file_sha256(tmp / "trajectory.npz")
             files = ["trajectory.npz", "summary.json", MARKER]
             if agents is not None:
                 with open(tmp / AGENTS_FILE, "wb") as fh:
@@ -108,14 +107,6 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
 
 
 # ---- what may be replaced ---------------------------------------------------------------
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def is_results_folder(path: Path) -> bool:
     """True for a real folder chainsym may replace: empty, holding the marker file, or
     holding a chainsym run's summary.json."""
