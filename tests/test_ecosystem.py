@@ -290,7 +290,7 @@ def test_sweep_returns_the_swept_values_as_numbers(tmp_path, gen_root, monkeypat
                       dashboard_address=None) as cluster, Client(cluster) as client:
         table = chainsym.sweep(spec, {"controller.eps": [0.3, 0.5],
                                       "controller.K": [[20, 20]]}, client=client,
-                               law="kinematic")
+                               law="kinematic", allow_unused=True)   # K: a list value
     assert [r["controller.eps"] for r in table] == [0.3, 0.5]
     assert all(r["controller.K"] == [20, 20] for r in table)
     assert all(isinstance(r["max_final_z_error"], float) for r in table)

@@ -235,7 +235,7 @@ def test_real_cluster_with_its_own_cache_a_killed_worker_and_resume(tmp_path, ge
         client.send_signal(signal.SIGINT)
         out, err = client.communicate(timeout=120)
         assert client.returncode == 130, err
-        assert "--resume" in err and len(err.strip().splitlines()) == 1
+        assert "--resume" in _one_line(err, warnings_ok=True)   # K: allowed, warned
         kept = len(_rows(again / "runs.csv"))
         assert 2 <= kept < 24
         r = _cli("sweep", *spec_args, "--scheduler", address, "--out", str(again),
