@@ -436,9 +436,10 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
         if res.stop.kind.signal:
             err = Interruption(res.stop.kind.value, message)
         else:
+            noise = getattr(spec.network, "noise", None)
             err = SimulationError(message, stop_hint(res.stop, res.advice, law,
                                                      spec.simulation.dt, res.suggested_dt,
-                                                     api=True)
+                                                     api=True, noise=noise)
                                   + "; or pass allow_incomplete=True to get it returned")
         err.result = result
         raise err

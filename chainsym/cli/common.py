@@ -7,15 +7,33 @@ import os
 from pathlib import Path
 
 from .. import fileio
-from ..errors import OutputError
+from ..errors import OutputError, SpecError
 
 
-def load(path: str):
+def load(path: str, flags: dict | None = None):
     """The validated spec at ``path``, or the bundled spec of that name when no such file
-    exists (SpecError naming SPEC and listing the bundled specs otherwise)."""
+    exists (SpecError naming SPEC and listing the bundled specs otherwise).
+
+    ``flags`` ({dotted path: (flag, value)}, e.g. the run's --t-final): when the file alone
+    is refused under simulation (a run too long or too large to record), it is read again
+    with the flags' values, which may bring it within the limits; an error of one of those
+    fields then names the flag."""
     from ..specfile import load_spec
     from ..specfile.bundled import resolve
-    return load_spec(resolve(path))
+    source = resolve(path)
+    given = {k: v for k, v in (flags or {}).items() if v[1] is not None}
+    try:
+        return load_spec(source)
+    except SpecError as exc:
+        if not given or not exc.path.startswith("simulation"):
+            raise
+    try:
+        return load_spec(source, {k: value for k, (_, value) in given.items()})
+    except SpecError as exc:
+        flag = next((f for k, (f, _) in given.items() if exc.path == k), None)
+        if flag is None:
+            raise
+        raise SpecError(flag, exc.message, exc.hint) from None
 
 
 def table(rows: list[list[str]], header: list[str]) -> str:

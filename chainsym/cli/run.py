@@ -53,7 +53,9 @@ def cmd_simulate(args) -> int:
     from ..pipeline import simulate
     from ..report.results import check_destination
     from ..runtime.signals import SignalLatch
-    spec = load(args.spec)
+    spec = load(args.spec, {"simulation.t_final": ("--t-final", args.t_final),
+                            "simulation.dt": ("--dt", args.dt),
+                            "simulation.record_every": ("--record-every", args.record_every)})
     law = args.law or spec.controller.law
     require_law(spec.form, law, "--law", getattr(spec.model, "dynamics_given", True))
     spec = _overrides(spec, args)
@@ -110,8 +112,10 @@ def cmd_simulate(args) -> int:
                    "(summary.json says complete: false)")
         if res.stop.kind.signal:
             raise Interruption(res.stop.kind.value, message)
+        noise = getattr(spec.network, "noise", None)
         raise SimulationError(message, stop_hint(res.stop, res.advice, law,
-                                                 spec.simulation.dt, res.suggested_dt))
+                                                 spec.simulation.dt, res.suggested_dt,
+                                                 noise=noise))
     if late:
         # the signal came in the run's last engine call or while its results were written
         raise Interruption(late, f"{late} arrived at the end of the run; the complete "

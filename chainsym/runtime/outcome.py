@@ -160,8 +160,13 @@ class Outcome:
         return [a.text for a in self.advice]
 
 
+#: network noise at or above this (in the states' units) is named first when a run fails
+LOUD_NOISE = 1.0
+
+
 def stop_hint(stop: StopReason, advice: list[Advice], law: str, dt: float,
-              suggested: float | None = None, api: bool = False) -> str:
+              suggested: float | None = None, api: bool = False,
+              noise: float | None = None) -> str:
     """The fix for a run that stopped: for a step too large, the one step the run proposes
     (``suggested``, a divisor of t_final); for an agent outside model.domain, where to
     start; else the divergence hint (the advice's step, or a quarter of dt)."""
@@ -178,7 +183,12 @@ def stop_hint(stop: StopReason, advice: list[Advice], law: str, dt: float,
         if suggested is not None:
             text += f"; the checks also propose {flag}{suggested:.6g}"
         return text
-    return divergence_hint(advice, law, dt, api)
+    text = divergence_hint(advice, law, dt, api)
+    if noise is not None and noise >= LOUD_NOISE:
+        # a smaller step cannot help when every received value carries that much noise
+        text = (f"network.noise = {noise:g} is added to every value an agent hears, far "
+                f"beyond the states' scale: lower it (e.g. 1e-3); otherwise {text}")
+    return text
 
 
 def divergence_hint(advice: list[Advice], law: str, dt: float, api: bool = False) -> str:

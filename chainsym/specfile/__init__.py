@@ -16,10 +16,17 @@ from .yamlsafe import Located, read_yaml_file, read_yaml_text
 __all__ = ["load_spec", "load_spec_text", "parse_expr_safe", "Spec", "Located"]
 
 
-def load_spec(path: str | os.PathLike[str]) -> Spec:
-    """Read, validate and build the spec in the YAML file at ``path``."""
+def load_spec(path: str | os.PathLike[str], changes: dict | None = None) -> Spec:
+    """Read, validate and build the spec in the YAML file at ``path``; ``changes``
+    ({dotted path: value}) are applied to the document before it is validated (so that a
+    command-line --t-final can bring a run the file's own limits refuse within them)."""
     source = os.fspath(path)
-    return _checked(build_spec(read_yaml_file(source), source=source))
+    located = read_yaml_file(source)
+    if changes:
+        from .paths import set_path
+        for key, value in changes.items():
+            set_path(located.data, key, value)
+    return _checked(build_spec(located, source=source))
 
 
 def load_spec_text(text: str, source: str = "<string>") -> Spec:
