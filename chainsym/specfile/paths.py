@@ -84,7 +84,8 @@ def get_path(document: dict, path: str) -> Any:
 
 def with_values(spec: Spec, values: Mapping[str, Any]) -> Spec:
     """A new validated Spec: ``spec``'s document with each path set to its value."""
-    from . import build_document
+    from .schema import build_spec
+    from .yamlsafe import Located
     if spec.document is None:
         raise SpecError("<spec>", "this Spec was not loaded from a document",
                         "load it with chainsym.load_spec")
@@ -94,7 +95,7 @@ def with_values(spec: Spec, values: Mapping[str, Any]) -> Spec:
     doc = copy.deepcopy(spec.document)
     for path, value in values.items():
         set_path(doc, path, value)
-    new = build_document(doc, source=spec.source)
+    new = build_spec(Located(doc, {}), source=spec.source)   # as specfile.build_document
     from ..model.usage import warn_unused
     warn_unused([p for p in values if isinstance(p, str)], new.controller.law, new.form,
                 "with_values")
