@@ -243,22 +243,17 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
         warnings.simplefilter("ignore")
         runs = combinations(spec, values, seed_list)
     paths = list(values)
-    if scheduler is not None:
-        if client is not None:
-            raise SpecError("scheduler", "give a client or a scheduler address, not both",
-                            "drop one of them")
-        from .connect import connect
-        client = connect(scheduler)          # after validation: a bad grid never connects
-        try:
-            return sweep(spec, values, seeds=seed_list, client=client, law=law, out=out,
-                         backend=backend, resume=resume, workers=workers,
-                         progress=progress, settings=settings, allow_unused=True)
-        finally:
-            client.close()
+    if scheduler is not None and client is not None:
+        raise SpecError("scheduler", "give a client or a scheduler address, not both",
+                        "drop one of them")
     ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
                      seed_list)
     store = RunsFile(Path(out), paths, resume, ident) if out is not None else None
+    connected = None
     try:
+        if scheduler is not None:          # after validation: a bad grid never connects
+            from .connect import connect
+            client = connected = connect(scheduler)
         return _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
                          workers, progress, settings)
     except BaseException:
@@ -266,6 +261,8 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
             store.discard_if_unused()      # a sweep that failed before its first row
         raise
     finally:
+        if connected is not None:
+            connected.close()
         if store:
             store.close()
 
