@@ -201,6 +201,76 @@ def dyn_case_from_spec(spec, delta, law: str) -> DynCase:
                    spec.simulation.initial_velocity == "matched")
 
 
+CAR = ROOT / "specs" / "car-like.yaml"
+CAR_VD, CAR_W_AMP = 0.5, -0.3          # leader u1 = 0.5, u2 = -0.3 sin t
+CAR_BOX = [[-1, 1], [-1, 1], [-0.3, 0.3], [-0.3, 0.3]]     # X, Y, theta, phi
+
+
+def car_dict(m: int, graph: str = "ring", delta: list[float] | None = None,
+             dt: float = 1e-3, t_final: float = 1.0, record_every: int = 1000) -> dict:
+    """specs/car-like.yaml with m generated agents on a ring (or the degree-4 random graph)
+    under the kinematic law; the text handc/car.c hard-codes is checked first."""
+    d = yaml.safe_load(CAR.read_text())
+    model = d["model"]
+    assert model["chained"]["state"] == ["X", "tan(phi)/(l*cos(theta)**3)", "tan(theta)", "Y"]
+    assert model["kinematics"] == {"X": "u1*cos(theta)", "Y": "u1*sin(theta)",
+                                   "theta": "u1*tan(phi)/l", "phi": "u2"}, model["kinematics"]
+    assert "disturbances" not in model and "velocity_limits" not in model, model
+    assert d["leader"]["velocities"] == {"u1": "0.5", "u2": "-0.3*sin(t)"}, d["leader"]
+    d["team"] = {"count": int(m), "initial": {"seed": 1, "box": CAR_BOX}}
+    if graph == "ring":
+        d["graph"] = {"kind": "ring", "leader": {"r1": 1.0}}
+    else:
+        d["graph"] = {"kind": "random", "degree": 4, "seed": 1, "leader": {"r1": 1.0}}
+    d["controller"]["law"] = "kinematic"
+    if delta is not None:
+        d["controller"]["delta"] = [float(v) for v in delta]
+    d["simulation"].update(dt=dt, t_final=t_final, record_every=record_every)
+    return d
+
+
+@dataclass
+class CarCase:
+    """Plain inputs of the car-like robot's kinematic scenario (handc/car.c)."""
+    m: int
+    rowptr: np.ndarray
+    col: np.ndarray
+    w: np.ndarray
+    b: np.ndarray
+    par: np.ndarray          # m x 3: l, eps1, eps2
+    S0: np.ndarray           # m x 6: X, Y, theta, phi, beta1, beta2
+    sd0: np.ndarray          # 4
+    decay: float
+    floor: float
+    delta: np.ndarray        # 4
+    gamma: np.ndarray        # 4 (no disturbances: 0)
+    l_d: float               # the leader's wheelbase (the model's l)
+    th_max: float
+    ph_max: float
+    vd: float = CAR_VD
+    w_amp: float = CAR_W_AMP
+
+
+def car_case_from_spec(spec, delta) -> CarCase:
+    """The hand C's inputs of a kinematic run of the car-like robot, read from the Spec."""
+    from chainsym.runtime.graph import build_csr
+    names = [p for p, _ in spec.model.parameters]
+    dom = {k: (lo, hi) for k, lo, hi in spec.model.domain}
+    if spec.n != 4 or "l" not in names or set(dom) != {"theta", "phi"} or any(
+            lo != -hi for lo, hi in dom.values()):
+        raise ValueError("handc/car.c is the car-like robot (n = 4, parameter l, a symmetric "
+                         "domain in theta and phi)")
+    il = names.index("l")
+    g = build_csr(spec.graph, spec.m)
+    par = np.array([[a.parameters[il]] + list(a.eps) for a in spec.agents], dtype=float)
+    S0 = np.array([list(a.init) + list(a.beta0) for a in spec.agents], dtype=float)
+    ctl = spec.controller
+    return CarCase(spec.m, g.rowptr, g.col, g.w, g.b, par, S0,
+                   np.array(spec.leader.init, dtype=float), ctl.decay, ctl.floor,
+                   np.asarray(delta, dtype=float), np.zeros(4),
+                   float(dict(spec.model.parameters)["l"]), dom["theta"][1], dom["phi"][1])
+
+
 class ChainsymRun:
     """chainsym's engine for a spec, set up as chainsym.runtime.simulate does."""
 

@@ -99,6 +99,49 @@ class Ctx:
             d["controller"]["boundary_layer"] = float(boundary_layer)
         return cases.spec_of(d)
 
+    def wants(self, part: str) -> bool:
+        """True when the run measures ``part`` (every part without --only)."""
+        only = self.args.only
+        return only is None or part in only.split(",")
+
+    # ---- the car-like robot (part car): its artifacts and delta on first use
+
+    def car_artifact(self, fast=False):
+        from chainsym.pipeline import build
+        key = ("car", fast)
+        if key not in self._extra:
+            t0 = time.perf_counter()
+            self._extra[key] = build(cases.spec_of(cases.car_dict(10)), root=self.root,
+                                     fast_math=fast)
+            self.gen_times[f"car{'_fast' if fast else ''}"] = (
+                time.perf_counter() - t0, self._extra[key].hit)
+        return self._extra[key]
+
+    @property
+    def car_delta(self) -> np.ndarray:
+        """delta: auto of the car's leader over its spec's own run (t in [0, 5]) at the
+        benchmark's dt, computed once by chainsym and then given explicitly."""
+        if "car_delta" not in self._extra:
+            from chainsym.runtime.simulate import globals_vector, leader_velocity_bound
+            spec = cases.spec_of(cases.car_dict(10, t_final=5.0))
+            art = self.car_artifact()
+            L = cases.layout(art, "kinematic")
+            self._extra["car_delta"] = leader_velocity_bound(
+                art, "kinematic", L, spec, int(round(5.0 / 1e-3)), 1e-3,
+                globals_vector(spec, L))
+        return self._extra["car_delta"]
+
+    def car_spec(self, m, graph=None):
+        return cases.spec_of(cases.car_dict(m, graph=graph or self.args.graph,
+                                            delta=self.car_delta))
+
+    def car_engine(self, spec, fast=False, threads=1):
+        return cases.EngineImpl(cases.ChainsymRun(spec, self.car_artifact(fast), "kinematic",
+                                                  self.car_delta, threads=threads))
+
+    def car_hand(self, case, variant, dt=1e-3):
+        return cases.HandImpl(handc.CarHandC(self.libs[variant], case, dt))
+
     def artifact(self, spec, backend="compiled", fast=False):
         """The artifact of spec: the set-up's (one for every m), or for a spec with a
         boundary layer (other kernels: sat instead of sign) one built on first use."""

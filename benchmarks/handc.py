@@ -9,6 +9,8 @@ Variants of handc/kinematic.c (the kinematic law):
 Variants of handc/dynamic.c (the dynamic laws, one thread):
   ada-scalar, ada-simd   the adaptive law, with the scalar / simd flags above
   rob-scalar, rob-simd   the robust law (boundary layer), the same flags + -DHANDC_ROBUST
+Variants of handc/car.c (the kinematic law of the car-like robot, n = 4, one thread):
+  car-scalar, car-simd   with the scalar / simd flags above
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "handc" / "kinematic.c"
 DYN_SOURCE = HERE / "handc" / "dynamic.c"
+CAR_SOURCE = HERE / "handc" / "car.c"
 BASE = ("-O3", "-march=native", "-fPIC", "-shared")
 SIMD = ("-ffast-math", "-fno-builtin-cos", "-fopenmp-simd", "-DHANDC_SIMD")
 VARIANTS = {
@@ -37,8 +40,12 @@ VARIANTS = {
     "ada-simd": BASE + SIMD,
     "rob-scalar": BASE + ("-DHANDC_ROBUST",),
     "rob-simd": BASE + SIMD + ("-DHANDC_ROBUST",),
+    "car-scalar": BASE,
+    "car-simd": BASE + SIMD,
 }
-SOURCES = {v: (DYN_SOURCE if v.startswith(("ada-", "rob-")) else SOURCE) for v in VARIANTS}
+SOURCES = {v: (DYN_SOURCE if v.startswith(("ada-", "rob-")) else
+               CAR_SOURCE if v.startswith("car-") else SOURCE) for v in VARIANTS}
+STEMS = {SOURCE: "kin", DYN_SOURCE: "dyn", CAR_SOURCE: "car"}
 
 _idx = C.c_longlong
 _dp = C.POINTER(C.c_double)
@@ -72,7 +79,7 @@ def build(variant: str, outdir: Path) -> tuple[Path, float, list[str]]:
     source = SOURCES[variant]
     src = source.read_bytes()
     tag = hashlib.sha256(src + " ".join(flags).encode() + compiler_version().encode())
-    stem = "kin" if source == SOURCE else "dyn"
+    stem = STEMS[source]
     lib = outdir / f"lib{stem}_{variant}_{tag.hexdigest()[:10]}.so"
     cmd = [cc(), *flags, str(source), "-o", str(lib), "-lm"]
     if lib.is_file():
@@ -199,4 +206,56 @@ class DynHandC:
 
     def state(self) -> np.ndarray:
         """m x ns, the layout of chainsym's state of the law."""
+        return self.S.T.copy()
+
+
+class CarProblem(C.Structure):
+    _fields_ = [("m", _idx), ("dt", C.c_double), ("rowptr", _ip), ("col", _ip), ("w", _dp),
+                ("b", _dp), ("par", _dp), ("decay", C.c_double), ("floor", C.c_double),
+                ("delta", C.c_double * 4), ("gamma", C.c_double * 4), ("vd", C.c_double),
+                ("w_amp", C.c_double), ("l_d", C.c_double), ("th_max", C.c_double),
+                ("ph_max", C.c_double)]
+
+
+class CarHandC:
+    """One hand-C simulation of the car-like robot's kinematic law (handc/car.c): state in
+    SoA arrays (X, Y, theta, phi, beta1, beta2: chainsym's order), run(step0, nsteps)
+    advances in C (status 2: an agent left model.domain)."""
+
+    def __init__(self, lib: Path, case, dt: float):
+        self.lib = C.CDLL(os.fspath(lib))
+        self.lib.car_run.restype = C.c_int
+        self.lib.car_run.argtypes = [C.POINTER(CarProblem), _idx, _idx, _dp, _dp, _dp]
+        self.lib.car_work_size.restype = _idx
+        self.lib.car_work_size.argtypes = [_idx]
+        m = case.m
+        self._keep = [np.ascontiguousarray(a) for a in
+                      (case.rowptr, case.col if case.col.size else np.zeros(1, np.int64),
+                       case.w if case.w.size else np.zeros(1), case.b,
+                       np.ascontiguousarray(case.par.T))]
+        rowptr, col, w, b, par = self._keep
+        P = CarProblem()
+        P.m, P.dt = m, dt
+        P.rowptr = rowptr.ctypes.data_as(_ip)
+        P.col = col.ctypes.data_as(_ip)
+        P.w, P.b, P.par = (a.ctypes.data_as(_dp) for a in (w, b, par))
+        P.decay, P.floor = case.decay, case.floor
+        for k in range(4):
+            P.delta[k] = case.delta[k]
+            P.gamma[k] = case.gamma[k]
+        P.vd, P.w_amp, P.l_d = case.vd, case.w_amp, case.l_d
+        P.th_max, P.ph_max = case.th_max, case.ph_max
+        self.P = P
+        self.m = m
+        self.work = np.zeros(int(self.lib.car_work_size(m)))
+        self.S = np.ascontiguousarray(case.S0.T).copy()     # 6 x m (SoA)
+        self.sd = np.array(case.sd0, dtype=float)
+
+    def run(self, step0: int, nsteps: int) -> int:
+        return self.lib.car_run(C.byref(self.P), step0, nsteps,
+                                self.S.ctypes.data_as(_dp), self.sd.ctypes.data_as(_dp),
+                                self.work.ctypes.data_as(_dp))
+
+    def state(self) -> np.ndarray:
+        """m x 6, the layout of chainsym's kinematic state (q, beta)."""
         return self.S.T.copy()

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from . import cases, dynamic
+from . import car, cases, dynamic
 from .context import Ctx
 from .timing import BUDGET_S, elapsed, log, measure_round_robin, summarise
 
@@ -63,12 +63,21 @@ def part_correctness(ctx: Ctx, res: dict) -> None:
     # the dynamic laws' hand C (handc/dynamic.c) against chainsym, whole state
     dyn, dyn_fail = dynamic.check_dynamic(ctx, m, steps)
     failures += dyn_fail
+    # the car-like robot's hand C (handc/car.c) when part car runs
+    car_out = None
+    if ctx.wants("car"):
+        car_out, car_fail = car.check_car(ctx, m, steps)
+        failures += car_fail
     res["correctness"] = {"steps": steps, "m": m, "relative_max_error_vs_a": out,
                           "tolerance_strict": 1e-9, "tolerance_fast_math": 1e-6,
                           "dynamic": {"relative_max_error_vs_a": dyn,
                                       "tolerance_strict": dynamic.TOL_STRICT,
                                       "tolerance_fast_math": dynamic.TOL_FAST,
                                       "robust_boundary_layer": dynamic.ROBUST_PHI}}
+    if car_out is not None:
+        res["correctness"]["car"] = {"relative_max_error_vs_a": car_out,
+                                     "tolerance_strict": car.TOL_STRICT,
+                                     "tolerance_fast_math": car.TOL_FAST}
     if failures:
         for f in failures:
             print("CORRECTNESS FAILURE:", f, file=sys.stderr)

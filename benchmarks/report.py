@@ -57,6 +57,7 @@ def build_table(res: dict) -> list[dict]:
             add("(e) simd speed-up 2 threads / 1", int(m),
                 ratios(im["e-simd"]["samples"], im["e-omp2"]["samples"]), "x")
     dyn_rows(res, add)
+    dyn_rows(res, add, "car", CAR_LABELS)
     from .network import network_rows
     network_rows(res, add)
     dg = res.get("diagnose")
@@ -148,14 +149,15 @@ def build_table(res: dict) -> list[dict]:
 
 
 DYN_LABELS = {"adaptive": "adaptive", "robust-bl": "robust (boundary layer)"}
+CAR_LABELS = {"car": "car-like kinematic"}
 
 
-def dyn_rows(res: dict, add) -> None:
-    """Part dynamic: each law's ns/agent-step with the ratio to its own scalar hand C, and
-    the two target ratios (strict / hand scalar, -ffast-math / hand simd); a ratio whose
-    state check failed is not reported."""
-    dy = res.get("dynamic", {}).get("by_m", {})
-    for tag, lab in DYN_LABELS.items():
+def dyn_rows(res: dict, add, part: str = "dynamic", labels: dict = DYN_LABELS) -> None:
+    """Part dynamic (or car): each law's ns/agent-step with the ratio to its own scalar hand
+    C, and the two target ratios (strict / hand scalar, -ffast-math / hand simd); a ratio
+    whose state check failed is not reported."""
+    dy = res.get(part, {}).get("by_m", {})
+    for tag, lab in labels.items():
         keys = [(f"e-{tag}-scalar", f"(e) hand C {lab} scalar (baseline of its rows)"),
                 (f"e-{tag}-simd", f"(e) hand C {lab} simd (-ffast-math, libmvec)"),
                 (f"a-{tag}", f"(a) {lab}, strict"),

@@ -47,7 +47,7 @@ def main() -> int:
                          "benchmarks/results-quick.json; --big with --only: "
                          "benchmarks/results-big.json)")
     ap.add_argument("--only", default=None,
-                    help="comma list of parts: correctness,per_step,dynamic,network,diagnose,tts,"
+                    help="comma list of parts: correctness,per_step,dynamic,car,network,diagnose,tts,"
                          "codegen,memory,scale,big,sweep (correctness always runs)")
     ap.add_argument("--big", action="store_true",
                     help="part scale also at 1,000,000 agents (minutes; `make bench-big`)")
@@ -70,6 +70,7 @@ def main() -> int:
     import numpy as np
 
     from benchmarks.build import part_codegen, part_memory
+    from benchmarks.car import part_car
     from benchmarks.context import Ctx, machine_info
     from benchmarks.diagnose import part_diagnose
     from benchmarks.dynamic import part_dynamic
@@ -97,7 +98,7 @@ def main() -> int:
     log(f"setup: artifacts {ctx.art.path.name} (strict), {ctx.art_fast.path.name} (fast), "
         f"{ctx.art_vm.path.name} (vm); delta = {np.round(ctx.delta, 6).tolist()}")
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
-             ("dynamic", part_dynamic), ("network", part_network), ("diagnose", part_diagnose),
+             ("dynamic", part_dynamic), ("car", part_car), ("network", part_network), ("diagnose", part_diagnose),
              ("tts", part_tts),
              ("codegen", part_codegen), ("memory", part_memory), ("scale", part_scale),
              ("big", part_big), ("sweep", part_sweep)]

@@ -43,6 +43,55 @@ def test_dynamic_hand_c_matches_chainsym(build, tmp_path, law, variant, phi):
     assert cases.rel_err(h.state(), cr.S) < 1e-12
 
 
+CAR_DELTA = [0.5, 1.505065, 0.515560, 0.244218]
+
+
+@pytest.mark.slow
+def test_car_hand_c_matches_chainsym(build, tmp_path):
+    spec = cases.spec_of(cases.car_dict(12, delta=CAR_DELTA))
+    art = build(spec)
+    cr = cases.ChainsymRun(spec, art, "kinematic", CAR_DELTA)
+    S0 = cr.S.copy()
+    lib = handc.build("car-scalar", tmp_path)[0]
+    h = handc.CarHandC(lib, cases.car_case_from_spec(spec, CAR_DELTA), 1e-3)
+    assert np.array_equal(h.state(), S0)
+    assert cr.run(0, 150).status == 0 and cr.run(150, 50).status == 0
+    assert h.run(0, 150) == 0 and h.run(150, 50) == 0
+    assert cases.rel_err(S0, cr.S) > 1e-2        # it moved
+    assert cases.rel_err(h.state(), cr.S) < 1e-12
+    # the hand C stops where chainsym's driver does: an agent outside model.domain
+    assert h.P.ph_max == 1.2 and h.P.th_max == 1.4
+    h.P.ph_max = 0.5 * float(np.max(np.abs(h.S[3])))
+    assert h.run(200, 1) == 2
+
+
+def test_car_rows_refuse_a_ratio_whose_check_failed():
+    from benchmarks.report import CAR_LABELS, dyn_rows
+
+    def impl(ns, ok):
+        d = {"steps_per_call": 20, "calls_per_sample": 1,
+             "ns_per_agent_step": {"median": ns, "min": ns, "max": ns},
+             "ratio_vs_e_scalar": {"median": 1.1, "min": 1.1, "max": 1.1},
+             "ratio_vs_e_simd": {"median": 1.1, "min": 1.1, "max": 1.1}}
+        if ok is not None:
+            d["check"] = {"rel_err": 1e-14 if ok else 1e-3, "tol": 1e-12, "ok": ok}
+        return d
+    for ok in (True, False):
+        im = {"e-car-scalar": impl(100, ok), "e-car-simd": impl(50, ok),
+              "a-car": impl(110, None), "a-car-fast": impl(55, ok)}
+        rows = []
+        dyn_rows({"car": {"by_m": {"100": {"car": {"impls": im}}}}},
+                 lambda fig, m, st, unit, ratio=None, target="", met=None, note="":
+                 rows.append((fig, st, ratio, met, note)), "car", CAR_LABELS)
+        targets = [r for r in rows if r[0].endswith("scalar") and "/ (e)" in r[0]]
+        assert len(targets) == 1
+        if ok:
+            assert targets[0][1]["median"] == 1.1 and targets[0][3] is True
+        else:
+            assert targets[0][1] is None and "CHECK FAILED" in targets[0][4]
+            assert all(r[2] is None for r in rows if r[0].startswith("(e) hand C car"))
+
+
 def test_scale_formula_work_is_the_drivers(build):
     from chainsym.pipeline import load_spec
     from chainsym.runtime.engines import make_engine
