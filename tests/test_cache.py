@@ -426,3 +426,50 @@ def test_prune_command(tmp_path):
     assert not (root / "x").exists()
     r = _cli("prune", "--root", str(tmp_path / "none"), env=_env(root), cwd=tmp_path)
     assert r.returncode == 0 and "removed 0 entries" in r.stdout
+
+
+# ---- a cache hit of `chainsym generate` without SymPy (artifacts/documents.py) -------------
+
+_HIT_DRIVER = """
+import json, sys
+from chainsym.cli import main
+code = main(["generate", sys.argv[1]])
+print(json.dumps({"code": code, "loaded": sorted(m for m in ("sympy", "numpy", "scipy",
+                  "casadi", "yaml") if m in sys.modules)}))
+"""
+
+
+def _generate_in_child(spec: Path, root: Path) -> tuple[dict, str, str]:
+    r = subprocess.run([sys.executable, "-c", _HIT_DRIVER, str(spec)], capture_output=True,
+                       text=True, env=_env(root), timeout=600)
+    assert r.returncode == 0, r.stderr
+    *lines, last = r.stdout.strip().splitlines()
+    return json.loads(last), "\n".join(lines), r.stderr
+
+
+def test_generate_cache_hit_imports_no_sympy(gen_root, tmp_path):
+    spec = tmp_path / "paper.yaml"
+    shutil.copy(SPEC_FILES["paper-unicycle"], spec)
+    first, out1, _ = _generate_in_child(spec, gen_root)       # reads the spec (SymPy)
+    assert first["code"] == 0 and "sympy" in first["loaded"]
+    second, out2, _ = _generate_in_child(spec, gen_root)
+    assert second["code"] == 0 and "cache hit" in out2.splitlines()[0]
+    assert second["loaded"] == [], second                   # no SymPy, NumPy, SciPy, CasADi
+    # the same entry, and the same report of it
+    assert out1.splitlines()[1:] == out2.splitlines()[1:]
+    # the record is of the file's bytes: a changed file is read again (same model: a hit)
+    spec.write_text(spec.read_text() + "\n# a comment\n")
+    third, out3, _ = _generate_in_child(spec, gen_root)
+    assert "sympy" in third["loaded"] and "cache hit" in out3.splitlines()[0]
+    assert out3.splitlines()[1:3] == out2.splitlines()[1:3]
+
+
+def test_generate_of_a_spec_that_warns_reads_it_every_time(gen_root, tmp_path):
+    spec = tmp_path / "chained4-k.yaml"
+    text = SPEC_FILES["chained4"].read_text()
+    assert "\ncontroller:\n" in text
+    spec.write_text(text.replace("\ncontroller:\n", "\ncontroller:\n  K: [1.0, 1.0]\n", 1))
+    for _ in range(2):
+        got, out, err = _generate_in_child(spec, gen_root)
+        assert got["code"] == 0 and "sympy" in got["loaded"]
+        assert "warning:" in err and "controller.K" in err, err

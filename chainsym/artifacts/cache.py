@@ -18,18 +18,20 @@ import stat
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import BuildError
 from ..fileio import locked, publish_dir
-from ..model.spec import Spec
-from .build import build, derive
 from .backends import backend as backend_of
 from .backends import verify
 from .faults import fs_build_error, write_limit
-from .keys import cache_key
+from .keys import key_of
 from .manifest import Manifest, validate
 from .names import LIB, default_root, tag_root
 from .verify import import_casadi
+
+if TYPE_CHECKING:       # a cache hit imports neither the Spec records nor the build (SymPy)
+    from ..model.spec import Spec
 
 #: names the command line and the runtime import from here
 
@@ -94,15 +96,9 @@ def generate(spec: Spec, backend="compiled", force: bool = False,
     artifact loads; a valid entry that does not load is rebuilt (``Artifact.note`` says so).
     A failing write under the cache root (read-only, full, file size limit, a file where a
     folder should be) is a one-line BuildError."""
-    kind = backend_of(backend, fast_math)
-    backend = kind.name
-    root = default_root() if root is None else Path(root)
-    if os.path.exists(root) and not os.path.isdir(root):
-        raise BuildError(f"{root} is a file, not a folder",
-                         "set CHAINSYM_GENERATED to a folder (or unset it for generated/)")
-    comp, flags = kind.toolchain(fast_math)
-    key = cache_key(spec, backend, comp, flags)
-    final = root / spec.name / key[:12]
+    from .build import build, derive
+    root, backend, comp, flags, key, final = _entry(spec.name, spec.model_hash(), backend,
+                                                    root, fast_math)
     damaged = None
     if not force:
         manifest, damaged = usable(final, key)
@@ -129,6 +125,33 @@ def generate(spec: Spec, backend="compiled", force: bool = False,
         raise fs_build_error(exc, root) from exc
 
 
+def _entry(name: str, model_hash: str, backend, root: Path | None, fast_math: bool,
+           build_id: str | None = None):
+    """(root, backend name, compiler, flags, key, entry folder) of a spec's artifact."""
+    kind = backend_of(backend, fast_math)
+    root = default_root() if root is None else Path(root)
+    if os.path.exists(root) and not os.path.isdir(root):
+        raise BuildError(f"{root} is a file, not a folder",
+                         "set CHAINSYM_GENERATED to a folder (or unset it for generated/)")
+    comp, flags = kind.toolchain(fast_math)
+    key = key_of(model_hash, kind.name, comp, flags, build_id)
+    return root, kind.name, comp, flags, key, root / name / key[:12]
+
+
+def cached(name: str, model_hash: str, backend="compiled", root: Path | None = None,
+           fast_math: bool = False, build_id: str | None = None) -> Artifact | None:
+    """The cache hit of ``generate`` for a spec known by its name and model hash (without
+    the spec itself: no SymPy), or None when there is no usable entry (``generate`` then
+    builds, or rebuilds a damaged entry, and says why)."""
+    root, _, _, _, key, final = _entry(name, model_hash, backend, root, fast_math, build_id)
+    manifest, _ = usable(final, key)
+    if manifest is None:
+        return None
+    with contextlib.suppress(OSError):
+        tag_root(root)
+    return Artifact(final, manifest, True)
+
+
 def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
                        damaged) -> Artifact:
     tmp = final.with_name(f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
@@ -141,6 +164,7 @@ def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
     tmp.mkdir()
     try:
         try:
+            from .build import build
             manifest = build(spec, backend, comp, flags, key, tmp, derived)
         except OSError as exc:
             raise write_limit(tmp) or fs_build_error(exc, root) from exc

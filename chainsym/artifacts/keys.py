@@ -13,10 +13,13 @@ import json
 import sys
 from importlib.metadata import version as _dist_version
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..version import __version__
-from ..model.spec import Spec
-from .compiler import Compiler
+
+if TYPE_CHECKING:
+    from ..model.spec import Spec
+    from .compiler import Compiler
 
 #: the subpackages whose code shapes an artifact: the spec records and the spec reader, the
 #: derivation, the code generator (driver and kernel sources included) and the build
@@ -62,8 +65,16 @@ def builder() -> str:
 def cache_key(spec: Spec, backend: str, comp: Compiler | None, flags: tuple[str, ...]) -> str:
     """The content key of ``spec``'s artifact for ``backend`` (64 hex digits; an entry's
     folder is named by its first 12)."""
+    return key_of(spec.model_hash(), backend, comp, flags)
+
+
+def key_of(model_hash: str, backend: str, comp: Compiler | None, flags: tuple[str, ...],
+           build_id: str | None = None) -> str:
+    """``cache_key`` of a spec with model hash ``model_hash`` (``build_id``: ``builder()``
+    when the caller has it already)."""
     from .backends import backend as backend_of
-    payload = {"model": spec.model_hash(), "backend": backend, "builder": builder()}
+    payload = {"model": model_hash, "backend": backend,
+               "builder": builder() if build_id is None else build_id}
     payload.update(backend_of(backend).key_parts(comp, flags))
     text = json.dumps(payload, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()

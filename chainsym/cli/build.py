@@ -32,12 +32,18 @@ def build_artifact(spec, backend: str, force: bool = False, fast_math: bool = Fa
 
 
 def cmd_generate(args) -> int:
-    spec = load(args.spec)
+    from ..artifacts.documents import reading, recalled
     t0 = time.perf_counter()
-    art = build_artifact(spec, args.backend, args.force, args.fast_math)
+    art = None if args.force else recalled(args.spec, args.backend, args.fast_math)
+    if art is None:
+        with reading(args.spec) as doc:
+            doc.spec = load(args.spec)
+        t0 = time.perf_counter()
+        art = build_artifact(doc.spec, args.backend, args.force, args.fast_math)
+        doc.remember()
     wall = time.perf_counter() - t0
     man = art.manifest
-    print(f"{spec.name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
+    print(f"{man.spec_name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
           f"backend {man.backend}")
     print(f"hash      {man.key[:12]}  (model {man.model_hash[:12]})")
     print(f"artifact  {art.path}")

@@ -11,10 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import SimulationError, SpecError
-from ..model.team import LARGE_TEAM
 from ..model.vocabulary import require_law
 from ..runtime.outcome import stop_hint
 from .build import build_artifact
@@ -129,6 +126,9 @@ def _print_agents(agents, shown: int = 20, law: str = "kinematic", data=None,
     them), physical errors in m and rad where the spec declares model.position / heading,
     and the peak inputs in their own columns: the chained command |eta| (kinematic law), or
     the velocities |u| and the actuator inputs |tau| (dynamic laws)."""
+    import numpy as np
+
+    from ..model.team import LARGE_TEAM
     c = " - c" if offsets else ""
     first = agents[0] if len(agents) else None
     physical = [(key, head) for key, head in

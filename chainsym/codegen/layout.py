@@ -22,7 +22,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from ..model.spec import FormA, Spec
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:               # the Spec records import SymPy; a cache hit reads layouts only
+    from ..model.spec import Spec
 
 PARTS = ("state", "consts", "globals", "out")
 _FLAG_DEFAULTS = {"n_tau_lim": 0, "n_u_lim": 0, "phi": False, "offsets": False}
@@ -121,6 +124,7 @@ class Layout:
 
 
 def make_layout(spec: Spec, law: str) -> Layout:
+    from ..model.spec import FormA
     model = spec.model
     n = spec.n
     if isinstance(model, FormA):

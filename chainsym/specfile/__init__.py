@@ -7,19 +7,37 @@ hint) for every problem in the input; ``parse_expr_safe`` is the expression pars
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
-from .expr import parse_expr_safe
-from ..model.spec import Spec
-from .schema import build_spec
-from .yamlsafe import Located, read_yaml_file, read_yaml_text
+if TYPE_CHECKING:
+    from ..model.spec import Spec
 
 __all__ = ["load_spec", "load_spec_text", "parse_expr_safe", "Spec", "Located"]
+
+# imported on first use: the package's submodules (bundled, yamlsafe) are reachable without
+# SymPy, which the expression parser and the Spec records import
+_LAZY = {"parse_expr_safe": (".expr", "parse_expr_safe"), "Spec": ("..model.spec", "Spec"),
+         "build_spec": (".schema", "build_spec"), "Located": (".yamlsafe", "Located"),
+         "read_yaml_file": (".yamlsafe", "read_yaml_file"),
+         "read_yaml_text": (".yamlsafe", "read_yaml_text")}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module, __name__), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def load_spec(path: str | os.PathLike[str], changes: dict | None = None) -> Spec:
     """Read, validate and build the spec in the YAML file at ``path``; ``changes``
     ({dotted path: value}) are applied to the document before it is validated (so that a
     command-line --t-final can bring a run the file's own limits refuse within them)."""
+    from .schema import build_spec
+    from .yamlsafe import read_yaml_file
     source = os.fspath(path)
     located = read_yaml_file(source)
     if changes:
@@ -31,6 +49,8 @@ def load_spec(path: str | os.PathLike[str], changes: dict | None = None) -> Spec
 
 def load_spec_text(text: str, source: str = "<string>") -> Spec:
     """Validate and build a spec from YAML ``text``; ``source`` names it in ``Spec.source``."""
+    from .schema import build_spec
+    from .yamlsafe import read_yaml_text
     return _checked(build_spec(read_yaml_text(text), source=source))
 
 
@@ -57,4 +77,6 @@ def _checked(spec: Spec) -> Spec:
 def build_document(document: dict, source: str = "<document>") -> Spec:
     """Validate and build a spec from an already-parsed document (plain dicts and lists,
     as ``Spec.document`` holds); errors carry no line numbers."""
+    from .schema import build_spec
+    from .yamlsafe import Located
     return build_spec(Located(document, {}), source=source)
