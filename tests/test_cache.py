@@ -473,3 +473,25 @@ def test_generate_of_a_spec_that_warns_reads_it_every_time(gen_root, tmp_path):
         got, out, err = _generate_in_child(spec, gen_root)
         assert got["code"] == 0 and "sympy" in got["loaded"]
         assert "warning:" in err and "controller.K" in err, err
+
+
+def test_prune_removes_the_records_no_builder_reads(tmp_path):
+    from chainsym.artifacts.documents import FOLDER
+    from chainsym.artifacts.prune import prune
+    root = tmp_path / "root"
+    root.mkdir()
+    tag_root(root)
+    folder = root / FOLDER
+    folder.mkdir()
+    current = keys.builder()
+    own = folder / ("a" * 40 + ".json")
+    own.write_text(json.dumps({"name": "x", "model_hash": "0" * 64, "builder": current}))
+    old = folder / ("b" * 40 + ".json")
+    old.write_text(json.dumps({"name": "x", "model_hash": "0" * 64, "builder": "f" * 64}))
+    foreign = folder / "notes.txt"
+    foreign.write_text("kept")
+    kept = []
+    gone = prune(root, kept=kept)
+    assert [p.path for p in gone] == [old] and not old.exists()
+    assert own.exists() and foreign.exists()
+    assert not any(p == folder for p, _ in kept)       # the records' folder is chainsym's

@@ -19,6 +19,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
     from .cache import Artifact
 
 FOLDER = ".documents"
+RECORD_RE = re.compile(r"[0-9a-f]{40}\.json")
 
 
 def _record_path(root: Path, data: bytes, build_id: str | None = None) -> Path:
@@ -94,13 +96,38 @@ class Reading:
         from ..errors import OutputError
         from ..fileio import atomic_write
         target = _record_path(self.root, self.data)
-        text = json.dumps({"name": self.spec.name, "model_hash": self.spec.model_hash()})
+        text = json.dumps({"name": self.spec.name, "model_hash": self.spec.model_hash(),
+                           "builder": builder()})
         with contextlib.suppress(OSError, OutputError):
             # the same bytes read again (another process may have changed the file)
             if self.path.read_bytes() != self.data:
                 return
             os.makedirs(target.parent, exist_ok=True)
             atomic_write(target, text)
+
+
+def stale_records(root: Path, current: str) -> list[Path]:
+    """The records under ``root`` that the builder ``current`` can never read again (made
+    by another chainsym, SymPy, CasADi or code, or not readable as a record): ``prune``
+    removes them. Only regular files named as chainsym names them are considered."""
+    folder = root / FOLDER
+    out = []
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return []
+    for name in names:
+        path = folder / name
+        if not (RECORD_RE.fullmatch(name) and path.is_file() and not path.is_symlink()):
+            continue
+        try:
+            record = json.loads(path.read_text())
+            ok = isinstance(record, dict) and record.get("builder") == current
+        except (OSError, ValueError):
+            ok = False
+        if not ok:
+            out.append(path)
+    return out
 
 
 @contextlib.contextmanager

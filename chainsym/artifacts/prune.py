@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import OutputError
+from .documents import FOLDER as RECORDS, stale_records
 from .faults import fs_fault
 from .keys import builder, versions
 from .manifest import FORMAT, checksums_match, read_signed
@@ -190,6 +191,18 @@ def prune(root: Path | None = None, dry_run: bool = False,
     for name in names:
         spec_dir = root / name
         if name == TAG:
+            continue
+        if name == RECORDS and is_real_dir(spec_dir):
+            for path in stale_records(root, current):      # generate's records of spec files
+                out.append(Pruned(path, "a record of another chainsym, SymPy, CasADi or code",
+                                  path.lstat().st_size))
+                if not dry_run:
+                    try:
+                        os.unlink(path)
+                    except FileNotFoundError:
+                        pass
+                    except OSError as exc:
+                        raise _prune_error(exc, root, path) from exc
             continue
         if not SPEC_DIR_RE.fullmatch(name) or not is_real_dir(spec_dir):
             kept.append((spec_dir, "not chainsym's (not a spec folder)"))
