@@ -112,6 +112,8 @@ def build_table(res: dict) -> list[dict]:
                 st["max"] <= 0.5)
         add("hand C compile (cc -O3, scalar)", None, cg["handc_compile_s"], "s",
             {"median": 1.0, "min": 1.0, "max": 1.0})
+    from .hit import hit_rows
+    hit_rows(res, add)
     mem = res.get("memory")
     if mem:
         by = {}

@@ -48,7 +48,7 @@ def main() -> int:
                          "benchmarks/results-big.json)")
     ap.add_argument("--only", default=None,
                     help="comma list of parts: correctness,per_step,dynamic,car,network,diagnose,tts,"
-                         "codegen,memory,scale,big,sweep (correctness always runs)")
+                         "codegen,hit,memory,scale,big,sweep (correctness always runs)")
     ap.add_argument("--big", action="store_true",
                     help="part scale also at 1,000,000 agents (minutes; `make bench-big`)")
     ap.add_argument("--child", choices=("cold", "mem"), help=argparse.SUPPRESS)
@@ -71,6 +71,7 @@ def main() -> int:
 
     from benchmarks.build import part_codegen, part_memory
     from benchmarks.car import part_car
+    from benchmarks.hit import part_hit
     from benchmarks.context import Ctx, machine_info
     from benchmarks.diagnose import part_diagnose
     from benchmarks.dynamic import part_dynamic
@@ -100,7 +101,7 @@ def main() -> int:
     parts = [("correctness", part_correctness), ("per_step", part_per_step),
              ("dynamic", part_dynamic), ("car", part_car), ("network", part_network), ("diagnose", part_diagnose),
              ("tts", part_tts),
-             ("codegen", part_codegen), ("memory", part_memory), ("scale", part_scale),
+             ("codegen", part_codegen), ("hit", part_hit), ("memory", part_memory), ("scale", part_scale),
              ("big", part_big), ("sweep", part_sweep)]
     names = {name for name, _ in parts}
     only = set(args.only.split(",")) if args.only else None
