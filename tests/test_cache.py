@@ -495,3 +495,9 @@ def test_prune_removes_the_records_no_builder_reads(tmp_path):
     assert [p.path for p in gone] == [old] and not old.exists()
     assert own.exists() and foreign.exists()
     assert not any(p == folder for p, _ in kept)       # the records' folder is chainsym's
+
+
+@pytest.mark.parametrize("name", ["sympy", "casadi", "numpy", "PyYAML"])
+def test_versions_read_without_importlib_metadata_are_its_versions(name):
+    from importlib.metadata import version
+    assert keys._metadata_version(name) == version(name)

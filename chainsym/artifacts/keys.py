@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 from importlib.metadata import version as _dist_version
 from pathlib import Path
@@ -29,7 +30,34 @@ SHAPING_PACKAGES = ("model", "specfile", "derivation", "codegen", "artifacts")
 def _lib_version(name: str) -> str:
     """A library's version without importing it (a cache hit need not load CasADi)."""
     mod = sys.modules.get(name)
-    return getattr(mod, "__version__", None) or _dist_version(name)
+    return getattr(mod, "__version__", None) or _metadata_version(name) or _dist_version(name)
+
+
+def _metadata_version(name: str) -> str | None:
+    """The ``Version:`` of the first ``<name>-*.dist-info/METADATA`` on sys.path (what
+    importlib.metadata.version reads, without importing importlib.metadata and the email
+    parser: a cache hit's budget), or None to ask importlib.metadata."""
+    want = name.lower().replace("-", "_")
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for d in names:
+            if not d.endswith(".dist-info") or d.split("-", 1)[0].lower().replace(
+                    "-", "_").replace(".", "_") != want:
+                continue
+            try:
+                with open(os.path.join(entry or ".", d, "METADATA"), encoding="utf-8") as fh:
+                    for line in fh:
+                        if line.startswith("Version:"):
+                            return line.split(":", 1)[1].strip()
+                        if not line.strip():
+                            break
+            except OSError:
+                pass
+            return None
+    return None
 
 
 def code_fingerprint(pkg: Path | None = None) -> str:
