@@ -197,6 +197,8 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     rec.take(0, 0)
     stop, wall = _loop(run, rec, latch, _progress(spec.simulation.steps, quiet,
                                                   progress_stream), watch)
+    counts = _net_counts(run, rec.steps_done)
+    run.eng = None        # the engine's work array and copies go before the checks that follow
     data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
     artifact = run.artifact
     beta_step, beta_t = _beta_steps(run, _before_failure(data, stop)) if spec.m else (0.0, 0.0)
@@ -212,18 +214,28 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                                 else None)
         extra = () if cause is None else (cause.step_that_holds(),)
     advice, one_dt = unify_steps(advice, run.dt, spec.simulation.t_final, extra)
+    delta, steps_done = run.delta, rec.steps_done
+    closed_loop = None if watch is None else watch.to_dict()
+    _release(run)         # the loop's arrays go before the summary's temporaries come
     try:
-        summary = summarise(spec, law, data, rec.steps_done, wall, stop.complete, stop.text,
-                            artifact.backend, str(artifact.path), run.delta, stiff,
+        summary = summarise(spec, law, data, steps_done, wall, stop.complete, stop.text,
+                            artifact.backend, str(artifact.path), delta, stiff,
                             [a.text for a in advice] + heading_notes(spec), int(threads),
                             list(artifact.manifest.flags), max_beta_step=beta_step,
-                            closed_loop=None if watch is None else watch.to_dict(),
-                            **_net_counts(run, rec.steps_done))
+                            closed_loop=closed_loop, **counts)
     except MemoryError:
         raise SimulationError(f"not enough memory to summarise {data['t'].size} samples of "
                               f"{spec.m} agents", "raise --record-every or "
                               "simulation.record_every, or lower --t-final") from None
     return SimulationResult(data, summary, stop, stiff, artifact, advice, one_dt)
+
+
+def _release(run: _Run) -> None:
+    """Drop the run's state, constants, outputs and graph (its engine went after the loop):
+    the recorded data holds what the run produced, and ``run`` stays referenced (the
+    recorder, the closed-loop watch) until the caller returns."""
+    run.S = run.C = run.out = None
+    run.graph = None
 
 
 def _before_failure(data: dict, stop: StopReason) -> dict:
