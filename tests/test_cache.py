@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import casadi as ca
@@ -449,7 +450,8 @@ def _generate_in_child(spec: Path, root: Path) -> tuple[dict, str, str]:
 
 def test_generate_cache_hit_imports_no_sympy(gen_root, tmp_path):
     spec = tmp_path / "paper.yaml"
-    shutil.copy(SPEC_FILES["paper-unicycle"], spec)
+    # bytes of its own (a record is of the bytes, and the cache root is the run's)
+    spec.write_text(SPEC_FILES["paper-unicycle"].read_text() + f"\n# {uuid.uuid4().hex}\n")
     first, out1, _ = _generate_in_child(spec, gen_root)       # reads the spec (SymPy)
     assert first["code"] == 0 and "sympy" in first["loaded"]
     second, out2, _ = _generate_in_child(spec, gen_root)
@@ -468,7 +470,8 @@ def test_generate_of_a_spec_that_warns_reads_it_every_time(gen_root, tmp_path):
     spec = tmp_path / "chained4-k.yaml"
     text = SPEC_FILES["chained4"].read_text()
     assert "\ncontroller:\n" in text
-    spec.write_text(text.replace("\ncontroller:\n", "\ncontroller:\n  K: [1.0, 1.0]\n", 1))
+    spec.write_text(text.replace("\ncontroller:\n", "\ncontroller:\n  K: [1.0, 1.0]\n", 1)
+                    + f"\n# {uuid.uuid4().hex}\n")
     for _ in range(2):
         got, out, err = _generate_in_child(spec, gen_root)
         assert got["code"] == 0 and "sympy" in got["loaded"]
@@ -501,3 +504,20 @@ def test_prune_removes_the_records_no_builder_reads(tmp_path):
 def test_versions_read_without_importlib_metadata_are_its_versions(name):
     from importlib.metadata import version
     assert keys._metadata_version(name) == version(name)
+
+
+def test_a_record_keeps_the_compiler_probe_only_for_the_same_program_and_cpu(gen_root,
+                                                                          tmp_path):
+    from chainsym.artifacts import documents
+    spec = tmp_path / "paper.yaml"
+    spec.write_text(SPEC_FILES["paper-unicycle"].read_text() + f"\n# {uuid.uuid4().hex}\n")
+    _generate_in_child(spec, gen_root)
+    recs = [json.loads(p.read_text()) for p in (gen_root / documents.FOLDER).glob("*.json")]
+    rec = next(r for r in recs if r.get("compiler") and r["name"] == "paper-unicycle")
+    comp = find_compiler()
+    assert documents._known_compiler(rec) == comp
+    for field, value in (("size", -1), ("mtime_ns", 0), ("cpu", "0" * 64), ("real", "/x")):
+        other = json.loads(json.dumps(rec))
+        other["compiler"]["signature"][field] = value
+        assert documents._known_compiler(other) is None, field
+    assert documents._known_compiler({"name": "x"}) is None

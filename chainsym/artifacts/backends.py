@@ -38,8 +38,10 @@ class Backend:
     #: what a failure to build with it can be fixed by
     fallback_hint = ""
 
-    def toolchain(self, fast_math: bool) -> tuple[Compiler | None, tuple[str, ...]]:
-        """(compiler, flags) of a build (the compiler is found, or BuildError)."""
+    def toolchain(self, fast_math: bool, comp: Compiler | None = None
+                  ) -> tuple[Compiler | None, tuple[str, ...]]:
+        """(compiler, flags) of a build (the compiler is found, or BuildError; ``comp``: one
+        already found)."""
         return None, ()
 
     def key_parts(self, comp: Compiler | None, flags: tuple[str, ...]) -> dict:
@@ -75,8 +77,8 @@ class Compiled(Backend):
     fallback_hint = "install a C compiler, or pass --backend vm to use CasADi's interpreter " \
                     "(much slower)"
 
-    def toolchain(self, fast_math):
-        return find_compiler(), FAST_FLAGS if fast_math else STRICT_FLAGS
+    def toolchain(self, fast_math, comp=None):
+        return comp or find_compiler(), FAST_FLAGS if fast_math else STRICT_FLAGS
 
     def key_parts(self, comp, flags):
         if comp is None:

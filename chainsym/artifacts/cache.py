@@ -126,24 +126,27 @@ def generate(spec: Spec, backend="compiled", force: bool = False,
 
 
 def _entry(name: str, model_hash: str, backend, root: Path | None, fast_math: bool,
-           build_id: str | None = None):
+           build_id: str | None = None, comp=None):
     """(root, backend name, compiler, flags, key, entry folder) of a spec's artifact."""
     kind = backend_of(backend, fast_math)
     root = default_root() if root is None else Path(root)
     if os.path.exists(root) and not os.path.isdir(root):
         raise BuildError(f"{root} is a file, not a folder",
                          "set CHAINSYM_GENERATED to a folder (or unset it for generated/)")
-    comp, flags = kind.toolchain(fast_math)
+    comp, flags = kind.toolchain(fast_math, comp)
     key = key_of(model_hash, kind.name, comp, flags, build_id)
     return root, kind.name, comp, flags, key, root / name / key[:12]
 
 
 def cached(name: str, model_hash: str, backend="compiled", root: Path | None = None,
-           fast_math: bool = False, build_id: str | None = None) -> Artifact | None:
+           fast_math: bool = False, build_id: str | None = None,
+           comp=None) -> Artifact | None:
     """The cache hit of ``generate`` for a spec known by its name and model hash (without
     the spec itself: no SymPy), or None when there is no usable entry (``generate`` then
-    builds, or rebuilds a damaged entry, and says why)."""
-    root, _, _, _, key, final = _entry(name, model_hash, backend, root, fast_math, build_id)
+    builds, or rebuilds a damaged entry, and says why). ``comp``: the compiler as found
+    before (artifacts/documents.py), instead of probing it again."""
+    root, _, _, _, key, final = _entry(name, model_hash, backend, root, fast_math, build_id,
+                                       comp)
     manifest, _ = usable(final, key)
     if manifest is None:
         return None

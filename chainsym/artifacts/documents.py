@@ -11,6 +11,11 @@ and goes straight to the entry, which is checked and loaded as every cache hit i
 still includes the compiler and flags found now); anything else (no record, no usable entry,
 ``--force``) takes the whole road. A file whose reading issued a warning is not recorded:
 the warning would not be shown again.
+
+The record also keeps what probing the C compiler found (its version, what -march=native
+resolves to, OpenMP: three compiler runs, a third of a hit's time), with the compiler
+program's resolved path, size, modification time and inode and the CPU's model and flags;
+a hit reuses it only while all of those are unchanged, and probes again otherwise.
 """
 
 from __future__ import annotations
@@ -41,6 +46,43 @@ def _record_path(root: Path, data: bytes, build_id: str | None = None) -> Path:
     return root / FOLDER / f"{h[:40]}.json"
 
 
+def _compiler_signature() -> dict | None:
+    """What a probe of the C compiler depends on: the program (resolved path, size,
+    modification time, inode) and the CPU (-march=native), or None when unknown."""
+    import shutil
+
+    from .compiler import compiler_command
+    path = shutil.which(compiler_command())
+    if path is None:
+        return None
+    try:
+        real = os.path.realpath(path)
+        st = os.stat(real)
+        cpu = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines()
+               if ln.startswith(("vendor_id", "model name", "flags", "cpu family", "model\t"))]
+    except OSError:
+        return None
+    if not cpu:
+        return None
+    cpu = sorted(set(cpu))
+    return {"cc": path, "real": real, "size": st.st_size, "mtime_ns": st.st_mtime_ns,
+            "ino": st.st_ino, "cpu": hashlib.sha256("\n".join(cpu).encode()).hexdigest()}
+
+
+def _known_compiler(record: dict):
+    """The Compiler a record keeps, when its signature is today's; else None."""
+    from .compiler import Compiler
+    c = record.get("compiler")
+    if not isinstance(c, dict) or c.get("signature") is None:
+        return None
+    if c["signature"] != _compiler_signature():
+        return None
+    try:
+        return Compiler(str(c["path"]), str(c["version"]), str(c["target"]), bool(c["openmp"]))
+    except KeyError:
+        return None
+
+
 def _source(spec_arg: str) -> Path | None:
     """The file ``spec_arg`` names (a path, else a bundled spec), or None."""
     from ..errors import SpecError
@@ -69,7 +111,10 @@ def recalled(spec_arg: str, backend="compiled", fast_math: bool = False,
         return None
     if not (isinstance(name, str) and isinstance(model_hash, str)):
         return None
-    art = cached(name, model_hash, backend, root, fast_math, build_id)
+    from .backends import backend as backend_of
+    comp = _known_compiler(record) if backend_of(backend, fast_math).name == "compiled" \
+        else None
+    art = cached(name, model_hash, backend, root, fast_math, build_id, comp)
     if art is None or art.manifest.spec_name != name or art.manifest.model_hash != model_hash:
         return None
     return art
@@ -89,15 +134,23 @@ class Reading:
         self.spec: Spec | None = None
         self.warned = False
 
-    def remember(self) -> None:
-        """Record the spec's name and model hash for these bytes (best effort)."""
+    def remember(self, art=None) -> None:
+        """Record the spec's name and model hash for these bytes (best effort); with the
+        compiled artifact ``art``, the compiler its key was made with."""
         if self.spec is None or self.data is None or self.warned:
             return
         from ..errors import OutputError
         from ..fileio import atomic_write
         target = _record_path(self.root, self.data)
-        text = json.dumps({"name": self.spec.name, "model_hash": self.spec.model_hash(),
-                           "builder": builder()})
+        record = {"name": self.spec.name, "model_hash": self.spec.model_hash(),
+                  "builder": builder()}
+        if art is not None and art.manifest.backend == "compiled":
+            from .compiler import find_compiler
+            comp = find_compiler()               # the one this process found (cached)
+            record["compiler"] = {"signature": _compiler_signature(), "path": comp.path,
+                                  "version": comp.version, "target": comp.target,
+                                  "openmp": comp.openmp}
+        text = json.dumps(record)
         with contextlib.suppress(OSError, OutputError):
             # the same bytes read again (another process may have changed the file)
             if self.path.read_bytes() != self.data:

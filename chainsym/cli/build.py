@@ -40,7 +40,7 @@ def cmd_generate(args) -> int:
             doc.spec = load(args.spec)
         t0 = time.perf_counter()
         art = build_artifact(doc.spec, args.backend, args.force, args.fast_math)
-        doc.remember()
+        doc.remember(art)
     wall = time.perf_counter() - t0
     man = art.manifest
     print(f"{man.spec_name}: {'cache hit' if art.hit else 'built'} in {wall:.2f} s, "
