@@ -51,24 +51,11 @@ def _sub(sub, name: str, help: str, examples: list[str], parents):
                           epilog=epilog, formatter_class=_Formatter, parents=parents)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="chainsym", description="Distributed tracking controllers "
-                                "for fleets of nonholonomic robots: spec -> SymPy -> CasADi -> C.",
-                                formatter_class=_Formatter,
-                                epilog="examples:\n  chainsym examples\n"
-                                       "  chainsym check paper-unicycle\n"
-                                       "  chainsym simulate paper-unicycle --law "
-                                       "adaptive\n  chainsym SUBCOMMAND --help\n\n"
-                                       "SPEC is a YAML file, or the name of a bundled spec "
-                                       "(chainsym examples).\n" + CACHE_HELP)
-    p.add_argument("--version", action="version", version=f"chainsym {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks (also accepted after "
-                   "the sub-command)")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    dbg = [_debug_parent()]
-    spec_help = ("the chainsym YAML spec: a file, or the name of a bundled spec (chainsym "
-                 "examples lists them)")
+SPEC_HELP = ("the chainsym YAML spec: a file, or the name of a bundled spec (chainsym "
+             "examples lists them)")
 
+def _add_spec_commands(sub, dbg) -> None:
+    """examples, schema, check, show, latex: the commands that read or explain a spec."""
     e = _sub(sub, "examples", "list the specs bundled with chainsym, or print or copy one",
              ["chainsym examples", "chainsym examples paper-unicycle",
               "chainsym examples paper-unicycle --out my-robot.yaml"], dbg)
@@ -89,14 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = _sub(sub, "check", "validate a spec and run every derivation check",
              ["chainsym check paper-unicycle"], dbg)
-    c.add_argument("spec", help=spec_help)
+    c.add_argument("spec", help=SPEC_HELP)
     c.set_defaults(func=cmd_check)
 
     s = _sub(sub, "show", "print derived quantities (text, LaTeX or JSON)",
              ["chainsym show paper-unicycle B_tilde",
               "chainsym show chained4 chi --format json",
               "chainsym show chained4 f --format json --srepr"], dbg)
-    s.add_argument("spec", help=spec_help)
+    s.add_argument("spec", help=SPEC_HELP)
     s.add_argument("quantity", nargs="*", help="names of quantities (default: all)")
     s.add_argument("--format", choices=["text", "latex", "json"], default="text",
                    help="output format; json gives SymPy's str form, which sympify parses")
@@ -106,15 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     la = _sub(sub, "latex", "write a standalone LaTeX document of the derivation",
               ["chainsym latex paper-unicycle -o paper.tex --pdf"], dbg)
-    la.add_argument("spec", help=spec_help)
+    la.add_argument("spec", help=SPEC_HELP)
     la.add_argument("-o", "--output", required=True, help="FILE.tex to write (required)")
     la.add_argument("--pdf", action="store_true", help="also run pdflatex when present")
     la.set_defaults(func=cmd_latex)
 
+
+def _add_build_commands(sub, dbg) -> None:
+    """generate, export, prune, doctor: the commands about built code and the cache."""
     g = _sub(sub, "generate", "emit, compile and cache the controller code",
              ["chainsym generate paper-unicycle",
               "chainsym generate chained4 --backend vm"], dbg)
-    g.add_argument("spec", help=spec_help)
+    g.add_argument("spec", help=SPEC_HELP)
     g.add_argument("--force", action="store_true", help="rebuild even on a cache hit")
     g.add_argument("--backend", choices=BACKEND_NAMES, default="compiled",
                    help="compiled C kernels, or CasADi's interpreter (no compiler needed)")
@@ -127,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
               "vectors",
               ["chainsym export paper-unicycle --law adaptive --out export/paper",
                "make -C export/paper check"], dbg)
-    ex.add_argument("spec", help=spec_help)
+    ex.add_argument("spec", help=SPEC_HELP)
     ex.add_argument("--out", required=True, help="folder to write (new, or one chainsym "
                     "export wrote) (required)")
     ex.add_argument("--law", choices=["kinematic", "adaptive", "robust"], default=None,
@@ -145,13 +135,16 @@ def build_parser() -> argparse.ArgumentParser:
              dbg)
     d.set_defaults(func=cmd_doctor)
 
+
+def _add_simulate(sub, dbg) -> None:
+    """simulate: one run of the team under one law."""
     sm = _sub(sub, "simulate", "simulate the team under one law",
               ["chainsym simulate paper-unicycle",
                "chainsym simulate paper-unicycle --law adaptive --t-final 5 "
                "--out results/ada",
                "chainsym simulate chained4 --dt 5e-4 --record-every 4 --no-plots"],
               dbg)
-    sm.add_argument("spec", help=spec_help)
+    sm.add_argument("spec", help=SPEC_HELP)
     sm.add_argument("--law", choices=LAWS, help="control law (default: the spec's "
                     "controller.law)")
     sm.add_argument("--t-final", type=float, dest="t_final", metavar="SECONDS",
@@ -176,8 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--quiet", action="store_true", help="print only the last line")
     sm.set_defaults(func=cmd_simulate)
 
-    add_sweep(sub, dbg)
-    add_cosim(sub, _sub, spec_help, dbg, LAWS)
+
+def _add_animate(sub, dbg) -> None:
+    """animate: a results folder as a GIF or MP4."""
     an = _sub(sub, "animate", "animate a results folder: robots as oriented glyphs, the "
               "leader, the graph's links, trails and the time",
               ["chainsym animate results/paper-unicycle/kinematic",
@@ -194,4 +188,29 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--size", type=float, nargs=2, default=[6.0, 6.0],
                     metavar=("W", "H"), help="figure size in inches (at 80 dpi)")
     an.set_defaults(func=cmd_animate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command line: global options, then each group of sub-commands."""
+    p = argparse.ArgumentParser(prog="chainsym", description="Distributed tracking controllers "
+                                "for fleets of nonholonomic robots: spec -> SymPy -> CasADi -> C.",
+                                formatter_class=_Formatter,
+                                epilog="examples:\n  chainsym examples\n"
+                                       "  chainsym check paper-unicycle\n"
+                                       "  chainsym simulate paper-unicycle --law "
+                                       "adaptive\n  chainsym SUBCOMMAND --help\n\n"
+                                       "SPEC is a YAML file, or the name of a bundled spec "
+                                       "(chainsym examples).\n" + CACHE_HELP)
+    p.add_argument("--version", action="version", version=f"chainsym {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks (also accepted after "
+                   "the sub-command)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    dbg = [_debug_parent()]
+
+    _add_spec_commands(sub, dbg)
+    _add_build_commands(sub, dbg)
+    _add_simulate(sub, dbg)
+    add_sweep(sub, dbg)
+    add_cosim(sub, _sub, SPEC_HELP, dbg, LAWS)
+    _add_animate(sub, dbg)
     return p
