@@ -377,6 +377,71 @@ BLOWUP = 10.0
 HOT_FACTOR = 8
 
 
+class _StepWatch:
+    """The closed-loop checks at recorded samples (see GROWTH_LIMIT): about WATCH_SAMPLES of
+    them, HOT_FACTOR times as often once dt * rho is near RK4's boundary, and the stop when
+    the amplification beyond it has been confirmed by the agent's own growth."""
+
+    def __init__(self, run: _Run, watch, n_samples: int):
+        self.run, self.watch, self.last_k = run, watch, n_samples - 1
+        self.stride = max(1, -(-(n_samples - 1) // WATCH_SAMPLES))
+        self.hot_stride = max(1, self.stride // HOT_FACTOR)
+        self.hot, self.growth, self.checked, self.size0 = False, 0.0, 0, math.inf
+
+    def check(self, k: int, target: int) -> StopReason | None:
+        """At sample k (step ``target``): the stop, when the step has lost RK4's stability."""
+        watch = self.watch
+        if watch is None or not (k % (self.hot_stride if self.hot else self.stride) == 0
+                                 or k == self.last_k):
+            return None
+        st = watch.at(target)
+        if st is None:
+            return None
+        S = self.run.S
+        self.hot = st.ratio > HOT_RATIO
+        # RK4's own amplification beyond the boundary, over consecutive checks
+        if st.beyond and self.growth == 0.0:
+            self.size0 = float(np.max(np.abs(S[st.agent])))
+        self.growth = (self.growth + min(target - self.checked, GROWTH_STEPS) * st.growth()
+                       if st.beyond else 0.0)
+        self.checked = target
+        # ... confirmed by the agent's state: a mode held by the closed loop's own
+        # nonlinearity (sat(s / phi), a lossy exchange, beta's turning) chatters
+        # without growing, and the run goes on (the peak is reported)
+        if (self.growth > GROWTH_LIMIT or st.ratio > FAR_RATIO) and \
+                float(np.max(np.abs(S[st.agent]))) > BLOWUP * max(1.0, self.size0):
+            return _step_stop(self.run, watch.onset or st)
+        return None
+
+
+def _failure_stop(run: _Run, rec: Record, watch, res, k: int, step: int,
+                  snapshot) -> tuple[StopReason, int]:
+    """The stop of a failing engine call (outside the domain, non-finite, an evaluation
+    error) and the step reached: with a ``snapshot`` of the call's starting state, the call
+    is run again up to the step before the failure and that last finite state recorded."""
+    spec, m, dt = run.spec, run.spec.m, run.dt
+    S, sd = run.S, run.sd
+    who = spec.agents.names[res.bad_agent] if 0 <= res.bad_agent < m else "leader"
+    tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
+    if res.status == OUTSIDE:
+        stop = StopReason(StopKind.OUTSIDE, tbad, who, _outside(run, S, res.bad_agent))
+    else:
+        kind = StopKind.NONFINITE if res.status == NONFINITE else StopKind.EVALUATION
+        stop = StopReason(kind, tbad, who)
+    onset = None
+    if snapshot is not None and res.bad_step > step:
+        S0, sd0 = snapshot
+        onset = _onset(run, watch, S0, sd0, step, res.bad_step - 1)
+        S[:], sd[:] = S0, sd0
+        last = res.bad_step - 1
+        again = run.eng.run(step, last - step, S, sd, run.out, run.xd_out, run.xd_max)
+        if again.status == OK:
+            step = last
+            if step > rec.samples[rec.done_k]:
+                rec.take(k, step)
+    return _explain(run, watch, stop, step, onset), step
+
+
 def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
           watch=None) -> tuple[StopReason, float]:
     """Integrate from sample to sample; returns why the loop stopped and its wall time.
@@ -385,21 +450,19 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
     between samples cut into calls of about CALL_SECONDS each (see _Pacer). A signal stops
     the loop at the step reached, which is recorded. A failing call (non-finite state,
     outside model.domain) is run again from a copy of its starting state up to the step
-    before the failure, whose state (the last finite one) is recorded; the closed-loop
-    checks (``watch``) at recorded samples stop the run when dt * rho passes RK4's
-    boundary, and name the step as the cause of a failure they explain."""
-    spec, eng, dt, m = run.spec, run.eng, run.dt, run.spec.m
-    S, sd, out, xd_out, xd_max = run.S, run.sd, run.out, run.xd_out, run.xd_max
+    before the failure, whose state (the last finite one) is recorded (_failure_stop); the
+    closed-loop checks (``watch``) at recorded samples stop the run when dt * rho passes
+    RK4's boundary, and name the step as the cause of a failure they explain (_StepWatch)."""
+    eng, S, sd = run.eng, run.S, run.sd
     samples = rec.samples
-    stop = StopReason(StopKind.COMPLETE, samples[-1] * dt)
+    stop = StopReason(StopKind.COMPLETE, samples[-1] * run.dt)
     step = 0                  # the step the state S (and out, xd_out) is at
     res = None
-    pace = _Pacer(20_000 // max(1, m))
-    net = spec.network
+    pace = _Pacer(20_000 // max(1, run.spec.m))
+    net = run.spec.network
     keep = S.size <= SNAPSHOT_NUMBERS and not (net is not None and net.exchanges)
-    stride = max(1, -(-(len(samples) - 1) // WATCH_SAMPLES))
-    hot_stride = max(1, stride // HOT_FACTOR)
-    hot, growth, checked, size0 = False, 0.0, 0, math.inf
+    snapshot = None
+    checks = _StepWatch(run, watch, len(samples))
     t0 = time.perf_counter()
     try:
         for k in range(1, len(samples)):
@@ -407,9 +470,9 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
             while step < target and not latch.pending:
                 nst = min(pace.n, target - step)
                 if keep:
-                    S0, sd0 = S.copy(), sd.copy()
+                    snapshot = S.copy(), sd.copy()
                 t1 = time.perf_counter()
-                res = eng.run(step, nst, S, sd, out, xd_out, xd_max)
+                res = eng.run(step, nst, S, sd, run.out, run.xd_out, run.xd_max)
                 pace.update(nst, time.perf_counter() - t1)
                 if res.status != OK:
                     break
@@ -417,53 +480,18 @@ def _loop(run: _Run, rec: Record, latch: SignalLatch, bar,
                 if bar is not None:
                     bar.update(nst)
             if res is not None and res.status != OK:
-                who = (spec.agents.names[res.bad_agent] if 0 <= res.bad_agent < m
-                       else "leader")
-                tbad = (res.bad_step if res.bad_step >= 0 else step) * dt
-                if res.status == OUTSIDE:
-                    stop = StopReason(StopKind.OUTSIDE, tbad, who,
-                                      _outside(run, S, res.bad_agent))
-                else:
-                    kind = (StopKind.NONFINITE if res.status == NONFINITE
-                            else StopKind.EVALUATION)
-                    stop = StopReason(kind, tbad, who)
-                onset = None
-                if keep and res.bad_step > step:
-                    onset = _onset(run, watch, S0, sd0, step, res.bad_step - 1)
-                    S[:], sd[:] = S0, sd0
-                    last = res.bad_step - 1
-                    again = eng.run(step, last - step, S, sd, out, xd_out, xd_max)
-                    if again.status == OK:
-                        step = last
-                        if step > samples[rec.done_k]:
-                            rec.take(k, step)
-                stop = _explain(run, watch, stop, step, onset)
+                stop, step = _failure_stop(run, rec, watch, res, k, step, snapshot)
                 break
             if step < target:                     # a signal: stop at the step reached
-                stop = StopReason(StopKind(latch.take()), step * dt)
+                stop = StopReason(StopKind(latch.take()), step * run.dt)
                 if step > samples[rec.done_k]:    # out, xd_out hold the outputs at `step`
                     rec.take(k, step)
                 break
             rec.take(k, target)
-            if watch is not None and (k % (hot_stride if hot else stride) == 0
-                                      or k == len(samples) - 1):
-                st = watch.at(target)
-                if st is None:
-                    continue
-                hot = st.ratio > HOT_RATIO
-                # RK4's own amplification beyond the boundary, over consecutive checks
-                if st.beyond and growth == 0.0:
-                    size0 = float(np.max(np.abs(S[st.agent])))
-                growth = (growth + min(target - checked, GROWTH_STEPS) * st.growth()
-                          if st.beyond else 0.0)
-                checked = target
-                # ... confirmed by the agent's state: a mode held by the closed loop's own
-                # nonlinearity (sat(s / phi), a lossy exchange, beta's turning) chatters
-                # without growing, and the run goes on (the peak is reported)
-                if (growth > GROWTH_LIMIT or st.ratio > FAR_RATIO) and \
-                        float(np.max(np.abs(S[st.agent]))) > BLOWUP * max(1.0, size0):
-                    stop = _step_stop(run, watch.onset or st)
-                    break
+            stepped = checks.check(k, target)
+            if stepped is not None:
+                stop = stepped
+                break
     finally:
         wall = time.perf_counter() - t0
         if bar is not None:
