@@ -57,30 +57,29 @@ def _numbers(**bounds: float) -> dict:
     return {"type": "array", "items": {"type": "number", **bounds}, "minItems": 1}
 
 
-def _defs() -> dict[str, dict]:
-    ident = {"type": "string", "pattern": f"^{IDENT_RE.pattern}$"}
+_PER_PARAM = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+
+
+def _ident() -> dict:
+    """A name: a letter or underscore, then letters, digits, underscores."""
+    return {"type": "string", "pattern": f"^{IDENT_RE.pattern}$"}
+
+
+def _value_defs() -> dict[str, dict]:
+    """The value types every section shares: an expression, an interval, a bounded signal."""
     expr = {"description": "an expression (docs/spec.md, Expressions): a string such as "
             "\"u1*cos(theta)\" or a plain number", "type": ["string", "number"]}
     interval = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
                 "description": "[lo, hi]"}
+    signal = _obj(["expr", "bound"], {"expr": _ref("expr"), "bound": _ref("expr")})
+    return {"expr": expr, "interval": interval, "signal": signal}
+
+
+def _model_defs() -> dict[str, dict]:
+    """model: form A (a physical robot) and form B (a system already in chained form)."""
+    ident = _ident()
     matrix2 = {"type": "array", "minItems": 2, "maxItems": 2,
                "items": {"type": "array", "minItems": 2, "maxItems": 2, "items": _ref("expr")}}
-    signal = _obj(["expr", "bound"], {"expr": _ref("expr"), "bound": _ref("expr")})
-    weight = {"type": "number", "exclusiveMinimum": 0}
-    edge = {"type": "array", "minItems": 2, "maxItems": 3,
-            "prefixItems": [{"type": "string"}, {"type": "string"}, weight],
-            "description": "[from, to] or [from, to, weight]"}
-    graph_props = {
-        "directed": {"type": "boolean"},
-        "edges": {"type": "array", "items": edge},
-        "kind": {"enum": list(GRAPH_KINDS)},
-        "degree": {"type": "integer", "minimum": 1},
-        "seed": {"type": "integer", "minimum": 0},
-        "leader": {"type": "object", "minProperties": 1, "additionalProperties": weight,
-                   "description": "agent name -> weight > 0: the agents that hear the leader"},
-    }
-    one_of_edges_kind = {"oneOf": [{"required": ["edges"], "not": {"required": ["kind"]}},
-                                   {"required": ["kind"], "not": {"required": ["edges"]}}]}
     dynamics = _obj(["mass_matrix", "input_matrix"], {
         "mass_matrix": matrix2, "input_matrix": matrix2, "coriolis_matrix": matrix2,
         "gravity": {"type": "array", "minItems": 2, "maxItems": 2, "items": _ref("expr")},
@@ -124,7 +123,27 @@ def _defs() -> dict[str, dict]:
         }),
         "domain": {"type": "object", "additionalProperties": _ref("interval")},
     }, "form B: a system already in chained form")
-    per_param = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+    return {"model_form_a": form_a, "model_form_b": form_b}
+
+
+def _team_defs() -> dict[str, dict]:
+    """agents, the communication graph (and its schedule entries) and the leader."""
+    weight = {"type": "number", "exclusiveMinimum": 0}
+    edge = {"type": "array", "minItems": 2, "maxItems": 3,
+            "prefixItems": [{"type": "string"}, {"type": "string"}, weight],
+            "description": "[from, to] or [from, to, weight]"}
+    graph_props = {
+        "directed": {"type": "boolean"},
+        "edges": {"type": "array", "items": edge},
+        "kind": {"enum": list(GRAPH_KINDS)},
+        "degree": {"type": "integer", "minimum": 1},
+        "seed": {"type": "integer", "minimum": 0},
+        "leader": {"type": "object", "minProperties": 1, "additionalProperties": weight,
+                   "description": "agent name -> weight > 0: the agents that hear the leader"},
+    }
+    one_of_edges_kind = {"oneOf": [{"required": ["edges"], "not": {"required": ["kind"]}},
+                                   {"required": ["kind"], "not": {"required": ["edges"]}}]}
+    per_param = _PER_PARAM
     agent = _obj(["name"], {
         "name": {"type": "string", "pattern": f"^{_AGENT_NAME_RE.pattern}$"},
         "q0": _numbers(), "x0": _numbers(),
@@ -165,6 +184,13 @@ def _defs() -> dict[str, dict]:
                        "description": "the model's velocity names (form A) or v1, v2 "
                                       "(form B) -> expressions in t"},
     }, "the leader", oneOf=[{"required": ["q0"]}, {"required": ["x0"]}])
+    return {"agent": agent, "team": team, "graph": graph, "schedule_entry": entry,
+            "leader": leader}
+
+
+def _run_defs() -> dict[str, dict]:
+    """controller, simulation, network and plant: how the team is run."""
+    per_param = _PER_PARAM
     auto = {"const": "auto"}
     controller_props = {
         "law": {"enum": list(LAWS)},
@@ -214,11 +240,14 @@ def _defs() -> dict[str, dict]:
                      "description": "MuJoCo steps per control period (2)"},
     }, "MuJoCo, for chainsym cosim")
     plant = _obj([], {"mujoco": mujoco}, "the physics engine chainsym cosim runs the fleet on")
-    return {"expr": expr, "interval": interval, "signal": signal, "eps": eps,
-            "model_form_a": form_a, "model_form_b": form_b, "agent": agent, "team": team,
-            "graph": graph, "schedule_entry": entry, "leader": leader,
-            "controller": controller, "simulation": simulation, "network": network,
-            "plant": plant}
+    return {"eps": eps, "controller": controller, "simulation": simulation,
+            "network": network, "plant": plant}
+
+
+def _defs() -> dict[str, dict]:
+    """Every $defs entry of the schema, by section."""
+    run = _run_defs()
+    return {**_value_defs(), "eps": run.pop("eps"), **_model_defs(), **_team_defs(), **run}
 
 
 def spec_schema() -> dict:
