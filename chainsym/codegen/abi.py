@@ -124,10 +124,8 @@ def domain_checks(model, layout: "Layout") -> tuple[tuple[int, float, float, str
     """model.domain as (state index, lo, hi, variable name) in ``layout``'s agent state:
     the bounds the RK4 loop tests after every step (the configuration q in form A, the
     chained x in form B; both sit in the state's "q" slot). Empty without a domain."""
-    names = (list(model.configuration) if model.form == "A" else
-             [f"x{i}" for i in range(1, model.n + 1)])
     q0 = layout.slot("state", "q").start
-    return tuple((q0 + names.index(v), float(lo), float(hi), v) for v, lo, hi in model.domain)
+    return tuple((q0 + k, float(lo), float(hi), v) for k, lo, hi, v in model.domain_indices)
 
 
 def c_domain(checks) -> list[str]:

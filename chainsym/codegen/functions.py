@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import casadi as ca
 import sympy as sp
 
-from ..model.spec import FormA
 from ..model.symbols import T_SYM, chained_symbols, sym
 from ..derivation.derive import Derivation
 from ..derivation.numeric import simplify_matrix
@@ -60,7 +59,7 @@ class _Builder:
         self.spec = d.spec
         self.n = d.n
         self.tr = d.transverse
-        self.form_a = isinstance(self.spec.model, FormA)
+        self.form_a = self.spec.is_form_a
 
     # ---- the kinematic law core -------------------------------------------------------
     def law_core(self) -> ca.Function:

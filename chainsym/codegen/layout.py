@@ -22,19 +22,19 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from ..model.spec import FormA, Spec
+from ..model.spec import Spec
 
 PARTS = ("state", "consts", "globals", "out")
 _FLAG_DEFAULTS = {"n_tau_lim": 0, "n_u_lim": 0, "phi": False, "offsets": False}
 
 
-def _entries(form: str, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim: int = 0,
+def _entries(form_a: bool, law: str, n: int, nq: int, npar: int, p: int, n_tau_lim: int = 0,
              n_u_lim: int = 0, phi: bool = False, offsets: bool = False
              ) -> dict[str, tuple[tuple[str, int], ...]]:
     """(name, size) of every entry of every part, in order: the one description."""
     dynamic = law != "kinematic"
     out = [("x", n), ("z", n), ("eta", 2)]
-    if form == "A":
+    if form_a:
         out += [("u_cmd", 2), ("tau", 2), ("v", 2), ("u", 2 if n_u_lim and not dynamic else 0),
                 ("tau_cmd", 2 if n_tau_lim and dynamic else 0)]
     return {
@@ -67,6 +67,11 @@ class Layout:
     offsets: bool = False  # some agent has a formation offset
 
     @property
+    def is_form_a(self) -> bool:
+        """Whether the layout is a form-A robot's (``form`` is the manifest's "A" or "B")."""
+        return self.form == "A"
+
+    @property
     def dynamic(self) -> bool:
         return self.law != "kinematic"
 
@@ -76,7 +81,7 @@ class Layout:
         return self.nq
 
     def entries(self, part: str) -> tuple[tuple[str, int], ...]:
-        return _entries(self.form, self.law, self.n, self.nq, self.n_params, self.p,
+        return _entries(self.is_form_a, self.law, self.n, self.nq, self.n_params, self.p,
                         self.n_tau_lim, self.n_u_lim, self.phi, self.offsets)[part]
 
     def names(self, part: str) -> tuple[str, ...]:
@@ -98,7 +103,7 @@ class Layout:
         (the robust law records its constant a_bar as a_hat)."""
         rec = [("x", "out", "x"), ("z", "out", "z"), ("eta", "out", "eta"),
                ("beta", "state", "beta")]
-        if self.form == "A":
+        if self.is_form_a:
             rec.append(("q", "state", "q"))
             if not self.dynamic and self.n_u_lim:       # saturated: received and asked
                 rec += [("u", "out", "u"), ("u_cmd", "out", "u_cmd")]
@@ -122,19 +127,16 @@ class Layout:
 
 def make_layout(spec: Spec, law: str) -> Layout:
     model = spec.model
-    n = spec.n
-    if isinstance(model, FormA):
-        nq, npar, p = len(model.configuration), len(model.parameters), len(model.inertia_parameters)
-        form = "A"
+    n, nq, npar = spec.n, model.nq, len(model.parameters)
+    if spec.is_form_a:
+        p = len(model.inertia_parameters)
         n_tau_lim = len(model.input_limits or ())
         n_u_lim = len(model.velocity_limits or ())
     else:
-        nq, npar, p = n, len(model.parameters), 0
-        form = "B"
-        n_tau_lim = n_u_lim = 0
+        p = n_tau_lim = n_u_lim = 0
     flags = (n_tau_lim, n_u_lim, spec.controller.boundary_layer > 0, spec.has_offsets)
-    parts = _entries(form, law, n, nq, npar, p, *flags)
+    parts = _entries(spec.is_form_a, law, n, nq, npar, p, *flags)
 
     ns, nc, ng, nout = (sum(size for _, size in parts[k])
                         for k in ("state", "consts", "globals", "out"))
-    return Layout(form, law, n, nq, npar, p, ns, nc, ng, nout, *flags)
+    return Layout(spec.form, law, n, nq, npar, p, ns, nc, ng, nout, *flags)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ..errors import SpecError
-from ..model.spec import FormA, Spec
+from ..model.spec import Spec
 from ..model.symbols import beta_rate_symbols, chained_symbols, input_symbols, sym
 from . import group
 from .quantities import DYNAMIC_QUANTITIES, QUANTITIES
@@ -131,7 +131,7 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     ct = dyn = None
     errata = list(ERRATA_ALL)
     model = spec.model
-    if isinstance(model, FormA):
+    if model.is_form_a:
         ct = derive_chained(model)
         if ct.found is not None:
             checks += search_checks(ct.found)
@@ -234,11 +234,8 @@ def domain_box(model, box: float):
     """(lo, hi) arrays over the configuration (form A) or x (form B): model.domain where
     it bounds a variable (an unbounded side cut at +-box), else [-box, box]."""
     import numpy as np
-    names = (list(model.configuration) if isinstance(model, FormA) else
-             [f"x{i}" for i in range(1, model.n + 1)])
-    lo, hi = np.full(len(names), -box), np.full(len(names), box)
-    for name, a, b in model.domain:
-        k = names.index(name)
+    lo, hi = np.full(model.nq, -box), np.full(model.nq, box)
+    for k, a, b, _ in model.domain_indices:
         lo[k], hi[k] = max(a, -box) if b > -box else a, min(b, box) if a < box else b
     return lo, hi
 

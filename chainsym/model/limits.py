@@ -32,8 +32,8 @@ def recorded_doubles(model: Model) -> tuple[int, int]:
     n = model.n
     per_agent = 3 * n
     team = 1 + 2 * n                                   # t, x_d, x_d'
-    if model.form == "A":
-        nq = len(model.configuration)
+    if model.is_form_a:
+        nq = model.nq
         per_agent += nq + 4 + len(model.inertia_parameters)
         if model.input_limits or model.velocity_limits:   # tau_cmd, or u and u_cmd
             per_agent += 4

@@ -33,6 +33,10 @@ class Disturbance:
     bound: sp.Expr         # |signal| <= bound
 
 
+def _domain_indices(names: tuple[str, ...], domain) -> tuple[tuple[int, float, float, str], ...]:
+    return tuple((names.index(v), lo, hi, v) for v, lo, hi in domain)
+
+
 @dataclass(frozen=True)
 class FormA:
     """A physical robot: kinematics q' = h(q, u, d), dynamics, and a map to chained form."""
@@ -73,8 +77,28 @@ class FormA:
     form = "A"
 
     @property
+    def is_form_a(self) -> bool:
+        """True: a physical robot (form B answers False); the one test of the form."""
+        return True
+
+    @property
     def n(self) -> int:
         return len(self.chained_state) or len(self.configuration)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The agent's measured state: the configuration q."""
+        return self.configuration
+
+    @property
+    def nq(self) -> int:
+        """The size of the measured state (the configuration)."""
+        return len(self.configuration)
+
+    @property
+    def domain_indices(self) -> tuple[tuple[int, float, float, str], ...]:
+        """model.domain as (state index, lo, hi, variable name), spec order."""
+        return _domain_indices(self.state_names, self.domain)
 
     @property
     def chained_given(self) -> bool:
@@ -107,6 +131,25 @@ class FormB:
                                                          metadata={"omit_empty": True})
 
     form = "B"
+
+    @property
+    def is_form_a(self) -> bool:
+        return False
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The agent's state: the chained x1..xn."""
+        return tuple(f"x{i}" for i in range(1, self.n + 1))
+
+    @property
+    def nq(self) -> int:
+        """The size of the state (n)."""
+        return self.n
+
+    @property
+    def domain_indices(self) -> tuple[tuple[int, float, float, str], ...]:
+        """model.domain as (state index, lo, hi, variable name), spec order."""
+        return _domain_indices(self.state_names, self.domain)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -243,6 +286,9 @@ class Spec:
     n, m : int
         The chained dimension and the number of agents.
     form : {"A", "B"}
+    is_form_a : bool
+        Whether the model is a physical robot (form A); every stage asks this, never
+        ``form`` or the model's type.
     hash : str
         SHA-256 of the canonical spec (what results and the cache are keyed by).
 
@@ -292,6 +338,11 @@ class Spec:
     @property
     def form(self) -> str:
         return self.model.form
+
+    @property
+    def is_form_a(self) -> bool:
+        """Whether the model is a physical robot (form A), else a chained system (form B)."""
+        return self.model.is_form_a
 
     @functools.cached_property
     def has_offsets(self) -> bool:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Iterable
 
+from .vocabulary import LAWS_BY_FORM
+
 #: per law, the fields it never reads (a path whose last named segment is one of these,
 #: under the given top-level part)
 _UNUSED: dict[str, dict[str, frozenset[str]]] = {
@@ -49,7 +51,7 @@ def users(path: str, laws: Iterable[str] = _ALL) -> list[str]:
 def unused_by(paths: Iterable[str], law: str, form: str = "A") -> list[tuple[str, str]]:
     """(path, why) of every path the law ``law`` does not read; why names the laws that do
     (form B has the kinematic law only)."""
-    laws = _ALL if form == "A" else ("kinematic",)
+    laws = LAWS_BY_FORM[form]
     out = []
     for path in paths:
         top, name = _field(path)

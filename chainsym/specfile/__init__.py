@@ -39,7 +39,7 @@ def _checked(spec: Spec) -> Spec:
     spec has the kinematic law only: its K, Gamma, a_hat0, a_bar, gamma_a, boundary_layer
     change nothing). A form-A spec may hold every law's settings: --law picks the law, and
     with_values and sweep name what that law leaves unused."""
-    if spec.form != "B" or not isinstance(spec.document, dict):
+    if spec.is_form_a or not isinstance(spec.document, dict):
         return spec
     from ..model.usage import warn_unused
     doc = spec.document
@@ -50,7 +50,7 @@ def _checked(spec: Spec) -> Spec:
             paths += [f"team.agents.{k}.{f}" for f in agent]
     if isinstance(team.get("defaults"), dict):
         paths += [f"team.defaults.{f}" for f in team["defaults"]]
-    warn_unused(paths, "kinematic", "B", f"{spec.source}", stacklevel=4)
+    warn_unused(paths, "kinematic", spec.form, f"{spec.source}", stacklevel=4)
     return spec
 
 

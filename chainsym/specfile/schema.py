@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import re
 
-from ..model.spec import FormA, Spec
+from ..model.spec import Spec
 from .schema_base import describe
 from .schema_model import ModelReader
 from .schema_network import NetworkReader, scheduled
@@ -67,7 +67,7 @@ class _Builder(ModelReader, RunReader, TeamReader, NetworkReader, PlantReader):
         model = self.model(top["model"], "model")
         controller, defaults = self.controller(top["controller"], "controller", model)
         agents = self.team(top["team"], "team", model, defaults)
-        if isinstance(model, FormA):
+        if model.is_form_a:
             self.check_physical(model, agents, top["team"])
         # with a schedule, reachability is demanded of all the graphs together (network)
         graph = self.graph(top["graph"], "graph", agents, reachable=not scheduled(top))

@@ -97,7 +97,7 @@ class AgentReader(Reader):
         data = self.mapping(value, path, required=("kind", "spacing"))
         kind = self.choice(data["kind"], child_path(path, "kind"), FORMATION_KINDS)
         s = self.number(data["spacing"], child_path(path, "spacing"), positive=True)
-        if not isinstance(model, FormA) or model.position is None or model.heading is None:
+        if not model.is_form_a or model.position is None or model.heading is None:
             raise self.error(path, "formation needs the model's position and heading",
                              "declare model.position: [X, Y] and model.heading: theta (form "
                              "A), or give each agent an offset in chained coordinates")
@@ -123,7 +123,7 @@ class AgentReader(Reader):
             return np.array(out, dtype=float).reshape(m, model.n)
         from ..model.evaluate import tree_function
         args = [sym(q) for q in model.configuration] + [sym(p) for p, _ in model.parameters]
-        vals: list[Any] = [0.0] * len(model.configuration) + [v for _, v in model.parameters]
+        vals: list[Any] = [0.0] * model.nq + [v for _, v in model.parameters]
         vals[ix], vals[iy] = body[:, 0], body[:, 1]
         cols = [np.broadcast_to(np.asarray(tree_function(args, e)(*vals), dtype=float), (m,))
                 - x0[k] for k, e in enumerate(model.chained_state)]
@@ -142,7 +142,7 @@ class AgentReader(Reader):
                        data: Mapping[str, Any], path: str
                        ) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
         """(a_hat0, a_bar) of one agent: its own values, the controller's, or defaults."""
-        if not isinstance(model, FormA):
+        if not model.is_form_a:
             return None, None
         p = len(model.inertia_parameters)
         what = "values (one per inertia parameter)"
@@ -158,9 +158,9 @@ class AgentReader(Reader):
     def agent_list(self, value: Any, path: str, model: Model,
                    defaults: dict[str, Any]) -> tuple[Agent, ...]:
         items = self.seq(value, path, min_len=1, max_len=MAX_AGENTS, what="agents")
-        form_a = isinstance(model, FormA)
+        form_a = model.is_form_a
         init_key, other_key = ("q0", "x0") if form_a else ("x0", "q0")
-        dim = len(model.configuration) if isinstance(model, FormA) else model.n
+        dim = model.nq
         optional = (["parameters", "eps", "beta0", "offset"]
                     + (["a_hat0", "a_bar"] if form_a else []))
         hints = {other_key: f"form {model.form} agents give {init_key}"}
@@ -215,10 +215,7 @@ class AgentReader(Reader):
     def check_in_domain(self, model: Model, who: str, init: Sequence[float],
                         path: str) -> None:
         """An initial state outside model.domain is an input error naming the variable."""
-        names = (list(model.configuration) if isinstance(model, FormA) else
-                 [f"x{i}" for i in range(1, model.n + 1)])
-        for var, lo, hi in model.domain:
-            k = names.index(var)
+        for k, lo, hi, var in model.domain_indices:
             if not lo <= init[k] <= hi:
                 raise self.error(index_path(path, k), f"agent {who} starts outside the "
                                  f"model's domain: {var} = {init[k]:g} is not in "
@@ -232,9 +229,9 @@ class AgentReader(Reader):
         ipath = child_path(path, "initial")
         initial = self.mapping(data["initial"], ipath, required=("seed", "box"))
         seed = self.integer(initial["seed"], child_path(ipath, "seed"), minimum=0)
-        dim = len(model.configuration) if isinstance(model, FormA) else model.n
+        dim = model.nq
         bpath = child_path(ipath, "box")
-        what = ("[lo, hi] pairs (one per configuration component)" if model.form == "A"
+        what = ("[lo, hi] pairs (one per configuration component)" if model.is_form_a
                 else "[lo, hi] pairs (one per chained state)")
         rows = self.seq(initial["box"], bpath, length=dim, what=what)
         lo, hi = [], []
@@ -268,11 +265,9 @@ class AgentReader(Reader):
 
     def check_box_in_domain(self, model: Model, states: np.ndarray, path: str) -> None:
         """check_in_domain for every row of ``states`` at once (the first agent outside)."""
-        names = (list(model.configuration) if isinstance(model, FormA) else
-                 [f"x{i}" for i in range(1, model.n + 1)])
         bad = np.zeros(states.shape[0], dtype=bool)
-        for var, lo, hi in model.domain:
-            col = states[:, names.index(var)]
+        for k, lo, hi, _ in model.domain_indices:
+            col = states[:, k]
             bad |= ~((lo <= col) & (col <= hi))
         if bad.any():
             i = int(np.argmax(bad))

@@ -13,7 +13,7 @@ import math
 from typing import Any, Sequence
 
 from ..model.limits import MAX_RING_BYTES, ring_buffer_bytes
-from ..model.spec import Agent, FormA, Graph, Model, Network, Simulation, Switch
+from ..model.spec import Agent, Graph, Model, Network, Simulation, Switch
 from .schema_graph import MAX_EDGES, GraphReader
 from .yamlsafe import child_path, index_path
 
@@ -101,7 +101,7 @@ class NetworkReader(GraphReader):
                              f"dt = {_fmt(dt)} s ({ratio:.6g} steps)",
                              f"use {_fmt(lo * dt)} or {_fmt(hi * dt)} ({lo} or {hi} steps)")
         kept = min(steps, int(round(t_final / dt)) + 1)
-        size = ring_buffer_bytes(kept, model.n, m, dynamic=isinstance(model, FormA))
+        size = ring_buffer_bytes(kept, model.n, m, dynamic=model.is_form_a)
         if size > MAX_RING_BYTES:
             raise self.error(path, f"a delay of {kept} steps for {m} agents needs a history "
                              f"of about {size / 1024 ** 3:.3g} GiB (more than "

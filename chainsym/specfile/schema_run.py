@@ -7,7 +7,7 @@ from typing import Any
 import sympy as sp
 
 from ..model.limits import check_run_size, dividing_step as _dividing, step_remainder
-from ..model.spec import Controller, FormA, Model, Simulation
+from ..model.spec import Controller, Model, Simulation
 from ..model.symbols import T_SYM, chained_symbols
 from ..model.vocabulary import law_problem
 from .schema_base import Reader, describe
@@ -26,7 +26,7 @@ class RunReader(Reader):
 
     def controller(self, value: Any, path: str,
                    model: Model) -> tuple[Controller, dict[str, Any]]:
-        form_b = model.form == "B"
+        form_b = not model.is_form_a
         hints = ({k: f"{k} applies to form A models only" for k in _FORM_A_ONLY_CONTROLLER}
                  if form_b else None)
         keys = [k for k in _CONTROLLER_KEYS if not (form_b and k in _FORM_A_ONLY_CONTROLLER)]
@@ -78,7 +78,7 @@ class RunReader(Reader):
                                       nonneg=True))
         Gamma: tuple[float, ...] = ()
         defaults: dict[str, Any] = {"eps": eps, "a_hat0": None, "a_bar": None}
-        if isinstance(model, FormA):
+        if model.is_form_a:
             p = len(model.inertia_parameters)
             Gamma = ((0.1,) * p if data.get("Gamma") is None else
                      self.numbers(data["Gamma"], child_path(path, "Gamma"), p, positive=True,
