@@ -58,10 +58,10 @@ def _param(spec, j: int, name: str) -> float:
 def check_supported(spec, law: str) -> None:
     """SpecError for a spec or law the MuJoCo plant cannot run."""
     model = spec.model
-    if spec.form != "A" or len(model.configuration) != 3:
+    if not spec.is_form_a or model.nq != 3:
         raise SpecError("plant.mujoco", f"chainsym cosim runs planar robots with the "
                         f"configuration (X, Y, theta); spec '{spec.name}' has "
-                        f"{'form B' if spec.form != 'A' else model.configuration}",
+                        f"{model.configuration if spec.is_form_a else 'form B'}",
                         "use a form-A spec of a wheeled robot such as "
                         "specs/paper-unicycle.yaml")
     if law == "kinematic":

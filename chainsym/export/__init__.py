@@ -191,7 +191,7 @@ def _texts(spec, law, L, ident, fns, info, nvec) -> dict[str, str]:
     S0 = initial_state(spec, L)
     W0 = np.concatenate([S0[:, L.slot("state", "beta")], S0[:, L.slot("state", "a_hat")]], 1)
     nw = W0.shape[1]
-    if spec.form == "A":
+    if spec.is_form_a:
         q_names = ", ".join(model.configuration)
         q_doc = f"the measured configuration ({q_names}; the spec's units, m and rad)"
         u_doc = (f"the measured velocities ({', '.join(model.velocities)}; m/s, rad/s)"
@@ -203,7 +203,7 @@ def _texts(spec, law, L, ident, fns, info, nvec) -> dict[str, str]:
     if dyn:
         input_doc = (f"the torques ({', '.join(model.inputs)}; N m)"
                      + (" after model.input_limits" if L.n_tau_lim else ""))
-    elif spec.form == "A":
+    elif spec.is_form_a:
         input_doc = (f"the velocities ({', '.join(model.velocities)}; m/s, rad/s) u = T(q) eta"
                      + (" after model.velocity_limits" if L.n_u_lim else ""))
     else:

@@ -31,7 +31,7 @@ class AgentFunctions:
 def input_entry(L) -> str:
     if L.dynamic:
         return "tau"
-    if L.form == "A":
+    if L.is_form_a:
         return "u" if L.n_u_lim else "u_cmd"
     return "eta"
 

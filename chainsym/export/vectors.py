@@ -28,7 +28,7 @@ def record(spec, law: str, artifact) -> tuple[list[dict], dict]:
         res = simulate(short, law, artifact=artifact, allow_incomplete=True)
     data = res.data
     ctrl = Controller(spec, law, artifact)
-    key = "q" if spec.form == "A" else "x"
+    key = "q" if spec.is_form_a else "x"
     dyn = ctrl.dynamic
     vectors = []
     done = min(periods, data["t"].size - 1)

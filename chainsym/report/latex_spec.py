@@ -81,7 +81,7 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
         "with $\\varepsilon = " + _vec(spec.agents[0].eps if spec.agents else ()) + "$, $"
         + gam_tex + "$ and $" + delta_tex + "$. "
         "This is the report's law (13) with $+\\Delta$ (see the errata).\n")
-    if spec.form == "A":
+    if spec.is_form_a:
         p = len(model.inertia_parameters)
         ct = d.chained
         state = ct.state_map if ct is not None else model.chained_state
@@ -124,7 +124,7 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
               (_vec(ctl.delta) if ctl.delta is not None else "auto")],
              ["smoothing decay $c$", _num(ctl.decay)], ["smoothing floor $\\mu^2$",
                                                          _num(ctl.floor)]]
-    if spec.form == "A":
+    if spec.is_form_a:
         rows += [["$K$", _vec(ctl.K)], ["$\\Gamma$", _vec(ctl.Gamma)],
                  ["$\\gamma_a$", _num(ctl.gamma_a)]]
     sim = spec.simulation
@@ -135,17 +135,17 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     values = _tabular("|l|p{11cm}|", ["\\textbf{quantity}", "\\textbf{value}"], rows)
     # agents
     init_name = "$q_0$ (" + ", ".join(escape_text(c) for c in model.configuration) + ")" \
-        if spec.form == "A" else "$x_0$"
+        if spec.is_form_a else "$x_0$"
     header = ["\\textbf{agent}", init_name, "$\\beta_0$", "$\\varepsilon$"]
     par_names = list(getattr(model, "parameter_names", ()))
-    if spec.form == "A":
+    if spec.is_form_a:
         header += ["parameters (" + ", ".join(f"${_latex(sp.Symbol(p))}$" for p in par_names)
                    + ")", "$\\hat a(0)$", "$\\bar a$"]
     arows = []
     shown = spec.agents[:60]
     for a in shown:
         r = [escape_text(a.name), _vec(a.init), _vec(a.beta0), _vec(a.eps)]
-        if spec.form == "A":
+        if spec.is_form_a:
             r += [_vec(a.parameters), _vec(a.a_hat0) if a.a_hat0 else "--",
                   _vec(a.a_bar) if a.a_bar else "--"]
         arows.append(r)

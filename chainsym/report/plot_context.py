@@ -48,8 +48,7 @@ def plot_context(spec, law: str) -> PlotContext:
     them, the agents' true inertia parameters and the schedule's switch times."""
     model = spec.model
     sim = spec.simulation
-    config = tuple(getattr(model, "configuration", ()) or
-                   tuple(f"x{i + 1}" for i in range(spec.n)))
+    config = model.state_names
     pos = getattr(model, "position", None)
     position = tuple(config.index(p) if isinstance(p, str) else int(p) for p in pos) \
         if pos else (0, 1)
@@ -101,10 +100,9 @@ def dense_path(spec, law: str, artifact, result_data) -> tuple | None:
     recorded: the same trajectory, every step of it); None when the record is already dense,
     the model has no position, the run did not complete, or it would record more than
     DENSE_PATH_LIMIT agent-steps."""
-    from ..model.spec import FormA
     from ..runtime.simulate import simulate
     model, sim = spec.model, spec.simulation
-    if not isinstance(model, FormA) or model.position is None or sim.record_every <= 1:
+    if not model.is_form_a or model.position is None or sim.record_every <= 1:
         return None
     t = np.asarray(result_data["t"])
     if not t.size or abs(float(t[-1]) - sim.t_final) > 1e-9 * max(sim.t_final, 1.0) or \

@@ -124,7 +124,7 @@ class Controller:
         self.period = float(spec.simulation.dt)
         self.m, self.n, self.nq = spec.m, spec.n, L.nq
         self.dynamic = L.dynamic
-        self.inputs = "tau" if L.dynamic else ("u" if L.form == "A" else "v")
+        self.inputs = "tau" if L.dynamic else ("u" if L.is_form_a else "v")
         self.graph: CSRGraph = build_csr(spec.graph, spec.m)
         self.C = constants(spec, L)
         glob = globals_vector(spec, L)
@@ -287,7 +287,7 @@ class Controller:
         L = self.L
         if L.dynamic:
             return "tau"
-        if L.form == "A":
+        if L.is_form_a:
             return "u" if L.n_u_lim else "u_cmd"
         return "eta"
 

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import OutputError
-from ..model.spec import FormA
 
 #: the leader's name in the agent column
 LEADER = "leader"
@@ -40,7 +39,7 @@ def units(spec) -> dict[str, str]:
     by model.position and model.heading, the transverse angles)."""
     out = {f"beta{i + 1}": "rad" for i in range(spec.n - 2)}
     model = spec.model
-    if isinstance(model, FormA):
+    if model.is_form_a:
         if model.position is not None:
             out.update({model.configuration[i]: "m" for i in model.position})
         if model.heading is not None:
@@ -56,7 +55,7 @@ def _labels(spec, law: str) -> dict[str, list[str]]:
            "beta": [f"beta{i + 1}" for i in range(n - 2)], "eta": ["eta1", "eta2"],
            "xd": chained, "xd_dot": [f"{c}_dot" for c in chained]}
     model = spec.model
-    if isinstance(model, FormA):
+    if model.is_form_a:
         out.update(q=list(model.configuration), qd=list(model.configuration),
                    u=list(model.velocities), tau=list(model.inputs),
                    tau_cmd=[f"{v}_cmd" for v in model.inputs],

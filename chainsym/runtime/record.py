@@ -12,7 +12,6 @@ import math
 import numpy as np
 
 from ..errors import SimulationError
-from ..model.spec import FormA
 
 
 class Record:
@@ -27,7 +26,7 @@ class Record:
         if samples[-1] != steps:
             samples.append(steps)
         N = len(samples)
-        self.form_a = isinstance(spec.model, FormA)
+        self.form_a = spec.is_form_a
         shapes = {"t": (N,), "xd": (N, n), "xd_dot": (N, n)}
         if self.form_a:
             shapes["qd"] = (N, L.nq)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.spec import FormA, Spec
+from ..model.spec import Spec
 from ..model.team import LARGE_TEAM
 from .preflight import Stiffness
 from .agents import FIGURES, AgentSummary, AgentTable  # noqa: F401  (AgentSummary: re-exported)
@@ -180,8 +180,8 @@ def run_context(spec: Spec, law: str) -> dict:
     model, ctl, team = spec.model, spec.controller, spec.agents
     large = spec.m > LARGE_TEAM
     names = list(team.names) if not large else None
-    if isinstance(model, FormA):
-        config = list(model.configuration)
+    config = list(model.state_names)
+    if model.is_form_a:
         pos = getattr(model, "position", None)
         head = getattr(model, "heading", None)
         position = [config.index(p) if isinstance(p, str) else int(p) for p in pos] \
@@ -194,7 +194,6 @@ def run_context(spec: Spec, law: str) -> dict:
             a: dict(zip(model.parameter_names, p))
             for a, p in zip(names, team.parameters.tolist())}
     else:
-        config = [f"x{i + 1}" for i in range(spec.n)]
         position, heading, params = [0, 1], None, {}
 
     def per_agent(a) -> dict:
@@ -285,13 +284,13 @@ def summarise(spec: Spec, law: str, data: dict, steps_done: int, wall: float,
         agents=agents, stiffness=stiffness, warnings=tuple(warnings),
         threads=int(threads), flags=tuple(flags),
         inertia_parameters=tuple(spec.model.inertia_parameters)
-        if isinstance(spec.model, FormA) else (), max_beta_step=max_beta_step,
+        if spec.is_form_a else (), max_beta_step=max_beta_step,
         context=run_context(spec, law),
         context_arrays=context_arrays(spec) if spec.m > LARGE_TEAM else None,
         min_distance=None if closest is None else float(closest[0]),
         min_distance_pair=None if closest is None else closest[1],
         min_distance_t=None if closest is None else float(closest[2]),
-        has_position=isinstance(spec.model, FormA) and spec.model.position is not None,
+        has_position=spec.is_form_a and spec.model.position is not None,
         network=network_summary(spec, data["t"], ex, ez),
         messages_lost=None if messages_lost is None else int(messages_lost),
         messages=None if messages is None else int(messages), closed_loop=closed_loop)
@@ -337,7 +336,7 @@ def _saturation(spec: Spec, law: str, data: dict, ez: np.ndarray, warnings: list
     limited inputs of this law (input_limits for the dynamic laws, velocity_limits for the
     kinematic law); adds a warning when an agent's error grows while it is saturated."""
     model = spec.model
-    if not isinstance(model, FormA):
+    if not model.is_form_a:
         return None
     if law == "kinematic":
         limits, names, cmd = model.velocity_limits, model.velocities, data.get("u_cmd")
@@ -398,7 +397,7 @@ def _physical(spec: Spec, data: dict) -> dict:
     """Physical errors per agent and the closest pair of robots (form A with model.position
     and/or model.heading)."""
     model = spec.model
-    if not isinstance(model, FormA) or "q" not in data or spec.m == 0:
+    if not model.is_form_a or "q" not in data or spec.m == 0:
         return {}
     q, qd = data["q"], data["qd"]
     out: dict = {"agents": {}}

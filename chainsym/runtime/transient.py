@@ -30,7 +30,7 @@ def transient(run, watch) -> tuple[dict | None, list[str]]:
     idx = ev["idx"]
     names = spec.agents.names
     out, S, C = run.out[idx], run.S[idx], run.C[idx]
-    form_a = L.form == "A"
+    form_a = L.is_form_a
     beta_dot = ev["sdot"][:, L.slot("state", "beta")]
     e = ev["Z"] * ev["w"][:, None] - ev["r"]
     Vz = 0.5 * np.sum((ev["Z"] - ev["xd"][None, :]) * e, axis=1)

@@ -84,7 +84,7 @@ def beta_steps(run, data: dict) -> tuple[float, float]:
     Lk, Ck_all = _kinematic(artifact, L, run.C)
     mid_f = run.fns[artifact.manifest.stage_functions("kinematic")["mid"]]
     beta, qs = Lk.slot("state", "beta"), Lk.slot("state", "q")
-    q = data["q"] if spec.form == "A" else data["x"]
+    q = data["q"] if spec.is_form_a else data["x"]
     per = max(1, preflight.MAP_COLUMNS // max(1, m))  # samples per block (small teams)
     smax = np.zeros(N)
     for k0 in range(0, N, per):

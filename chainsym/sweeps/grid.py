@@ -161,7 +161,7 @@ def with_seed(spec, seed: int | None, network_seed: bool = True):
     if "count" in team:
         return spec.with_values({"team.initial.seed": seed, **changes})
     import numpy as np
-    key = "q0" if spec.form == "A" else "x0"
+    key = "q0" if spec.is_form_a else "x0"
     rng = np.random.default_rng(seed)
     for i, agent in enumerate(team.get("agents") or []):
         q0 = agent.get(key)
