@@ -17,7 +17,6 @@ inspection and tests.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -25,8 +24,6 @@ import sympy as sp
 
 from ..model.symbols import T_SYM, chained_symbols, sym
 from ..derivation.derive import Derivation
-from ..derivation.numeric import simplify_matrix
-from ..derivation.transverse import M_z_inverse
 from ..model.vocabulary import LAW_TAGS, LAWS_BY_FORM
 from . import abi
 from .layout import Layout, make_layout
@@ -78,7 +75,7 @@ class _Builder:
         zs = chained_symbols(n, "z")
         envz = dict(env)
         envz.update({s: z[i] for i, s in enumerate(zs)})
-        mz_inv = matrix_to_casadi(_trig_expanded(M_z_inverse(zs, tr.f)), envz)
+        mz_inv = matrix_to_casadi(_trig_expanded(self.d.M_z_inv), envz)
         smooth = ca.exp(-decay * t) + floor
         Delta = (gam + delta) * e / ca.sqrt(e * e + smooth)
         w = -(e + Delta)
@@ -131,10 +128,8 @@ def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
         return ca.vertcat(*[to_casadi(gm, env, memo) for gm in ctl.gamma])
     raw = ca.vertcat(*[to_casadi(gm, env, memo) for gm in b.d.gamma_raw])
     E = ca.SX.zeros(n, n)
-    E[0, 0] = 1
-    for i in range(n - 1):
-        for j in range(i + 1):
-            E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
+    for (i, j), entry in b.d.gamma_map(f1).items():
+        E[i, j] = entry
     return ca.mtimes(ca.fabs(E), raw)
 
 
@@ -240,7 +235,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
             envy.update({dyn.xi[0]: eta[0], dyn.xi[1]: eta[1],
                          dyn.dxi[0]: etadot[0], dyn.dxi[1]: etadot[1]})
             Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
-            Bt_inv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.B_tilde).inv()), envh)
+            Bt_inv = matrix_to_casadi(dyn.B_tilde_inv, envh)
             rho = to_casadi(spec.model.disturbance_bound, envh, {})
             K = c[L.slot("consts", "K")]
             vt = v - eta
@@ -268,7 +263,7 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
             tau = _clip(tau_cmd, spec.model.input_limits, g, L, "tau_lim")
             # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau + d with the agent's own
             # parameters (d = model.dynamics.disturbance_force, absent: 0)
-            Minv = matrix_to_casadi(simplify_matrix(sp.Matrix(dyn.M).inv()), envh)
+            Minv = matrix_to_casadi(dyn.M_inv, envh)
             Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
             Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
             Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)

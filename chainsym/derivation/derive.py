@@ -6,6 +6,8 @@ of ``chainsym show`` to SymPy objects written in chained coordinates where the s
 
 from __future__ import annotations
 
+import functools
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -20,7 +22,7 @@ from .chained import ChainedTransform, derive_chained, uncertainty_bounds
 from .dynamics import ChainedDynamics, derive_dynamics, velocity_to_chained
 from .numeric import REL_TOL, max_abs_at_random, numpy_function, simplify_matrix
 from .transversality import TransversalityResult, check_transversality
-from .transverse import M_z, Transverse, derive_transverse, z_map
+from .transverse import M_z, M_z_inverse, Transverse, derive_transverse, z_map
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,23 @@ class Derivation:
     @property
     def passed(self) -> bool:
         return all(c.passed for c in self.checks)
+
+    @functools.cached_property
+    def M_z_inv(self) -> sp.ImmutableMatrix:
+        """M_z^{-1} in z and beta, closed form (docs/math.md, section 4)."""
+        return sp.ImmutableMatrix(M_z_inverse(chained_symbols(self.n, "z"), self.transverse.f))
+
+    def gamma_map(self, f1) -> dict[tuple[int, int], object]:
+        """The nonzero entries {(i, j): E_ij} of E = blockdiag(1, e^{-f1 N}), which takes the
+        bound on |phi| to the bound on |phi~| in Delta: gamma = |E| gamma_raw (docs/math.md,
+        section 4). ``f1`` is the transverse function's first component in whatever algebra
+        the caller computes in (a SymPy expression or a CasADi one): the entries are built
+        from it by the same operations either way."""
+        E: dict[tuple[int, int], object] = {(0, 0): 1}
+        for i in range(self.n - 1):
+            for j in range(i + 1):
+                E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
+        return E
 
     def quantities(self) -> dict[str, object]:
         """Every quantity of ``chainsym show``, keyed by its name (form B has no dynamics)."""

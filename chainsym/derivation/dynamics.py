@@ -9,6 +9,7 @@ where the transform can be inverted. The regressor Y = d/da (M~ xi' + C~ xi + G~
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import sympy as sp
@@ -44,6 +45,16 @@ class ChainedDynamics:
     property1_figure: str = ""
     property2_figure: str = ""
     disturbance_sup: float | None = None   # sup over the domain of |d~| = |T^T d|
+
+    @functools.cached_property
+    def B_tilde_inv(self) -> sp.Matrix:
+        """B~^{-1} (q): the dynamic laws' torque tau = B~^{-1} (...) (formed on first use)."""
+        return simplify_matrix(sp.Matrix(self.B_tilde).inv())
+
+    @functools.cached_property
+    def M_inv(self) -> sp.Matrix:
+        """M^{-1} (q): the plant's u' = M^{-1} (B tau - C u - G + d) (formed on first use)."""
+        return simplify_matrix(sp.Matrix(self.M).inv())
 
 
 def derive_dynamics(model: FormA, ct: ChainedTransform) -> ChainedDynamics:
