@@ -6,13 +6,18 @@ Stage functions (the hot loop calls these; every one takes (s, e, ed, t, c, g)):
   mid   -> s' (kinematic) | z'    after the first exchange (e)
   post  -> s'                     dynamic laws, after the second exchange (e')
   out   -> recorded outputs       [x, z, eta, (u_cmd, tau, v)]
+  gam   -> gamma                  the bound on |phi~| in Delta (the run's summary reads it)
 and leader(sd, t, g) -> (sd', x_d, x_d'). What a spec's optional fields add is emitted only
 when the spec uses them: pre outputs z - c (formation offsets, consts "offset"), the plant
 receives clip(tau_cmd) and the kinematic law's robot clip(T eta) (model.input_limits /
 velocity_limits, bounds in the globals), and sat(s/phi) replaces sign(s) in the dynamic laws
 (controller.boundary_layer, phi in the globals). Named building blocks (transverse, law_core,
-eta_dot, leader and, for form A, matrices: M~, C~, G~, B~ and Y) are emitted too, for
-inspection and tests.
+eta_dot and, for a form-A model with dynamics, matrices: M~, C~, G~, B~ and Y) are emitted
+too, for inspection and tests; closed_loop_<tag> (Emitted.checks) is serialised beside the
+artifact for the runtime's stiffness checks, never compiled.
+
+Every quantity comes from the derivation (the inverses B~^-1, M^-1, M_z^-1 and the gamma
+map included); this module only translates them into CasADi.
 """
 
 from __future__ import annotations
@@ -186,12 +191,28 @@ def _pack(L: Layout, part: str, **values: ca.SX) -> ca.SX:
                         for k, size in L.entries(part) if size])
 
 
-def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
-                     checks: dict | None = None) -> dict[str, str]:
-    spec, n, d = b.spec, b.n, b.d
+@dataclass
+class _Agent:
+    """One agent's symbolic inputs (s, e, ed, t, c, g) and the kinematic law's terms in them,
+    shared by the stage functions of one law."""
+
+    inp: dict[str, ca.SX]
+    env: dict                  # every SymPy symbol of the spec -> its slot
+    x: ca.SX
+    gam: ca.SX
+    eta: ca.SX
+    betadot: ca.SX
+    z: ca.SX
+    Lam: ca.SX
+
+
+def _agent_law(b: _Builder, L: Layout, core: ca.Function) -> tuple[_Agent, dict]:
+    """The stage inputs, the chained state, gamma and the law core's terms; with the memo
+    of the translations the form-B phi shares."""
+    n = b.n
     size = {"s": L.ns, "e": n, "ed": n, "t": 1, "c": L.nc, "g": L.ng}
     inp = {k: ca.SX.sym(k, size[k]) for k in abi.STAGE_INPUTS}
-    s, e, ed, t, c, g = (inp[k] for k in ("s", "e", "ed", "t", "c", "g"))
+    s, e, t, c, g = (inp[k] for k in ("s", "e", "t", "c", "g"))
     env, memo, x = _agent_env(b, s, c, t)
     beta = s[L.slot("state", "beta")]
     eps = c[L.slot("consts", "eps")]
@@ -204,85 +225,26 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
     f1 = to_casadi(sp.expand_trig(b.tr.f[0]), envb, {})
     gam = _gamma_expr(b, env, f1, memo)
     eta, betadot, z, chi_v, Lam = core(x, beta, e, t, gam, eps, delta, decay, floor)
-    args, argn = [inp[k] for k in abi.STAGE_INPUTS], list(abi.STAGE_INPUTS)
-    tag = LAW_TAGS[L.law]
-    if b.form_a:
-        ct = d.chained
-        envh = dict(env)
-        if L.dynamic:
-            u = s[L.slot("state", "u")]
-        else:
-            T = matrix_to_casadi(sp.Matrix(ct.T), env)
-            # the commanded velocities, saturated by model.velocity_limits before the robot
-            u = _clip(ca.mtimes(T, eta), spec.model.velocity_limits, g, L, "u_lim")
-        for k, us in enumerate(ct.u):
-            envh[us] = u[k]
-        qdot = ca.vertcat(*[to_casadi(e_, envh, {}) for e_ in ct.h])
-        T = matrix_to_casadi(sp.Matrix(ct.T), env)
-        u_cmd = ca.mtimes(T, eta)
-        if not L.dynamic:
-            sdot = _pack(L, "state", q=qdot, beta=betadot)
-            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, v=eta, u=u)   # tau: none
-        else:
-            dyn = d.dynamics
-            S = matrix_to_casadi(sp.Matrix(ct.S), envh)
-            v = ca.mtimes(S, u)
-            sdir = _pack(L, "state", q=qdot, beta=betadot)     # u' and a_hat' held at 0
-            zdot = ca.jtimes(z, s, sdir)
-            etadot = ca.jtimes(eta, ca.vertcat(s, e, t), ca.vertcat(sdir, ed, 1))
-            envy = dict(envh)
-            envy.update({dqs: qdot[k] for k, dqs in enumerate(dyn.dq)})
-            envy.update({dyn.xi[0]: eta[0], dyn.xi[1]: eta[1],
-                         dyn.dxi[0]: etadot[0], dyn.dxi[1]: etadot[1]})
-            Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
-            Bt_inv = matrix_to_casadi(dyn.B_tilde_inv, envh)
-            rho = to_casadi(spec.model.disturbance_bound, envh, {})
-            K = c[L.slot("consts", "K")]
-            vt = v - eta
-            if L.phi:      # controller.boundary_layer: sat(s / phi), continuous
-                phi_bl = g[L.slot("globals", "phi")]
+    return _Agent(inp, env, x, gam, eta, betadot, z, Lam), memo
 
-                def sgn(w):
-                    return ca.fmin(ca.fmax(w / phi_bl, -1), 1)
-            else:
-                sgn = ca.sign
-            if L.law == "adaptive":
-                a_hat = s[L.slot("state", "a_hat")]
-                Gam = c[L.slot("consts", "Gamma")]
-                rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * sgn(vt) - Lam
-                ahat_dot = -Gam * ca.mtimes(Y.T, vt)
-            else:
-                a_bar = c[L.slot("consts", "a_bar")]
-                gamma_a = c[L.slot("consts", "gamma_a")]
-                rhs = (-K * vt + ca.mtimes(Y, a_bar)
-                       - gamma_a * ca.mtimes(Y, sgn(ca.mtimes(Y.T, vt)))
-                       - rho * sgn(vt) - Lam)
-                ahat_dot = ca.SX.zeros(0)
-            tau_cmd = ca.mtimes(Bt_inv, rhs)
-            # what the actuators deliver: saturated by model.input_limits (the law unchanged)
-            tau = _clip(tau_cmd, spec.model.input_limits, g, L, "tau_lim")
-            # the plant: M(q) u' + C(q, u) u + G(q) = B(q) tau + d with the agent's own
-            # parameters (d = model.dynamics.disturbance_force, absent: 0)
-            Minv = matrix_to_casadi(dyn.M_inv, envh)
-            Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
-            Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
-            Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
-            force = ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm
-            if spec.model.disturbance_force is not None:
-                # + d(q, u, t, disturbances): the constraint's own force (the laws see rho)
-                force = force + matrix_to_casadi(sp.Matrix(spec.model.disturbance_force), envh)
-            udot = ca.mtimes(Minv, force)
-            sdot = _pack(L, "state", q=qdot, u=udot, beta=betadot, a_hat=ahat_dot)
-            outv = _pack(L, "out", x=x, z=z, eta=eta, u_cmd=u_cmd, tau=tau, v=v,
-                         tau_cmd=tau_cmd)
-            fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])
+
+def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
+                     checks: dict | None = None) -> dict[str, str]:
+    """The stage functions of law ``L.law`` into ``fns`` (and its closed loop into
+    ``checks``); returns {pre, mid, (post,) out, gam} -> function name."""
+    a, memo = _agent_law(b, L, core)
+    zdot, envh = None, None
+    if b.form_a:
+        sdot, outv, zdot, envh = _robot(b, L, a)
     else:
-        phi = ca.vertcat(*[to_casadi(p_, env, memo) for p_ in d.phi])
-        xdot = ca.vertcat(eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]) + phi
-        sdot = _pack(L, "state", q=xdot, beta=betadot)
-        outv = _pack(L, "out", x=x, z=z, eta=eta)
+        sdot, outv = _chained(b, L, a, memo)
+    tag = LAW_TAGS[L.law]
+    args, argn = [a.inp[k] for k in abi.STAGE_INPUTS], list(abi.STAGE_INPUTS)
+    c = a.inp["c"]
+    if zdot is not None:
+        fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [zdot], argn, ["zdot"])
     # the exchanged quantity: z - c_j with a formation offset c_j (docs/math.md, section 10)
-    z_ex = z - c[L.slot("consts", "offset")] if L.offsets else z
+    z_ex = a.z - c[L.slot("consts", "offset")] if L.offsets else a.z
     fns[f"pre_{tag}"] = ca.Function(f"pre_{tag}", args, [z_ex], argn, ["z"])
     if L.dynamic:
         fns[f"post_{tag}"] = ca.Function(f"post_{tag}", args, [sdot], argn, ["sdot"])
@@ -291,15 +253,121 @@ def _stage_functions(b: _Builder, L: Layout, core: ca.Function, fns: dict,
         fns[f"mid_{tag}"] = ca.Function(f"mid_{tag}", args, [sdot], argn, ["sdot"])
         names = {"pre": f"pre_{tag}", "mid": f"mid_{tag}"}
     fns[f"out_{tag}"] = ca.Function(f"out_{tag}", args, [outv], argn, ["out"])
-    fns[f"gam_{tag}"] = ca.Function(f"gam_{tag}", args, [gam], argn, ["gamma"])
+    fns[f"gam_{tag}"] = ca.Function(f"gam_{tag}", args, [a.gam], argn, ["gamma"])
     if checks is not None:
-        M_t = (matrix_to_casadi(sp.Matrix(d.dynamics.M_tilde), envh) if b.form_a and L.dynamic
+        M_t = (matrix_to_casadi(sp.Matrix(b.d.dynamics.M_tilde), envh) if zdot is not None
                else ca.SX.zeros(2, 2))
-        checks[L.law] = _closed_loop(tag, L, inp, z_ex, sdot,
-                                     zdot if b.form_a and L.dynamic else None, M_t)
+        checks[L.law] = _closed_loop(tag, L, a.inp, z_ex, sdot, zdot, M_t)
     names["out"] = f"out_{tag}"
     names["gam"] = f"gam_{tag}"
     return names
+
+
+def _chained(b: _Builder, L: Layout, a: _Agent, memo: dict) -> tuple[ca.SX, ca.SX]:
+    """Form B: (s', outputs) of x' = g1 v1 + g2 v2 + phi with v = eta."""
+    n, x, eta = b.n, a.x, a.eta
+    phi = ca.vertcat(*[to_casadi(p_, a.env, memo) for p_ in b.d.phi])
+    xdot = ca.vertcat(eta[0], eta[1], *[eta[0] * x[i - 1] for i in range(2, n)]) + phi
+    sdot = _pack(L, "state", q=xdot, beta=a.betadot)
+    outv = _pack(L, "out", x=x, z=a.z, eta=eta)
+    return sdot, outv
+
+
+def _robot(b: _Builder, L: Layout, a: _Agent):
+    """Form A: (s', outputs, z' (dynamic laws; else None), the environment with u) of the
+    robot q' = h(q, u, d) under the kinematic law (u = T eta, clipped by
+    model.velocity_limits) or under a dynamic law (u in the state)."""
+    ct, env, s, g = b.d.chained, a.env, a.inp["s"], a.inp["g"]
+    envh = dict(env)
+    if L.dynamic:
+        u = s[L.slot("state", "u")]
+    else:
+        T = matrix_to_casadi(sp.Matrix(ct.T), env)
+        # the commanded velocities, saturated by model.velocity_limits before the robot
+        u = _clip(ca.mtimes(T, a.eta), b.spec.model.velocity_limits, g, L, "u_lim")
+    for k, us in enumerate(ct.u):
+        envh[us] = u[k]
+    qdot = ca.vertcat(*[to_casadi(e_, envh, {}) for e_ in ct.h])
+    T = matrix_to_casadi(sp.Matrix(ct.T), env)
+    u_cmd = ca.mtimes(T, a.eta)
+    if not L.dynamic:
+        sdot = _pack(L, "state", q=qdot, beta=a.betadot)
+        outv = _pack(L, "out", x=a.x, z=a.z, eta=a.eta, u_cmd=u_cmd, v=a.eta, u=u)  # tau: none
+        return sdot, outv, None, envh
+    sdot, outv, zdot = _dynamic_law(b, L, a, envh, u, qdot, u_cmd)
+    return sdot, outv, zdot, envh
+
+
+def _dynamic_law(b: _Builder, L: Layout, a: _Agent, envh: dict, u: ca.SX, qdot: ca.SX,
+                 u_cmd: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(s', outputs, z') of the adaptive or robust law: tau = B~^{-1} (...) driving the
+    plant M u' + C u + G = B tau + d (docs/math.md, sections 6-8)."""
+    dyn, spec = b.d.dynamics, b.spec
+    s, e, ed, t, c, g = (a.inp[k] for k in ("s", "e", "ed", "t", "c", "g"))
+    eta = a.eta
+    S = matrix_to_casadi(sp.Matrix(b.d.chained.S), envh)
+    v = ca.mtimes(S, u)
+    sdir = _pack(L, "state", q=qdot, beta=a.betadot)     # u' and a_hat' held at 0
+    zdot = ca.jtimes(a.z, s, sdir)
+    etadot = ca.jtimes(eta, ca.vertcat(s, e, t), ca.vertcat(sdir, ed, 1))
+    envy = dict(envh)
+    envy.update({dqs: qdot[k] for k, dqs in enumerate(dyn.dq)})
+    envy.update({dyn.xi[0]: eta[0], dyn.xi[1]: eta[1],
+                 dyn.dxi[0]: etadot[0], dyn.dxi[1]: etadot[1]})
+    Y = matrix_to_casadi(sp.Matrix(dyn.Y), envy)
+    Bt_inv = matrix_to_casadi(dyn.B_tilde_inv, envh)
+    rho = to_casadi(spec.model.disturbance_bound, envh, {})
+    rhs, ahat_dot = _torque_terms(L, s, c, g, Y, v - eta, rho, a.Lam)
+    tau_cmd = ca.mtimes(Bt_inv, rhs)
+    # what the actuators deliver: saturated by model.input_limits (the law unchanged)
+    tau = _clip(tau_cmd, spec.model.input_limits, g, L, "tau_lim")
+    udot = _plant(b, envh, u, tau)
+    sdot = _pack(L, "state", q=qdot, u=udot, beta=a.betadot, a_hat=ahat_dot)
+    outv = _pack(L, "out", x=a.x, z=a.z, eta=eta, u_cmd=u_cmd, tau=tau, v=v,
+                 tau_cmd=tau_cmd)
+    return sdot, outv, zdot
+
+
+def _torque_terms(L: Layout, s: ca.SX, c: ca.SX, g: ca.SX, Y: ca.SX, vt: ca.SX, rho: ca.SX,
+                  Lam: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """(B~ tau, a_hat') of the adaptive law (Theorem 2) or the robust law (Theorem 3), with
+    sign(s) or, under controller.boundary_layer, sat(s / phi)."""
+    K = c[L.slot("consts", "K")]
+    if L.phi:      # controller.boundary_layer: sat(s / phi), continuous
+        phi_bl = g[L.slot("globals", "phi")]
+
+        def sgn(w):
+            return ca.fmin(ca.fmax(w / phi_bl, -1), 1)
+    else:
+        sgn = ca.sign
+    if L.law == "adaptive":
+        a_hat = s[L.slot("state", "a_hat")]
+        Gam = c[L.slot("consts", "Gamma")]
+        rhs = -K * vt + ca.mtimes(Y, a_hat) - rho * sgn(vt) - Lam
+        ahat_dot = -Gam * ca.mtimes(Y.T, vt)
+    else:
+        a_bar = c[L.slot("consts", "a_bar")]
+        gamma_a = c[L.slot("consts", "gamma_a")]
+        rhs = (-K * vt + ca.mtimes(Y, a_bar)
+               - gamma_a * ca.mtimes(Y, sgn(ca.mtimes(Y.T, vt)))
+               - rho * sgn(vt) - Lam)
+        ahat_dot = ca.SX.zeros(0)
+    return rhs, ahat_dot
+
+
+def _plant(b: _Builder, envh: dict, u: ca.SX, tau: ca.SX) -> ca.SX:
+    """u' of the plant M(q) u' + C(q, u) u + G(q) = B(q) tau + d with the agent's own
+    parameters (d = model.dynamics.disturbance_force, absent: 0)."""
+    dyn, model = b.d.dynamics, b.spec.model
+    Minv = matrix_to_casadi(dyn.M_inv, envh)
+    Bm = matrix_to_casadi(sp.Matrix(dyn.B), envh)
+    Cm = matrix_to_casadi(sp.Matrix(dyn.C), envh)
+    Gm = matrix_to_casadi(sp.Matrix(dyn.Gvec), envh)
+    force = ca.mtimes(Bm, tau) - ca.mtimes(Cm, u) - Gm
+    if model.disturbance_force is not None:
+        # + d(q, u, t, disturbances): the constraint's own force (the laws see rho)
+        force = force + matrix_to_casadi(sp.Matrix(model.disturbance_force), envh)
+    return ca.mtimes(Minv, force)
 
 
 def _closed_loop(tag: str, L: Layout, inp: dict, z_ex: ca.SX, sdot: ca.SX,
