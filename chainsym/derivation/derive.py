@@ -61,23 +61,6 @@ class Derivation:
     def passed(self) -> bool:
         return all(c.passed for c in self.checks)
 
-    @functools.cached_property
-    def M_z_inv(self) -> sp.ImmutableMatrix:
-        """M_z^{-1} in z and beta, closed form (docs/math.md, section 4)."""
-        return sp.ImmutableMatrix(M_z_inverse(chained_symbols(self.n, "z"), self.transverse.f))
-
-    def gamma_map(self, f1) -> dict[tuple[int, int], object]:
-        """The nonzero entries {(i, j): E_ij} of E = blockdiag(1, e^{-f1 N}), which takes the
-        bound on |phi| to the bound on |phi~| in Delta: gamma = |E| gamma_raw (docs/math.md,
-        section 4). ``f1`` is the transverse function's first component in whatever algebra
-        the caller computes in (a SymPy expression or a CasADi one): the entries are built
-        from it by the same operations either way."""
-        E: dict[tuple[int, int], object] = {(0, 0): 1}
-        for i in range(self.n - 1):
-            for j in range(i + 1):
-                E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
-        return E
-
     def quantities(self) -> dict[str, object]:
         """Every quantity of ``chainsym show``, keyed by its name (form B has no dynamics)."""
         n, x = self.n, self.x
@@ -111,6 +94,23 @@ class Derivation:
             q["inertia_parameters"] = sp.ImmutableMatrix(list(dyn.a))
         assert set(q) <= set(QUANTITIES), set(q) - set(QUANTITIES)
         return q
+
+    @functools.cached_property
+    def M_z_inv(self) -> sp.ImmutableMatrix:
+        """M_z^{-1} in z and beta, closed form (docs/math.md, section 4)."""
+        return sp.ImmutableMatrix(M_z_inverse(chained_symbols(self.n, "z"), self.transverse.f))
+
+    def gamma_map(self, f1) -> dict[tuple[int, int], object]:
+        """The nonzero entries {(i, j): E_ij} of E = blockdiag(1, e^{-f1 N}), which takes the
+        bound on |phi| to the bound on |phi~| in Delta: gamma = |E| gamma_raw (docs/math.md,
+        section 4). ``f1`` is the transverse function's first component in whatever algebra
+        the caller computes in (a SymPy expression or a CasADi one): the entries are built
+        from it by the same operations either way."""
+        E: dict[tuple[int, int], object] = {(0, 0): 1}
+        for i in range(self.n - 1):
+            for j in range(i + 1):
+                E[i + 1, j + 1] = (-f1) ** (i - j) / math.factorial(i - j) if i > j else 1
+        return E
 
 
 ERRATA_ALL = (
@@ -149,65 +149,88 @@ def _derive(spec: Spec, transversality: bool) -> Derivation:
     checks: list[Check] = []
     ct = dyn = None
     errata = list(ERRATA_ALL)
-    model = spec.model
-    if model.is_form_a:
-        ct = derive_chained(model)
-        if ct.found is not None:
-            checks += search_checks(ct.found)
-        elif ct.origin != "given":
-            checks.append(Check("chained input v = (x1', x2')", True, "derived",
-                                "model.chained.input left out: v1 = x1', v2 = x2' along the "
-                                "kinematics with the disturbances at zero"))
-        checks.append(Check("chained form", True, f"residual {ct.residual_figure}",
-                            "x' - g1 v1 - g2 v2 does not depend on v"))
-        checks.append(Check("inverse transform", True,
-                            "found" if ct.inverse_map is not None
-                            else "not found: chained quantities stay in q",
-                            "q = c^-1(x), to write chained quantities in x"))
-        phi = ct.phi
-        gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
-            else sp.ImmutableMatrix.zeros(n, 1)
-        if not model.dynamics_given:
-            checks.append(Check("dynamics", True, "none given: the kinematic law only",
-                                "model.dynamics left out; the adaptive and robust laws "
-                                "refuse"))
-        else:
-            dyn = derive_dynamics(model, ct)
-            checks.append(Check("Property 1 (dM~/dt - 2C~ skew)",
-                                dyn.property1_residual <= REL_TOL,
-                                f"N + N^T: {dyn.property1_figure}",
-                                fix="model.dynamics.coriolis_matrix: take C from the "
-                                    "Christoffel symbols of M(q) (docs/math.md)"))
-            checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
-                                f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}",
-                                fix="model.inertia_parameters: list parameters that M, C "
-                                    "and G depend on linearly"))
-            if dyn.disturbance_sup is not None:
-                checks.append(_disturbance_check(spec, dyn))
-            checks.append(_invertibility(spec, ct, dyn))
-            if _is_unicycle_like(dyn):
-                errata += ERRATA_UNICYCLE
+    if spec.is_form_a:
+        ct, dyn, phi, gamma_raw = _robot(spec, checks, errata)
     else:
-        phi_l = [sp.S(0)] * n
-        bounds = [sp.S(0)] * n
-        for unc in model.uncertainty:
-            phi_l[unc.index] = unc.expr
-            bounds[unc.index] = unc.bound
-        phi = sp.ImmutableMatrix(phi_l)
-        gamma_raw = sp.ImmutableMatrix(bounds)
+        phi, gamma_raw = _chained_system(spec.model, n)
     checks.append(_z_identity_check(n, tr, z, chi))
-    results: list[TransversalityResult] = []
-    if transversality:
-        for eps in spec.agents.distinct("eps"):
-            r = check_transversality(tr, eps)
-            results.append(r)
-            checks.append(Check(f"transversality eps={list(eps)}", bool(r.transverse),
-                                f"min |det G| = {r.min_abs_det:.3e}",
-                                f"{r.grid_points} grid points + local refinement"
-                                + ("; det G changes sign" if r.sign_change else ""),
-                                TRANSVERSE_FIX))
+    results = _transversality(spec, tr, checks) if transversality else []
     return Derivation(spec, n, x, tr, z, Mz, chi, sp.ImmutableMatrix(phi), gamma_raw, ct, dyn,
                       tuple(results), tuple(checks), time.perf_counter() - t0, tuple(errata))
+
+
+def _robot(spec: Spec, checks: list[Check], errata: list[str]):
+    """Form A: (the chained transform, the dynamics or None, phi, gamma_raw), the rows of
+    the transform's checks added to ``checks`` (the dynamics' by ``_dynamics``)."""
+    model = spec.model
+    ct = derive_chained(model)
+    if ct.found is not None:
+        checks += search_checks(ct.found)
+    elif ct.origin != "given":
+        checks.append(Check("chained input v = (x1', x2')", True, "derived",
+                            "model.chained.input left out: v1 = x1', v2 = x2' along the "
+                            "kinematics with the disturbances at zero"))
+    checks.append(Check("chained form", True, f"residual {ct.residual_figure}",
+                        "x' - g1 v1 - g2 v2 does not depend on v"))
+    checks.append(Check("inverse transform", True,
+                        "found" if ct.inverse_map is not None
+                        else "not found: chained quantities stay in q",
+                        "q = c^-1(x), to write chained quantities in x"))
+    gamma_raw = uncertainty_bounds(model, ct) if spec.controller.gamma is None \
+        else sp.ImmutableMatrix.zeros(spec.n, 1)
+    if not model.dynamics_given:
+        checks.append(Check("dynamics", True, "none given: the kinematic law only",
+                            "model.dynamics left out; the adaptive and robust laws "
+                            "refuse"))
+        return ct, None, ct.phi, gamma_raw
+    return ct, _dynamics(spec, ct, checks, errata), ct.phi, gamma_raw
+
+
+def _dynamics(spec: Spec, ct: ChainedTransform, checks: list[Check],
+              errata: list[str]) -> ChainedDynamics:
+    """The dynamics in chained velocities, with the rows of Properties 1 and 2, the
+    disturbance bound and the invertibility of B~ and M~ added to ``checks``."""
+    dyn = derive_dynamics(spec.model, ct)
+    checks.append(Check("Property 1 (dM~/dt - 2C~ skew)",
+                        dyn.property1_residual <= REL_TOL,
+                        f"N + N^T: {dyn.property1_figure}",
+                        fix="model.dynamics.coriolis_matrix: take C from the "
+                            "Christoffel symbols of M(q) (docs/math.md)"))
+    checks.append(Check("Property 2 (linear in a)", dyn.property2_residual <= REL_TOL,
+                        f"M~xi' + C~xi + G~ - Y a: {dyn.property2_figure}",
+                        fix="model.inertia_parameters: list parameters that M, C "
+                            "and G depend on linearly"))
+    if dyn.disturbance_sup is not None:
+        checks.append(_disturbance_check(spec, dyn))
+    checks.append(_invertibility(spec, ct, dyn))
+    if _is_unicycle_like(dyn):
+        errata += ERRATA_UNICYCLE
+    return dyn
+
+
+def _chained_system(model, n: int) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix]:
+    """Form B: (phi, gamma_raw) from model.uncertainty (zero where none is given)."""
+    phi_l = [sp.S(0)] * n
+    bounds = [sp.S(0)] * n
+    for unc in model.uncertainty:
+        phi_l[unc.index] = unc.expr
+        bounds[unc.index] = unc.bound
+    return sp.ImmutableMatrix(phi_l), sp.ImmutableMatrix(bounds)
+
+
+def _transversality(spec: Spec, tr: Transverse,
+                    checks: list[Check]) -> list[TransversalityResult]:
+    """The transversality of f for every distinct eps of the team, a row of ``checks`` each."""
+    results: list[TransversalityResult] = []
+    for eps in spec.agents.distinct("eps"):
+        r = check_transversality(tr, eps)
+        results.append(r)
+        checks.append(Check(f"transversality eps={list(eps)}", bool(r.transverse),
+                            f"min |det G| = {r.min_abs_det:.3e}",
+                            f"{r.grid_points} grid points + local refinement"
+                            + ("; det G changes sign" if r.sign_change else ""),
+                            TRANSVERSE_FIX))
+    return results
 
 
 def search_checks(found) -> list[Check]:
