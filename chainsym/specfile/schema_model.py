@@ -137,10 +137,52 @@ class ModelReader(Reader):
         parameters = self.parameter_values(data["parameters"],
                                            child_path(path, "parameters"), declared)
         names = [p for p, _ in parameters]
-        ipath = child_path(path, "inertia_parameters")
         dynamics_given = data.get("dynamics") is not None
-        items = (self.seq(data["inertia_parameters"], ipath, min_len=1, what="parameter names")
-                 if data.get("inertia_parameters") is not None else [])
+        inertia = self.inertia_list(data.get("inertia_parameters"),
+                                    child_path(path, "inertia_parameters"), names)
+        configuration, velocities, inputs = self.robot_names(data, path, declared)
+        p_syms: Symbols = {p: sym(p) for p in names}
+        q_syms: Symbols = {q: sym(q) for q in configuration}
+        u_syms: Symbols = {u: sym(u) for u in velocities}
+        t_sym: Symbols = {"t": T_SYM}
+        disturbances = self.disturbance_list(data.get("disturbances"),
+                                             child_path(path, "disturbances"), declared,
+                                             {**q_syms, **p_syms, **t_sym})
+        d_syms: Symbols = {d.name: sym(d.name) for d in disturbances}
+        kinematics = self.kinematics(data["kinematics"], child_path(path, "kinematics"),
+                                     configuration,
+                                     {**q_syms, **u_syms, **d_syms, **p_syms, **t_sym})
+        qp = {**q_syms, **p_syms}
+        qup = {**q_syms, **u_syms, **p_syms}
+        dyn_path = child_path(path, "dynamics")
+        dyn, mass, input_matrix, coriolis, gravity, rho = self.dynamics(
+            data.get("dynamics"), dyn_path, qp, qup, t_sym)
+        chained_state, chained_input = self.chained_maps(data, path, configuration, qp, qup)
+        input_limits = self.limits(data.get("input_limits"), child_path(path, "input_limits"),
+                                   inputs, "inputs")
+        velocity_limits = self.limits(data.get("velocity_limits"),
+                                      child_path(path, "velocity_limits"), velocities,
+                                      "velocities")
+        position, heading = self.pose(data, path, configuration)
+        domain = (() if data.get("domain") is None else
+                  self.domain(data["domain"], child_path(path, "domain"), configuration,
+                              "configuration"))
+        force = self.disturbance_force(dyn.get("disturbance_force"),
+                                       child_path(dyn_path, "disturbance_force"),
+                                       {**qup, **d_syms, **t_sym})
+        return FormA(parameters=parameters, inertia_parameters=inertia,
+                     configuration=configuration, velocities=velocities, inputs=inputs,
+                     disturbances=disturbances, kinematics=kinematics,
+                     mass_matrix=mass, input_matrix=input_matrix, coriolis_matrix=coriolis,
+                     gravity=gravity, disturbance_bound=rho, chained_state=chained_state,
+                     chained_input=chained_input, input_limits=input_limits,
+                     velocity_limits=velocity_limits, position=position, heading=heading,
+                     domain=domain, disturbance_force=force, dynamics_given=dynamics_given)
+
+    def inertia_list(self, value: Any, ipath: str, names: list[str]) -> tuple[str, ...]:
+        """model.inertia_parameters: declared parameters, each once (() when left out)."""
+        items = (self.seq(value, ipath, min_len=1, what="parameter names")
+                 if value is not None else [])
         inertia: list[str] = []
         for i, item in enumerate(items):
             sub = index_path(ipath, i)
@@ -152,6 +194,12 @@ class ModelReader(Reader):
                 raise self.error(sub, f"inertia parameter {item!r} is listed twice",
                                  "list every inertia parameter once")
             inertia.append(item)
+        return tuple(inertia)
+
+    def robot_names(self, data: dict[str, Any], path: str, declared: dict[str, str]
+                    ) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """(configuration, velocities, inputs), each name declared once; the names declared
+        before the configuration are checked against it too (reserved_problem)."""
         configuration = self.name_list(data["configuration"], child_path(path, "configuration"),
                                        declared, min_len=1)
         self.configuration = configuration
@@ -162,55 +210,51 @@ class ModelReader(Reader):
         velocities = self.name_list(data["velocities"], child_path(path, "velocities"),
                                     declared, length=2)
         inputs = self.name_list(data["inputs"], child_path(path, "inputs"), declared, length=2)
+        return configuration, velocities, inputs
 
-        p_syms: Symbols = {p: sym(p) for p in names}
-        q_syms: Symbols = {q: sym(q) for q in configuration}
-        u_syms: Symbols = {u: sym(u) for u in velocities}
-        t_sym: Symbols = {"t": T_SYM}
-
-        dpath = child_path(path, "disturbances")
+    def disturbance_list(self, value: Any, dpath: str, declared: dict[str, str],
+                         allowed: Symbols) -> tuple[Disturbance, ...]:
+        """model.disturbances: {name: {expr, bound}} in q, the parameters and t."""
         disturbances: list[Disturbance] = []
-        raw_dist = data.get("disturbances")
-        if raw_dist is not None:
-            dist_allowed = {**q_syms, **p_syms, **t_sym}
-            for key, entry in self.names_mapping(raw_dist, dpath, "disturbances").items():
-                sub = child_path(dpath, key)
-                self.declare(key, sub, declared)
-                entry = self.mapping(entry, sub, required=("expr", "bound"))
-                disturbances.append(Disturbance(
-                    name=key,
-                    expr=self.expr(entry["expr"], child_path(sub, "expr"), dist_allowed),
-                    bound=self.bound_expr(entry["bound"], child_path(sub, "bound"),
-                                          dist_allowed)))
-        d_syms: Symbols = {d.name: sym(d.name) for d in disturbances}
+        if value is None:
+            return ()
+        for key, entry in self.names_mapping(value, dpath, "disturbances").items():
+            sub = child_path(dpath, key)
+            self.declare(key, sub, declared)
+            entry = self.mapping(entry, sub, required=("expr", "bound"))
+            disturbances.append(Disturbance(
+                name=key,
+                expr=self.expr(entry["expr"], child_path(sub, "expr"), allowed),
+                bound=self.bound_expr(entry["bound"], child_path(sub, "bound"), allowed)))
+        return tuple(disturbances)
 
-        kpath = child_path(path, "kinematics")
-        kin = self.names_mapping(data["kinematics"], kpath, "configuration names to q'")
+    def kinematics(self, value: Any, kpath: str, configuration: tuple[str, ...],
+                   allowed: Symbols) -> tuple[sp.Expr, ...]:
+        """model.kinematics: q'_i for every configuration name, in configuration order."""
+        kin = self.names_mapping(value, kpath, "configuration names to q'")
         for key in kin:
             if key not in configuration:
                 raise self.error(child_path(kpath, key),
                                  f"{key!r} is not a configuration name",
                                  did_you_mean(key, configuration, "configuration"))
-        kin_allowed = {**q_syms, **u_syms, **d_syms, **p_syms, **t_sym}
         kinematics = []
         for q in configuration:
             sub = child_path(kpath, q)
             if kin.get(q) is None:
                 raise self.error(sub, f"missing kinematics for configuration {q!r}",
                                  f"add {q}: <expression for {q}'>")
-            kinematics.append(self.expr(kin[q], sub, kin_allowed))
+            kinematics.append(self.expr(kin[q], sub, allowed))
+        return tuple(kinematics)
 
-        dyn_path = child_path(path, "dynamics")
-        if not dynamics_given:
-            # the kinematic law only: M, B at the identity, C, G at zero (never used)
-            data = {**data, "dynamics": {"mass_matrix": [[1, 0], [0, 1]],
-                                         "input_matrix": [[1, 0], [0, 1]]}}
-        dyn = self.mapping(data["dynamics"], dyn_path,
+    def dynamics(self, value: Any, dyn_path: str, qp: Symbols, qup: Symbols, t_sym: Symbols):
+        """model.dynamics: (its mapping, M, B, C, G, rho); left out, M and B stand at the
+        identity and C, G, rho at zero (the kinematic law only: never used)."""
+        if value is None:
+            value = {"mass_matrix": [[1, 0], [0, 1]], "input_matrix": [[1, 0], [0, 1]]}
+        dyn = self.mapping(value, dyn_path,
                            required=("mass_matrix", "input_matrix"),
                            optional=("coriolis_matrix", "gravity", "disturbance_bound",
                                      "disturbance_force"))
-        qp = {**q_syms, **p_syms}
-        qup = {**q_syms, **u_syms, **p_syms}
         mass = self.matrix(dyn["mass_matrix"], child_path(dyn_path, "mass_matrix"), qp)
         input_matrix = self.matrix(dyn["input_matrix"], child_path(dyn_path, "input_matrix"),
                                    qp)
@@ -227,7 +271,12 @@ class ModelReader(Reader):
         rho = (sp.Integer(0) if dyn.get("disturbance_bound") is None else
                self.bound_expr(dyn["disturbance_bound"],
                                child_path(dyn_path, "disturbance_bound"), {**qup, **t_sym}))
+        return dyn, mass, input_matrix, coriolis, gravity, rho
 
+    def chained_maps(self, data: dict[str, Any], path: str, configuration: tuple[str, ...],
+                     qp: Symbols, qup: Symbols) -> tuple[tuple, tuple]:
+        """model.chained: (x(q), v(q, u, x)), () each where left out (the derivation finds
+        them); without it the configuration must have 3 to MAX_N coordinates."""
         cpath = child_path(path, "chained")
         chained_state: tuple = ()
         chained_input: tuple = ()
@@ -252,32 +301,18 @@ class ModelReader(Reader):
                              f"a chained transform needs 3 to {MAX_N} configuration "
                              f"coordinates, got {len(configuration)}",
                              "give 3 or more coordinates, or model.chained.state")
-        input_limits = self.limits(data.get("input_limits"), child_path(path, "input_limits"),
-                                   inputs, "inputs")
-        velocity_limits = self.limits(data.get("velocity_limits"),
-                                      child_path(path, "velocity_limits"), velocities,
-                                      "velocities")
-        position, heading = self.pose(data, path, configuration)
-        domain = (() if data.get("domain") is None else
-                  self.domain(data["domain"], child_path(path, "domain"), configuration,
-                              "configuration"))
-        fpath = child_path(dyn_path, "disturbance_force")
-        force = None
-        if dyn.get("disturbance_force") is not None:
-            rows = self.seq(dyn["disturbance_force"], fpath, length=2, what="entries")
-            force = sp.ImmutableMatrix(
-                [[self.expr(v, index_path(fpath, i), {**qup, **d_syms, **t_sym})]
-                 for i, v in enumerate(rows)])
-            if force.is_zero_matrix:
-                force = None
-        return FormA(parameters=parameters, inertia_parameters=tuple(inertia),
-                     configuration=configuration, velocities=velocities, inputs=inputs,
-                     disturbances=tuple(disturbances), kinematics=tuple(kinematics),
-                     mass_matrix=mass, input_matrix=input_matrix, coriolis_matrix=coriolis,
-                     gravity=gravity, disturbance_bound=rho, chained_state=chained_state,
-                     chained_input=chained_input, input_limits=input_limits,
-                     velocity_limits=velocity_limits, position=position, heading=heading,
-                     domain=domain, disturbance_force=force, dynamics_given=dynamics_given)
+        return chained_state, chained_input
+
+    def disturbance_force(self, value: Any, fpath: str,
+                          allowed: Symbols) -> sp.ImmutableMatrix | None:
+        """model.dynamics.disturbance_force: d(q, u, t, disturbances), None when left out
+        or zero."""
+        if value is None:
+            return None
+        rows = self.seq(value, fpath, length=2, what="entries")
+        force = sp.ImmutableMatrix(
+            [[self.expr(v, index_path(fpath, i), allowed)] for i, v in enumerate(rows)])
+        return None if force.is_zero_matrix else force
 
     def limits(self, value: Any, path: str, names: Sequence[str], what: str
                ) -> tuple[tuple[int, float, float], ...] | None:

@@ -39,36 +39,9 @@ class RunReader(Reader):
             raise self.error(law_path, *problem)
         eps = (None if data.get("eps") is None else
                self.eps(data["eps"], child_path(path, "eps"), n))
-
-        gpath = child_path(path, "gamma")
-        gamma_raw = data.get("gamma")
-        gamma: tuple[sp.Expr, ...] | None = None
-        if gamma_raw is not None and gamma_raw != "auto":
-            if not isinstance(gamma_raw, list):
-                raise self.error(gpath, f"expected 'auto' or a list of {n} bounds, got "
-                                 f"{describe(gamma_raw)}", "write gamma: auto")
-            allowed = {**{str(s): s for s in chained_symbols(n)}, "t": T_SYM}
-            items = self.seq(gamma_raw, gpath, length=n, what="bounds")
-            gamma = tuple(self.bound_expr(v, index_path(gpath, i), allowed)
-                          for i, v in enumerate(items))
-
-        dpath = child_path(path, "delta")
-        delta_raw = data.get("delta")
-        delta: tuple[float, ...] | None = None
-        if delta_raw is not None and delta_raw != "auto":
-            if not isinstance(delta_raw, list):
-                raise self.error(dpath, f"expected 'auto' or a list of {n} numbers, got "
-                                 f"{describe(delta_raw)}", "write delta: auto")
-            delta = self.numbers(delta_raw, dpath, n, nonneg=True)
-
-        spath = child_path(path, "smoothing")
-        smoothing = self.mapping({} if data.get("smoothing") is None else data["smoothing"],
-                                 spath, optional=("decay", "floor"))
-        decay = (1.0 if smoothing.get("decay") is None else
-                 self.number(smoothing["decay"], child_path(spath, "decay"), nonneg=True))
-        floor = (0.0 if smoothing.get("floor") is None else
-                 self.number(smoothing["floor"], child_path(spath, "floor"), nonneg=True))
-
+        gamma = self.controller_gamma(data.get("gamma"), child_path(path, "gamma"), n)
+        delta = self.controller_delta(data.get("delta"), child_path(path, "delta"), n)
+        decay, floor = self.smoothing(data.get("smoothing"), child_path(path, "smoothing"))
         K = ((10.0, 10.0) if data.get("K") is None else
              self.numbers(data["K"], child_path(path, "K"), 2, positive=True, what="gains"))
         gamma_a = (0.0 if data.get("gamma_a") is None else
@@ -76,21 +49,57 @@ class RunReader(Reader):
         boundary_layer = (0.0 if data.get("boundary_layer") is None else
                           self.number(data["boundary_layer"], child_path(path, "boundary_layer"),
                                       nonneg=True))
-        Gamma: tuple[float, ...] = ()
         defaults: dict[str, Any] = {"eps": eps, "a_hat0": None, "a_bar": None}
-        if model.is_form_a:
-            p = len(model.inertia_parameters)
-            Gamma = ((0.1,) * p if data.get("Gamma") is None else
-                     self.numbers(data["Gamma"], child_path(path, "Gamma"), p, positive=True,
-                                  what="gains (one per inertia parameter)"))
-            for key in ("a_hat0", "a_bar"):
-                if data.get(key) is not None:
-                    defaults[key] = self.numbers(data[key], child_path(path, key), p,
-                                                 what="values (one per inertia parameter)")
+        Gamma = self.inertia_gains(data, path, model, defaults) if model.is_form_a else ()
         controller = Controller(law=law, gamma=gamma, delta=delta, decay=decay, floor=floor,
                                 K=K, Gamma=Gamma, gamma_a=gamma_a,
                                 boundary_layer=boundary_layer)
         return controller, defaults
+
+    def controller_gamma(self, value: Any, gpath: str, n: int) -> tuple[sp.Expr, ...] | None:
+        """controller.gamma: None for auto (derived), else n bounds in x and t."""
+        if value is None or value == "auto":
+            return None
+        if not isinstance(value, list):
+            raise self.error(gpath, f"expected 'auto' or a list of {n} bounds, got "
+                             f"{describe(value)}", "write gamma: auto")
+        allowed = {**{str(s): s for s in chained_symbols(n)}, "t": T_SYM}
+        items = self.seq(value, gpath, length=n, what="bounds")
+        return tuple(self.bound_expr(v, index_path(gpath, i), allowed)
+                     for i, v in enumerate(items))
+
+    def controller_delta(self, value: Any, dpath: str, n: int) -> tuple[float, ...] | None:
+        """controller.delta: None for auto, else n numbers >= 0."""
+        if value is None or value == "auto":
+            return None
+        if not isinstance(value, list):
+            raise self.error(dpath, f"expected 'auto' or a list of {n} numbers, got "
+                             f"{describe(value)}", "write delta: auto")
+        return self.numbers(value, dpath, n, nonneg=True)
+
+    def smoothing(self, value: Any, spath: str) -> tuple[float, float]:
+        """controller.smoothing: (decay, floor), 1 and 0 where left out."""
+        smoothing = self.mapping({} if value is None else value, spath,
+                                 optional=("decay", "floor"))
+        decay = (1.0 if smoothing.get("decay") is None else
+                 self.number(smoothing["decay"], child_path(spath, "decay"), nonneg=True))
+        floor = (0.0 if smoothing.get("floor") is None else
+                 self.number(smoothing["floor"], child_path(spath, "floor"), nonneg=True))
+        return decay, floor
+
+    def inertia_gains(self, data: dict[str, Any], path: str, model: Model,
+                      defaults: dict[str, Any]) -> tuple[float, ...]:
+        """Form A: controller.Gamma (0.1 each where left out); a_hat0 and a_bar, when given,
+        into the team's ``defaults``. One value per inertia parameter each."""
+        p = len(model.inertia_parameters)
+        Gamma = ((0.1,) * p if data.get("Gamma") is None else
+                 self.numbers(data["Gamma"], child_path(path, "Gamma"), p, positive=True,
+                              what="gains (one per inertia parameter)"))
+        for key in ("a_hat0", "a_bar"):
+            if data.get(key) is not None:
+                defaults[key] = self.numbers(data[key], child_path(path, key), p,
+                                             what="values (one per inertia parameter)")
+        return Gamma
 
     def simulation(self, value: Any, path: str, model: Model, m: int) -> Simulation:
         data = self.mapping(value, path, required=("t_final", "dt"),
