@@ -36,27 +36,57 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
     """
     if not parameter_sets:
         return
-    names = model.parameter_names
-    q = [sym(s) for s in model.configuration]
-    rng = np.random.default_rng(0)
-    Q = rng.uniform(-1.5, 1.5, (len(q), PARAMETER_CHECK_SAMPLES))
-    values = np.array([vals for _, vals, _ in parameter_sets], dtype=float).reshape(
-        len(parameter_sets), len(names))
-    shape = (len(parameter_sets), PARAMETER_CHECK_SAMPLES)
-    env = {sym(p): values[:, i:i + 1] for i, p in enumerate(names)}
-    env.update({s: Q[i][None, :] for i, s in enumerate(q)})
+    where = _Where(model, parameter_sets)
     try:
         with np.errstate(all="ignore"):
-            M = [[_evaluate(model.mass_matrix[i, j], env, shape) for j in range(2)]
-                 for i in range(2)]
-            B = [[_evaluate(model.input_matrix[i, j], env, shape) for j in range(2)]
-                 for i in range(2)]
+            M = where.entries(model.mass_matrix)
+            B = where.entries(model.input_matrix)
     except (Unsupported, TypeError, ValueError, OverflowError):
         return                              # left to the symbolic checks of the derivation
-    m11, m12, m21, m22 = M[0][0], M[0][1], M[1][0], M[1][1]
-    b11, b12, b21, b22 = B[0][0], B[0][1], B[1][0], B[1][1]
+    mass, inputs = _mass_tests(*M), _input_tests(*B)
+    for k, (path, _, who) in enumerate(parameter_sets):
+        _check_mass(path, who, k, M, mass, where)
+        _check_input(path.replace("mass_matrix", "input_matrix"), who, k, inputs, where)
+
+
+class _Where:
+    """The sample (parameter sets x configurations) and how a failure names its place."""
+
+    def __init__(self, model: FormA, parameter_sets) -> None:
+        self.model = model
+        self.names = names = model.parameter_names
+        self.q = q = [sym(s) for s in model.configuration]
+        rng = np.random.default_rng(0)
+        self.Q = Q = rng.uniform(-1.5, 1.5, (len(q), PARAMETER_CHECK_SAMPLES))
+        self.values = values = np.array([vals for _, vals, _ in parameter_sets],
+                                        dtype=float).reshape(len(parameter_sets), len(names))
+        self.shape = (len(parameter_sets), PARAMETER_CHECK_SAMPLES)
+        self.env = {sym(p): values[:, i:i + 1] for i, p in enumerate(names)}
+        self.env.update({s: Q[i][None, :] for i, s in enumerate(q)})
+        self.m_syms = model.mass_matrix.free_symbols
+        self.b_syms = model.input_matrix.free_symbols
+
+    def entries(self, matrix) -> tuple[np.ndarray, ...]:
+        """The 2x2 ``matrix`` over the sample: (11, 12, 21, 22)."""
+        return tuple(_evaluate(matrix[i, j], self.env, self.shape)
+                     for i in range(2) for j in range(2))
+
+    def shown(self, k: int, used) -> str:
+        vals = [f"{p} = {self.values[k, i]:g}" for i, p in enumerate(self.names)
+                if sym(p) in used]
+        return f" ({', '.join(vals)})" if vals else ""
+
+    def at(self, k: int, s: int) -> str:
+        if not self.q or not any(sv in self.m_syms | self.b_syms for sv in self.q):
+            return ""
+        return " at " + ", ".join(f"{name} = {self.Q[i, s]:.3g}"
+                                  for i, name in enumerate(self.model.configuration))
+
+
+def _mass_tests(m11, m12, m21, m22) -> dict[str, np.ndarray]:
+    """Scale-free tests of M over the sample (no products of entries, which could overflow
+    for huge values): finite, symmetric, positive definite, and det M."""
     with np.errstate(all="ignore"):
-        # scale-free tests (no products of entries, which could overflow for huge values)
         scale_m = np.maximum(np.maximum(np.abs(m11), np.abs(m12)),
                              np.maximum(np.abs(m21), np.abs(m22)))
         finite_m = np.isfinite(m11) & np.isfinite(m12) & np.isfinite(m21) & np.isfinite(m22)
@@ -67,53 +97,57 @@ def check_mass_and_input(model: FormA, parameter_sets: list[tuple[str, tuple[flo
         corr = m12 / (np.sqrt(np.abs(m11)) * np.sqrt(np.abs(m22)))
         near_singular = (m11 > 0) & (m22 > 0) & (np.abs(1.0 - corr * corr) <= 1e-12)
         definite = (m11 > 0) & (m22 > 0) & (1.0 - corr * corr > 1e-12)
+    return {"finite": finite_m, "symmetric": symmetric, "det": det_m,
+            "near_singular": near_singular, "definite": definite}
+
+
+def _input_tests(b11, b12, b21, b22) -> dict[str, np.ndarray]:
+    """Tests of B over the sample: finite, regular (the sine of the angle between its rows,
+    |det B| / (|row 1| |row 2|), away from 0), and det B."""
+    with np.errstate(all="ignore"):
         finite_b = np.isfinite(b11) & np.isfinite(b12) & np.isfinite(b21) & np.isfinite(b22)
         det_b = b11 * b22 - b12 * b21
-        # |det B| / (|row 1| |row 2|): the sine of the angle between the rows
         r1, r2 = np.hypot(b11, b12), np.hypot(b21, b22)
         sine = (b11 / r1) * (b22 / r2) - (b12 / r1) * (b21 / r2)
         regular_b = np.abs(sine) > 1e-12
-    m_syms = model.mass_matrix.free_symbols
-    b_syms = model.input_matrix.free_symbols
+    return {"finite": finite_b, "det": det_b, "regular": regular_b}
 
-    def shown(k: int, used) -> str:
-        vals = [f"{p} = {values[k, i]:g}" for i, p in enumerate(names) if sym(p) in used]
-        return f" ({', '.join(vals)})" if vals else ""
 
-    def at(k: int, s: int) -> str:
-        if not q or not any(sv in m_syms | b_syms for sv in q):
-            return ""
-        return " at " + ", ".join(f"{name} = {Q[i, s]:.3g}"
-                                  for i, name in enumerate(model.configuration))
+_HINT_M = ("a mass matrix is symmetric positive definite: masses and inertias must be "
+           "positive numbers")
 
-    hint_m = ("a mass matrix is symmetric positive definite: masses and inertias must be "
-              "positive numbers")
-    for k, (path, _, who) in enumerate(parameter_sets):
-        if not finite_m[k].all():
-            s = int(np.argmin(finite_m[k]))
-            raise SpecError(path, f"the mass matrix is not finite with {who}"
-                            f"{shown(k, m_syms)}{at(k, s)}", hint_m)
-        if not symmetric[k].all():
-            s = int(np.argmin(symmetric[k]))
-            raise SpecError(path, f"the mass matrix is not symmetric with {who}{at(k, s)}: "
-                            f"M12 = {m12[k, s]:.4g}, M21 = {m21[k, s]:.4g}", hint_m)
-        if not definite[k].all():
-            s = int(np.argmin(definite[k]))
-            what = ("is singular" if near_singular[k, s] or det_m[k, s] == 0
-                    else "is not positive definite")
-            raise SpecError(path, f"the mass matrix {what} with {who}"
-                            f"{shown(k, m_syms)}{at(k, s)}: M = [[{m11[k, s]:.4g}, "
-                            f"{m12[k, s]:.4g}], [{m21[k, s]:.4g}, {m22[k, s]:.4g}]]", hint_m)
-        if not finite_b[k].all():
-            s = int(np.argmin(finite_b[k]))
-            raise SpecError(path.replace("mass_matrix", "input_matrix"),
-                            f"the input matrix is not finite with {who}{shown(k, b_syms)}"
-                            f"{at(k, s)} (a division by zero?)",
-                            "check the parameters the input matrix divides by (e.g. a wheel "
-                            "radius must not be 0)")
-        if not regular_b[k].any():
-            raise SpecError(path.replace("mass_matrix", "input_matrix"),
-                            f"the input matrix is singular with {who}{shown(k, b_syms)}: "
-                            f"det B = {det_b[k, 0]:.4g}",
-                            "the two inputs must act independently; check the parameters "
-                            "in the input matrix")
+
+def _check_mass(path: str, who: str, k: int, M, t: dict, where: _Where) -> None:
+    """SpecError on ``path`` for the first test M fails at parameter set k."""
+    m11, m12, m21, m22 = M
+    if not t["finite"][k].all():
+        s = int(np.argmin(t["finite"][k]))
+        raise SpecError(path, f"the mass matrix is not finite with {who}"
+                        f"{where.shown(k, where.m_syms)}{where.at(k, s)}", _HINT_M)
+    if not t["symmetric"][k].all():
+        s = int(np.argmin(t["symmetric"][k]))
+        raise SpecError(path, f"the mass matrix is not symmetric with {who}{where.at(k, s)}: "
+                        f"M12 = {m12[k, s]:.4g}, M21 = {m21[k, s]:.4g}", _HINT_M)
+    if not t["definite"][k].all():
+        s = int(np.argmin(t["definite"][k]))
+        what = ("is singular" if t["near_singular"][k, s] or t["det"][k, s] == 0
+                else "is not positive definite")
+        raise SpecError(path, f"the mass matrix {what} with {who}"
+                        f"{where.shown(k, where.m_syms)}{where.at(k, s)}: M = "
+                        f"[[{m11[k, s]:.4g}, {m12[k, s]:.4g}], [{m21[k, s]:.4g}, "
+                        f"{m22[k, s]:.4g}]]", _HINT_M)
+
+
+def _check_input(path: str, who: str, k: int, t: dict, where: _Where) -> None:
+    """SpecError on ``path`` for the first test B fails at parameter set k."""
+    if not t["finite"][k].all():
+        s = int(np.argmin(t["finite"][k]))
+        raise SpecError(path, f"the input matrix is not finite with {who}"
+                        f"{where.shown(k, where.b_syms)}{where.at(k, s)} (a division by "
+                        "zero?)", "check the parameters the input matrix divides by (e.g. "
+                        "a wheel radius must not be 0)")
+    if not t["regular"][k].any():
+        raise SpecError(path, f"the input matrix is singular with {who}"
+                        f"{where.shown(k, where.b_syms)}: det B = {t['det'][k, 0]:.4g}",
+                        "the two inputs must act independently; check the parameters "
+                        "in the input matrix")
