@@ -107,10 +107,12 @@ def load_functions(artifact: Artifact, names=None) -> dict:
 class CompiledEngine(Switching):
     """The law's compiled run function (codegen/c/driver.c with the law's kernels)."""
 
+    #: model.domain is compiled into the kernels (abi.c_domain): the engine is not given it
+    tests_domain = False
+
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
-                 domain=(), network: NetSetup | None = None):
-        # model.domain is compiled into the kernels (abi.c_domain); ``domain`` is unused here
+                 network: NetSetup | None = None):
         lib = artifact.path / LIB
         problem = elf_problem(lib)           # a truncated library would crash the process
         if problem:

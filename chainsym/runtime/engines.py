@@ -11,6 +11,11 @@ from .vm import VMEngine
 ENGINES = {"compiled": CompiledEngine, "vm": VMEngine}
 
 
-def make_engine(artifact: Artifact, *args, **kwargs):
-    """The engine running ``artifact`` (arguments as CompiledEngine / VMEngine take them)."""
-    return ENGINES[artifact.backend](artifact, *args, **kwargs)
+def make_engine(artifact: Artifact, *args, domain=(), **kwargs):
+    """The engine running ``artifact`` (arguments as CompiledEngine / VMEngine take them);
+    ``domain`` (abi.domain_checks) goes to the engine that tests it itself (the compiled
+    kernels hold their own)."""
+    engine = ENGINES[artifact.backend]
+    if engine.tests_domain:
+        kwargs["domain"] = domain
+    return engine(artifact, *args, **kwargs)

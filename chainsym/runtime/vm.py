@@ -21,6 +21,9 @@ class VMEngine(Switching):
     the network exchange the stage functions are called stage by stage and the exchange is
     NetExchange's (NumPy), the compiled driver's rules."""
 
+    #: model.domain (abi.domain_checks) is tested here after every step, as in the driver
+    tests_domain = True
+
     def __init__(self, artifact: Artifact, law: str, layout: Layout, graph: CSRGraph,
                  consts: np.ndarray, glob: np.ndarray, dt: float, threads: int = 1,
                  domain=(), network: NetSetup | None = None):
