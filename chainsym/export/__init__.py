@@ -191,13 +191,12 @@ def _texts(spec, law, L, ident, fns, info, nvec) -> dict[str, str]:
     S0 = initial_state(spec, L)
     W0 = np.concatenate([S0[:, L.slot("state", "beta")], S0[:, L.slot("state", "a_hat")]], 1)
     nw = W0.shape[1]
+    q_names = ", ".join(model.state_names)
     if spec.is_form_a:
-        q_names = ", ".join(model.configuration)
         q_doc = f"the measured configuration ({q_names}; the spec's units, m and rad)"
         u_doc = (f"the measured velocities ({', '.join(model.velocities)}; m/s, rad/s)"
                  + ("" if dyn else ", unused by the kinematic law (may be NULL)"))
     else:
-        q_names = ", ".join(f"x{i + 1}" for i in range(n))
         q_doc = "the measured chained state x (the spec's units)"
         u_doc = "unused (form B; may be NULL)"
     if dyn:

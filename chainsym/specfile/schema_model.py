@@ -76,9 +76,8 @@ class ModelReader(Reader):
             if data.get("domain") is None:
                 return fb
             from dataclasses import replace
-            names = [f"x{i}" for i in range(1, fb.n + 1)]
             return replace(fb, domain=self.domain(data["domain"], child_path(path, "domain"),
-                                                  names, "chained state"))
+                                                  list(fb.state_names), "chained state"))
         if not any(k in data for k in _FORM_A_KEYS):
             unknown = [k for k in data if k not in _FORM_A_KEYS]
             if unknown:
