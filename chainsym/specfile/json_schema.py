@@ -58,29 +58,28 @@ def _numbers(**bounds: float) -> dict:
 
 
 def _defs() -> dict[str, dict]:
+    """The schema's $defs: shared pieces, then the model, team, run and plant parts (in the
+    order ``chainsym schema`` has always printed them)."""
     ident = {"type": "string", "pattern": f"^{IDENT_RE.pattern}$"}
     expr = {"description": "an expression (docs/spec.md, Expressions): a string such as "
             "\"u1*cos(theta)\" or a plain number", "type": ["string", "number"]}
     interval = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
                 "description": "[lo, hi]"}
+    per_param = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+    form_a, form_b = _model_defs(ident)
+    signal = _obj(["expr", "bound"], {"expr": _ref("expr"), "bound": _ref("expr")})
+    team = _team_defs(per_param)
+    run = _run_defs(per_param)
+    return {"expr": expr, "interval": interval, "signal": signal, "eps": run["eps"],
+            "model_form_a": form_a, "model_form_b": form_b, **team,
+            "controller": run["controller"], "simulation": run["simulation"],
+            "network": run["network"], "plant": _plant_def()}
+
+
+def _model_defs(ident: dict) -> tuple[dict, dict]:
+    """model: form A (a physical robot) and form B (a chained system)."""
     matrix2 = {"type": "array", "minItems": 2, "maxItems": 2,
                "items": {"type": "array", "minItems": 2, "maxItems": 2, "items": _ref("expr")}}
-    signal = _obj(["expr", "bound"], {"expr": _ref("expr"), "bound": _ref("expr")})
-    weight = {"type": "number", "exclusiveMinimum": 0}
-    edge = {"type": "array", "minItems": 2, "maxItems": 3,
-            "prefixItems": [{"type": "string"}, {"type": "string"}, weight],
-            "description": "[from, to] or [from, to, weight]"}
-    graph_props = {
-        "directed": {"type": "boolean"},
-        "edges": {"type": "array", "items": edge},
-        "kind": {"enum": list(GRAPH_KINDS)},
-        "degree": {"type": "integer", "minimum": 1},
-        "seed": {"type": "integer", "minimum": 0},
-        "leader": {"type": "object", "minProperties": 1, "additionalProperties": weight,
-                   "description": "agent name -> weight > 0: the agents that hear the leader"},
-    }
-    one_of_edges_kind = {"oneOf": [{"required": ["edges"], "not": {"required": ["kind"]}},
-                                   {"required": ["kind"], "not": {"required": ["edges"]}}]}
     dynamics = _obj(["mass_matrix", "input_matrix"], {
         "mass_matrix": matrix2, "input_matrix": matrix2, "coriolis_matrix": matrix2,
         "gravity": {"type": "array", "minItems": 2, "maxItems": 2, "items": _ref("expr")},
@@ -124,7 +123,26 @@ def _defs() -> dict[str, dict]:
         }),
         "domain": {"type": "object", "additionalProperties": _ref("interval")},
     }, "form B: a system already in chained form")
-    per_param = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+    return form_a, form_b
+
+
+def _team_defs(per_param: dict) -> dict[str, dict]:
+    """agent, team, graph, schedule_entry and leader."""
+    weight = {"type": "number", "exclusiveMinimum": 0}
+    edge = {"type": "array", "minItems": 2, "maxItems": 3,
+            "prefixItems": [{"type": "string"}, {"type": "string"}, weight],
+            "description": "[from, to] or [from, to, weight]"}
+    graph_props = {
+        "directed": {"type": "boolean"},
+        "edges": {"type": "array", "items": edge},
+        "kind": {"enum": list(GRAPH_KINDS)},
+        "degree": {"type": "integer", "minimum": 1},
+        "seed": {"type": "integer", "minimum": 0},
+        "leader": {"type": "object", "minProperties": 1, "additionalProperties": weight,
+                   "description": "agent name -> weight > 0: the agents that hear the leader"},
+    }
+    one_of_edges_kind = {"oneOf": [{"required": ["edges"], "not": {"required": ["kind"]}},
+                                   {"required": ["kind"], "not": {"required": ["edges"]}}]}
     agent = _obj(["name"], {
         "name": {"type": "string", "pattern": f"^{_AGENT_NAME_RE.pattern}$"},
         "q0": _numbers(), "x0": _numbers(),
@@ -165,6 +183,12 @@ def _defs() -> dict[str, dict]:
                        "description": "the model's velocity names (form A) or v1, v2 "
                                       "(form B) -> expressions in t"},
     }, "the leader", oneOf=[{"required": ["q0"]}, {"required": ["x0"]}])
+    return {"agent": agent, "team": team, "graph": graph, "schedule_entry": entry,
+            "leader": leader}
+
+
+def _run_defs(per_param: dict) -> dict[str, dict]:
+    """controller, simulation, network and eps."""
     auto = {"const": "auto"}
     controller_props = {
         "law": {"enum": list(LAWS)},
@@ -205,6 +229,12 @@ def _defs() -> dict[str, dict]:
                      {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0},
                       "minItems": 1}],
            "description": "n = 3: a number > 0; n > 3: a list of n - 2 increasing numbers"}
+    return {"controller": controller, "simulation": simulation, "network": network,
+            "eps": eps}
+
+
+def _plant_def() -> dict:
+    """plant: the physics engine of chainsym cosim."""
     mujoco = _obj([], {
         "friction": {"type": "number", "exclusiveMinimum": 0,
                      "description": "wheel-ground sliding friction coefficient (0.8)"},
@@ -214,11 +244,7 @@ def _defs() -> dict[str, dict]:
                      "description": "MuJoCo steps per control period (2)"},
     }, "MuJoCo, for chainsym cosim")
     plant = _obj([], {"mujoco": mujoco}, "the physics engine chainsym cosim runs the fleet on")
-    return {"expr": expr, "interval": interval, "signal": signal, "eps": eps,
-            "model_form_a": form_a, "model_form_b": form_b, "agent": agent, "team": team,
-            "graph": graph, "schedule_entry": entry, "leader": leader,
-            "controller": controller, "simulation": simulation, "network": network,
-            "plant": plant}
+    return plant
 
 
 def spec_schema() -> dict:
