@@ -57,27 +57,27 @@ def _numbers(**bounds: float) -> dict:
     return {"type": "array", "items": {"type": "number", **bounds}, "minItems": 1}
 
 
-_PER_PARAM = {"type": "array", "items": {"type": "number"}, "minItems": 1}
-
-
-def _ident() -> dict:
-    """A name: a letter or underscore, then letters, digits, underscores."""
-    return {"type": "string", "pattern": f"^{IDENT_RE.pattern}$"}
-
-
-def _value_defs() -> dict[str, dict]:
-    """The value types every section shares: an expression, an interval, a bounded signal."""
+def _defs() -> dict[str, dict]:
+    """The schema's $defs: shared pieces, then the model, team, run and plant parts (in the
+    order ``chainsym schema`` has always printed them)."""
+    ident = {"type": "string", "pattern": f"^{IDENT_RE.pattern}$"}
     expr = {"description": "an expression (docs/spec.md, Expressions): a string such as "
             "\"u1*cos(theta)\" or a plain number", "type": ["string", "number"]}
     interval = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
                 "description": "[lo, hi]"}
+    per_param = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+    form_a, form_b = _model_defs(ident)
     signal = _obj(["expr", "bound"], {"expr": _ref("expr"), "bound": _ref("expr")})
-    return {"expr": expr, "interval": interval, "signal": signal}
+    team = _team_defs(per_param)
+    run = _run_defs(per_param)
+    return {"expr": expr, "interval": interval, "signal": signal, "eps": run["eps"],
+            "model_form_a": form_a, "model_form_b": form_b, **team,
+            "controller": run["controller"], "simulation": run["simulation"],
+            "network": run["network"], "plant": _plant_def()}
 
 
-def _model_defs() -> dict[str, dict]:
-    """model: form A (a physical robot) and form B (a system already in chained form)."""
-    ident = _ident()
+def _model_defs(ident: dict) -> tuple[dict, dict]:
+    """model: form A (a physical robot) and form B (a chained system)."""
     matrix2 = {"type": "array", "minItems": 2, "maxItems": 2,
                "items": {"type": "array", "minItems": 2, "maxItems": 2, "items": _ref("expr")}}
     dynamics = _obj(["mass_matrix", "input_matrix"], {
@@ -123,11 +123,11 @@ def _model_defs() -> dict[str, dict]:
         }),
         "domain": {"type": "object", "additionalProperties": _ref("interval")},
     }, "form B: a system already in chained form")
-    return {"model_form_a": form_a, "model_form_b": form_b}
+    return form_a, form_b
 
 
-def _team_defs() -> dict[str, dict]:
-    """agents, the communication graph (and its schedule entries) and the leader."""
+def _team_defs(per_param: dict) -> dict[str, dict]:
+    """agent, team, graph, schedule_entry and leader."""
     weight = {"type": "number", "exclusiveMinimum": 0}
     edge = {"type": "array", "minItems": 2, "maxItems": 3,
             "prefixItems": [{"type": "string"}, {"type": "string"}, weight],
@@ -143,7 +143,6 @@ def _team_defs() -> dict[str, dict]:
     }
     one_of_edges_kind = {"oneOf": [{"required": ["edges"], "not": {"required": ["kind"]}},
                                    {"required": ["kind"], "not": {"required": ["edges"]}}]}
-    per_param = _PER_PARAM
     agent = _obj(["name"], {
         "name": {"type": "string", "pattern": f"^{_AGENT_NAME_RE.pattern}$"},
         "q0": _numbers(), "x0": _numbers(),
@@ -188,9 +187,8 @@ def _team_defs() -> dict[str, dict]:
             "leader": leader}
 
 
-def _run_defs() -> dict[str, dict]:
-    """controller, simulation, network and plant: how the team is run."""
-    per_param = _PER_PARAM
+def _run_defs(per_param: dict) -> dict[str, dict]:
+    """controller, simulation, network and eps."""
     auto = {"const": "auto"}
     controller_props = {
         "law": {"enum": list(LAWS)},
@@ -231,6 +229,12 @@ def _run_defs() -> dict[str, dict]:
                      {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0},
                       "minItems": 1}],
            "description": "n = 3: a number > 0; n > 3: a list of n - 2 increasing numbers"}
+    return {"controller": controller, "simulation": simulation, "network": network,
+            "eps": eps}
+
+
+def _plant_def() -> dict:
+    """plant: the physics engine of chainsym cosim."""
     mujoco = _obj([], {
         "friction": {"type": "number", "exclusiveMinimum": 0,
                      "description": "wheel-ground sliding friction coefficient (0.8)"},
@@ -240,14 +244,7 @@ def _run_defs() -> dict[str, dict]:
                      "description": "MuJoCo steps per control period (2)"},
     }, "MuJoCo, for chainsym cosim")
     plant = _obj([], {"mujoco": mujoco}, "the physics engine chainsym cosim runs the fleet on")
-    return {"eps": eps, "controller": controller, "simulation": simulation,
-            "network": network, "plant": plant}
-
-
-def _defs() -> dict[str, dict]:
-    """Every $defs entry of the schema, by section."""
-    run = _run_defs()
-    return {**_value_defs(), "eps": run.pop("eps"), **_model_defs(), **_team_defs(), **run}
+    return plant
 
 
 def spec_schema() -> dict:
