@@ -9,8 +9,12 @@ JOBS   ?= 2
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,cosim,pandas]'
+	# pip >= 22 installs the project editable from pyproject.toml; an older one is upgraded
+	$(BIN)/python -c "import pip, sys; sys.exit(int(pip.__version__.split('.')[0]) < 22)" \
+	  || $(BIN)/python -m pip install --quiet --upgrade pip
+	# --no-compile: the packages' bytecode is written when a module is first imported, not
+	# for all of SymPy, SciPy and pandas at install time (half of a fresh set-up's time)
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test,cosim,pandas]'
 	touch $(STAMP)
 
 setup: $(STAMP)
