@@ -1,4 +1,4 @@
-"""Saturation, formation offsets, physical metrics and the boundary layer (#12): chainsym's
+"""Saturation, formation offsets, physical metrics and the boundary layer: chainsym's
 runs against the independent NumPy model in tests/reference/, across backends and threads,
 and the summary's new figures against the recorded arrays."""
 

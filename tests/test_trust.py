@@ -1,4 +1,4 @@
-"""Whether an answer can be trusted (issue 22): the closed loop's stiffness before and along
+"""Whether an answer can be trusted: the closed loop's stiffness before and along
 the run, the stop that names the step, the last finite state, one proposed step, --check-dt's
 step-error estimate, the API's SimulationError and the unused settings."""
 
