@@ -102,6 +102,10 @@ class _Team:
         self.sampled = len(self.idx) < m
         self.law = law
 
+    def pick(self, a) -> np.ndarray:
+        """The drawn agents' part of an (N, m, ...) array (a memory map too)."""
+        return np.asarray(a[:, self.idx, ...])
+
     @property
     def who(self) -> str:
         if self.sampled:
@@ -231,6 +235,30 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     one name per estimate they are called a_1, a_2, ..."""
     form = _form(form)
     ctx = context or PlotContext()
+    team = _checked_team(data, agent_names, law, form, ctx)
+    xs = team.pick(data["x"])
+    yield from _chained_figures(data, team, xs, ctx)
+    yield "paths.png", _paths_figure(data, team, xs, form, ctx)
+    yield "errors.png", _errors_figure(data, team, xs, form, ctx)
+    del xs
+    yield "inputs.png", _inputs_figure(data, team, ctx)
+    if "a_hat" in data:
+        yield "parameters.png", _parameters_figure(data, parameter_names, team, ctx)
+
+
+def _input_key(data: Mapping[str, np.ndarray], law: str, ctx: PlotContext) -> tuple[str, str]:
+    """(array, what it is) of the inputs figure: the chained command eta (kinematic law, or
+    the velocities u the robots received under velocity limits) or the actuator inputs tau."""
+    if law == "kinematic" and ctx.input_limits and "u" in data:
+        return "u", "velocities $u$ the robots received"
+    if law == "kinematic":
+        return "eta", r"chained velocity command $\eta$"
+    return "tau", r"actuator inputs $\tau$"
+
+
+def _checked_team(data: Mapping[str, np.ndarray], agent_names: list[str], law: str,
+                  form: str, ctx: PlotContext) -> _Team:
+    """The team drawn, once every array is checked (so a bad file writes no plot at all)."""
     t = _require(data, "t", 1)
     x = _require(data, "x", 3)
     xd = _require(data, "xd", 2)
@@ -242,11 +270,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         raise OutputError(f"inconsistent results arrays: t {t.shape}, x {x.shape}, "
                           f"xd {xd.shape}, z {z.shape}")
     team = _Team(m, agent_names, law)
-    # check every array before drawing anything, so a bad file writes no plot at all
-    key, in_what = ("eta", r"chained velocity command $\eta$") if law == "kinematic" else \
-        ("tau", r"actuator inputs $\tau$")
-    if law == "kinematic" and ctx.input_limits and "u" in data:
-        key, in_what = "u", "velocities $u$ the robots received"
+    key, _ = _input_key(data, law, ctx)
     more = [(key, 3)] + ([("q", 3), ("qd", 2)] if form == "A" else [])
     more += [("a_hat", 3)] if "a_hat" in data else []
     for k, nd in more:
@@ -254,12 +278,14 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         if arr.shape[0] != N or (nd == 3 and arr.shape[1] != m):
             raise OutputError(f"results array '{k}' has shape {arr.shape}; expected "
                               f"{N} samples" + (f" of {m} agents" if nd == 3 else ""))
-    idx = team.idx
-    sub = lambda a: np.asarray(a[:, idx, ...])  # noqa: E731  (works for memory maps too)
+    return team
 
-    # chained states against time, one file per component
-    xs = sub(x)
-    for i in range(n):
+
+def _chained_figures(data, team: _Team, xs: np.ndarray,
+                     ctx: PlotContext) -> Iterator[tuple[str, Figure]]:
+    """The chained states against time, one file per component, with the leader's."""
+    t, xd = np.asarray(data["t"]), np.asarray(data["xd"])
+    for i in range(xs.shape[2]):
         fig, (ax,) = _new_figure()
         _agent_lines(ax, team, t, xs[:, :, i])
         ax.plot(t, xd[:, i], label="leader", **_LEADER)
@@ -272,30 +298,40 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         team.legend(ax)
         yield f"chained_x{i + 1}.png", fig
 
-    # paths in the plane (form A) or in (x1, x2) (form B)
-    fig, (ax,) = _new_figure((6.5, 6.0))
-    if form == "A":
-        q = _require(data, "q", 3)
-        qd = _require(data, "qd", 2)
-        i0, i1 = ctx.position
-        names = list(ctx.configuration) or [f"q_{k + 1}" for k in range(q.shape[2])]
-        px, py, lx, ly, what, xl, yl = (sub(q)[:, :, i0], sub(q)[:, :, i1], qd[:, i0],
-                                        qd[:, i1], "plane paths",
-                                        _axis_name(names[i0], ctx.units),
-                                        _axis_name(names[i1], ctx.units))
-    else:
-        px, py, lx, ly, what, xl, yl = (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1],
-                                        "paths in $(x_1, x_2)$", "$x_1$", "$x_2$")
-    dense = ctx.dense_path if form == "A" else None
-    if dense is not None and dense[1].shape[1] == m and dense[1].shape[0] >= px.shape[0]:
-        px, py = dense[1][:, idx, 0], dense[1][:, idx, 1]      # every step, not decimated
+
+def _path_points(data, team: _Team, xs: np.ndarray, form: str, ctx: PlotContext):
+    """(agents' x and y, leader's x and y, what is drawn, x label, y label) of the paths:
+    the position in the plane (form A: every step where the context holds a dense path)
+    or (x1, x2) (form B)."""
+    xd = np.asarray(data["xd"])
+    if form != "A":
+        return (xs[:, :, 0], xs[:, :, 1], xd[:, 0], xd[:, 1], "paths in $(x_1, x_2)$",
+                "$x_1$", "$x_2$")
+    q = _require(data, "q", 3)
+    qd = _require(data, "qd", 2)
+    i0, i1 = ctx.position
+    names = list(ctx.configuration) or [f"q_{k + 1}" for k in range(q.shape[2])]
+    qs = team.pick(q)
+    px, py, lx, ly = qs[:, :, i0], qs[:, :, i1], qd[:, i0], qd[:, i1]
+    dense = ctx.dense_path
+    if dense is not None and dense[1].shape[1] == team.m and dense[1].shape[0] >= px.shape[0]:
+        px, py = dense[1][:, team.idx, 0], dense[1][:, team.idx, 1]   # every step, not decimated
         lx, ly = dense[2][:, 0], dense[2][:, 1]
+    return (px, py, lx, ly, "plane paths", _axis_name(names[i0], ctx.units),
+            _axis_name(names[i1], ctx.units))
+
+
+def _paths_figure(data, team: _Team, xs: np.ndarray, form: str, ctx: PlotContext) -> Figure:
+    """The agents' and the leader's paths, with their starts marked."""
+    fig, (ax,) = _new_figure((6.5, 6.0))
+    px, py, lx, ly, what, xl, yl = _path_points(data, team, xs, form, ctx)
     for j, (c, name) in enumerate(zip(team.colors(), team.names)):
         ax.plot(px[:, j], py[:, j], color=c, linewidth=0.8, alpha=0.85, label=_label(name))
         ax.plot(px[0, j], py[0, j], "o", color=c, markersize=4)
     ax.plot(lx, ly, label="leader", **_LEADER)
     ax.plot(lx[0], ly[0], "s", color="black", markersize=5, zorder=6)
-    beta = np.asarray(data["beta"])[:, idx, :] if "beta" in data else None
+    dense = ctx.dense_path if form == "A" else None
+    beta = np.asarray(data["beta"])[:, team.idx, :] if "beta" in data else None
     note = "" if dense is not None else _decimation_note(beta, ctx)
     ax.set_title(f"{what} of {team.who} and the leader {team.suffix()}\n"
                  "(circles: start of each agent; square: leader start)" + note, fontsize=9)
@@ -304,75 +340,127 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     team.legend(ax)
-    yield "paths.png", fig
-    del px, py
+    return fig
 
-    # tracking errors ||x_j - x_d - c_j||, ||z_j - x_d - c_j|| on log axes (c_j the formation
-    # offsets: what the summary reports)
+
+def _errors_figure(data, team: _Team, xs: np.ndarray, form: str, ctx: PlotContext) -> Figure:
+    """The tracking errors ||x_j - x_d - c_j||, ||z_j - x_d - c_j|| on log axes (c_j the
+    formation offsets: what the summary reports), then the physical errors in m and rad
+    where the spec declares model.position / model.heading."""
+    t, xd = np.asarray(data["t"]), np.asarray(data["xd"])
+    m, n = team.m, xs.shape[2]
     c = ctx.offsets if ctx.offsets is not None and ctx.offsets.shape == (m, n) else None
-    csub = np.zeros((len(idx), n)) if c is None else c[idx]
-    off = " - c_j" if c is not None else ""
     phys = {}
     if form == "A" and (ctx.declared_position is not None or ctx.declared_heading is not None):
         from ..runtime.summary import physical_errors
-        phys = physical_errors(sub(_require(data, "q", 3)), _require(data, "qd", 2),
+        phys = physical_errors(team.pick(_require(data, "q", 3)), _require(data, "qd", 2),
                                ctx.declared_position, ctx.declared_heading,
-                               None if c is None else csub)
+                               None if c is None else c[team.idx])
     fig, axes = _new_figure((8.0, 7.0 + 2.6 * len(phys)), rows=2 + len(phys))
-    for ax, (kind, err) in zip(axes[2:], phys.items()):   # linear: they oscillate to 0
-        _agent_lines(ax, team, t, err)
-        _mark_switches(ax, t, ctx.switch_times)
-        ax.set_ylim(bottom=0.0)
-        hname = (ctx.configuration[ctx.declared_heading] if ctx.declared_heading is not None
-                 and ctx.declared_heading < len(ctx.configuration) else "heading")
-        ax.set_ylabel(("position error" + (" (to its formation place)" if c is not None
-                                           else "") + " [m]") if kind == "position" else
-                      f"heading error, {tex(hname)} [rad]", fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-    for ax, arr, sym in ((axes[0], xs, "x"), (axes[1], sub(z), "z")):
-        err = np.linalg.norm(arr - xd[:, None, :] - csub[None], axis=2)
-        _agent_lines(ax, team, t, _log_safe(err))
-        _mark_switches(ax, t, ctx.switch_times)
-        if team.sampled:
-            full = x if sym == "x" else z
-            if c is not None:
-                full = np.asarray(full) - c[None]
-            ax.plot(t, _log_safe(_norm_max_all(full, xd)), color="0.3",
-                    linewidth=1.6, label=f"max over all {m} agents")
-            ax.legend(handles=[h for h, lab in zip(*ax.get_legend_handles_labels())
-                               if lab.startswith("max over")], fontsize=7, loc="best")
-        else:
-            team.legend(ax, leader=False)
-        ax.set_yscale("log")
-        ax.set_ylabel(f"$\\|{sym}_j - x_d{off}\\|$")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_title(f"tracking errors of {team.who}, {law} law" +
+    for ax, (kind, err) in zip(axes[2:], phys.items()):
+        _physical_panel(ax, team, t, kind, err, c is not None, ctx)
+    for ax, sym in ((axes[0], "x"), (axes[1], "z")):
+        full = _require(data, sym, 3)
+        _error_panel(ax, team, t, xd, xs if sym == "x" else team.pick(full), full, c, sym,
+                     ctx.switch_times)
+    axes[0].set_title(f"tracking errors of {team.who}, {team.law} law" +
                       (" ($c_j$: formation offsets)" if c is not None else ""))
     axes[-1].set_xlabel("$t$ [s]")
-    yield "errors.png", fig
-    del xs
+    return fig
 
-    # inputs: the chained velocity command (kinematic) or the actuator inputs (dynamic)
+
+def _physical_panel(ax, team: _Team, t: np.ndarray, kind: str, err: np.ndarray,
+                    offsets: bool, ctx: PlotContext) -> None:
+    """One physical error (position in m or heading in rad) on a linear axis from 0: they
+    oscillate down to it."""
+    _agent_lines(ax, team, t, err)
+    _mark_switches(ax, t, ctx.switch_times)
+    ax.set_ylim(bottom=0.0)
+    hname = (ctx.configuration[ctx.declared_heading] if ctx.declared_heading is not None
+             and ctx.declared_heading < len(ctx.configuration) else "heading")
+    ax.set_ylabel(("position error" + (" (to its formation place)" if offsets
+                                       else "") + " [m]") if kind == "position" else
+                  f"heading error, {tex(hname)} [rad]", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def _error_panel(ax, team: _Team, t: np.ndarray, xd: np.ndarray, arr: np.ndarray,
+                 full: np.ndarray, c: np.ndarray | None, sym: str,
+                 switches: Sequence[float]) -> None:
+    """||sym_j - x_d - c_j|| of the agents drawn on a log axis (``arr``: theirs, ``full``:
+    every agent's), with the maximum over every agent when the team is sampled."""
+    csub = np.zeros((len(team.idx), arr.shape[2])) if c is None else c[team.idx]
+    err = np.linalg.norm(arr - xd[:, None, :] - csub[None], axis=2)
+    _agent_lines(ax, team, t, _log_safe(err))
+    _mark_switches(ax, t, switches)
+    if team.sampled:
+        if c is not None:
+            full = np.asarray(full) - c[None]
+        ax.plot(t, _log_safe(_norm_max_all(full, xd)), color="0.3",
+                linewidth=1.6, label=f"max over all {team.m} agents")
+        ax.legend(handles=[h for h, lab in zip(*ax.get_legend_handles_labels())
+                           if lab.startswith("max over")], fontsize=7, loc="best")
+    else:
+        team.legend(ax, leader=False)
+    ax.set_yscale("log")
+    off = " - c_j" if c is not None else ""
+    ax.set_ylabel(f"$\\|{sym}_j - x_d{off}\\|$")
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def _inputs_figure(data, team: _Team, ctx: PlotContext) -> Figure:
+    """The inputs: the chained velocity command (kinematic) or the actuator inputs
+    (dynamic), with their limits; under saturation the law's demand against them."""
+    t = np.asarray(data["t"])
+    key, in_what = _input_key(data, team.law, ctx)
     limits = ctx.input_limits if key != "eta" else {}
-    cmd_key = "u_cmd" if key == "u" else "tau_cmd"
-    demand = (key != "eta" and limits and cmd_key in data
-              and np.asarray(data[cmd_key]).shape == np.asarray(data[key]).shape)
-    # under saturation: the law's demand, against its limits (the received input is the
-    # demand clipped to them, a solid block where the demand chatters across a limit)
-    inp = sub(_require(data, cmd_key if demand else key, 3))
-    names = (list(ctx.input_names) if key != "eta" and len(ctx.input_names) == inp.shape[2]
-             else [f"{key}_{k + 1}" for k in range(inp.shape[2])])
+    demand = _demanded(data, key, limits)
+    inp = team.pick(_require(data, ("u_cmd" if key == "u" else "tau_cmd") if demand else key,
+                              3))
     bound = max((max(abs(lo), abs(hi)) for lo, hi in limits.values()), default=0.0)
     # a demand beyond ten times its limits: its magnitude on a log axis against them
     logged = bool(demand and inp.size and bound > 0
                   and float(np.nanmax(np.abs(inp))) > 10 * bound)
-    labels = [(f"|{tex(nm)}| demanded" if logged else tex(nm) + " demanded") if demand
-              else tex(nm) for nm in names]
-    title = (f"{'demanded ' if demand else ''}{in_what} of {team.who}, {law} law")
-    fig = _panels(team, t, _log_safe(np.abs(inp)) if logged else inp, labels, title,
-                  (8.0, 6.0), ctx.switch_times)
+    title = (f"{'demanded ' if demand else ''}{in_what} of {team.who}, {team.law} law")
+    fig = _panels(team, t, _log_safe(np.abs(inp)) if logged else inp,
+                  _input_labels(key, inp.shape[2], demand, logged, ctx), title, (8.0, 6.0),
+                  ctx.switch_times)
     in_axes = fig.axes[:inp.shape[2]]
-    for k, (lo, hi) in limits.items():   # the saturation limits, red
+    _draw_limits(in_axes, limits, logged, bound)
+    if demand:
+        for k, ax in enumerate(in_axes):
+            if k in limits:
+                _note_demand(ax, inp[:, :, k], *limits[k], logged)
+    note = "" if demand else _zoom_inputs(in_axes, t, inp)
+    if note or limits:
+        in_axes[0].set_title(title + note + ("\nred dashed: input limits; the robots receive "
+                                             "the demand clipped to them" if limits else ""),
+                             fontsize=9)
+    return fig
+
+
+def _demanded(data, key: str, limits: Mapping) -> bool:
+    """Whether the inputs figure draws the law's demand (u_cmd / tau_cmd) under saturation:
+    the received input is the demand clipped to the limits, a solid block where the demand
+    chatters across a limit."""
+    cmd_key = "u_cmd" if key == "u" else "tau_cmd"
+    return bool(key != "eta" and limits and cmd_key in data
+                and np.asarray(data[cmd_key]).shape == np.asarray(data[key]).shape)
+
+
+def _input_labels(key: str, k: int, demand: bool, logged: bool,
+                  ctx: PlotContext) -> list[str]:
+    """The y labels of the ``k`` input panels: the spec's input names where it has them."""
+    names = (list(ctx.input_names) if key != "eta" and len(ctx.input_names) == k
+             else [f"{key}_{i + 1}" for i in range(k)])
+    return [(f"|{tex(nm)}| demanded" if logged else tex(nm) + " demanded") if demand
+            else tex(nm) for nm in names]
+
+
+def _draw_limits(in_axes, limits: Mapping, logged: bool, bound: float) -> None:
+    """The saturation limits as red dashed lines (on log axes: their magnitudes, kept in
+    view)."""
+    for k, (lo, hi) in limits.items():
         if k < len(in_axes):
             for v in ({abs(lo), abs(hi)} - {0.0} if logged else (lo, hi)):
                 in_axes[k].axhline(v, color="red", linestyle="--", linewidth=1.4, zorder=6)
@@ -380,61 +468,47 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
         for ax in in_axes:
             ax.set_yscale("log")
             ax.set_ylim(bottom=min(ax.get_ylim()[0], bound / 100))   # the limit in view
-    if demand and not logged:
-        for k, ax in enumerate(in_axes):
-            if k in limits:
-                lo, hi = limits[k]
-                col = inp[:, :, k]
-                frac = float(np.mean((col < lo) | (col > hi))) if col.size else 0.0
-                peak = float(np.nanmax(np.abs(col))) if col.size else 0.0
-                span = hi - lo
-                if peak > max(abs(lo), abs(hi)) + span:     # the limits stay readable
-                    ax.set_ylim(lo - span, hi + span)
-                ax.text(0.99, 0.97, f"demand outside the limits at {100 * frac:.0f} % of "
-                        f"the samples; peak |demand| {peak:.3g}", transform=ax.transAxes,
-                        ha="right", va="top", fontsize=7, color="red",
-                        bbox=dict(facecolor="white", alpha=0.8, edgecolor="none"))
-    if logged:
-        for k, ax in enumerate(in_axes):
-            if k in limits:
-                lo, hi = limits[k]
-                col = inp[:, :, k]
-                frac = float(np.mean((col < lo) | (col > hi)))
-                ax.text(0.01, 0.02, f"demand outside the limits at {100 * frac:.0f} % of "
-                        f"the samples; peak |demand| {float(np.nanmax(np.abs(col))):.3g}",
-                        transform=ax.transAxes, ha="left", va="bottom", fontsize=7,
-                        color="red", bbox=dict(facecolor="white", alpha=0.8,
-                                               edgecolor="none"))
-    note = "" if demand else _zoom_inputs(in_axes, t, inp)
-    if note or limits:
-        in_axes[0].set_title(title + note + ("\nred dashed: input limits; the robots receive "
-                                             "the demand clipped to them" if limits else ""),
-                             fontsize=9)
-    yield "inputs.png", fig
 
-    # parameter estimates (adaptive law)
-    if "a_hat" in data:
-        a_hat = sub(_require(data, "a_hat", 3))
-        p = a_hat.shape[2]
-        pnames = list(parameter_names or ())
-        if len(pnames) != p:
-            pnames = [f"a_{k + 1}" for k in range(p)]
-        nominal = ctx.parameters_kind == "nominal"
-        title = (rf"nominal parameters $\bar a$ of {team.who} (constant: the {law} law "
-                 "does not adapt)" if nominal else
-                 rf"parameter estimates $\hat a$ of {team.who}, {law} law")
-        fig = _panels(team, t, a_hat,
-                      [(r"$\bar a$: " if nominal else r"$\hat a$: ") + tex(name)
-                       for name in pnames],
-                      title
-                      + ("\ndotted: each agent's true value" if ctx.true_parameters is not None
-                         else ""), (8.0, max(3.0, 2.2 * p + 1.0)), ctx.switch_times)
-        if ctx.true_parameters is not None and ctx.true_parameters.shape[1] == p:
-            true = ctx.true_parameters[idx]
-            for k, ax in enumerate(fig.axes[:p]):
-                for j, c in enumerate(team.colors()):
-                    ax.axhline(true[j, k], color=c, linestyle=":", linewidth=1.2)
-        yield "parameters.png", fig
+
+def _note_demand(ax, col: np.ndarray, lo: float, hi: float, logged: bool) -> None:
+    """Write on a panel how often the demand ``col`` is outside [lo, hi] and its peak (a
+    linear axis far exceeded is cut to keep the limits readable)."""
+    frac = float(np.mean((col < lo) | (col > hi))) if col.size else 0.0
+    peak = float(np.nanmax(np.abs(col))) if col.size else 0.0
+    span = hi - lo
+    if not logged and peak > max(abs(lo), abs(hi)) + span:     # the limits stay readable
+        ax.set_ylim(lo - span, hi + span)
+    x, y, ha, va = (0.01, 0.02, "left", "bottom") if logged else (0.99, 0.97, "right", "top")
+    ax.text(x, y, f"demand outside the limits at {100 * frac:.0f} % of the samples; peak "
+            f"|demand| {peak:.3g}", transform=ax.transAxes, ha=ha, va=va, fontsize=7,
+            color="red", bbox=dict(facecolor="white", alpha=0.8, edgecolor="none"))
+
+
+def _parameters_figure(data, parameter_names: Sequence[str], team: _Team,
+                       ctx: PlotContext) -> Figure:
+    """The parameter estimates a_hat (adaptive law) or the constant nominal a_bar (robust),
+    with each agent's true value dotted where the context has them."""
+    a_hat = team.pick(_require(data, "a_hat", 3))
+    p = a_hat.shape[2]
+    pnames = list(parameter_names or ())
+    if len(pnames) != p:
+        pnames = [f"a_{k + 1}" for k in range(p)]
+    nominal = ctx.parameters_kind == "nominal"
+    title = (rf"nominal parameters $\bar a$ of {team.who} (constant: the {team.law} law "
+             "does not adapt)" if nominal else
+             rf"parameter estimates $\hat a$ of {team.who}, {team.law} law")
+    fig = _panels(team, np.asarray(data["t"]), a_hat,
+                  [(r"$\bar a$: " if nominal else r"$\hat a$: ") + tex(name)
+                   for name in pnames],
+                  title
+                  + ("\ndotted: each agent's true value" if ctx.true_parameters is not None
+                     else ""), (8.0, max(3.0, 2.2 * p + 1.0)), ctx.switch_times)
+    if ctx.true_parameters is not None and ctx.true_parameters.shape[1] == p:
+        true = ctx.true_parameters[team.idx]
+        for k, ax in enumerate(fig.axes[:p]):
+            for j, c in enumerate(team.colors()):
+                ax.axhline(true[j, k], color=c, linestyle=":", linewidth=1.2)
+    return fig
 
 
 def make_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
