@@ -153,12 +153,20 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
             ) -> tuple[Path, str, int]:
     """Write the animation of the results folder ``results``; returns (file, writer, frames)
     where writer is "pillow" (GIF) or "ffmpeg" (MP4)."""
-    import matplotlib
-    from matplotlib.animation import FFMpegWriter
-    _GifWriter = _gif_writer()
     from matplotlib.figure import Figure
-    from matplotlib.markers import MarkerStyle
-    from matplotlib.transforms import Affine2D
+    _check_options(fps, trail, frames, size)
+    results = Path(results)
+    doc, data = _load(results)
+    out = Path(out) if out is not None else results / "animation.gif"
+    _check_out(out, frames, size)
+    scene = _Scene(doc, data, frames)
+    fig = Figure(figsize=tuple(size), dpi=DPI)
+    frame = _Frame(fig, scene, doc, trail)
+    return _write(fig, frame, scene.idx, out, fps)
+
+
+def _check_options(fps: int, trail: float, frames: int, size: tuple[float, float]) -> None:
+    """A SpecError naming the first of --fps, --frames, --trail and --size out of range."""
     for name, val, low in (("--fps", fps, 1), ("--frames", frames, 2)):
         if not isinstance(val, int) or val < low:
             raise SpecError(name, f"must be a whole number >= {low}, got {val}",
@@ -169,9 +177,12 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
     if len(size) != 2 or not all(np.isfinite(s) and 1 <= s <= 40 for s in size):
         raise SpecError("--size", f"must be two sizes in inches between 1 and 40, got {size}",
                         "give e.g. --size 6 6")
-    results = Path(results)
-    doc, data = _load(results)
-    out = Path(out) if out is not None else results / "animation.gif"
+
+
+def _check_out(out: Path, frames: int, size: tuple[float, float]) -> None:
+    """Refuse an ``out`` that cannot or may not be written (a .gif or .mp4, ffmpeg there for
+    an MP4, a file chainsym wrote or none) and GIF frames over ``MAX_FRAME_BYTES``."""
+    import matplotlib
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):
         raise OutputError(f"cannot write {out}: the animation is a .gif or an .mp4",
@@ -193,28 +204,43 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
                         f"{pixels * frames / 2 ** 30:.2g} GiB (more than "
                         f"{MAX_FRAME_BYTES / 2 ** 30:g} GiB)",
                         f"give --frames {fit} or a smaller --size")
-    t = data["t"]
-    P, H, Pd, Hd, labels = _geometry(doc, data)
-    if H is None:
-        H, Hd = _motion_heading(P), _motion_heading(Pd)
-    agent_names = doc.get("agent_names") or [a.get("name", f"agent {j + 1}") for j, a in
-                                            enumerate(doc.get("agents", []))]
-    from .plots import MAX_AGENTS, select_agents
-    drawn = select_agents(P.shape[1], MAX_AGENTS)       # as the plots sample a large team
-    if drawn.size < P.shape[1]:
-        P, H = P[:, drawn], H[:, drawn]
-        agent_names = [agent_names[j] for j in drawn] if agent_names else agent_names
-    N, m = P.shape[0], P.shape[1]
-    idx = np.unique(np.linspace(0, N - 1, min(frames, N)).round().astype(int))
-    index = {n: j for j, n in enumerate(agent_names)}
-    # the links and pins among the agents drawn (a line each: the drawn team's only)
-    edges = [e for e in doc.get("graph", {}).get("edges", [])
-             if e[0] in index and e[1] in index]
-    pinned = [e for e in doc.get("graph", {}).get("leader", []) if e[0] in index]
 
-    fig = Figure(figsize=tuple(size), dpi=DPI)
+
+class _Scene:
+    """What the frames show: the positions and headings of the agents drawn (a large team
+    sampled as the plots sample it) and of the leader, the samples shown as frames and the
+    graph's links and leader pins among the agents drawn."""
+
+    def __init__(self, doc: dict, data: dict, frames: int):
+        from .plots import MAX_AGENTS, select_agents
+        self.t = data["t"]
+        P, H, self.Pd, Hd, self.labels = _geometry(doc, data)
+        if H is None:
+            H, Hd = _motion_heading(P), _motion_heading(self.Pd)
+        agent_names = doc.get("agent_names") or [a.get("name", f"agent {j + 1}") for j, a in
+                                                enumerate(doc.get("agents", []))]
+        drawn = select_agents(P.shape[1], MAX_AGENTS)   # as the plots sample a large team
+        if drawn.size < P.shape[1]:
+            P, H = P[:, drawn], H[:, drawn]
+            agent_names = [agent_names[j] for j in drawn] if agent_names else agent_names
+        self.P, self.H, self.Hd, self.agent_names = P, H, Hd, agent_names
+        self.N, self.m = P.shape[0], P.shape[1]
+        self.idx = np.unique(np.linspace(0, self.N - 1, min(frames, self.N)).round()
+                             .astype(int))
+        self.index = {n: j for j, n in enumerate(agent_names)}
+        # the links and pins among the agents drawn (a line each: the drawn team's only)
+        self.edges = [e for e in doc.get("graph", {}).get("edges", [])
+                      if e[0] in self.index and e[1] in self.index]
+        self.pinned = [e for e in doc.get("graph", {}).get("leader", [])
+                       if e[0] in self.index]
+
+
+def _axes(fig, scene: _Scene, doc: dict):
+    """The axes of the frames, spanning every position shown (equal scales, the legend to
+    their right), labelled with the position's names and units and titled with the run."""
+    from .plots import tex
     ax = fig.add_axes((0.13, 0.1, 0.64, 0.8))       # the legend goes to the right of it
-    allp = np.concatenate([P.reshape(-1, 2), Pd])
+    allp = np.concatenate([scene.P.reshape(-1, 2), scene.Pd])
     lo, hi = np.nanmin(allp, axis=0), np.nanmax(allp, axis=0)
     pad = 0.08 * max(float(np.max(hi - lo)), 1e-6)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
@@ -223,59 +249,87 @@ def animate(results: str | Path, out: str | Path | None = None, fps: int = 15,
     # metres where the spec declares model.position (summary.json then has min_distance)
     units = doc.get("position_units") or (["m", "m"] if "min_distance" in doc else
                                           [None, None])
-    from .plots import tex
+    labels = scene.labels
     ax.set_xlabel(tex(labels[0]) + (f" [{units[0]}]" if units[0] else ""))
     ax.set_ylabel(tex(labels[1]) + (f" [{units[1]}]" if units[1] else ""))
-    ms = _glyph_points(fig, ax, P[idx], Pd[idx])
-    ax.set_title(f"{doc.get('spec_name', '')}: {doc.get('law', '')} law")
-    colors = [matplotlib.colormaps["tab10"](j % 10) for j in range(m)]
-    link_lines = [ax.plot([], [], color="0.7", lw=0.8, zorder=1)[0] for _ in edges]
-    lead_lines = [ax.plot([], [], color="0.6", lw=0.8, ls="--", zorder=1)[0] for _ in pinned]
-    trails = [ax.plot([], [], color=colors[j], lw=1.0, alpha=0.6, zorder=2)[0]
-              for j in range(m)]
-    lead_trail = ax.plot([], [], color="k", lw=1.0, alpha=0.5, zorder=2)[0]
-    glyphs = [ax.plot([], [], ls="none", marker=">", ms=ms, color=colors[j], zorder=3,
-                      markeredgecolor="white", markeredgewidth=0.4,
-                      label=agent_names[j] if j < len(agent_names) and j < 10 else None)[0]
-              for j in range(m)]
-    lead_glyph = ax.plot([], [], ls="none", marker=">", ms=1.2 * ms, color="k", zorder=4,
-                         markeredgecolor="white", markeredgewidth=0.4, label="leader")[0]
-    stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0.0,
-              fontsize="small", markerscale=8.0 / ms)
-    dt_rec = float(t[1] - t[0]) if N > 1 else 1.0
-    back = int(round(trail / dt_rec)) if dt_rec > 0 else 0
+    return ax
 
-    def arrow(angle: float) -> MarkerStyle:
-        return MarkerStyle(">", transform=Affine2D().rotate(float(angle)))
 
-    def draw(k: int) -> None:
-        k0 = max(0, k - back)
-        for j in range(m):
-            trails[j].set_data(P[k0:k + 1, j, 0], P[k0:k + 1, j, 1])
-            glyphs[j].set_data([P[k, j, 0]], [P[k, j, 1]])
-            glyphs[j].set_marker(arrow(H[k, j]))
-        lead_trail.set_data(Pd[k0:k + 1, 0], Pd[k0:k + 1, 1])
-        lead_glyph.set_data([Pd[k, 0]], [Pd[k, 1]])
-        lead_glyph.set_marker(arrow(Hd[k]))
-        for line, (a, b, *_) in zip(link_lines, edges):
-            i, j = index.get(a), index.get(b)
+class _Frame:
+    """The artists of one frame (links, leader pins, trails, glyphs, the time) and ``draw``,
+    which moves them to a sample."""
+
+    def __init__(self, fig, scene: _Scene, doc: dict, trail: float):
+        import matplotlib
+        self.scene = s = scene
+        ax = _axes(fig, s, doc)
+        ms = _glyph_points(fig, ax, s.P[s.idx], s.Pd[s.idx])
+        ax.set_title(f"{doc.get('spec_name', '')}: {doc.get('law', '')} law")
+        colors = [matplotlib.colormaps["tab10"](j % 10) for j in range(s.m)]
+        self.link_lines = [ax.plot([], [], color="0.7", lw=0.8, zorder=1)[0] for _ in s.edges]
+        self.lead_lines = [ax.plot([], [], color="0.6", lw=0.8, ls="--", zorder=1)[0]
+                           for _ in s.pinned]
+        self.trails = [ax.plot([], [], color=colors[j], lw=1.0, alpha=0.6, zorder=2)[0]
+                       for j in range(s.m)]
+        self.lead_trail = ax.plot([], [], color="k", lw=1.0, alpha=0.5, zorder=2)[0]
+        names = s.agent_names
+        self.glyphs = [ax.plot([], [], ls="none", marker=">", ms=ms, color=colors[j],
+                               zorder=3, markeredgecolor="white", markeredgewidth=0.4,
+                               label=names[j] if j < len(names) and j < 10 else None)[0]
+                       for j in range(s.m)]
+        self.lead_glyph = ax.plot([], [], ls="none", marker=">", ms=1.2 * ms, color="k",
+                                  zorder=4, markeredgecolor="white", markeredgewidth=0.4,
+                                  label="leader")[0]
+        self.stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top",
+                             family="monospace")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0.0,
+                  fontsize="small", markerscale=8.0 / ms)
+        dt_rec = float(s.t[1] - s.t[0]) if s.N > 1 else 1.0
+        self.back = int(round(trail / dt_rec)) if dt_rec > 0 else 0
+
+    def draw(self, k: int) -> None:
+        """Move every artist to sample ``k`` (trails from ``back`` samples earlier)."""
+        s = self.scene
+        P, Pd = s.P, s.Pd
+        k0 = max(0, k - self.back)
+        for j in range(s.m):
+            self.trails[j].set_data(P[k0:k + 1, j, 0], P[k0:k + 1, j, 1])
+            self.glyphs[j].set_data([P[k, j, 0]], [P[k, j, 1]])
+            self.glyphs[j].set_marker(_arrow(s.H[k, j]))
+        self.lead_trail.set_data(Pd[k0:k + 1, 0], Pd[k0:k + 1, 1])
+        self.lead_glyph.set_data([Pd[k, 0]], [Pd[k, 1]])
+        self.lead_glyph.set_marker(_arrow(s.Hd[k]))
+        for line, (a, b, *_) in zip(self.link_lines, s.edges):
+            i, j = s.index.get(a), s.index.get(b)
             if i is not None and j is not None:
                 line.set_data([P[k, i, 0], P[k, j, 0]], [P[k, i, 1], P[k, j, 1]])
-        for line, (a, *_) in zip(lead_lines, pinned):
-            j = index.get(a)
+        for line, (a, *_) in zip(self.lead_lines, s.pinned):
+            j = s.index.get(a)
             if j is not None:
                 line.set_data([Pd[k, 0], P[k, j, 0]], [Pd[k, 1], P[k, j, 1]])
-        stamp.set_text(f"t = {t[k]:7.2f} s")
+        self.stamp.set_text(f"t = {s.t[k]:7.2f} s")
 
-    writer = _GifWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
-    kind = "pillow" if suffix == ".gif" else "ffmpeg"
+
+def _arrow(angle: float):
+    """A glyph's marker: matplotlib's ">" turned by ``angle`` (rad)."""
+    from matplotlib.markers import MarkerStyle
+    from matplotlib.transforms import Affine2D
+    return MarkerStyle(">", transform=Affine2D().rotate(float(angle)))
+
+
+def _write(fig, frame: _Frame, idx: np.ndarray, out: Path, fps: int) -> tuple[Path, str, int]:
+    """Draw the frames ``idx`` into a temporary file beside ``out`` and rename it into
+    place (removed on any failure); returns (file, writer, frames)."""
+    from matplotlib.animation import FFMpegWriter
+    gif = out.suffix.lower() == ".gif"
+    writer = _gif_writer()(fps=fps) if gif else FFMpegWriter(fps=fps)
+    kind = "pillow" if gif else "ffmpeg"
     tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with writer.saving(fig, str(tmp), DPI):
             for k in idx:
-                draw(int(k))
+                frame.draw(int(k))
                 writer.grab_frame()
         tmp.replace(out)
     except OSError as exc:
