@@ -57,24 +57,8 @@ def add_parser(sub, parents=()) -> None:
     sw.set_defaults(func=cmd_sweep)
 
 
-def refuse_unused(values, law: str, form: str, where: str, allow: bool) -> None:
-    """A SpecError for swept paths the law does not read (model/usage.py), unless ``allow``
-    (then a warning on stderr)."""
-    from ..model.usage import unused_by, unused_message
-    items = unused_by(list(values), law, form)
-    if not items:
-        return
-    text = unused_message(items, law)
-    if allow:
-        print(f"warning: {text}: its rows are the same", file=sys.stderr)
-        return
-    raise SpecError(where, f"{text}: every row would be the same",
-                    f"sweep a field the {law} law uses, pick the law that uses it with --law, "
-                    "or pass --allow-unused")
-
-
 def cmd_sweep(args) -> int:
-    from ..sweeps.execute import sweep
+    from ..sweeps.execute import refuse_unused, sweep
     from ..sweeps.grid import parse_seeds, parse_set
     spec = load(args.spec)
     values: dict = {}
@@ -88,7 +72,10 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise SpecError("--workers", f"must be >= 1, got {args.workers}", "give e.g. 2")
     law = args.law or spec.controller.law
-    refuse_unused(values, law, spec.form, "--set", bool(args.allow_unused))
+    unused = refuse_unused(values, law, spec.form, bool(args.allow_unused), "--set",
+                           "pick the law that uses it with --law, or pass --allow-unused")
+    if unused:
+        print(f"warning: {unused}: its rows are the same", file=sys.stderr)
     out = Path(args.out) if args.out else Path("results") / spec.name / "sweep"
     previous = _raise_on_sigterm()
     try:                                   # sweep validates every combination, then connects

@@ -210,10 +210,41 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     >>> [r["controller.eps"] for r in rows]                          # doctest: +SKIP
     [0.3, 0.5]
     """
+    from .grid import parse_seeds
+    law, backend = _checked_call(spec, values, law, backend, allow_unused)
+    if client is None and scheduler is None:
+        _require_main_guard()
+    seed_list = parse_seeds(seeds)
+    runs = _validated_runs(spec, values, seed_list, progress)
+    if scheduler is not None and client is not None:
+        raise SpecError("scheduler", "give a client or a scheduler address, not both",
+                        "drop one of them")
+    return _run_stored(spec, values, runs, seed_list, out, resume, client, scheduler, law,
+                       backend, workers, progress, settings)
+
+
+def refuse_unused(paths, law: str, form: str, allow: bool = False, where: str = "values",
+                  fix: str = "pass law= the law that uses it, or allow_unused=True"
+                  ) -> str | None:
+    """A SpecError (at ``where``, ``fix`` the other way out) for swept ``paths`` the law
+    does not read (model/usage.py); with ``allow`` their message instead (None: all read)."""
+    from ..model.usage import unused_by, unused_message
+    items = unused_by([str(p) for p in paths], law, form)
+    if not items:
+        return None
+    text = unused_message(items, law)
+    if allow:
+        return text
+    raise SpecError(where, f"{text}: every row would be the same",
+                    f"sweep a field the {law} law uses, {fix}")
+
+
+def _checked_call(spec, values, law: str | None, backend: str,
+                  allow_unused: bool) -> tuple[str, str]:
+    """(law, backend) of a sweep, once its spec, values, law and backend are checked and
+    no swept path is unused by the law (unless ``allow_unused``)."""
     from ..model.vocabulary import require_law
     from ..artifacts.backends import backend as backend_of
-    from .grid import combinations, grid_size, parse_seeds, yaml_text
-    from .store import RunsFile, identity
     if not hasattr(spec, "with_values"):
         raise SpecError("spec", f"expected a Spec, got {type(spec).__name__}",
                         "pass chainsym.load_spec(...)")
@@ -224,34 +255,38 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
                       getattr(spec.model, "dynamics_given", True))
     backend = backend_of(backend).name
     if not allow_unused:
-        from ..model.usage import unused_by, unused_message
-        items = unused_by([str(p) for p in values], law, spec.form)
-        if items:
-            raise SpecError("values", f"{unused_message(items, law)}: every row would be the "
-                            "same", f"sweep a field the {law} law uses, pass law= the law "
-                            "that uses it, or allow_unused=True")
-    if client is None and scheduler is None:
-        _require_main_guard()
-    seed_list = parse_seeds(seeds)
+        refuse_unused(values, law, spec.form)
+    return law, backend
+
+
+def _validated_runs(spec, values, seed_list, progress: bool) -> list:
+    """Every combination of ``values`` and seed, validated as a Spec (a large grid says
+    how long that takes first, with ``progress``)."""
+    import warnings
+    from .grid import combinations, grid_size
     if progress and all(isinstance(v, (list, tuple)) for v in values.values()):
         total = grid_size(values, seed_list)
         if total >= ESTIMATE_FROM:
             print(f"validating {total:,} runs (about {total * VALIDATE_S:.0f} s)",
                   file=sys.stderr)
-    import warnings
     with warnings.catch_warnings():           # the unused paths are named above
         warnings.simplefilter("ignore")
-        runs = combinations(spec, values, seed_list)
+        return combinations(spec, values, seed_list)
+
+
+def _run_stored(spec, values, runs, seed_list, out, resume, client, scheduler, law, backend,
+                workers, progress, settings) -> list[dict]:
+    """Run the grid with its rows stored in ``out`` (when given), on ``client`` or the
+    scheduler at ``scheduler`` (connected only now: a bad grid never connects)."""
+    from .grid import yaml_text
+    from .store import RunsFile, identity
     paths = list(values)
-    if scheduler is not None and client is not None:
-        raise SpecError("scheduler", "give a client or a scheduler address, not both",
-                        "drop one of them")
     ident = identity(spec.hash, law, paths, [[yaml_text(v) for v in values[p]] for p in paths],
                      seed_list)
     store = RunsFile(Path(out), paths, resume, ident) if out is not None else None
     connected = None
     try:
-        if scheduler is not None:          # after validation: a bad grid never connects
+        if scheduler is not None:
             from .connect import connect
             client = connected = connect(scheduler)
         return _run_grid(spec, values, runs, paths, seed_list, store, client, law, backend,
