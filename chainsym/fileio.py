@@ -1,9 +1,10 @@
 """The file promises every writer of chainsym keeps, in one place: a lock held while a key
 is built or a folder is written (``locked``, ``held``), a file replaced only whole
-(``replace_file``, ``atomic_write``) and a folder published only whole (``publish_dir``:
-built in a temporary sibling ``temp_sibling``, swapped in with renameat2 where the C library
-has it, a previous folder replaced only when its owner says it may be). Nothing here imports the rest of chainsym but its errors, so every layer
-may use it.
+(``replace_file``, ``atomic_write``) and a folder published only whole (built in the
+temporary sibling ``temp_folder`` gives, removed on any failure; ``publish_dir`` swaps it in
+with renameat2 where the C library has it, replacing a previous folder only when its owner
+says it may). Nothing here imports the rest of chainsym but its errors, so every layer may
+use it.
 """
 
 from __future__ import annotations
@@ -164,6 +165,35 @@ def temp_sibling(out_dir: Path, kind: str) -> Path:
                              f"{uuid.uuid4().hex[:8]}")
 
 
+@contextlib.contextmanager
+def temp_folder(out_dir: Path, error: Callable[[OSError], Exception] | None = None,
+                tmp: Path | None = None, parents: bool = False,
+                keep: Callable[[BaseException], bool] = lambda exc: False):
+    """A new folder to build ``out_dir`` in and publish from (``tmp``, by default
+    ``temp_sibling(out_dir, "tmp")``; ``parents``: its parent made first when missing),
+    removed when the block fails (unless ``keep(exc)``); an OSError leaves as ``error(exc)``."""
+    tmp = temp_sibling(out_dir, "tmp") if tmp is None else tmp
+    try:
+        if parents:
+            tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.mkdir()
+    except OSError as exc:
+        if error is None:
+            raise
+        raise error(exc) from exc
+    try:
+        yield tmp
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if error is None:
+            raise
+        raise error(exc) from exc
+    except BaseException as exc:
+        if not keep(exc):
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def alive(pid: int) -> bool:
     """Whether the process ``pid`` (of a leftover's name) may still be writing."""
     if pid == os.getpid():
@@ -218,7 +248,6 @@ def publish_dir(tmp: Path, out_dir: Path, may_replace: Callable[[Path], bool],
     the loop replaces that one in turn, so the last writer wins and no folder is left behind.
     A folder at ``out_dir`` that ``may_replace`` refuses is never replaced; OSError
     propagates."""
-    global _exchange
     aside = aside or (lambda p: temp_sibling(p, "old"))
     for _ in range(attempts):
         try:
@@ -229,43 +258,62 @@ def publish_dir(tmp: Path, out_dir: Path, may_replace: Callable[[Path], bool],
                 raise
         if not may_replace(out_dir):
             raise refusal(out_dir)
-        if _exchange is not None:
-            try:
-                _exchange(tmp, out_dir)
-            except FileNotFoundError:
-                continue                           # another writer moved it meanwhile
-            except OSError as exc:
-                if exc.errno not in _NO_EXCHANGE:
-                    raise
-                _exchange = None                   # not supported here: two renames
-            else:
-                if not may_replace(tmp):           # a folder came in since the check
-                    _exchange(tmp, out_dir)
-                    raise refusal(out_dir)
-                old = aside(out_dir)
-                if not rename_quietly(tmp, old):
-                    old = tmp
-                shutil.rmtree(old, ignore_errors=True)
-                return
-        trash = aside(out_dir)
-        try:
-            os.rename(out_dir, trash)
-        except FileNotFoundError:
-            continue                               # another writer moved it meanwhile
-        try:
-            os.rename(tmp, out_dir)
-        except OSError as exc:
-            if exc.errno in _EXISTS:               # another writer's folder came in first
-                shutil.rmtree(trash, ignore_errors=True)
-                continue
-            # keep the previous results: put them back, or leave them set aside (the next
-            # write restores them) unless another run's results took their place
-            if not rename_quietly(trash, out_dir) and may_replace(out_dir):
-                shutil.rmtree(trash, ignore_errors=True)
-            raise
-        shutil.rmtree(trash, ignore_errors=True)
-        return
+        done = None if _exchange is None else _swap_in(tmp, out_dir, may_replace, refusal,
+                                                       aside)
+        if done is None:
+            done = _rename_in(tmp, out_dir, may_replace, aside)
+        if done:
+            return
     raise OSError(errno.EBUSY, "the folder kept being replaced by other writers")
+
+
+def _swap_in(tmp: Path, out_dir: Path, may_replace: Callable[[Path], bool],
+             refusal: Callable[[Path], Exception],
+             aside: Callable[[Path], Path]) -> bool | None:
+    """Swap ``tmp`` with the folder at ``out_dir`` (renameat2) and remove the previous one:
+    True when done, False when it went meanwhile, None where swapping is not supported."""
+    global _exchange
+    try:
+        _exchange(tmp, out_dir)
+    except FileNotFoundError:
+        return False                               # another writer moved it meanwhile
+    except OSError as exc:
+        if exc.errno not in _NO_EXCHANGE:
+            raise
+        _exchange = None                           # not supported here: two renames
+        return None
+    if not may_replace(tmp):                       # a folder came in since the check
+        _exchange(tmp, out_dir)
+        raise refusal(out_dir)
+    old = aside(out_dir)
+    if not rename_quietly(tmp, old):
+        old = tmp
+    shutil.rmtree(old, ignore_errors=True)
+    return True
+
+
+def _rename_in(tmp: Path, out_dir: Path, may_replace: Callable[[Path], bool],
+               aside: Callable[[Path], Path]) -> bool:
+    """Set the folder at ``out_dir`` aside, rename ``tmp`` into place and remove the
+    previous one: True when done, False when another writer got in between."""
+    trash = aside(out_dir)
+    try:
+        os.rename(out_dir, trash)
+    except FileNotFoundError:
+        return False                               # another writer moved it meanwhile
+    try:
+        os.rename(tmp, out_dir)
+    except OSError as exc:
+        if exc.errno in _EXISTS:                   # another writer's folder came in first
+            shutil.rmtree(trash, ignore_errors=True)
+            return False
+        # keep the previous results: put them back, or leave them set aside (the next
+        # write restores them) unless another run's results took their place
+        if not rename_quietly(trash, out_dir) and may_replace(out_dir):
+            shutil.rmtree(trash, ignore_errors=True)
+        raise
+    shutil.rmtree(trash, ignore_errors=True)
+    return True
 
 
 def rename_quietly(src: Path, dst: Path) -> bool:

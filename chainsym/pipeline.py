@@ -409,16 +409,13 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     """
     import warnings
 
-    from .errors import ChainsymWarning, Interruption, SimulationError
+    from .errors import ChainsymWarning
     from .model.limits import override_run
     from .model.vocabulary import require_law
-    from .runtime.outcome import stop_hint
     from .runtime.simulate import simulate as _run
     law = require_law(spec.form, spec.controller.law if law is None else law, "law",
                       getattr(spec.model, "dynamics_given", True))
-    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
-        raise SpecError("threads", f"must be a whole number >= 1, got {threads!r}",
-                        "pass e.g. threads=2")
+    _check_threads(threads)
     spec = override_run(spec, t_final=t_final, dt=dt,
                         names={"t_final": "t_final", "dt": "dt", "record_every": "dt"})
     if artifact is None:
@@ -430,20 +427,36 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     for text in (res.summary.warnings if warn else ()):
         warnings.warn(text, ChainsymWarning, stacklevel=2)
     if not result.complete and not allow_incomplete:
-        message = (f"simulation stopped: {res.stop.text}; the partial results (up to the last "
-                   f"finite state, t = {res.summary.t_reached:.6g} s) are this error's "
-                   "result")
-        if res.stop.kind.signal:
-            err = Interruption(res.stop.kind.value, message)
-        else:
-            noise = getattr(spec.network, "noise", None)
-            err = SimulationError(message, stop_hint(res.stop, res.advice, law,
-                                                     spec.simulation.dt, res.suggested_dt,
-                                                     api=True, noise=noise)
-                                  + "; or pass allow_incomplete=True to get it returned")
-        err.result = result
-        raise err
+        raise _stopped(result)
     return result
+
+
+def _check_threads(threads) -> None:
+    """A SpecError for ``threads`` that is not a whole number >= 1."""
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise SpecError("threads", f"must be a whole number >= 1, got {threads!r}",
+                        "pass e.g. threads=2")
+
+
+def _stopped(result: Result) -> Exception:
+    """The error of a run that did not complete, carrying its partial ``result``: an
+    Interruption for a signal, else a SimulationError saying what to try."""
+    from .errors import Interruption, SimulationError
+    from .runtime.outcome import stop_hint
+    stop, spec = result.stop, result.spec
+    message = (f"simulation stopped: {stop.text}; the partial results (up to the last "
+               f"finite state, t = {result.summary.t_reached:.6g} s) are this error's "
+               "result")
+    if stop.kind.signal:
+        err = Interruption(stop.kind.value, message)
+    else:
+        noise = getattr(spec.network, "noise", None)
+        err = SimulationError(message, stop_hint(stop, result.advice, result.law,
+                                                 spec.simulation.dt, result.suggested_dt,
+                                                 api=True, noise=noise)
+                              + "; or pass allow_incomplete=True to get it returned")
+    err.result = result
+    return err
 
 
 def controller(spec, law: str | None = None, backend: str | None = None, artifact=None):

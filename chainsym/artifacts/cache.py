@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import stat
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BuildError
-from ..fileio import locked, publish_dir
+from ..fileio import locked, publish_dir, temp_folder
 from ..model.spec import Spec
 from .build import build, derive
 from .backends import backend as backend_of
@@ -129,6 +128,35 @@ def generate(spec: Spec, backend="compiled", force: bool = False,
         raise fs_build_error(exc, root) from exc
 
 
+def _build_checked(spec, backend, comp, flags, key, root, tmp, derived) -> Manifest:
+    """Build the entry into ``tmp`` and check that it loads; a write cut short by the file
+    size limit or a full disk is said as such."""
+    try:
+        manifest = build(spec, backend, comp, flags, key, tmp, derived)
+    except OSError as exc:
+        raise write_limit(tmp) or fs_build_error(exc, root) from exc
+    except RuntimeError as exc:        # CasADi failing to write a file
+        limit = write_limit(tmp)
+        if limit is None:
+            raise
+        raise limit from exc
+    problem = verify(tmp, manifest)
+    if problem is not None:
+        limit = write_limit(tmp)
+        if limit is not None:
+            raise limit
+        raise BuildError(f"the built artifact does not load: {problem}",
+                         "check CC and the compiler installation, or use --backend vm; "
+                         "report it with the kept source", source_dir=str(tmp))
+    return manifest
+
+
+def _kept(exc: BaseException) -> bool:
+    """Whether a failed build's folder is kept: a compiler failure's, which holds the
+    source (a BuildError naming it); nothing else is worth inspecting."""
+    return isinstance(exc, BuildError) and exc.source_dir is not None
+
+
 def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
                        damaged) -> Artifact:
     tmp = final.with_name(f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
@@ -138,36 +166,15 @@ def _build_and_publish(spec, backend, comp, flags, key, root, final, derived,
             clear_entry_path(final)      # refuses a file before any work is done
     except FileNotFoundError:
         pass
-    tmp.mkdir()
-    try:
+    with temp_folder(final, tmp=tmp, keep=_kept):
         try:
-            manifest = build(spec, backend, comp, flags, key, tmp, derived)
-        except OSError as exc:
-            raise write_limit(tmp) or fs_build_error(exc, root) from exc
-        except RuntimeError as exc:        # CasADi failing to write a file
-            limit = write_limit(tmp)
-            if limit is None:
-                raise
-            raise limit from exc
-        problem = verify(tmp, manifest)
-        if problem is not None:
-            limit = write_limit(tmp)
+            manifest = _build_checked(spec, backend, comp, flags, key, root, tmp, derived)
+            publish_entry(tmp, final)
+        except BuildError as exc:
+            limit = write_limit(tmp) if exc.source_dir else None
             if limit is not None:
-                raise limit
-            raise BuildError(f"the built artifact does not load: {problem}",
-                             "check CC and the compiler installation, or use --backend vm; "
-                             "report it with the kept source", source_dir=str(tmp))
-        publish_entry(tmp, final)
-    except BuildError as exc:
-        limit = write_limit(tmp) if exc.source_dir else None
-        if exc.source_dir is None or limit is not None:
-            shutil.rmtree(tmp, ignore_errors=True)   # nothing worth inspecting is left
-        if limit is not None:
-            raise limit from exc          # the compiler was stopped by the full disk or limit
-        raise                   # a compiler failure keeps the folder: it holds the source
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+                raise limit from exc      # the compiler was stopped by the full disk or limit
+            raise               # a compiler failure keeps the folder (_kept): it holds the source
     note = (f"the cached entry {final} did not load ({damaged}): rebuilt it"
             if damaged else None)
     return Artifact(final, manifest, False, note)

@@ -49,31 +49,18 @@ def _threads(text: str) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from ..errors import Interruption
+    """``chainsym simulate``: run the spec under the flags, write its results folder (the
+    signals of the run's end held until it is in place) and print how the run went."""
     from ..pipeline import simulate
     from ..report.results import check_destination
     from ..runtime.signals import SignalLatch
-    spec = load(args.spec, {"simulation.t_final": ("--t-final", args.t_final),
-                            "simulation.dt": ("--dt", args.dt),
-                            "simulation.record_every": ("--record-every", args.record_every)})
-    law = args.law or spec.controller.law
-    require_law(spec.form, law, "--law", getattr(spec.model, "dynamics_given", True))
-    spec = _overrides(spec, args)
+    spec, law = _spec_and_law(args)
     threads = _threads(args.threads)
     out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
     check_destination(out_dir)          # refused before the run, not after it
     art = build_artifact(spec, args.backend, fast_math=args.fast_math)
     if not args.quiet:
-        print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
-              f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
-              f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
-        net = spec.network
-        if net is not None and net.exchanges:
-            from ..runtime.network import memory_bytes
-            print(f"network: delay {net.delay_steps(spec.simulation.dt)} steps (history "
-                  f"{memory_bytes(spec, law) / 2 ** 20:.3g} MiB), loss {net.loss or 0:g}, "
-                  f"noise {net.noise or 0:g}, seed {net.seed}, "
-                  f"{len(net.schedule)} switch(es)")
+        _print_plan(spec, law, art)
     # SIGINT and SIGTERM are acted on between engine calls during the run, and held from
     # its end until the results are in place (then: exit 130/143, the results kept)
     with SignalLatch() as latch:
@@ -81,29 +68,76 @@ def cmd_simulate(args) -> int:
                        allow_incomplete=True, progress=not args.quiet, warn=False)
         for text in res.summary.warnings:      # the checks' advice, then the run's own
             print(f"warning: {text}", file=sys.stderr)
-        res.save(out_dir, plots=not args.no_plots, options={
-            "law": law, "t_final": args.t_final, "dt": args.dt,
+        res.save(out_dir, plots=not args.no_plots, options=_options(args, law))
+        late = latch.take()
+    if not args.quiet:
+        _print_figures(res, spec, law)
+    return _finish(res, spec, law, out_dir, late)
+
+
+def _spec_and_law(args):
+    """(spec, law) of the flags: the spec read with --t-final, --dt and --record-every
+    (held to its limits) and the law checked against its form."""
+    spec = load(args.spec, {"simulation.t_final": ("--t-final", args.t_final),
+                            "simulation.dt": ("--dt", args.dt),
+                            "simulation.record_every": ("--record-every", args.record_every)})
+    law = args.law or spec.controller.law
+    require_law(spec.form, law, "--law", getattr(spec.model, "dynamics_given", True))
+    return _overrides(spec, args), law
+
+
+def _options(args, law: str) -> dict:
+    """The flags recorded as summary.json's ``options``."""
+    return {"law": law, "t_final": args.t_final, "dt": args.dt,
             "record_every": args.record_every, "backend": args.backend,
             "threads": args.threads, "fast_math": bool(args.fast_math),
-            "no_plots": bool(args.no_plots), "check_dt": bool(args.check_dt)})
-        late = latch.take()
+            "no_plots": bool(args.no_plots), "check_dt": bool(args.check_dt)}
+
+
+def _print_plan(spec, law: str, art) -> None:
+    """What is about to run: the team, the steps, the artifact and the network's figures."""
+    print(f"{spec.name}: {law} law, {spec.m} agents, n = {spec.n}, "
+          f"{spec.simulation.steps} steps of {spec.simulation.dt:g} s, backend "
+          f"{art.backend} ({'cache hit' if art.hit else 'built'}: {art.path})")
+    net = spec.network
+    if net is not None and net.exchanges:
+        from ..runtime.network import memory_bytes
+        print(f"network: delay {net.delay_steps(spec.simulation.dt)} steps (history "
+              f"{memory_bytes(spec, law) / 2 ** 20:.3g} MiB), loss {net.loss or 0:g}, "
+              f"noise {net.noise or 0:g}, seed {net.seed}, "
+              f"{len(net.schedule)} switch(es)")
+
+
+def _print_figures(res, spec, law: str) -> None:
+    """The run's figures: the per-agent table, the dt check and the messages lost."""
     s = res.summary
-    if not args.quiet:
-        _print_agents(s.agents, law=law, data=res.data, offsets=spec.has_offsets)
-        chk = s.dt_check
-        if chk is not None:
-            if chk.get("max_error_estimate") is None:
-                print(f"dt check: {chk.get('note', 'not checked')}")
-            else:
-                rnd = chk.get("rounding") or {}
-                print(f"dt check: step error estimate {chk['max_error_estimate']:.3g} (agent "
-                      f"{chk['agent_worst']} at t = {chk['t_worst']:.6g} s; from a run at "
-                      f"dt/2)" + (f"; one ulp moves the run by {rnd['max_change']:.3g}"
-                                  f"{' (rounding-sensitive)' if rnd.get('sensitive') else ''}"
-                                  if rnd else ""))
-        if s.lost_fraction is not None:
-            print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
-                  f"({100 * s.lost_fraction:.3g} %)")
+    _print_agents(s.agents, law=law, data=res.data, offsets=spec.has_offsets)
+    chk = s.dt_check
+    if chk is not None:
+        print(_dt_check_line(chk))
+    if s.lost_fraction is not None:
+        print(f"network: {s.messages_lost:,} of {s.messages:,} messages lost "
+              f"({100 * s.lost_fraction:.3g} %)")
+
+
+def _dt_check_line(chk: dict) -> str:
+    """The line of --check-dt: the step error estimate, where it is worst and what one ulp
+    of the initial state does."""
+    if chk.get("max_error_estimate") is None:
+        return f"dt check: {chk.get('note', 'not checked')}"
+    rnd = chk.get("rounding") or {}
+    return (f"dt check: step error estimate {chk['max_error_estimate']:.3g} (agent "
+            f"{chk['agent_worst']} at t = {chk['t_worst']:.6g} s; from a run at "
+            f"dt/2)" + (f"; one ulp moves the run by {rnd['max_change']:.3g}"
+                        f"{' (rounding-sensitive)' if rnd.get('sensitive') else ''}"
+                        if rnd else ""))
+
+
+def _finish(res, spec, law: str, out_dir: Path, late: str | None) -> int:
+    """The run's last line, then its exit: 0, or the error of a run that did not complete
+    or of a signal that came in at its end (the results saved first)."""
+    from ..errors import Interruption
+    s = res.summary
     last = " (the last finite state)" if res.stop.kind.failure else ""
     print(f"{'complete' if res.complete else 'INCOMPLETE'}: t = {s.t_reached:g} s{last}, "
           f"{s.steps} steps in {s.wall_time_s:.2f} s; results in {out_dir}")

@@ -17,7 +17,6 @@ from __future__ import annotations
 import keyword
 import os
 import re
-import shutil
 from pathlib import Path
 from string import Template
 
@@ -105,16 +104,16 @@ def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
 
     import casadi as ca
 
-    from ..fileio import publish_dir, temp_sibling
+    from ..fileio import publish_dir, temp_folder
     parent = out.parent if str(out.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
                           "choose a writable --out") from exc
-    tmp = temp_sibling(out, "tmp")
-    try:
-        tmp.mkdir()
+    with temp_folder(out, lambda exc: OutputError(f"cannot export to {out}: "
+                                                  f"{exc.strerror or exc}", "choose a "
+                                                  "writable --out, or free some space")) as tmp:
         cg = ca.CodeGenerator(f"{ident}_core.c", {"with_header": True})
         for f in (fns.z, fns.zd, fns.core):
             if f is not None:
@@ -135,13 +134,6 @@ def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
                                   "export may replace this folder\n")
         files = sorted(p.name for p in tmp.iterdir())
         publish_dir(tmp, out, _replaceable, _refusal)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
-                          "choose a writable --out, or free some space") from exc
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return files
 
 

@@ -285,11 +285,6 @@ class Spec:
         return len(self.agents)
 
     @property
-    def team(self) -> Team:
-        """The agents as arrays (``spec.agents`` is the same record)."""
-        return self.agents
-
-    @property
     def form(self) -> str:
         return self.model.form
 

@@ -36,7 +36,7 @@ import numpy as np
 from ..version import __version__
 from ..errors import OutputError
 from ..fileio import (LEFTOVER_RE, alive, file_sha256, publish_dir, rename_quietly,
-                      temp_prefix, temp_sibling)
+                      temp_folder, temp_prefix)
 from ..runtime.signals import SignalLatch
 from ..runtime.summary import AGENTS_FILE, Summary
 
@@ -62,48 +62,49 @@ def write_results(out_dir: Path, data: dict[str, np.ndarray], summary: Summary |
         agents = summary.agent_arrays() if agents is None else agents
     doc = summary.to_dict() if isinstance(summary, Summary) else dict(summary)
     out_dir = Path(out_dir)
-    parent = out_dir.parent
     with SignalLatch():
         clean_leftovers(out_dir)
         check_destination(out_dir)
-        tmp = temp_sibling(out_dir, "tmp")
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            tmp.mkdir()
-            with open(tmp / "trajectory.npz", "wb") as fh:
-                # float samples hardly compress: a large record is stored as it is
-                save = (np.savez if sum(np.asarray(v).nbytes for v in data.values())
-                        > STORE_LIMIT else np.savez_compressed)
-                save(fh, **data)
-            # what ties summary.json to this trajectory (chainsym animate checks it)
-            doc["trajectory_sha256"] = file_sha256(tmp / "trajectory.npz")
-            files = ["trajectory.npz", "summary.json", MARKER]
-            if agents is not None:
-                with open(tmp / AGENTS_FILE, "wb") as fh:
-                    np.savez(fh, **agents)
-                files.append(AGENTS_FILE)
-            if plots is not None:
-                made = plots(tmp)
-                files += [Path(p).name for p in made]
-            doc["files"] = sorted(files)
-            (tmp / "summary.json").write_text(json.dumps(doc, indent=2, sort_keys=True)
-                                              + "\n")
-            (tmp / MARKER).write_text(f"results of a chainsym {__version__} run; chainsym "
-                                      "simulate may replace this folder\n")
-            publish_dir(tmp, out_dir, is_results_folder, _refusal)
-        except OSError as exc:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
-                              "choose a writable folder with --out, or free some space") from exc
-        except MemoryError:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise OutputError(f"cannot write results to {out_dir}: not enough memory for "
-                              "the plots or the compressed trajectory", "run with --no-plots, "
-                              "or raise --record-every") from None
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        with temp_folder(out_dir, lambda exc: _write_error(out_dir, exc), parents=True) as tmp:
+            try:
+                _fill(tmp, data, doc, plots, agents)
+                publish_dir(tmp, out_dir, is_results_folder, _refusal)
+            except MemoryError:
+                raise OutputError(f"cannot write results to {out_dir}: not enough memory "
+                                  "for the plots or the compressed trajectory", "run with "
+                                  "--no-plots, or raise --record-every") from None
     return out_dir
+
+
+def _fill(tmp: Path, data: dict[str, np.ndarray], doc: dict,
+          plots: Callable[[Path], list] | None, agents: dict[str, np.ndarray] | None) -> None:
+    """Write the files of a results folder into ``tmp`` (summary.json last but the marker,
+    naming them and the trajectory's checksum)."""
+    with open(tmp / "trajectory.npz", "wb") as fh:
+        # float samples hardly compress: a large record is stored as it is
+        save = (np.savez if sum(np.asarray(v).nbytes for v in data.values())
+                > STORE_LIMIT else np.savez_compressed)
+        save(fh, **data)
+    # what ties summary.json to this trajectory (chainsym animate checks it)
+    doc["trajectory_sha256"] = file_sha256(tmp / "trajectory.npz")
+    files = ["trajectory.npz", "summary.json", MARKER]
+    if agents is not None:
+        with open(tmp / AGENTS_FILE, "wb") as fh:
+            np.savez(fh, **agents)
+        files.append(AGENTS_FILE)
+    if plots is not None:
+        made = plots(tmp)
+        files += [Path(p).name for p in made]
+    doc["files"] = sorted(files)
+    (tmp / "summary.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    (tmp / MARKER).write_text(f"results of a chainsym {__version__} run; chainsym "
+                              "simulate may replace this folder\n")
+
+
+def _write_error(out_dir: Path, exc: OSError) -> OutputError:
+    """The OutputError of a results folder that cannot be written."""
+    return OutputError(f"cannot write results to {out_dir}: {_reason(out_dir, exc)}",
+                       "choose a writable folder with --out, or free some space")
 
 
 # ---- what may be replaced ---------------------------------------------------------------

@@ -66,22 +66,6 @@ def set_path(document: dict, path: str, value: Any) -> None:
                 container[slot] = node = {}
 
 
-def get_path(document: dict, path: str) -> Any:
-    """The value at ``path`` of ``document``, or SpecError when it is absent."""
-    node: Any = document
-    parts = split_path(path)
-    for k, key in enumerate(parts):
-        here = ".".join(parts[:k + 1])
-        if isinstance(node, dict):
-            if key not in node:
-                raise SpecError(here, "not given in this spec", "check the path")
-            node = node[key]
-        else:
-            container, slot = _child(node, key, here, create=True)
-            node = container[slot]
-    return node
-
-
 def with_values(spec: Spec, values: Mapping[str, Any]) -> Spec:
     """A new validated Spec: ``spec``'s document with each path set to its value."""
     from .schema import build_spec

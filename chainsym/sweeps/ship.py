@@ -75,9 +75,9 @@ def install(spec_name: str, key: str, blob: bytes, root: Path | None = None):
 
 def _publish(blob: bytes, key: str, final: Path):
     from ..artifacts.cache import publish_entry, usable
+    from ..fileio import temp_folder
     tmp = final.with_name(f".tmp-{key[:12]}-{os.getpid()}-{uuid.uuid4().hex[:6]}")
-    tmp.mkdir(parents=True)
-    try:
+    with temp_folder(final, tmp=tmp, parents=True):
         _unpack(blob, tmp)
         manifest, problem = usable(tmp, key)
         if manifest is None:
@@ -85,7 +85,4 @@ def _publish(blob: bytes, key: str, final: Path):
                              f"({problem or 'manifest or checksums differ'})",
                              "rebuild it on the client with chainsym generate --force")
         publish_entry(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return manifest
