@@ -236,7 +236,7 @@ def iter_figures(data: Mapping[str, np.ndarray], parameter_names: Sequence[str],
     form = _form(form)
     ctx = context or PlotContext()
     team = _checked_team(data, agent_names, law, form, ctx)
-    xs = team.pick(data["x"])
+    xs = team.pick(_require(data, "x", 3))
     yield from _chained_figures(data, team, xs, ctx)
     yield "paths.png", _paths_figure(data, team, xs, form, ctx)
     yield "errors.png", _errors_figure(data, team, xs, form, ctx)
