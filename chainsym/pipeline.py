@@ -406,6 +406,12 @@ def simulate(spec, law: str | None = None, backend: str = "compiled", threads: i
     True
     >>> result.summary.max_final_z_error < 1
     True
+
+    Notes
+    -----
+    The function is long for this reference only: its body checks the law and the run's
+    options, runs once (twice with ``check_dt``) and issues the warnings here, so that
+    ``stacklevel`` points at the caller.
     """
     import warnings
 

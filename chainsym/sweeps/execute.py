@@ -209,6 +209,11 @@ def sweep(spec, values: Mapping[str, Sequence[Any]], seeds=None, client=None,
     ...                       workers=2)                             # doctest: +SKIP
     >>> [r["controller.eps"] for r in rows]                          # doctest: +SKIP
     [0.3, 0.5]
+
+    Notes
+    -----
+    The function is long for this reference only: its body checks the call, validates the
+    grid and runs it with its stored rows (_checked_call, _validated_runs, _run_stored).
     """
     from .grid import parse_seeds
     law, backend = _checked_call(spec, values, law, backend, allow_unused)
