@@ -17,7 +17,6 @@ from __future__ import annotations
 import keyword
 import os
 import re
-import shutil
 from pathlib import Path
 from string import Template
 
@@ -105,16 +104,16 @@ def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
 
     import casadi as ca
 
-    from ..fileio import publish_dir, temp_sibling
+    from ..fileio import publish_dir, temp_folder
     parent = out.parent if str(out.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
                           "choose a writable --out") from exc
-    tmp = temp_sibling(out, "tmp")
-    try:
-        tmp.mkdir()
+    with temp_folder(out, lambda exc: OutputError(f"cannot export to {out}: "
+                                                  f"{exc.strerror or exc}", "choose a "
+                                                  "writable --out, or free some space")) as tmp:
         cg = ca.CodeGenerator(f"{ident}_core.c", {"with_header": True})
         for f in (fns.z, fns.zd, fns.core):
             if f is not None:
@@ -135,13 +134,6 @@ def _publish(out: Path, texts: dict[str, str], fns, ident: str) -> list[str]:
                                   "export may replace this folder\n")
         files = sorted(p.name for p in tmp.iterdir())
         publish_dir(tmp, out, _replaceable, _refusal)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise OutputError(f"cannot export to {out}: {exc.strerror or exc}",
-                          "choose a writable --out, or free some space") from exc
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return files
 
 
@@ -191,19 +183,18 @@ def _texts(spec, law, L, ident, fns, info, nvec) -> dict[str, str]:
     S0 = initial_state(spec, L)
     W0 = np.concatenate([S0[:, L.slot("state", "beta")], S0[:, L.slot("state", "a_hat")]], 1)
     nw = W0.shape[1]
-    if spec.form == "A":
-        q_names = ", ".join(model.configuration)
+    q_names = ", ".join(model.state_names)
+    if spec.is_form_a:
         q_doc = f"the measured configuration ({q_names}; the spec's units, m and rad)"
         u_doc = (f"the measured velocities ({', '.join(model.velocities)}; m/s, rad/s)"
                  + ("" if dyn else ", unused by the kinematic law (may be NULL)"))
     else:
-        q_names = ", ".join(f"x{i + 1}" for i in range(n))
         q_doc = "the measured chained state x (the spec's units)"
         u_doc = "unused (form B; may be NULL)"
     if dyn:
         input_doc = (f"the torques ({', '.join(model.inputs)}; N m)"
                      + (" after model.input_limits" if L.n_tau_lim else ""))
-    elif spec.form == "A":
+    elif spec.is_form_a:
         input_doc = (f"the velocities ({', '.join(model.velocities)}; m/s, rad/s) u = T(q) eta"
                      + (" after model.velocity_limits" if L.n_u_lim else ""))
     else:
