@@ -482,11 +482,12 @@ def controller(spec, law: str | None = None, backend: str | None = None, artifac
     >>> ctrl = chainsym.controller(spec, law="adaptive")     # doctest: +SKIP
     >>> tau = ctrl.step(0.0, q, u)     # (m, 2) torques over ctrl.period  # doctest: +SKIP
     """
-    from .model.vocabulary import require_law
+    from .model.vocabulary import has_dynamics, require_law
     from .runtime.controller import Controller
     if isinstance(spec, (str, os.PathLike)):
         spec = load_spec(spec)
-    law = require_law(spec.form, spec.controller.law if law is None else law, "law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "law",
+                      has_dynamics(spec.model))
     if artifact is None:
         if backend is None:
             from .artifacts.compiler import find_compiler

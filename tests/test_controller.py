@@ -177,3 +177,44 @@ def test_the_network_block_acts_on_the_controllers_exchanges(build):
     assert c1.links(1, step=int(round(5.0 / c1.period)))[2] == 1.0
     assert c1.links(0, step=int(round(5.0 / c1.period)))[2] == 0.0
     assert c1.links(0, step=0)[2] == 1.0
+
+
+def _kinematic_only(text: str) -> str:
+    """The paper spec without model.dynamics (and what only the dynamic laws read)."""
+    out, skip = [], False
+    for line in text.splitlines():
+        if line.startswith("  dynamics:"):
+            skip = True
+            continue
+        if skip and line.startswith("    "):
+            continue
+        skip = False
+        if line.strip().startswith(("inertia_parameters", "K:", "Gamma:", "a_hat0:", "a_bar:",
+                                    "gamma_a:")):
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def test_a_spec_without_dynamics_runs_the_kinematic_law_and_refuses_the_others(paper_spec,
+                                                                              build):
+    import chainsym
+    from conftest import PAPER
+    spec = chainsym.load_spec(_kinematic_only(PAPER.read_text()))
+    assert not getattr(spec.model, "dynamics_given", True)
+    art = build(spec)
+    for law in ("adaptive", "robust"):
+        with pytest.raises(chainsym.SpecError, match=rf"^law: the {law} law needs the "
+                           r"robot's dynamics.*\(fix: use the kinematic law"):
+            chainsym.controller(spec, law=law, artifact=art)
+        from chainsym.runtime.controller import Controller
+        with pytest.raises(chainsym.SpecError, match=r"^law: .*model\.dynamics"):
+            Controller(spec, law, art)
+    # the kinematic law does not read the dynamics: the same inputs as the full spec's
+    ctrl = chainsym.controller(spec, law="kinematic", artifact=art)
+    full = chainsym.controller(paper_spec, law="kinematic", artifact=build(paper_spec))
+    q = spec.agents.init
+    for k in range(3):
+        u = ctrl.step(k * ctrl.period, q)
+        np.testing.assert_allclose(u, full.step(k * full.period, q), rtol=1e-12, atol=1e-12)
+        assert u.shape == (spec.m, 2) and np.abs(u).max() > 1.0

@@ -160,3 +160,25 @@ def test_c_name():
     assert c_name("paper-unicycle") == "paper_unicycle"
     assert c_name("4wd robot") == "c_4wd_robot"
     assert c_name("int") == "c_int"
+
+
+def test_export_of_a_spec_without_dynamics_refuses_the_dynamic_laws(tmp_path, gen_root):
+    """A kinematic-only form-A spec: --law adaptive is a one-line spec error (exit 2) naming
+    --law and the missing model.dynamics; the kinematic law exports."""
+    from conftest import cli, cli_env, one_line
+    from test_controller import _kinematic_only
+    spec = tmp_path / "kin.yaml"
+    spec.write_text(_kinematic_only(PAPER.read_text()))
+    env = cli_env(gen_root)
+    for law in ("adaptive", "robust"):
+        r = cli("export", spec, "--law", law, "--out", tmp_path / law, env=env)
+        assert r.returncode == 2, r.stderr
+        line = one_line(r.stderr)
+        assert line.startswith(f"chainsym: spec error: --law: the {law} law needs the "
+                               "robot's dynamics"), line
+        assert "model.dynamics" in line and "(fix: use the kinematic law" in line
+        assert not (tmp_path / law).exists()
+    r = cli("export", spec, "--law", "kinematic", "--out", tmp_path / "kin", env=env)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "kin" / "paper_unicycle_controller.h").is_file()
+    assert (tmp_path / "kin" / "vectors.txt").stat().st_size > 0

@@ -38,8 +38,8 @@ def cmd_cosim(args) -> int:
     spec = _overrides(spec, args)
     law = args.law or spec.controller.law
     from ..cosim.plant import check_supported, import_mujoco
-    from ..model.vocabulary import require_law
-    require_law(spec.form, law, "--law")
+    from ..model.vocabulary import has_dynamics, require_law
+    require_law(spec.form, law, "--law", has_dynamics(spec.model))
     check_supported(spec, law)
     import_mujoco()
     art = build_artifact(spec, "compiled")

@@ -19,13 +19,14 @@ def cosim(spec, law: str | None = None, out: Path | None = None, artifact=None,
     """Run ``spec`` under ``law`` on MuJoCo and write the results folder ``out`` (default
     results/<spec>/<law>-mujoco); returns {"folder", "summary" (the summary.json document),
     "data"}. Raises SpecError, BuildError (MuJoCo missing), OutputError."""
-    from ..model.vocabulary import require_law
+    from ..model.vocabulary import has_dynamics, require_law
     from ..pipeline import build, simulate
     from ..report.plots import plot_context, write_plots
     from ..report.results import check_destination, write_results
     from ..runtime.summary import summarise
     from ..runtime.controller import Controller
-    law = require_law(spec.form, spec.controller.law if law is None else law, "--law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "--law",
+                      has_dynamics(spec.model))
     check_supported(spec, law)
     import_mujoco()
     out = Path(out) if out is not None else Path("results") / spec.name / f"{law}-mujoco"

@@ -77,11 +77,12 @@ def export(spec, out, law: str | None = None) -> dict:
     returns {"folder", "name", "files", "vectors", "law"}. Raises SpecError (a law the
     spec's form has not), BuildError, OutputError (a destination it may not replace)."""
     from ..codegen.functions import emit
-    from ..model.vocabulary import require_law
+    from ..model.vocabulary import has_dynamics, require_law
     from ..pipeline import build, derive
     from .functions import agent_functions
     from .vectors import as_text, record
-    law = require_law(spec.form, spec.controller.law if law is None else law, "--law")
+    law = require_law(spec.form, spec.controller.law if law is None else law, "--law",
+                      has_dynamics(spec.model))
     out = Path(out)
     check_export_destination(out)
     em = emit(derive(spec))

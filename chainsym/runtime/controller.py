@@ -117,6 +117,8 @@ class Controller:
     """
 
     def __init__(self, spec: Spec, law: str, artifact: Artifact):
+        from ..model.vocabulary import has_dynamics, require_law
+        require_law(spec.form, law, "law", has_dynamics(spec.model))
         self.spec, self.law, self.artifact = spec, law, artifact
         man = artifact.manifest
         self.L = L = man.layout(law)
