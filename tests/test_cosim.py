@@ -46,6 +46,30 @@ def test_the_mujoco_robot_answers_torques_as_the_model_says():
         assert np.abs(fleet.slip()[:, 0]).max() < 1e-3
 
 
+def test_the_mujoco_robot_rolls_without_slip_below_its_traction():
+    """A torque under the traction mu (m g / 2) R, reversed every 0.2 s, keeps the wheels
+    rolling (the chassis' mass sits at the floor, so wheel torques do not pitch it onto a
+    caster and lift the wheels); above the traction they spin."""
+    from chainsym.cosim.plant import MujocoFleet
+    spec = _spec()
+    q0 = np.column_stack([3.0 * np.arange(5.0), np.zeros(5), np.zeros(5)])
+    fleet = MujocoFleet(spec, q0, np.zeros((5, 2)), 1e-3)
+    mass, _, R, _ = spec.agents.parameters.T
+    traction = 0.8 * mass * 9.81 / 2 * R                    # 1.57 .. 2.35 N m
+    worst = {}
+    for share in (0.75, 1.5):
+        fleet.place(q0, None)
+        worst[share] = np.zeros(5)
+        for k in range(600):
+            sign = 1.0 if (k // 200) % 2 == 0 else -1.0
+            fleet.apply(sign * share * np.column_stack([traction, traction]))
+            assert fleet.advance()
+            worst[share] = np.maximum(worst[share], np.abs(fleet.slip()[:, 1:]).max(axis=1))
+        assert np.all(np.isfinite(fleet.measure()[0]))
+    assert worst[0.75].max() < 0.25, worst[0.75]          # rolling (contact creep only)
+    assert worst[1.5].min() > 5.0, worst[1.5]              # spinning
+
+
 @pytest.mark.slow
 def test_cosim_writes_a_results_folder_and_says_what_failed(tmp_path, gen_root):
     out = tmp_path / "mj"

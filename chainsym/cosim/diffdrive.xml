@@ -1,9 +1,13 @@
 <!-- chainsym cosim: the differential-drive robot of the paper, one body per robot.
      $name, $x, $y, $z, $yaw (rad -> deg given), $mass, $ixx, $iyy, $izz, $R, $L, $mw,
-     $iw, $bx, $by, $bz, $rc, $cx, $cz filled per robot (chainsym/cosim/mujoco_plant.py). -->
+     $iw, $bx, $by, $bz, $rc, $cx, $cz, $comz filled per robot (chainsym/cosim/plant.py).
+     The chassis' mass sits at the floor ($comz = -R below the axle): the ground force of a
+     wheel torque then passes through it and the torques do not pitch the chassis (the
+     planar model has no pitch); with it at the axle the chassis rocked onto a caster within
+     0.16 s at 1.5 N m, lifting the wheels, which then spun freely. -->
 <body name="$name" pos="$x $y $z" euler="0 0 $yaw_deg">
   <freejoint name="${name}_root"/>
-  <inertial pos="0 0 0" mass="$mass" diaginertia="$ixx $iyy $izz"/>
+  <inertial pos="0 0 $comz" mass="$mass" diaginertia="$ixx $iyy $izz"/>
   <geom name="${name}_chassis" type="box" size="$bx $by $bz" mass="0" contype="0"
         conaffinity="0" rgba="$rgba"/>
   <geom name="${name}_caster_f" type="sphere" size="$rc" pos="$cx 0 $cz" mass="0"

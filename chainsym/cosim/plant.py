@@ -27,6 +27,9 @@ from ..errors import BuildError, SpecError
 HERE = Path(__file__).resolve().parent
 WHEEL_MASS_FRACTION = 0.01      # each wheel's share of the robot's mass in the template
 GRAVITY = 9.81
+COM_HEIGHT = 0.0                # m: the chassis' centre of mass above the floor (diffdrive.xml)
+CASTER_GAP = 0.002               # m between a caster and the floor at rest
+SOLREF = 0.002                  # s: the contacts' time constant (at least 4 MuJoCo steps)
 
 
 def import_mujoco():
@@ -105,15 +108,15 @@ def template_xml(spec, q0: np.ndarray, timestep: float) -> str:
         rc = 0.4 * R
         robots.append(body.substitute(
             name=name, x=q0[j, 0], y=q0[j, 1], z=R, yaw_deg=math.degrees(q0[j, 2]),
-            mass=mc, ixx=izz / 2, iyy=izz / 2, izz=izz, R=R, L=L, mw=mw, iw=iw,
-            bx=0.6 * L, by=0.8 * L, bz=0.3 * R, rc=rc, cx=0.5 * L, cz=-(R - rc) + 0.002,
+            mass=mc, comz=COM_HEIGHT - R, ixx=izz / 2, iyy=izz / 2, izz=izz, R=R, L=L, mw=mw, iw=iw,
+            bx=0.6 * L, by=0.8 * L, bz=0.3 * R, rc=rc, cx=0.5 * L, cz=-(R - rc) + CASTER_GAP,
             ww=0.15 * R, mu=st.friction, rgba=colours[j % len(colours)]))
         acts += [f'    <motor name="{name}_tau{k + 1}" joint="{name}_wheel_{side}" gear="1"'
                  f'{rng[k]}/>' for k, side in enumerate("rl")]
     world = Template((HERE / "world.xml").read_text())
     # contacts as stiff as the step allows (MuJoCo wants solref >= 2 timesteps)
     return world.substitute(spec=spec.name, mu=st.friction, timestep=timestep,
-                            solref=max(4 * timestep, 0.002),
+                            solref=max(4 * timestep, SOLREF),
                             half=max(5.0, 3 * span + 5.0), robots="\n".join(robots),
                             actuators="\n".join(acts))
 
