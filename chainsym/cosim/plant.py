@@ -108,7 +108,8 @@ def template_xml(spec, q0: np.ndarray, timestep: float) -> str:
         rc = 0.4 * R
         robots.append(body.substitute(
             name=name, x=q0[j, 0], y=q0[j, 1], z=R, yaw_deg=math.degrees(q0[j, 2]),
-            mass=mc, comz=COM_HEIGHT - R, ixx=izz / 2, iyy=izz / 2, izz=izz, R=R, L=L, mw=mw, iw=iw,
+            mass=mc, comz=COM_HEIGHT - R, ixx=izz / 2, iyy=izz / 2, izz=izz, R=R, L=L,
+            mw=mw, iw=iw,
             bx=0.6 * L, by=0.8 * L, bz=0.3 * R, rc=rc, cx=0.5 * L, cz=-(R - rc) + CASTER_GAP,
             ww=0.15 * R, mu=st.friction, rgba=colours[j % len(colours)]))
         acts += [f'    <motor name="{name}_tau{k + 1}" joint="{name}_wheel_{side}" gear="1"'
