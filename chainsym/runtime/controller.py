@@ -219,47 +219,56 @@ class Controller:
         """
         k = self._k
         expect = k * self.period
-        if not abs(float(t) - expect) <= 1e-9 * max(1.0, abs(expect)):
-            raise SpecError("t", f"the controller is at t = {expect:.9g} s (period {k}), got "
-                            f"t = {float(t):.9g} s", "step once per period at t = k * "
-                            "ctrl.period, or call ctrl.reset() to start again at t = 0")
-        m, L = self.m, self.L
-        q = _f64(q, (m, L.nq), "q")
-        if self.dynamic:
-            if u is None:
-                raise SpecError("u", f"the {self.law} law needs the measured velocities",
-                                "pass u, an (m, 2) array of the robots' velocities")
-            u = _f64(u, (m, 2), "u")
+        q, u = self._measured(t, q, u, expect)
         self._use_graph(self.net.graph_at(k) if self.net is not None else 0)
         xd, xdd = self.leader(expect)
         if self._nx is not None:
             self._nx.put_leader(k, 0, xd, xdd)
-        out = np.zeros((m, 2))
-        if m:
-            S = self._state(q, u, self._w)
-            zero = np.zeros((m, L.n))
-            core, C, G = self._core, self.C, self._G
-            Z = core.call("pre", S, zero, zero, expect, C, G)
-            E = self._exchange(k, 0, Z, xd)
-            ZD = ED = zero
-            if self.dynamic:
-                ZD = core.call("mid", S, E, zero, expect, C, G)
-                ED = self._exchange(k, 1, ZD, xdd)
-                self._zd = ZD
-            self._z = Z
-            o = core.call("out", S, E, ED, expect, C, G)
-            self._o = o
-            out = o[:, L.slot("out", self._out_entry())]
-            if not np.all(np.isfinite(out)):
-                bad = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
-                raise SimulationError(f"the {self.law} law gives a non-finite input for "
-                                      f"agent {self.spec.agents.names[bad]} at t = "
-                                      f"{expect:.6g} s", "check the measurements and eps")
-            G_ = self._graphs[self._gi]
-            D = np.asarray(G_.scipy().sum(axis=1)).ravel() + G_.b
-            self._w = self._advance(q, u, self._w, Z, E, ZD, ED, expect, D)
+        out = self._period(k, expect, q, u, xd, xdd) if self.m else np.zeros((self.m, 2))
         self._sd = self._leader_step(self._sd, expect)
         self._k = k + 1
+        return out
+
+    def _measured(self, t, q, u, expect: float):
+        """q, u checked against the contract (the period's time, shapes, finite)."""
+        if not abs(float(t) - expect) <= 1e-9 * max(1.0, abs(expect)):
+            raise SpecError("t", f"the controller is at t = {expect:.9g} s (period "
+                            f"{self._k}), got t = {float(t):.9g} s", "step once per period "
+                            "at t = k * ctrl.period, or call ctrl.reset() to start again at "
+                            "t = 0")
+        q = _f64(q, (self.m, self.L.nq), "q")
+        if self.dynamic:
+            if u is None:
+                raise SpecError("u", f"the {self.law} law needs the measured velocities",
+                                "pass u, an (m, 2) array of the robots' velocities")
+            u = _f64(u, (self.m, 2), "u")
+        return q, u
+
+    def _period(self, k: int, t: float, q, u, xd, xdd) -> np.ndarray:
+        """Period k of the team: the exchanges, the input to hold, (beta, a_hat) advanced."""
+        m, L = self.m, self.L
+        S = self._state(q, u, self._w)
+        zero = np.zeros((m, L.n))
+        core, C, G = self._core, self.C, self._G
+        Z = core.call("pre", S, zero, zero, t, C, G)
+        E = self._exchange(k, 0, Z, xd)
+        ZD = ED = zero
+        if self.dynamic:
+            ZD = core.call("mid", S, E, zero, t, C, G)
+            ED = self._exchange(k, 1, ZD, xdd)
+            self._zd = ZD
+        self._z = Z
+        o = core.call("out", S, E, ED, t, C, G)
+        self._o = o
+        out = o[:, L.slot("out", self._out_entry())]
+        if not np.all(np.isfinite(out)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+            raise SimulationError(f"the {self.law} law gives a non-finite input for "
+                                  f"agent {self.spec.agents.names[bad]} at t = "
+                                  f"{t:.6g} s", "check the measurements and eps")
+        G_ = self._graphs[self._gi]
+        D = np.asarray(G_.scipy().sum(axis=1)).ravel() + G_.b
+        self._w = self._advance(q, u, self._w, Z, E, ZD, ED, t, D)
         return out
 
     def agent(self, j: int | str) -> Agent:
