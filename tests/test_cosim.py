@@ -19,6 +19,16 @@ mujoco = pytest.importorskip("mujoco", reason="mujoco is not installed (pip inst
                                               "'chainsym[cosim]'; make setup does)")
 
 
+#: the paper team in a regime its robots can follow (README, "On MuJoCo"): eps 1.0, the
+#: robots at half the paper's distances from the leader, from rest, the torques limited to
+#: 1.5 N m (below every robot's traction at friction 0.8, 1.57 .. 2.35 N m)
+FEASIBLE = {"controller.eps": 1.0, "simulation.initial_velocity": "rest",
+            "model.input_limits": {"tau1": [-1.5, 1.5], "tau2": [-1.5, 1.5]},
+            "team.agents.r1.q0": [-0.5, 0.25, 0.3], "team.agents.r2.q0": [0.4, -0.45, -0.4],
+            "team.agents.r3.q0": [0.6, 0.5, 0.6], "team.agents.r4.q0": [-0.3, -0.6, -0.2],
+            "team.agents.r5.q0": [0.15, 0.7, 0.1], "controller.law": "adaptive"}
+
+
 def _spec(extra: str = ""):
     import chainsym
     return chainsym.load_spec(PAPER.read_text() + "\nplant: {mujoco: {friction: 0.8}}\n"
@@ -124,3 +134,77 @@ def test_cosim_refuses_what_it_cannot_run(tmp_path):
         check_supported(_spec(), "kinematic")
     with pytest.raises(SpecError, match="^plant.mujoco: chainsym cosim runs planar"):
         check_supported(chainsym.load_spec(ROOT / "specs" / "chained4.yaml"), "kinematic")
+
+
+def test_the_paper_command_says_why_it_cannot_track(tmp_path, gen_root):
+    """The paper spec as it is: its adaptive law asks hundreds of N m from the first period,
+    the wheels spin and the run stops; the summary says so, the exit status is 3."""
+    out = tmp_path / "mj"
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root), MUJOCO_GL="egl")
+    r = subprocess.run([sys.executable, "-m", "chainsym", "cosim", str(PAPER), "--plant",
+                        "mujoco", "--law", "adaptive", "--t-final", "0.08", "--out", str(out),
+                        "--no-plots"], capture_output=True, text=True, cwd=tmp_path, env=env,
+                       timeout=600)
+    assert r.returncode == 3, r.stderr
+    assert "Traceback" not in r.stderr and "does not track" in r.stdout
+    c = json.loads((out / "summary.json").read_text())["cosim"]
+    assert not c["complete"] and not c["tracks"]
+    fails = " ".join(c["assumptions_failed"])
+    assert "stopped early" in fails and "friction 0.8" in fails and "wheels spin" in fails
+    peak = max(a["peak_torque_reference"] for a in c["agents"].values())
+    assert peak > 100 * max(a["traction_torque"] for a in c["agents"].values())
+
+
+def test_the_cosim_loop_on_chainsyms_model_follows_simulate_to_the_holds_order(tmp_path,
+                                                                            gen_root):
+    """--plant model: the same loop on chainsym's own robot model. At 5 kHz the held law
+    follows simulate over the first 30 ms (O(dt)); at the paper's own 1 kHz the hold loses
+    the paper team's transient (what MuJoCo then meets too)."""
+    import chainsym
+    from chainsym.cosim import cosim
+    from chainsym.artifacts.cache import generate
+    TMP = tmp_path
+    gaps = {}
+    for dt in (2e-4, 1e-4):
+        spec = chainsym.load_spec(PAPER).with_simulation(t_final=0.03, dt=dt, record_every=1)
+        art = generate(spec, root=gen_root)
+        r = cosim(spec, "adaptive", out=TMP / f"model-{dt:g}", artifact=art,
+                  plots=False, plant="model")
+        ref = chainsym.simulate(spec, "adaptive", artifact=art).data
+        assert r["summary"]["cosim"]["complete"]
+        gaps[dt] = float(np.abs(r["data"]["q"] - ref["q"]).max())
+    assert gaps[2e-4] < 0.02 and 1.6 < gaps[2e-4] / gaps[1e-4] < 3.5, gaps
+    spec = chainsym.load_spec(PAPER).with_simulation(t_final=0.12, dt=1e-3, record_every=1)
+    r = cosim(spec, "adaptive", out=TMP / "model-1ms", artifact=generate(spec, root=gen_root),
+              plots=False, plant="model")
+    c = r["summary"]["cosim"]
+    assert not c["complete"] and "non-finite" in c["assumptions_failed"][0]
+
+
+def test_low_friction_is_reported_as_a_failed_assumption(tmp_path, gen_root):
+    """At friction 0.05 a wheel passes on about 0.12 N m: the 1.5 N m the law asks spin the
+    wheels, and the summary says both."""
+    import chainsym
+    from chainsym.cosim import cosim
+    from chainsym.artifacts.cache import generate
+    spec = chainsym.load_spec(PAPER.read_text() + "\nplant: {mujoco: {friction: 0.05}}\n")
+    spec = spec.with_values({**FEASIBLE, "simulation.t_final": 0.4})
+    r = cosim(spec, "adaptive", out=tmp_path / "low", artifact=generate(spec, root=gen_root),
+              plots=False)
+    c = r["summary"]["cosim"]
+    assert c["friction"] == 0.05 and c["complete"]
+    fails = " ".join(c["assumptions_failed"])
+    assert "more than the 0.123 N m the contact can pass on at friction 0.05" in fails, fails
+    assert "wheels spin" in fails
+    assert max(a["peak_longitudinal_slip"] for a in c["agents"].values()) > 0.5
+    assert all(t in r["summary"]["warnings"] for t in c["assumptions_failed"])
+
+
+def test_bad_set_values_are_spec_errors(tmp_path, gen_root):
+    from conftest import cli, cli_env, one_line
+    env = cli_env(gen_root)
+    r = cli("cosim", PAPER, "--set", "controller.eps", "--out", tmp_path / "x", env=env)
+    assert r.returncode == 2
+    assert one_line(r.stderr).startswith("chainsym: spec error: --set: expected PATH=VALUE")
+    r = cli("cosim", PAPER, "--set", "controller.epsilon=1", "--out", tmp_path / "x", env=env)
+    assert r.returncode == 2 and "controller.epsilon" in one_line(r.stderr)

@@ -142,7 +142,7 @@ def _write(spec, law, out, artifact, ref, ctrl, fleet, plots, run):
     def draw(folder: Path):
         made = write_plots(data, summary.inertia_parameters, folder, list(spec.agents.names),
                            law, spec.form, plot_context(spec, law)) if plots and n > 1 else []
-        frame = fleet.render(folder / "mujoco-frame.png")
+        frame = fleet.render(folder / "mujoco-frame.png") if plots else None
         return made + ([frame] if frame is not None else [])
     folder = write_results(out, data, doc, draw, agents=summary.agent_arrays())
     return {"folder": folder, "summary": doc, "data": data}
