@@ -21,12 +21,14 @@ mujoco = pytest.importorskip("mujoco", reason="mujoco is not installed (pip inst
 
 #: the paper team in a regime its robots can follow (README, "On MuJoCo"): eps 1.0, the
 #: robots at half the paper's distances from the leader, from rest, the torques limited to
-#: 1.5 N m (below every robot's traction at friction 0.8, 1.57 .. 2.35 N m)
+#: 1.5 N m (below every robot's traction at friction 0.8, 1.57 .. 2.35 N m), delta fixed at
+#: its value over the paper's 20 s (auto would shrink it with a shorter run)
 FEASIBLE = {"controller.eps": 1.0, "simulation.initial_velocity": "rest",
             "model.input_limits": {"tau1": [-1.5, 1.5], "tau2": [-1.5, 1.5]},
             "team.agents.r1.q0": [-0.5, 0.25, 0.3], "team.agents.r2.q0": [0.4, -0.45, -0.4],
             "team.agents.r3.q0": [0.6, 0.5, 0.6], "team.agents.r4.q0": [-0.3, -0.6, -0.2],
-            "team.agents.r5.q0": [0.15, 0.7, 0.1], "controller.law": "adaptive"}
+            "team.agents.r5.q0": [0.15, 0.7, 0.1], "controller.law": "adaptive",
+            "controller.delta": [0.7215, 1.4, 1.12]}
 
 
 def _spec(extra: str = ""):
@@ -208,3 +210,29 @@ def test_bad_set_values_are_spec_errors(tmp_path, gen_root):
     assert one_line(r.stderr).startswith("chainsym: spec error: --set: expected PATH=VALUE")
     r = cli("cosim", PAPER, "--set", "controller.epsilon=1", "--out", tmp_path / "x", env=env)
     assert r.returncode == 2 and "controller.epsilon" in one_line(r.stderr)
+
+
+@pytest.mark.slow
+def test_the_paper_team_tracks_on_mujoco_where_its_robots_can_follow(tmp_path, gen_root):
+    """FEASIBLE over 6 s at the spec's 1 kHz: the torques stay within the motors' 1.5 N m
+    (below the traction), the wheels roll, and z - x_d falls from 1.49 to below 0.2, as on
+    chainsym's own plant; the frame and the animation are written."""
+    import chainsym
+    from chainsym.cosim import cosim
+    from chainsym.artifacts.cache import generate
+    spec = _spec().with_values({**FEASIBLE, "simulation.t_final": 6.0})
+    r = cosim(spec, "adaptive", out=tmp_path / "mj", artifact=generate(spec, root=gen_root))
+    c = r["summary"]["cosim"]
+    assert c["complete"] and c["tracks"], c["assumptions_failed"]
+    assert c["z_error"]["initial"] > 1.0 and c["z_error"]["final"] < 0.2, c["z_error"]
+    assert c["z_error"]["final_reference"] < 0.2
+    for a in c["agents"].values():
+        assert a["peak_torque"] <= 1.5 + 1e-9 and a["traction_torque"] > 1.5
+        assert a["peak_lateral_slip"] < 0.05 and a["peak_longitudinal_slip"] < 0.5
+    assert c["assumptions_failed"] == []
+    assert (tmp_path / "mj" / "paths.png").is_file()
+    env = dict(os.environ, CHAINSYM_GENERATED=str(gen_root), MUJOCO_GL="egl")
+    a = subprocess.run([sys.executable, "-m", "chainsym", "animate", str(tmp_path / "mj"),
+                        "--frames", "4", "--out", str(tmp_path / "a.gif")],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert a.returncode == 0, a.stderr
