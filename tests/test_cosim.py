@@ -15,6 +15,7 @@ import pytest
 
 from conftest import PAPER, ROOT
 
+os.environ.setdefault("MUJOCO_GL", "egl")      # off-screen frames, as chainsym cosim sets it
 mujoco = pytest.importorskip("mujoco", reason="mujoco is not installed (pip install "
                                               "'chainsym[cosim]'; make setup does)")
 
