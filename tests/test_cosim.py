@@ -237,3 +237,22 @@ def test_the_paper_team_tracks_on_mujoco_where_its_robots_can_follow(tmp_path, g
                         "--frames", "4", "--out", str(tmp_path / "a.gif")],
                        capture_output=True, text=True, env=env, timeout=300)
     assert a.returncode == 0, a.stderr
+
+
+def test_mujoco_and_chainsyms_model_agree_in_the_loop(tmp_path, gen_root):
+    """FEASIBLE over 0.5 s: the same loop on MuJoCo and on chainsym's model of the robot
+    gives the same poses and velocities to the template's 1 % wheel masses and the contact's
+    creep (measured q, u, signs and the torque mapping agree in closed loop)."""
+    from chainsym.cosim import cosim
+    from chainsym.artifacts.cache import generate
+    spec = _spec().with_values({**FEASIBLE, "simulation.t_final": 0.5,
+                                "simulation.record_every": 10})
+    art = generate(spec, root=gen_root)
+    runs = {p: cosim(spec, "adaptive", out=tmp_path / p, artifact=art, plots=False,
+                     plant=p)["data"] for p in ("mujoco", "model")}
+    mj, mo = runs["mujoco"], runs["model"]
+    assert mj["q"].shape == mo["q"].shape and len(mj["t"]) == 51
+    moved = float(np.abs(mo["q"][-1] - mo["q"][0]).max())
+    assert moved > 0.05                                       # the robots did move
+    assert float(np.abs(mj["q"] - mo["q"]).max()) < 0.02 * moved       # 0.5 % measured
+    assert float(np.abs(mj["u"] - mo["u"]).max()) < 0.03 * float(np.abs(mo["u"]).max())
