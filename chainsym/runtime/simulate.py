@@ -166,6 +166,7 @@ def _check_dt(res: SimulationResult, spec, law, threads, latch) -> SimulationRes
 
 def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
               latch: SignalLatch, nudge: bool = False) -> SimulationResult:
+    """Set the run up, advise before it, run the loop, advise after it and summarise."""
     if not 1 <= int(threads) <= max_threads():
         raise SpecError("threads", f"must be between 1 and {max_threads()} (the usable "
                         f"cores times {THREADS_PER_CORE}), got {threads}",
@@ -174,26 +175,8 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     require_law(spec.form, law, "law", getattr(spec.model, "dynamics_given", True))
     run = _set_up(spec, law, backend, artifact, threads, latch)
     stiff = _stiffness(run)
-    advice = [a for a in (stiff.advice(),) if a is not None]
-    res = _first_outputs(run)
-    if nudge:                             # --check-dt's rounding run: one ulp up
-        run.S[:] = np.nextafter(run.S, np.inf)
-        res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
-    if res.status == OK and spec.m:
-        turn = _beta_rate(run.artifact, run.fns, spec, run.L, run.graph, run.S, run.C,
-                          run.glob, run.out, run.xd_out)
-        advice += [a for a in (turn_rate_advice(turn, run.dt, spec.simulation.t_final),)
-                   if a is not None]
+    advice, watch = _start(run, stiff, nudge)
     rec = Record(run)
-    if res.status != OK:
-        raise SimulationError("the initial state gives a non-finite control",
-                              "check the initial states and eps")
-    watch = _closed_loop(run)
-    if watch is not None:
-        first = watch.at(0)
-        if first is not None and first.beyond:
-            advice.append(_closed_loop_advice(run, first))
-        advice += transient_advice(run, watch)
     rec.take(0, 0)
     stop, wall = _loop(run, rec, latch, _progress(spec.simulation.steps, quiet,
                                                   progress_stream), watch)
@@ -201,19 +184,7 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
     run.eng = None        # the engine's work array and copies go before the checks that follow
     data = rec.data if stop.complete else {k: v[:rec.done_k + 1] for k, v in rec.data.items()}
     artifact = run.artifact
-    beta_step, beta_t = _beta_steps(run, _before_failure(data, stop)) if spec.m else (0.0, 0.0)
-    late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
-    if late is not None and not any(a.cause == "turn rate" for a in advice):
-        advice.append(late)
-    if watch is not None and watch.peak is not None and watch.peak.beyond and \
-            not any(a.cause == "closed loop" for a in advice):
-        advice.append(_closed_loop_advice(run, watch.peak))    # passed later, and went on
-    extra = ()
-    if watch is not None:
-        cause = watch.onset or (watch.peak if watch.peak is not None and watch.peak.beyond
-                                else None)
-        extra = () if cause is None else (cause.step_that_holds(),)
-    advice, one_dt = unify_steps(advice, run.dt, spec.simulation.t_final, extra)
+    beta_step, advice, one_dt = _advice_after(run, watch, advice, data, stop)
     delta, steps_done = run.delta, rec.steps_done
     closed_loop = None if watch is None else watch.to_dict()
     _release(run)         # the loop's arrays go before the summary's temporaries come
@@ -228,6 +199,54 @@ def _simulate(spec, law, backend, artifact, threads, quiet, progress_stream,
                               f"{spec.m} agents", "raise --record-every or "
                               "simulation.record_every, or lower --t-final") from None
     return SimulationResult(data, summary, stop, stiff, artifact, advice, one_dt)
+
+
+def _start(run: _Run, stiff, nudge: bool):
+    """The outputs at t = 0 (one ulp up for --check-dt's rounding run) and the advice they
+    give before the loop (stiffness, beta's turn rate, the closed loop, the transient);
+    returns the advice and the closed-loop checks."""
+    spec = run.spec
+    advice = [a for a in (stiff.advice(),) if a is not None]
+    res = _first_outputs(run)
+    if nudge:                             # --check-dt's rounding run: one ulp up
+        run.S[:] = np.nextafter(run.S, np.inf)
+        res = run.eng.run(0, 0, run.S, run.sd, run.out, run.xd_out, run.xd_max)
+    if res.status == OK and spec.m:
+        turn = _beta_rate(run.artifact, run.fns, spec, run.L, run.graph, run.S, run.C,
+                          run.glob, run.out, run.xd_out)
+        advice += [a for a in (turn_rate_advice(turn, run.dt, spec.simulation.t_final),)
+                   if a is not None]
+    if res.status != OK:
+        raise SimulationError("the initial state gives a non-finite control",
+                              "check the initial states and eps")
+    watch = _closed_loop(run)
+    if watch is not None:
+        first = watch.at(0)
+        if first is not None and first.beyond:
+            advice.append(_closed_loop_advice(run, first))
+        advice += transient_advice(run, watch)
+    return advice, watch
+
+
+def _advice_after(run: _Run, watch, advice, data, stop):
+    """The advice the loop adds (beta's largest step, a closed loop that passed RK4's
+    boundary later), merged into one proposed step; returns beta's largest step, the advice
+    and that step."""
+    spec = run.spec
+    beta_step, beta_t = _beta_steps(run, _before_failure(data, stop)) if spec.m else (0.0, 0.0)
+    late = turn_step_advice(beta_step / run.dt, run.dt, beta_t)
+    if late is not None and not any(a.cause == "turn rate" for a in advice):
+        advice.append(late)
+    if watch is not None and watch.peak is not None and watch.peak.beyond and \
+            not any(a.cause == "closed loop" for a in advice):
+        advice.append(_closed_loop_advice(run, watch.peak))    # passed later, and went on
+    extra = ()
+    if watch is not None:
+        cause = watch.onset or (watch.peak if watch.peak is not None and watch.peak.beyond
+                                else None)
+        extra = () if cause is None else (cause.step_that_holds(),)
+    advice, one_dt = unify_steps(advice, run.dt, spec.simulation.t_final, extra)
+    return beta_step, advice, one_dt
 
 
 def _release(run: _Run) -> None:
