@@ -33,7 +33,7 @@ needs_make = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("mak
 #: parametrized cases kept out of make test's three minutes (whole functions carry
 #: @pytest.mark.slow; these are single cases of functions whose other cases stay fast)
 SLOW_CASES = {
-    "tests/test_cli.py::test_latex_has_the_laws_values_and_every_check[spec1]",
+    "tests/integration/test_cli.py::test_latex_has_the_laws_values_and_every_check[spec1]",
 }
 
 

@@ -25,7 +25,7 @@ from chainsym import cli
 from chainsym.errors import SpecError
 from chainsym.specfile import load_spec
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]
 CATALOGUE = HERE / "catalogue"
 FILES = sorted(CATALOGUE.glob("*.yaml"))
 NAME_RE = re.compile(r"^\d\d-[a-z0-9-]+\.yaml$")

@@ -50,7 +50,7 @@ from chainsym.specfile.schema import build_spec
 from chainsym.specfile.yamlsafe import Located
 import chainsym.derivation.dynamics  # noqa: F401  (imported lazily by the loader: import it now)
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SPEC_TEXTS = {p.stem: p.read_text() for p in sorted((ROOT / "specs").glob("*.yaml"))}
 SPEC_DATA = {name: yaml.safe_load(text) for name, text in SPEC_TEXTS.items()}
 # Warm up: modules the loader imports lazily (codecs, numpy.random, ...) are imported now,

@@ -1,7 +1,7 @@
 """Golden interface of the emitted code: function names, positional inputs/outputs and the
 state/constant layouts the runtime relies on. A change here changes the ABI between the
 generated C and the driver, so it must be deliberate: regenerate with
-CHAINSYM_UPDATE_GOLDEN=1 pytest tests/test_golden.py and review the diff.
+CHAINSYM_UPDATE_GOLDEN=1 pytest tests/golden/test_golden.py and review the diff.
 
 The generated kernel sources (kernel_<tag>.c) of the bundled specs are golden too, with the
 key-dependent prefix and the version normalised (see normalise_kernel)."""
@@ -112,7 +112,7 @@ def _compare(golden, got: str, what: str) -> None:
         diff = "".join(difflib.unified_diff(want.splitlines(True), got.splitlines(True),
                                             "golden", "generated", n=2))
         pytest.fail(f"{what} changed (update with CHAINSYM_UPDATE_GOLDEN=1 pytest "
-                    f"tests/test_golden.py and review the diff):\n{diff}")
+                    f"tests/golden/test_golden.py and review the diff):\n{diff}")
 
 
 @pytest.mark.parametrize("path", [PAPER, CHAINED4], ids=["paper-unicycle", "chained4"])

@@ -15,7 +15,7 @@ import pytest
 import yaml
 from scipy.integrate import solve_ivp
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from reference.expr import compile_expr  # noqa: E402
 from reference.group import (  # noqa: E402
     Mz_matrix, dilation, g1_field, group_exp, group_exp_jvp, group_inverse, group_product,
@@ -25,7 +25,7 @@ from reference.scenario import Scenario  # noqa: E402
 from reference.simulate import simulate  # noqa: E402
 from reference.transverse import G_matrix, transverse, transverse_factor, z_of, z_rate  # noqa: E402
 
-SPECS = pathlib.Path(__file__).resolve().parents[1] / "specs"
+SPECS = pathlib.Path(__file__).resolve().parents[2] / "specs"
 
 
 def load(name):

@@ -22,7 +22,7 @@ from chainsym.report.show import QUANTITIES, render
 from conftest import names, synthetic
 from conftest import needs_pdflatex
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -272,6 +272,6 @@ def test_readme_lists_every_quantity_of_show():
     """The README's list of `show` quantities is the one list (derivation/quantities.py)."""
     import re
     from chainsym.derivation.quantities import QUANTITIES as ALL
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     block = text.split("Quantities for `show`:", 1)[1].split(".\n", 1)[0]
     assert re.findall(r"\w+", block) == list(ALL)

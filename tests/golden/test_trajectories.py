@@ -2,7 +2,7 @@
 recorded array of a short run (the compiled backend, strict flags, one thread) against
 tests/golden/trajectories.json. A refactoring that changes one bit of one sample of any
 of them fails here; a deliberate change regenerates the file with
-CHAINSYM_UPDATE_GOLDEN=1 pytest -m slow tests/test_trajectories.py (and says why).
+CHAINSYM_UPDATE_GOLDEN=1 pytest -m slow tests/golden/test_trajectories.py (and says why).
 
 The hashes hold for the compiler target they were made on (-march=native): on another
 target the test is skipped, saying which."""

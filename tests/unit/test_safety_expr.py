@@ -35,7 +35,7 @@ from chainsym.derivation import numeric
 from chainsym.model import budget, evaluate
 from chainsym.derivation.derive import derive
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 UNICYCLE = (ROOT / "specs" / "paper-unicycle.yaml").read_text()
 STATE = 'state: ["-theta", "X*cos(theta) + Y*sin(theta)", "-X*sin(theta) + Y*cos(theta)"]'
 KIN_X = '    X: "u1*cos(theta) + P*sin(theta)"\n'

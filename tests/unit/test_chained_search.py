@@ -22,7 +22,7 @@ from chainsym.errors import SpecError
 from chainsym.model.symbols import sym
 from chainsym.pipeline import load_spec
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SPECS = ROOT / "specs"
 
 TEMPLATE = """format: chainsym/1

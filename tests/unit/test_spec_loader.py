@@ -24,7 +24,7 @@ from chainsym.model.spec import FormA, FormB
 from chainsym.model.symbols import T_SYM, sym
 from chainsym.specfile.yamlsafe import read_yaml_text
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 UNICYCLE = ROOT / "specs" / "paper-unicycle.yaml"
 CHAINED4 = ROOT / "specs" / "chained4.yaml"
 

@@ -23,7 +23,7 @@ from chainsym.runtime.agents import AgentTable, statistics
 from chainsym.runtime.graph import build_csr
 from chainsym.specfile import load_spec, load_spec_text
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: Spec.hash of the bundled specs, as chainsym computed it before teams became arrays
 BUNDLED_HASHES = {
