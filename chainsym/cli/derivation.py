@@ -183,9 +183,10 @@ def cmd_latex(args) -> int:
     checks += [(name, status != "FAIL", figure, detail)
                for name, status, figure, detail in _network_rows(spec)]
     preface, sections = spec_sections(spec, d)
+    from ..report.latex_readable import coordinates_note, readable_quantities, symbol_names
     text = latex_document(f"chainsym derivation: {spec.name}", _spec_summary(spec),
-                          d.quantities(), checks, list(d.errata), sections=sections,
-                          preface=preface)
+                          readable_quantities(d), checks, list(d.errata), sections=sections,
+                          preface=preface, names=symbol_names(d), note=coordinates_note(d))
     atomic_write(out, text)
     print(f"wrote {out}")
     if args.pdf:

@@ -59,18 +59,25 @@ class Derivation:
     def passed(self) -> bool:
         return all(c.passed for c in self.checks)
 
-    def quantities(self) -> dict[str, object]:
-        """Every quantity of ``chainsym show``, keyed by its name (form B has no dynamics)."""
+    def quantities(self, robot_coordinates: bool = False) -> dict[str, object]:
+        """Every quantity of ``chainsym show``, keyed by its name (form B has no dynamics).
+
+        By default the form-A quantities (input map, T, phi and the dynamics) are written
+        in chained coordinates x (and x') where the transform can be inverted;
+        ``robot_coordinates=True`` keeps them as derived and emitted: in the robot's
+        configuration q, its velocities u, the measured rates q' (``d<q>``) and the
+        disturbances (the LaTeX report's form, which stays short)."""
         n, x = self.n, self.x
         y = chained_symbols(n, "y")
         tr = self.transverse
         q: dict[str, object] = {}
         ct, dyn = self.chained, self.dynamics
+        in_x = ct.to_chained if ct is not None and not robot_coordinates else (lambda e: e)
         if ct is not None:
             q["chained_state"] = ct.state_map
-            q["input_map"] = ct.to_chained(ct.S)
-            q["T"] = ct.to_chained(ct.T)
-            q["phi"] = ct.to_chained(self.phi)
+            q["input_map"] = in_x(ct.S)
+            q["T"] = in_x(ct.T)
+            q["phi"] = in_x(self.phi)
         else:
             q["phi"] = self.phi
         q["group_product"] = sp.ImmutableMatrix(group.product(x, y))
@@ -85,7 +92,7 @@ class Derivation:
         q["M_z"] = simplify_matrix(self.M_z.subs(dict(zip(chained_symbols(n, "z"), self.z))))
         q["chi"] = self.chi
         if dyn is not None and ct is not None:
-            sub = velocity_to_chained(ct, dyn)
+            sub = {} if robot_coordinates else velocity_to_chained(ct, dyn)
             for name in (k for k in DYNAMIC_QUANTITIES if k != "inertia_parameters"):
                 expr = getattr(dyn, name)
                 q[name] = simplify_matrix(expr.subs(sub)) if sub else expr

@@ -17,11 +17,19 @@ budget:
 
 Both saturate at ``CAP`` and never recurse into SymPy; an expression too deep for Python's
 recursion limit counts as ``CAP``.
+
+``time_limited(seconds)`` bounds wall time where sizes cannot be estimated in advance (how
+long ``sympy.simplify`` takes on an expression of a given size varies by orders of
+magnitude): the block is interrupted with ``OverTime`` when its time is up.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
+import time
 from typing import Iterable
 
 import sympy as sp
@@ -142,3 +150,43 @@ def largest(exprs: Iterable[sp.Basic]) -> tuple[int, float, float]:
 def count(value: float) -> str:
     """A size for messages: ``47,905`` or ``2.3e+09``."""
     return f"{value:,.0f}" if value < 1e7 else f"{value:.2g}"
+
+
+class OverTime(Exception):
+    """Raised inside ``time_limited`` when its seconds are up (caught by its caller)."""
+
+
+@contextlib.contextmanager
+def time_limited(seconds: float):
+    """Run the block for at most ``seconds`` of wall time, then raise ``OverTime`` in it.
+
+    SymPy cannot be told to stop, so the limit is a timer signal (``SIGALRM``), available
+    only in the main thread of a POSIX process; elsewhere the block runs unlimited and its
+    caller's size guards are the only bound. A limit already running outside is kept: the
+    inner one ends no later than the outer one would, and the outer timer is restarted
+    with what is left of it afterwards."""
+    usable = (hasattr(signal, "setitimer") and seconds > 0
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield
+        return
+    outer_left = signal.getitimer(signal.ITIMER_REAL)[0]
+    outer_handler = signal.getsignal(signal.SIGALRM)
+    if outer_left and outer_left < seconds:
+        yield                       # the outer limit is the tighter one: let it fire
+        return
+    start = time.monotonic()
+
+    def _expire(signum, frame):
+        raise OverTime(f"over {seconds:g} s")
+
+    signal.signal(signal.SIGALRM, _expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, outer_handler)
+        if outer_left:
+            left = outer_left - (time.monotonic() - start)
+            signal.setitimer(signal.ITIMER_REAL, max(left, 1e-3))

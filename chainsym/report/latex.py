@@ -20,6 +20,7 @@ import sympy as sp
 
 from ..errors import OutputError
 from ..tools import run_limited, seconds_from
+from .latex_readable import Readable, latex_math, split_lines, visible_width
 from .show import LATEX_SYMBOLS, QUANTITIES, as_sympy
 
 PDFLATEX_TIMEOUT = 180.0   # seconds (CHAINSYM_PDFLATEX_TIMEOUT overrides)
@@ -27,7 +28,7 @@ TIMEOUT_ENV = "CHAINSYM_PDFLATEX_TIMEOUT"
 
 # Rough widths in "characters" of math; a line of the 17 cm text block holds about 95.
 _DISPLAY_WIDTH = 90       # up to this: plain display math
-_SCALED_WIDTH = 180       # up to this: display math scaled down to the line width
+_SCALED_WIDTH = 125       # up to this: display math scaled down to the line width (>= 70%)
 _ENTRY_MAX_CHARS = 6000   # longer entries are not printed (TeX would choke or be unreadable)
 
 _TEXT_ESCAPES = {
@@ -48,40 +49,79 @@ def escape_text(value: object) -> str:
     return _TEXT_RE.sub(lambda mo: _TEXT_ESCAPES[mo.group(0)], s)
 
 
-def _latex(expr) -> str:
-    return " ".join(sp.latex(expr, mat_delim="(", mat_str="array", long_frac_ratio=2).split())
+def _latex(expr, names: dict | None = None) -> str:
+    return latex_math(expr, names)
 
 
 def _visible_width(tex: str) -> int:
-    """A crude width estimate: characters left after dropping commands and braces."""
-    s = re.sub(r"\\(left|right|begin\{array\}\{[a-z]*\}|end\{array\})", "", tex)
-    s = re.sub(r"\\[a-zA-Z]+", "x", s)
-    return len(re.sub(r"[{}^_\s]", "", s))
+    return visible_width(tex)
 
 
-def _breakable(tex: str) -> str:
-    """Inline math TeX can break at + and -: drop \\left/\\right, which would make groups."""
-    return re.sub(r"\\(?:left|right)(?=[()\[\]|])", "", tex)
+#: Width of one line of a formula broken over lines (characters of visible math).
+_LINE_WIDTH = 80
 
 
-def _quantity_block(name: str, obj: object) -> str:
-    expr = as_sympy(obj)
+def _lines_block(lhs: str, expr, names) -> str:
+    """``lhs = expr`` as displayed lines (an ``align*`` row per line), broken between terms
+    (``latex_readable.split_lines``); a line that cannot be broken is scaled to the line."""
+    lines = split_lines(expr, _LINE_WIDTH - _visible_width(lhs), names)
+    rows = []
+    for k, line in enumerate(lines):
+        if _visible_width(line) > 2 * _DISPLAY_WIDTH:
+            return ""                          # unbreakable and too wide: not printable
+        if _visible_width(line) > _DISPLAY_WIDTH:
+            line = r"\resizebox{0.85\linewidth}{!}{$\displaystyle " + line + "$}"
+        rows.append((lhs + " &= " if k == 0 else r"&\quad ") + line)
+    return "\\begin{align*}\n" + " \\\\\n".join(rows) + "\n\\end{align*}\n"
+
+
+def _where(defs, names) -> str:
+    """The named common subexpressions of a quantity, one aligned block."""
+    if not defs:
+        return ""
+    return "where\n" + "".join(_entry_text(_latex(w), e, "", names) for w, e in defs)
+
+
+def _entry_text(sub: str, e, name: str, names) -> str:
+    tex = _latex(e, names)
+    if len(tex) > _ENTRY_MAX_CHARS:
+        block = ""
+    elif _visible_width(tex) + _visible_width(sub) <= _DISPLAY_WIDTH:
+        return r"\[ " + sub + " = " + tex + r" \]" + "\n"
+    else:
+        block = _lines_block(sub, e, names)
+    if not block:
+        return (f"${sub}$: an expression of {len(tex)} characters, too long to print here"
+                + (f" (see \\texttt{{chainsym show {escape_text(name)}}})" if name else "")
+                + ".\\par\n")
+    return block
+
+
+def _quantity_block(name: str, obj: object, names: dict | None = None) -> str:
+    """One derived quantity: a display when it fits, else entry by entry, each broken over
+    lines; a ``Readable`` quantity is followed by its named subexpressions."""
+    defs: tuple = ()
+    if isinstance(obj, Readable):
+        expr, defs = obj.entries, obj.definitions
+    else:
+        expr = as_sympy(obj)
     lhs = LATEX_SYMBOLS.get(name, r"\mathrm{" + escape_text(name) + "}")
     head = (r"\subsection*{\texttt{" + escape_text(name) + "}}\n"
             + (prose(QUANTITIES[name]) + ".\n" if name in QUANTITIES else ""))
-    tex = _latex(expr)
+    tex = _latex(expr, names)
     if isinstance(expr, sp.MatrixBase):
-        rows = [max(1, sum(_visible_width(_latex(e)) + 2 for e in expr.row(i)))
+        rows = [max(1, sum(_visible_width(_latex(e, names)) + 2 for e in expr.row(i)))
                 for i in range(expr.rows)] or [1]
         width = max(rows) + _visible_width(lhs)
     else:
         width = _visible_width(tex) + _visible_width(lhs)
+    where = _where(defs, names)
     if len(tex) <= _ENTRY_MAX_CHARS and width <= _DISPLAY_WIDTH:
-        return head + r"\[ " + lhs + " = " + tex + r" \]" + "\n"
+        return head + r"\[ " + lhs + " = " + tex + r" \]" + "\n" + where
     if len(tex) <= _ENTRY_MAX_CHARS and width <= _SCALED_WIDTH:
         return (head + r"\[ \resizebox{\linewidth}{!}{$\displaystyle " + lhs + " = " + tex
-                + r"$} \]" + "\n")
-    # too wide for one display: one breakable inline formula per entry
+                + r"$} \]" + "\n" + where)
+    # too wide for one display: entry by entry, each broken over lines where long
     parts = [head]
     if isinstance(expr, sp.MatrixBase):
         vector = 1 in expr.shape
@@ -91,7 +131,6 @@ def _quantity_block(name: str, obj: object) -> str:
     else:
         vector = True
         entries = [(None, expr)]
-    parts.append("{\\raggedright\n")
     for ij, e in entries:
         if ij is not None and e == 0:
             continue
@@ -100,13 +139,8 @@ def _quantity_block(name: str, obj: object) -> str:
         else:
             index = str(max(ij) + 1) if vector else f"{ij[0] + 1},{ij[1] + 1}"
             sub = "{" + lhs + "}_{" + index + "}"
-        body = _breakable(_latex(e))
-        if len(body) > _ENTRY_MAX_CHARS:
-            parts.append(f"${sub}$: an expression of {len(body)} characters, too long to "
-                         f"print here (see \\texttt{{chainsym show {escape_text(name)}}}).\\par\n")
-        else:
-            parts.append(f"${sub} = {body}$\\par\\smallskip\n")
-    parts.append("}\n")
+        parts.append(_entry_text(sub, e, name, names))
+    parts.append(where)
     return "".join(parts)
 
 
@@ -208,16 +242,19 @@ def prose(text: object) -> str:
 def latex_document(title: str, spec_summary: dict, quantities: dict[str, object],
                    checks: list[tuple[str, bool, str, str]], errata: list[str],
                    sections: list[tuple[str, str]] | None = None,
-                   preface: str | None = None) -> str:
+                   preface: str | None = None, names: dict | None = None,
+                   note: str = "") -> str:
     """The report as LaTeX source. ``checks`` rows are (name, passed, figure, detail);
     ``sections`` are (title, LaTeX body) placed after the inputs (the laws, parameter
     values, agents and graph of ``spec_sections``); ``preface`` (LaTeX) opens the
-    document."""
+    document; ``names``: LaTeX names of symbols (``latex_readable.symbol_names``);
+    ``note`` (LaTeX) opens the section of derived quantities."""
     out = [
         "% autogenerated by chainsym; do not edit\n",
         "\\documentclass[a4paper,10pt]{article}\n",
         "\\usepackage[margin=2cm]{geometry}\n",
         "\\usepackage{amsmath}\n",
+        "\\allowdisplaybreaks\n",
         "\\usepackage{graphicx}\n",
         "\\setlength{\\parindent}{0pt}\n",
         "\\setlength{\\parskip}{4pt}\n",
@@ -237,10 +274,10 @@ def latex_document(title: str, spec_summary: dict, quantities: dict[str, object]
     for sec_title, body in sections or []:
         out.append("\\section{" + escape_text(sec_title) + "}\n" + body + "\n")
 
-    out.append("\\section{Derived quantities}\n")
+    out.append("\\section{Derived quantities}\n" + note)
     known = [n for n in QUANTITIES if n in quantities]
     for name in known + [n for n in quantities if n not in QUANTITIES]:
-        out.append(_quantity_block(name, quantities[name]))
+        out.append(_quantity_block(name, quantities[name], names))
     if not quantities:
         out.append("None.\n")
 
