@@ -42,8 +42,15 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     named by its title, the three laws written with this spec's quantities, the parameter
     values, the agents and the graph. ``delta``: the bounds on |x_d'| when known (else
     the spec's value or 'auto')."""
-    model, ctl = spec.model, spec.controller
-    n = spec.n
+    laws = (f"The spec's default law is \\texttt{{{escape_text(spec.controller.law)}}}.\n\n"
+            + _laws(spec, d, delta))
+    return _preface(spec), [("The control laws", laws),
+                            ("Parameter values", _values(spec, delta)),
+                            ("Agents", _agents(spec)), ("Communication graph", _graph(spec))]
+
+
+def _preface(spec) -> str:
+    """The opening paragraph: which spec, which paper, and that the errata are used."""
     preface = ("This document is chainsym's derivation for the spec \\texttt{"
                + escape_text(spec.name) + "}. It implements the controllers of the report "
                "``" + escape_text(PAPER_TITLE) + "'' (called ``the report'' below; equation "
@@ -52,6 +59,12 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
                "section.")
     if spec.description:
         preface += "\n\n\\textit{Spec description:} " + prose(spec.description.strip())
+    return preface
+
+
+def _kinematic_law(spec, d, delta) -> str:
+    """The kinematic law (13) with this spec's gains, gamma and delta."""
+    ctl, n = spec.controller, spec.n
     gamma = ctl.gamma if ctl.gamma is not None else None
     if gamma is not None:
         gam_tex = r"\gamma = (" + ", ".join(_latex(g) for g in gamma) + ")"
@@ -81,8 +94,14 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
         "with $\\varepsilon = " + _vec(spec.agents[0].eps if spec.agents else ()) + "$, $"
         + gam_tex + "$ and $" + delta_tex + "$. "
         "This is the report's law (13) with $+\\Delta$ (see the errata).\n")
+    return kin
+
+
+def _laws(spec, d, delta) -> str:
+    """The three laws (form A) or the kinematic one (form B), with this spec's values."""
+    model, ctl = spec.model, spec.controller
+    kin = _kinematic_law(spec, d, delta)
     if spec.form == "A":
-        p = len(model.inertia_parameters)
         ct = d.chained
         state = ct.state_map if ct is not None else model.chained_state
         kin += ("The kinematic law commands the velocities $u = T(q)\\,\\eta$; the chained "
@@ -107,13 +126,16 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
                + "$ and the nominal $\\bar a_j$ in the agents' table.\n")
         laws = (f"\\subsection*{{Kinematic law}}\n{kin}\\subsection*{{Adaptive law}}\n{ada}"
                 f"\\subsection*{{Robust law}}\n{rob}")
-        del p
     else:
         laws = ("\\subsection*{Kinematic law}\n" + kin + "A form-B spec is already in chained "
                 "form, $\\dot x = g_1(x) v_1 + g_2 v_2 + \\phi$ with $v = \\eta$; the dynamic "
                 "(adaptive and robust) laws need a form-A model and do not apply.\n")
-    laws = f"The spec's default law is \\texttt{{{escape_text(ctl.law)}}}.\n\n" + laws
-    # parameter values
+    return laws
+
+
+def _values(spec, delta) -> str:
+    """The table of parameter values: model, controller, leader and run."""
+    model, ctl = spec.model, spec.controller
     rows = []
     for name, val in getattr(model, "parameters", ()):
         rows.append([f"model parameter ${_latex(sp.Symbol(name))}$", _num(val)])
@@ -133,7 +155,12 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
              ["$t_{\\mathrm{final}}$, $\\Delta t$, record every",
               f"{_num(sim.t_final)} s, {_num(sim.dt)} s, {sim.record_every} steps"]]
     values = _tabular("|l|p{11cm}|", ["\\textbf{quantity}", "\\textbf{value}"], rows)
-    # agents
+    return values
+
+
+def _agents(spec) -> str:
+    """The table of agents: initial states, beta0, eps, parameters and estimates."""
+    model = spec.model
     init_name = "$q_0$ (" + ", ".join(escape_text(c) for c in model.configuration) + ")" \
         if spec.form == "A" else "$x_0$"
     header = ["\\textbf{agent}", init_name, "$\\beta_0$", "$\\varepsilon$"]
@@ -152,7 +179,11 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
     agents = _tabular("|" + "l|" * len(header), header, arows)
     if spec.m > len(shown):
         agents += f"\\dots{{}} and {spec.m - len(shown)} more agents.\n"
-    # graph
+    return agents
+
+
+def _graph(spec) -> str:
+    """The communication graph: its links and the leader's weights."""
     names = spec.agents.names
     grows = [[escape_text(names[i]), escape_text(names[j]), _num(w)]
              for i, j, w in spec.graph.edges[:120]]
@@ -164,5 +195,4 @@ def spec_sections(spec, d, delta=None) -> tuple[str, list[tuple[str, str]]]:
              + "Leader weights: " + ", ".join(f"$b_{{{escape_text(names[j])}}} = {_num(w)}$"
                                               for j, w in spec.graph.leader) + "; every other "
              "agent has $b_j = 0$.\n")
-    return preface, [("The control laws", laws), ("Parameter values", values),
-                     ("Agents", agents), ("Communication graph", graph)]
+    return graph
