@@ -44,8 +44,9 @@ MAX_COLLECT_TERMS = 3000
 #: A quantity whose longest entry prints wider than this (characters of the visible
 #: formula; a line holds about 90) gets named common subexpressions.
 CSE_WIDTH = 240
-#: A subexpression of at most this many tree nodes is not worth a name (cos(theta)**2 is 4).
-MIN_NAMED_NODES = 5
+#: A subexpression of fewer tree nodes is not worth a name (8*cos(theta)**4 has 6), nor
+#: one printed in fewer than 10 characters or saving fewer than 40 in all its uses.
+MIN_NAMED_NODES = 8
 #: Relative tolerance of the equality of a simplified form and the entry it replaces.
 EQUAL_TOL = 1e-9
 
@@ -78,30 +79,51 @@ def readable_quantities(d, seconds: float = TOTAL_SECONDS) -> dict[str, object]:
         rates = list(dyn.dq) + rates + list(dyn.xi) + list(dyn.dxi)
     deadline = time.monotonic() + seconds
     out: dict[str, object] = {}
+    angles = angle_difference(ct.state_map, ct.q)
     for name, value in q.items():
         if name in ("input_map", "T", "phi", "M_tilde", "C_tilde", "G_tilde", "B_tilde",
                     "Y") and isinstance(value, sp.MatrixBase):
-            value = readable(value, rates, deadline, domain=_domain(ct))
+            value = readable(value, rates, deadline, domain=_domain(ct), angles=angles)
         out[name] = value
     return out
+
+
+def angle_difference(state, q) -> tuple[dict, dict] | None:
+    """({a: psi + b}, {psi: a - b}) for the first difference a - b of two configuration
+    angles that a sine or cosine of the chained state takes (a trailer's hitch angle
+    theta - theta1), else None: written in (b, psi), such a robot's maps stay short."""
+    qs = set(q)
+    for atom in sorted(sp.Matrix(state).atoms(sp.sin, sp.cos, sp.tan),
+                       key=sp.default_sort_key):
+        arg = atom.args[0]
+        terms = sp.Add.make_args(arg)
+        if len(terms) != 2 or not arg.free_symbols <= qs:
+            continue
+        (ca, a), (cb, b) = (t.as_coeff_Mul() for t in terms)
+        if {ca, cb} == {1, -1} and a.is_Symbol and b.is_Symbol:
+            a, b = (a, b) if ca == 1 else (b, a)
+            psi = sp.Dummy("psi", real=True)
+            return {a: psi + b}, {psi: a - b}
+    return None
 
 
 def _domain(ct) -> dict:
     return {s: (lo, hi) for s, lo, hi in ct.domain}
 
 
-def readable(m: sp.MatrixBase, rates, deadline: float, domain=None):
+def readable(m: sp.MatrixBase, rates, deadline: float, domain=None, angles=None):
     """``m`` with every entry simplified (``simplify_entry``) and, when an entry is still
     wider than ``CSE_WIDTH``, as ``Readable`` with named common subexpressions."""
     simple = sp.ImmutableMatrix(m.shape[0], m.shape[1],
-                                [simplify_entry(e, rates, deadline, domain) for e in m])
+                                [simplify_entry(e, rates, deadline, domain, angles)
+                                 for e in m])
     if max((_width(e) for e in simple), default=0) <= CSE_WIDTH:
         return simple
     return with_names(simple)
 
 
 
-def simplify_entry(e: sp.Expr, rates, deadline: float, domain=None) -> sp.Expr:
+def simplify_entry(e: sp.Expr, rates, deadline: float, domain=None, angles=None) -> sp.Expr:
     """``e`` collected by the monomials of ``rates`` with each coefficient simplified
     (``simplify_coefficient``); ``e`` itself when that does not print shorter."""
     e = sp.sympify(e)
@@ -110,11 +132,11 @@ def simplify_entry(e: sp.Expr, rates, deadline: float, domain=None) -> sp.Expr:
     present = [s for s in rates if s in e.free_symbols]
     parts = _collected(e, present)
     if parts is None:
-        return simplify_coefficient(e, deadline, domain)
+        return simplify_coefficient(e, deadline, domain, angles)
     total = sp.S(0)
     for monomial, coef in parts:
-        total += monomial * simplify_coefficient(coef, deadline, domain)
-    return _shortest(e, [total, simplify_coefficient(e, deadline, domain)], domain)
+        total += monomial * simplify_coefficient(coef, deadline, domain, angles)
+    return _shortest(e, [total, simplify_coefficient(e, deadline, domain, angles)], domain)
 
 
 def _collected(e: sp.Expr, present) -> list[tuple[sp.Expr, sp.Expr]] | None:
@@ -133,14 +155,20 @@ def _collected(e: sp.Expr, present) -> list[tuple[sp.Expr, sp.Expr]] | None:
             for powers, c in zip(poly.monoms(), coeffs)]
 
 
-def simplify_coefficient(c: sp.Expr, deadline: float, domain=None) -> sp.Expr:
+def simplify_coefficient(c: sp.Expr, deadline: float, domain=None, angles=None) -> sp.Expr:
     """The shortest printed of ``c``'s simplified forms that equals ``c`` at random points
     in ``domain``; each form is tried within ``STEP_SECONDS`` while the report's
-    ``deadline`` lasts, and only below its size limit."""
+    ``deadline`` lasts, and only below its size limit. ``angles`` (``angle_difference``):
+    also simplified in the angle difference."""
     c = sp.sympify(c)
     if c.is_number or tree_size(c) <= 3:
         return c
     forms = [simplify_quick(c)]
+    if angles is not None:
+        fwd, back = angles
+        forms.append(simplify_quick(c.xreplace(fwd)).xreplace(back))
+        if _width(forms[-1]) < _width(forms[0]):
+            forms[0], forms[-1] = forms[-1], forms[0]
     ops = sp.count_ops(c)
     tries = [(lambda e: sp.factor(sp.cancel(to_sincos(e))), MAX_OPS_TRIGSIMP),
              (sp.trigsimp, MAX_OPS_TRIGSIMP), (sp.simplify, MAX_OPS_SIMPLIFY)]
@@ -193,7 +221,8 @@ def with_names(m: sp.ImmutableMatrix) -> Readable:
     for w, e in defs:
         e = e.xreplace(back)
         uses = sum(r.count(w) for r in reduced) + sum(d.count(w) for _, d in defs)
-        if tree_size(e) < MIN_NAMED_NODES or uses < 2:
+        width = _width(e)
+        if tree_size(e) < MIN_NAMED_NODES or uses < 2 or width < 10 or uses * width < 40:
             back[w] = e
         else:
             kept.append((w, e))
@@ -267,9 +296,17 @@ def _group(tex: str, at: int) -> int:
     return len(tex)
 
 
+#: Printed widths of commands (in characters) other than one: operator names and spaces
+_COMMAND_WIDTH = {**{f: 3 for f in ("sin", "cos", "tan", "cot", "sec", "csc", "exp", "log",
+                                    "sinh", "cosh", "tanh", "atan", "asin", "acos")},
+                  **{c: 0 for c in ("left", "right", "Bigl", "Bigr", "displaystyle", ",")},
+                  "sqrt": 1, "quad": 2, "qquad": 4}
+
+
 def visible_width(tex: str) -> int:
-    """A crude width of math ``tex`` in characters: commands count one, braces and scripts
-    none, and a fraction as its wider part (numerator or denominator)."""
+    """A crude width of math ``tex`` in characters: an operator name counts three, other
+    commands one, braces and scripts none, and a fraction as its wider part (numerator or
+    denominator)."""
     out, k = 0, 0
     while k < len(tex):
         if tex.startswith("\\frac{", k):
@@ -283,9 +320,9 @@ def visible_width(tex: str) -> int:
         if mo:
             k += mo.end()
             continue
-        mo = re.match(r"\\[a-zA-Z]+", tex[k:])
+        mo = re.match(r"\\([a-zA-Z]+)", tex[k:])
         if mo:
-            out, k = out + 1, k + mo.end()
+            out, k = out + _COMMAND_WIDTH.get(mo.group(1), 1), k + mo.end()
             continue
         out += 0 if tex[k] in "{}^_ \t\n" else 1
         k += 1
@@ -299,21 +336,48 @@ def _signed(tex: str, first: bool) -> str:
 
 
 def _split_product(expr, width: int, names) -> list[str] | None:
-    """Lines of a product with one long sum in it, c (a + b + ...) / d, written
-    (c / d) (a + b + ... over several lines): None when it has no such sum."""
+    """Lines of a product c f1 f2 ... / d whose long factors are sums (or powers of sums):
+    the short factors first, then each long factor in parentheses over its own lines
+    (None when no factor is such a sum, or the denominator is long: ``_split_quotient``)."""
     num, den = sp.fraction(sp.factor_terms(expr) if expr.is_Mul else expr)
     factors = sp.Mul.make_args(num)
-    sums = [f for f in factors if f.is_Add]
-    if len(sums) != 1:
+    wide = [f for f in factors if (f.is_Add or (f.is_Pow and f.base.is_Add))
+            and visible_width(latex_math(f, names)) > width // 2]
+    if not wide:
         return None
-    rest = sp.Mul(*[f for f in factors if f is not sums[0]]) / den
-    inner = split_lines(sums[0], width - 8, names)
-    if len(inner) < 2:
-        return None
+    rest = sp.Mul(*[f for f in factors if all(f is not w for w in wide)]) / den
     head = "" if rest == 1 else ("-" if rest == -1 else latex_math(rest, names) + " ")
     if rest.is_Add:
         head = r"\left(" + latex_math(rest, names) + r"\right) "
-    return [head + r"\Bigl(" + inner[0]] + inner[1:-1] + [inner[-1] + r"\Bigr)"]
+    if visible_width(head) > width // 2:
+        return None                       # a long denominator: _split_quotient's case
+    lines = [head]
+    for f in wide:
+        base, power = (f.base, f.exp) if f.is_Pow else (f, 1)
+        inner = _wrapped(split_lines(base, width - 8, names))
+        if power != 1:
+            inner[-1] += "^{" + sp.latex(power) + "}"
+        lines[-1] += inner[0]
+        lines += inner[1:]
+    return lines if len(lines) > 1 else None
+
+
+def _wrapped(lines: list[str]) -> list[str]:
+    return ([r"\Bigl(" + lines[0]] + lines[1:-1] + [lines[-1] + r"\Bigr)"]
+            if len(lines) > 1 else [r"\left(" + lines[0] + r"\right)"])
+
+
+def _split_quotient(expr, width: int, names) -> list[str] | None:
+    """Lines of a quotient N / D whose denominator is long: (N) over its lines, then
+    / (D) over its lines (None when it has no denominator)."""
+    num, den = sp.fraction(expr)
+    if den == 1:
+        return None
+    top = _wrapped(split_lines(num, width - 6, names)) if num.is_Add else \
+        split_lines(num, width - 6, names)
+    bottom = _wrapped(split_lines(den, width - 8, names)) if not den.is_Atom \
+        else [latex_math(den, names)]
+    return top + [r"\Big/ " + bottom[0]] + bottom[1:]
 
 
 def split_lines(expr, width: int, names: dict | None = None) -> list[str]:
@@ -324,15 +388,16 @@ def split_lines(expr, width: int, names: dict | None = None) -> list[str]:
     if visible_width(tex) <= width or not isinstance(expr, sp.Expr):
         return [tex]
     if not expr.is_Add:
-        return _split_product(expr, width, names) or [tex]
+        return (_split_product(expr, width, names) or _split_quotient(expr, width, names)
+                or [tex])
     lines: list[str] = []
     line, used = "", 0
     for k, term in enumerate(expr.as_ordered_terms()):
         t = latex_math(term, names)
         tw = visible_width(t)
         if tw > width:
-            parts = _split_product(term, width, names)
-            if parts is not None:
+            parts = split_lines(term, width, names)
+            if len(parts) > 1:
                 if line:
                     lines.append(line)
                 parts[0] = _signed(parts[0], k == 0)
