@@ -193,6 +193,23 @@ def _derive_chained(model: FormA, size_checked: bool = True) -> ChainedTransform
         _check_size([J[i, :] for i in range(n)], "model.chained.state", "its derivative")
         _check_size([(J[i, :] * h)[0] for i in range(n)], "model.chained.state",
                     "its derivative along the kinematics")
+    S, T = _input_maps(model, c, q, u, x, size_checked)
+    xdot = J * h.subs(dict(zip(u, T * sp.Matrix(v))))
+    r = xdot - (group.g1(list(c)) * v[0] + group.g2(n) * v[1])
+    residual, figure = _chained_form_check(r, n, q, d, v, fixed, dom)
+    phi = _uncertainty(r, q, d, v, fixed, dom)
+    inv = _inverse_map(c, q, x, fixed)
+    S_q = simplify_matrix(S)
+    T_q = simplify_matrix(T)
+    return ChainedTransform(n, q, u, d, params, x, v, sp.ImmutableMatrix(h),
+                            sp.ImmutableMatrix(c), sp.ImmutableMatrix(J), S_q, T_q, phi, inv,
+                            residual, figure, tuple((k, lo, hi) for k, (lo, hi) in dom.items()))
+
+
+def _input_maps(model: FormA, c, q, u, x, size_checked: bool):
+    """(S, T): the chained input map v = S u of model.chained.input, checked linear in u
+    and regular, and its inverse T = S^-1."""
+    fixed, dom = _fixed_params(model), model_domain(model)
     vin = sp.Matrix(model.chained_input).subs(dict(zip(x, c)))
     S = vin.jacobian(u)
     lin = identity_check(vin - S * sp.Matrix(u), q + u, fixed, dom)[0]
@@ -206,11 +223,13 @@ def _derive_chained(model: FormA, size_checked: bool = True) -> ChainedTransform
                         f"(det S = {brief(detS)})", "choose v1, v2 that determine the velocities")
     # a found S can be long: its 2x2 inverse from the adjugate, without the pivot search
     # (and its simplification) of S.inv()
-    T = S.inv() if size_checked else S.adjugate() / detS
-    xdot = J * h.subs(dict(zip(u, T * sp.Matrix(v))))
-    target = group.g1(list(c)) * v[0] + group.g2(n) * v[1]
-    r = xdot - target
-    # the residual must not depend on v: chained form up to an additive uncertainty phi
+    return S, (S.inv() if size_checked else S.adjugate() / detS)
+
+
+def _chained_form_check(r, n, q, d, v, fixed, dom) -> tuple[float, str]:
+    """(residual, figure) of the chained form: r = x' - g1 v1 - g2 v2 must not depend on v
+    (chained form up to an additive uncertainty phi); a SpecError naming the component
+    that does, or the point where x' is not finite."""
     dr = r.jacobian(v)
     residual, figure, point = identity_check(dr, q + d + v, fixed, dom)
     if residual == float("inf"):
@@ -228,18 +247,18 @@ def _derive_chained(model: FormA, size_checked: bool = True) -> ChainedTransform
                         f"({figure} at {where(point)})",
                         "check model.chained.state and model.chained.input against the "
                         "kinematics; x1' = v1, x2' = v2, xi' = v1 x(i-1)")
+    return residual, figure
+
+
+def _uncertainty(r, q, d, v, fixed, dom) -> sp.ImmutableMatrix:
+    """phi = r at v = 0, which must vanish with the disturbances (else a SpecError)."""
     phi = simplify_matrix(r.subs({vv: 0 for vv in v}))
     drift = identity_check(phi.subs({dd: 0 for dd in d}), q, fixed, dom)[0]
     if drift > REL_TOL:
         raise SpecError("model.chained.state", "the transform leaves a drift not explained by "
                         f"the disturbances: phi(d = 0) = {brief(list(phi.subs({dd: 0 for dd in d})))}",
                         "the chained form must hold exactly when the disturbances vanish")
-    inv = _inverse_map(c, q, x, fixed)
-    S_q = simplify_matrix(S)
-    T_q = simplify_matrix(T)
-    return ChainedTransform(n, q, u, d, params, x, v, sp.ImmutableMatrix(h),
-                            sp.ImmutableMatrix(c), sp.ImmutableMatrix(J), S_q, T_q, phi, inv,
-                            residual, figure, tuple((k, lo, hi) for k, (lo, hi) in dom.items()))
+    return phi
 
 
 def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:

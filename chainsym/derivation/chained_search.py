@@ -386,22 +386,26 @@ def find_chained(model: FormA, budget: float = SEARCH_BUDGET_S) -> FoundTransfor
     except SearchTimeout:
         timed_out = True
     best = max(found, key=lambda c: c["score"]) if found else None
-    tried = counter[0]
-    if timed_out:
-        if best is None:
-            raise SpecError("model.chained", f"no chained transform found within the search "
-                            f"budget of {budget:g} s ({tried} candidates tried)",
-                            "give model.chained.state (x1..xn as functions of q)") from None
-    if best is None and failures and all(f[0] == 0 for f in failures):
-        _refuse_rank(model, q, params, g1, g2, Q, Pm, failures)
     if best is None:
-        failures.sort(key=lambda f: -f[0])
-        if failures:
-            _, message, fix = failures[0]
-            raise SpecError("model.kinematics", message, fix)
-        raise SpecError("model.chained", "no first integral h1, h2 found within the search",
-                        "give model.chained.state (x1..xn as functions of q)")
-    return _finish(model, best, growth_any, time.perf_counter() - t0, tried)
+        _refuse(model, q, params, g1, g2, Q, Pm, failures, timed_out, counter[0], budget)
+    return _finish(model, best, growth_any, time.perf_counter() - t0, counter[0])
+
+
+def _refuse(model, q, params, g1, g2, Q, Pm, failures, timed_out, tried, budget) -> None:
+    """The SpecError of a search that found nothing: over its budget, not controllable
+    (rank), or the most advanced stage's failure (D1 or D2 not involutive, no h1, no h2)."""
+    if timed_out:
+        raise SpecError("model.chained", f"no chained transform found within the search "
+                        f"budget of {budget:g} s ({tried} candidates tried)",
+                        "give model.chained.state (x1..xn as functions of q)") from None
+    if failures and all(f[0] == 0 for f in failures):
+        _refuse_rank(model, q, params, g1, g2, Q, Pm, failures)
+    failures.sort(key=lambda f: -f[0])
+    if failures:
+        _, message, fix = failures[0]
+        raise SpecError("model.kinematics", message, fix)
+    raise SpecError("model.chained", "no first integral h1, h2 found within the search",
+                    "give model.chained.state (x1..xn as functions of q)")
 
 
 def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, grads, Q, Pm,
@@ -409,27 +413,52 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
     """Candidates with ``ga`` as the generator, appended to ``out`` (so that a timeout keeps
     them); ``counter[0]`` counts the h1 tried."""
     n = len(q)
-    P = Q.shape[0]
-    tried = 0
     start = len(out)
     Vf = _Fields(q, params, [ga] + chain[:n - 2])       # V = span{ga, gb, .., ad^(n-3) gb}
     V = Vf(Q, Pm)                                        # (P, n, n-1)
-    GB = V[:, :, 1]
-    GA = V[:, :, 0]
-    # constraints on h1: gb, and for n >= 5 the characteristic of V
-    rows = [np.einsum("pkn,pn->pk", grads, GB)]
+    N1 = _h1_space(Vf, V, grads, Q, Pm, n, bud)
+    if N1.shape[0] == 0:
+        failures.append((1, f"no first integral h1 of D1 found in the search (generator "
+                         f"{label})", "give model.chained.state (x1..xn as functions of q)"))
+        return
+    scored = _h1_candidates(model, q, terms, grads, Vf, V, N1, Pm)
+    tried, found_h2 = 0, False
+    for c1 in scored[:MAX_H1]:
+        bud.check()
+        tried += 1
+        counter[0] += 1
+        for c2 in _h2_for(c1, grads, V, N1):
+            found_h2 = True
+            h1 = _combination(c1, terms, q, params)
+            h2 = _combination(c2, terms, q, params)
+            cand = _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud)
+            if cand is not None:
+                cand["growth"] = growth
+                out.append(cand)
+                if cand["raw_score"] >= 1.0 or len(out) >= MAX_FOUND:
+                    return
+    if len(out) == start:
+        bud.check()
+        failures.append(_generator_failure(q, params, chain, Q, Pm, label, tried, found_h2))
+
+
+def _h1_space(Vf, V, grads, Q, Pm, n, bud) -> np.ndarray:
+    """The ansatz coefficients of the first integrals h1 of D1 (rows): dh1 annihilates gb
+    and, for n >= 5, the characteristic of V."""
+    rows = [np.einsum("pkn,pn->pk", grads, V[:, :, 1])]
     if n >= 5:
         char = _characteristic(Vf, Q, Pm, n - 3)
         for k in range(n - 3):
             W = np.stack([c[:, k] for c in char])
             rows.append(np.einsum("pkn,pn->pk", grads, W))
     bud.check()
-    N1 = _null_rref(np.concatenate(rows, axis=0))
-    if N1.shape[0] == 0:
-        failures.append((1, f"no first integral h1 of D1 found in the search (generator "
-                         f"{label})", "give model.chained.state (x1..xn as functions of q)"))
-        return
-    # candidates: the null-space functions, then position-like ones plus or minus another
+    return _null_rref(np.concatenate(rows, axis=0))
+
+
+def _h1_candidates(model, q, terms, grads, Vf, V, N1, Pm) -> list[np.ndarray]:
+    """The h1 to try, best first: the null-space functions, then position-like ones plus
+    or minus another; those with L_ga h1 = 0 dropped, those regular at the nominal point
+    and with fewer terms first."""
     base = list(N1)
     has_pos = [any(c != 0 and terms[k].pos is not None for k, c in enumerate(r)) for r in base]
     # a function times a parameter is no new h1 (it only scales one): such a function
@@ -442,8 +471,7 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
         for j, s in enumerate(base):
             if j != i and not has_pos[j] and not scaled[i]:
                 cands += [r + s, r - s]
-    LA = np.einsum("pkn,pn->pk", grads, GA)              # L_ga of every term
-    nominal = np.zeros(len(q))
+    LA = np.einsum("pkn,pn->pk", grads, V[:, :, 0])      # L_ga of every term
     lo, hi = _box(model, 1.0)
     nominal = np.where((lo <= 0) & (hi >= 0), 0.0, (lo + hi) / 2)
     gn = _term_grad(terms, nominal[None, :], Pm[:1] * 0 + np.array(
@@ -458,51 +486,47 @@ def _search_generator(model, q, u, g1, g2, ga, gb, chain, label, params, terms, 
         reg = abs(float(gn.T @ c @ gan)) > 1e-9
         scored.append((not reg, int(np.count_nonzero(c)), len(scored), c))
     scored.sort(key=lambda s: s[:3])
-    found_h2 = False
-    for _, _, _, c1 in scored[:MAX_H1]:
-        bud.check()
-        tried += 1
-        counter[0] += 1
-        dh1 = np.einsum("pkn,k->pn", grads, c1)           # (P, n)
-        rows2 = []
-        for p in range(P):
-            a = dh1[p] @ V[p]                            # (n-1,)
-            _, _, vt = np.linalg.svd(a[None, :])
-            K = V[p] @ vt[1:].T                          # V ∩ ker dh1: (n, n-2)
-            rows2.append(grads[p] @ K)                   # (K, n-2)
-        # h2 is a first integral of D2, which holds gb and the characteristic: h2 is in
-        # the span of N1's functions
-        A2 = np.concatenate([r.T for r in rows2], axis=0) @ N1.T
-        N2 = _null_rref(A2) @ N1
-        for c2 in N2[:MAX_H2 + 2]:
-            dh2 = np.einsum("pkn,k->pn", grads, c2)
-            if min(_rank(np.stack([dh1[p], dh2[p]])) for p in range(4)) < 2:
-                continue
-            found_h2 = True
-            h1 = _combination(c1, terms, q, params)
-            h2 = _combination(c2, terms, q, params)
-            cand = _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud)
-            if cand is not None:
-                cand["growth"] = growth
-                out.append(cand)
-                if cand["raw_score"] >= 1.0 or len(out) >= MAX_FOUND:
-                    return
-    if len(out) == start:
-        # involutivity of the raw D1, D2, for the refusal message
-        bud.check()
-        d1 = _involutive(q, params, chain, Q, Pm, "D1")
-        d2 = _involutive(q, params, chain[:n - 2], Q, Pm, "D2") if n >= 4 else None
-        if d1 is not None and not found_h2:
-            failures.append((2, f"no chained form with {label} as the generator: {d1}",
-                             "a robot of chained form has D1 involutive for one generator; "
-                             "check the kinematics, or give model.chained.state"))
-        elif d2 is not None and not found_h2:
-            failures.append((2, f"no chained form with {label} as the generator: {d2}",
-                             "check the kinematics, or give model.chained.state"))
-        else:
-            failures.append((1, f"no first integral h2 of D2 found in the search (generator "
-                             f"{label}, {tried} candidates h1)",
-                             "give model.chained.state (x1..xn as functions of q)"))
+    return [s[3] for s in scored]
+
+
+def _h2_for(c1, grads, V, N1):
+    """The h2 (ansatz coefficients) that go with h1 = ``c1``: first integrals of
+    D2 = V ∩ ker dh1, independent of h1."""
+    P = V.shape[0]
+    dh1 = np.einsum("pkn,k->pn", grads, c1)               # (P, n)
+    rows2 = []
+    for p in range(P):
+        a = dh1[p] @ V[p]                                # (n-1,)
+        _, _, vt = np.linalg.svd(a[None, :])
+        K = V[p] @ vt[1:].T                              # V ∩ ker dh1: (n, n-2)
+        rows2.append(grads[p] @ K)                       # (K, n-2)
+    # h2 is a first integral of D2, which holds gb and the characteristic: h2 is in
+    # the span of N1's functions
+    A2 = np.concatenate([r.T for r in rows2], axis=0) @ N1.T
+    N2 = _null_rref(A2) @ N1
+    for c2 in N2[:MAX_H2 + 2]:
+        dh2 = np.einsum("pkn,k->pn", grads, c2)
+        if min(_rank(np.stack([dh1[p], dh2[p]])) for p in range(4)) < 2:
+            continue
+        yield c2
+
+
+def _generator_failure(q, params, chain, Q, Pm, label, tried, found_h2):
+    """Why no transform was found with this generator, (stage, message, fix): D1 or D2
+    not involutive (checked on the raw distributions), or no h2 found."""
+    n = len(q)
+    d1 = _involutive(q, params, chain, Q, Pm, "D1")
+    d2 = _involutive(q, params, chain[:n - 2], Q, Pm, "D2") if n >= 4 else None
+    if d1 is not None and not found_h2:
+        return (2, f"no chained form with {label} as the generator: {d1}",
+                "a robot of chained form has D1 involutive for one generator; "
+                "check the kinematics, or give model.chained.state")
+    if d2 is not None and not found_h2:
+        return (2, f"no chained form with {label} as the generator: {d2}",
+                "check the kinematics, or give model.chained.state")
+    return (1, f"no first integral h2 of D2 found in the search (generator "
+            f"{label}, {tried} candidates h1)",
+            "give model.chained.state (x1..xn as functions of q)")
 
 
 def lie_growth(q, params, g1, g2, Q, Pm) -> tuple[int, ...]:
@@ -642,8 +666,28 @@ def _in_p(g: sp.Matrix, q, p, fwd, back) -> sp.Matrix:
 
 def _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud):
     """The transform from (h1, h2), checked numerically; its regularity score over the
-    domain; None when it is not of chained form. The chain x(k-1) = L_g^1 x(k) is
-    differentiated in the coordinates of ``relative_angles`` and written back in q."""
+    domain; None when it is not of chained form."""
+    maps = _chain_maps(model, q, g1, g2, ga, h1, h2, bud)
+    if maps is None:
+        return None
+    x, S, Lh1, gh = maps
+    v1 = S[0, 0] * u[0] + S[0, 1] * u[1]
+    v2 = S[1, 0] * u[0] + S[1, 1] * u[1]
+    J = sp.Matrix(x).jacobian(q)
+    bud.check()
+    score = _chain_score(x, J, S, Lh1, g1, g2, list(q) + list(params), Qs, Pms)
+    if score is None:
+        return None
+    size = sum(sp.count_ops(e) for e in x)
+    return {"x": tuple(x), "v": (v1, v2), "h1": h1, "h2": h2, "label": label, "L": Lh1,
+            "score": score - 1e-6 * size, "raw_score": score, "S": S, "J": J, "gh": gh,
+            "ga": ga, "gb": gb}
+
+
+def _chain_maps(model, q, g1, g2, ga, h1, h2, bud):
+    """(x, S, L_ga h1, ga / L_ga h1) of (h1, h2), None when L_ga h1 = 0. The chain
+    x(k-1) = L_g^1 x(k) is differentiated in the coordinates of ``relative_angles`` and
+    written back in q."""
     n = len(q)
     p, fwd, back = relative_angles(model, list(q))
     gaP, g1P, g2P = (_in_p(g, q, p, fwd, back) for g in (ga, g1, g2))
@@ -662,15 +706,15 @@ def _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud):
           _tidy(_lie(g2P, xP[1], p))]
     to_q = (lambda e: e.xreplace(back)) if back else (lambda e: e)
     x = [h1] + [to_q(e) for e in xP[1:n - 1]] + [h2]
-    s11, s12, s21, s22 = (to_q(e) for e in sP)
-    Lh1 = to_q(LhP)
-    gh = gh.applyfunc(to_q)
-    v1 = s11 * u[0] + s12 * u[1]
-    v2 = s21 * u[0] + s22 * u[1]
-    S = sp.Matrix([[s11, s12], [s21, s22]])
-    J = sp.Matrix(x).jacobian(q)
-    args = list(q) + list(params)
-    bud.check()
+    S = sp.Matrix(2, 2, [to_q(e) for e in sP])
+    return x, S, to_q(LhP), gh.applyfunc(to_q)
+
+
+def _chain_score(x, J, S, Lh1, g1, g2, args, Qs, Pms) -> float | None:
+    """The share of the sample points ``Qs`` where the transform is regular (dx/dq, S and
+    L_ga h1 nonzero and of one sign); None when it is not of chained form there:
+    dx_k . g = x_(k-1) dx_1 . g for k >= 3 and both fields."""
+    n = len(x)
     fx = sp.lambdify(args, [*x, *J, *S, Lh1, *g1, *g2], "numpy", cse=True)
     with np.errstate(all="ignore"):
         vals = fx(*Qs.T, *Pms.T)
@@ -682,7 +726,6 @@ def _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud):
     L = vals[n + n * n + 4]
     G1 = np.stack(vals[n + n * n + 5:n + n * n + 5 + n], 1)
     G2 = np.stack(vals[n + n * n + 5 + n:], 1)
-    # chained form: dx_k . g = x_(k-1) dx_1 . g for k >= 3 and both fields
     ok = np.all(np.isfinite(Jm), axis=(1, 2)) & np.isfinite(L)
     resid = 0.0
     for G in (G1, G2):
@@ -700,11 +743,7 @@ def _build(model, q, u, g1, g2, ga, gb, h1, h2, label, params, Qs, Pms, bud):
     regular = ok & (np.abs(detJ) > 1e-9) & (np.abs(detS) > 1e-9) & (np.abs(L) > 1e-9)
     regular &= (np.sign(detJ) == sign(detJ)) & (np.sign(detS) == sign(detS)) & \
         (np.sign(L) == sign(L))
-    score = float(np.mean(regular))
-    size = sum(sp.count_ops(e) for e in x)
-    return {"x": tuple(x), "v": (v1, v2), "h1": h1, "h2": h2, "label": label, "L": Lh1,
-            "score": score - 1e-6 * size, "raw_score": score, "S": S, "J": J, "gh": gh,
-            "ga": ga, "gb": gb}
+    return float(np.mean(regular))
 
 
 def _finish(model, best, growth, seconds, tried) -> FoundTransform:

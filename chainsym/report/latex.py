@@ -29,7 +29,8 @@ TIMEOUT_ENV = "CHAINSYM_PDFLATEX_TIMEOUT"
 # Rough widths in "characters" of math; a line of the 17 cm text block holds about 95.
 _DISPLAY_WIDTH = 90       # up to this: plain display math
 _SCALED_WIDTH = 125       # up to this: display math scaled down to the line width (>= 70%)
-_ENTRY_MAX_CHARS = 6000   # longer entries are not printed (TeX would choke or be unreadable)
+_ENTRY_MAX_CHARS = 6000   # longer entries are not printed on one line (TeX would choke)
+_BROKEN_MAX_CHARS = 40000  # nor broken over lines (about two pages of one formula)
 
 _TEXT_ESCAPES = {
     "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
@@ -84,7 +85,7 @@ def _where(defs, names) -> str:
 
 def _entry_text(sub: str, e, name: str, names) -> str:
     tex = _latex(e, names)
-    if len(tex) > _ENTRY_MAX_CHARS:
+    if len(tex) > _BROKEN_MAX_CHARS:
         block = ""
     elif _visible_width(tex) + _visible_width(sub) <= _DISPLAY_WIDTH:
         return r"\[ " + sub + " = " + tex + r" \]" + "\n"
@@ -281,6 +282,14 @@ def latex_document(title: str, spec_summary: dict, quantities: dict[str, object]
     if not quantities:
         out.append("None.\n")
 
+    out.append(_checks_section(checks) + _errata_section(errata))
+    out.append("\n\\end{document}\n")
+    return "".join(out)
+
+
+def _checks_section(checks: list[tuple[str, bool, str, str]]) -> str:
+    """The section of checks: a count and a table of (check, result, figure, detail)."""
+    out: list[str] = []
     out.append("\n\\section{Checks}\n")
     n_fail = sum(1 for c in checks if not c[1])
     out.append(f"{len(checks)} checks, {n_fail} failed.\n\n" if checks else "No checks ran.\n\n")
@@ -290,7 +299,12 @@ def latex_document(title: str, spec_summary: dict, quantities: dict[str, object]
         out.append(_tabular("|p{3.6cm}|l|p{4.4cm}|p{6.0cm}|",
                             ["\\textbf{check}", "\\textbf{result}", "\\textbf{figure}",
                              "\\textbf{detail}"], rows))
+    return "".join(out)
 
+
+def _errata_section(errata: list[str]) -> str:
+    """The section of the report's errata that apply to this spec."""
+    out: list[str] = []
     out.append("\\section{Report errata that apply}\n")
     if errata:
         out.append("\\begin{itemize}\n")
@@ -298,7 +312,6 @@ def latex_document(title: str, spec_summary: dict, quantities: dict[str, object]
         out.append("\\end{itemize}\n")
     else:
         out.append("None apply to this spec.\n")
-    out.append("\n\\end{document}\n")
     return "".join(out)
 
 
