@@ -642,8 +642,11 @@ def latex_spec(monkeypatch, tmp_path):
             return {}
     monkeypatch.setattr(derive, "derive", lambda spec, **k: D())
     monkeypatch.setattr(latex, "latex_document", lambda *a, **k: "\\documentclass{article}\n")
-    from chainsym.report import latex_spec
+    from chainsym.report import latex_readable, latex_spec
     monkeypatch.setattr(latex_spec, "spec_sections", lambda *a, **k: ("", []))
+    monkeypatch.setattr(latex_readable, "readable_quantities", lambda d, **k: d.quantities())
+    monkeypatch.setattr(latex_readable, "symbol_names", lambda d: {})
+    monkeypatch.setattr(latex_readable, "coordinates_note", lambda d: "")
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
