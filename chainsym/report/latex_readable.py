@@ -30,7 +30,7 @@ import sympy as sp
 
 from ..derivation.numeric import max_rel_at_random, simplify_quick, to_sincos
 from ..model.budget import OverTime, expansion_estimate, time_limited, tree_size
-from ..model.symbols import rate_name, sym, xi_rate_symbols, xi_symbols
+from ..model.symbols import rate_name, sym, xi_rate_symbols
 
 #: Wall-time limit of one simplification of one coefficient, and of a whole report: past
 #: the total, only the bounded ``simplify_quick`` runs.
