@@ -16,7 +16,7 @@ from ..errors import SpecError
 from ..model.spec import FormA
 from ..model.symbols import chained_symbols, input_symbols, sym
 from . import group
-from ..model.budget import count, expansion_estimate, tree_size
+from ..model.budget import OverTime, count, expansion_estimate, time_limited, tree_size
 from .numeric import (REL_TOL, is_zero, max_rel_at_random,
                       simplify_matrix, simplify_quick, symbolic_zero)
 
@@ -26,6 +26,8 @@ from .numeric import (REL_TOL, is_zero, max_rel_at_random,
 MAX_DERIVED_NODES = 20_000
 #: Equations of the inverse map larger than this (tree nodes) are not given to sp.solve.
 MAX_SOLVE_NODES = 400
+#: Seconds of one sp.solve of an equation of the inverse map (``_solve_limited``).
+SOLVE_SECONDS = 10.0
 #: Characters of an expression shown in an error message.
 SHOWN_CHARS = 300
 
@@ -261,6 +263,19 @@ def _uncertainty(r, q, d, v, fixed, dom) -> sp.ImmutableMatrix:
     return phi
 
 
+def _solve_limited(e, var) -> list | None:
+    """The roots of e = 0 for ``var`` (``sp.solve``) within ``SOLVE_SECONDS``; past them,
+    without SymPy's simplification of the roots (where its ``trigsimp`` spends minutes on
+    a second trailer's map), within as much again; None when that does not finish either."""
+    for flags in ({}, {"simplify": False}):
+        try:
+            with time_limited(SOLVE_SECONDS):
+                return sp.solve(e, var, **flags)
+        except OverTime:
+            continue
+    return None
+
+
 def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
     """q = c^{-1}(x) by solving one-unknown equations, then a linear remainder. None when
     that does not determine q uniquely (the chained quantities then stay in q)."""
@@ -276,8 +291,8 @@ def _inverse_map(c: sp.Matrix, q, x, fixed) -> sp.ImmutableMatrix | None:
                 e = eq.subs(sol)
                 free = [s for s in q if s in e.free_symbols and s not in sol]
                 if len(free) == 1 and tree_size(e) <= MAX_SOLVE_NODES:
-                    roots = sp.solve(e, free[0])
-                    if len(roots) == 1:
+                    roots = _solve_limited(e, free[0])
+                    if roots is not None and len(roots) == 1:
                         sol[free[0]] = roots[0]
                         progress = True
         rest = [s for s in q if s not in sol]
