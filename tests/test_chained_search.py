@@ -295,17 +295,33 @@ def test_a_cache_hit_does_not_search_again(build, monkeypatch):
     assert again.hit and again.path == first.path
 
 
-@pytest.mark.slow
-def test_tractor_with_two_trailers_transform():
-    """n = 6: the search finds the last trailer's axle; checked on the search's own output
-    (the full derivation of this transform is too slow for a test)."""
-    spec = _spec("two-trailers", ["X", "Y", "theta", "phi", "theta1", "theta2"], ["u1", "u2"],
+def _two_trailers():
+    return _spec("two-trailers", ["X", "Y", "theta", "phi", "theta1", "theta2"], ["u1", "u2"],
                  '{X: "u1*cos(theta)", Y: "u1*sin(theta)", theta: "u1*tan(phi)/l", '
                  'phi: "u2", theta1: "u1*sin(theta - theta1)/d1", '
                  'theta2: "u1*cos(theta - theta1)*sin(theta1 - theta2)/d2"}',
                  "{m: 1.0, l: 0.3, d1: 0.4, d2: 0.4}",
                  "{theta: [-0.5, 0.5], phi: [-0.8, 0.8], theta1: [-0.5, 0.5], "
                  "theta2: [-0.5, 0.5]}")
+
+
+@pytest.mark.slow
+def test_tractor_with_two_trailers_derivation_finishes():
+    """n = 6: the whole chained derivation (input maps, chained-form check, phi, the
+    bounded search for an inverse map) finishes, and its maps pass the independent check."""
+    spec = _two_trailers()
+    t0 = time.perf_counter()
+    ct = derive_chained(spec.model)
+    assert time.perf_counter() - t0 < 240.0
+    assert ct.origin == "found" and ct.residual <= 1e-9
+    assert ct.phi.is_zero_matrix
+    assert _independent_check(spec.model, ct, samples=20) < 1e-6
+
+
+@pytest.mark.slow
+def test_tractor_with_two_trailers_transform():
+    """n = 6: the search finds the last trailer's axle; checked on the search's own output."""
+    spec = _two_trailers()
     found = find_chained(spec.model, budget=60.0)
     assert str(found.h1) == "X - d1*cos(theta1) - d2*cos(theta2)"
     assert found.growth == (2, 3, 4, 5, 6)
