@@ -17,7 +17,7 @@ from chainsym.report.latex_readable import (Readable, latex_math, readable_quant
                                             split_lines, symbol_names, visible_width,
                                             with_names)
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = sorted(p.stem for p in (ROOT / "specs").glob("*.yaml"))
 TOO_LONG = "too long to print"
 
