@@ -192,3 +192,20 @@ def build(gen_root):
     def _build(spec, backend: str = "compiled"):
         return generate(spec, backend=backend, root=gen_root)
     return _build
+
+
+def kinematic_only(text: str) -> str:
+    """The paper spec without model.dynamics (and what only the dynamic laws read)."""
+    out, skip = [], False
+    for line in text.splitlines():
+        if line.startswith("  dynamics:"):
+            skip = True
+            continue
+        if skip and line.startswith("    "):
+            continue
+        skip = False
+        if line.strip().startswith(("inertia_parameters", "K:", "Gamma:", "a_hat0:", "a_bar:",
+                                    "gamma_a:")):
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"

@@ -1,6 +1,6 @@
 """The hash-keyed artifact cache: hits, misses, integrity, concurrency and the CLI.
 
-Shared artifacts come from test_emit's run-wide temporary cache root; every test that
+Shared artifacts come from conftest's run-wide temporary cache root; every test that
 changes or tampers with an entry works on a copy in its own tmp_path.
 """
 

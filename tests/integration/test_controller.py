@@ -179,28 +179,11 @@ def test_the_network_block_acts_on_the_controllers_exchanges(build):
     assert c1.links(0, step=0)[2] == 1.0
 
 
-def _kinematic_only(text: str) -> str:
-    """The paper spec without model.dynamics (and what only the dynamic laws read)."""
-    out, skip = [], False
-    for line in text.splitlines():
-        if line.startswith("  dynamics:"):
-            skip = True
-            continue
-        if skip and line.startswith("    "):
-            continue
-        skip = False
-        if line.strip().startswith(("inertia_parameters", "K:", "Gamma:", "a_hat0:", "a_bar:",
-                                    "gamma_a:")):
-            continue
-        out.append(line)
-    return "\n".join(out) + "\n"
-
-
 def test_a_spec_without_dynamics_runs_the_kinematic_law_and_refuses_the_others(paper_spec,
                                                                               build):
     import chainsym
-    from conftest import PAPER
-    spec = chainsym.load_spec(_kinematic_only(PAPER.read_text()))
+    from conftest import PAPER, kinematic_only
+    spec = chainsym.load_spec(kinematic_only(PAPER.read_text()))
     assert not getattr(spec.model, "dynamics_given", True)
     art = build(spec)
     for law in ("adaptive", "robust"):

@@ -336,7 +336,7 @@ def test_dense_paths_are_the_recorded_run_at_every_step(short_run, build):
 
 def test_pictures_carry_offsets_units_and_nominal_parameters(paper_spec):
     from chainsym.report.plots import make_figures, plot_context
-    from test_outputs import names, synthetic
+    from conftest import names, synthetic
     form = paper_spec.with_values({"team.agents.r2.offset": [0.0, -0.3, 0.3]})
     ctx = plot_context(form, "robust")
     assert ctx.offsets is not None and ctx.units == {"X": "m", "Y": "m", "theta": "rad"}
@@ -356,7 +356,7 @@ def test_pictures_carry_offsets_units_and_nominal_parameters(paper_spec):
 
 def test_saturation_is_drawn_as_the_demand_against_its_limits():
     from chainsym.report.plots import PlotContext, make_figures
-    from test_outputs import names, synthetic
+    from conftest import names, synthetic
     data = synthetic(3, 3, "A", "adaptive")
     data["tau_cmd"] = np.asarray(data["tau"]) * 1e3
     data["tau"] = np.clip(data["tau_cmd"], -5.0, 5.0)

@@ -166,9 +166,9 @@ def test_export_of_a_spec_without_dynamics_refuses_the_dynamic_laws(tmp_path, ge
     """A kinematic-only form-A spec: --law adaptive is a one-line spec error (exit 2) naming
     --law and the missing model.dynamics; the kinematic law exports."""
     from conftest import cli, cli_env, one_line
-    from test_controller import _kinematic_only
+    from conftest import kinematic_only
     spec = tmp_path / "kin.yaml"
-    spec.write_text(_kinematic_only(PAPER.read_text()))
+    spec.write_text(kinematic_only(PAPER.read_text()))
     env = cli_env(gen_root)
     for law in ("adaptive", "robust"):
         r = cli("export", spec, "--law", law, "--out", tmp_path / law, env=env)

@@ -104,7 +104,7 @@ def test_plots_reject_bad_input(tmp_path: Path) -> None:
 def test_plots_do_not_touch_pyplot() -> None:
     code = ("import sys, tempfile, pathlib\n"
             "sys.path.insert(0, 'tests')\n"
-            "from test_outputs import synthetic\n"
+            "from conftest import synthetic\n"
             "from chainsym.report.plots import write_plots\n"
             "d = tempfile.mkdtemp()\n"
             "write_plots(synthetic(2, 3, 'B', 'kinematic'), (), pathlib.Path(d), ['a', 'b'],"

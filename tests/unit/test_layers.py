@@ -83,3 +83,16 @@ def test_the_checker_sees_a_violation():
         _rank("chainsym.derivation.derive") > _rank("chainsym.model.spec")
     imports = _imports()
     assert ("chainsym.artifacts.cache", ("Artifact",)) in imports["chainsym.runtime.engine"]
+
+
+def test_no_test_module_imports_another():
+    """Shared test code lives in conftest.py (and the reference model): a test module that
+    imports another would run that module's tests' set-up in the importer."""
+    offenders = []
+    for f in sorted((ROOT / "tests").rglob("test_*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            offenders += [f"{f.relative_to(ROOT)}: {n}" for n in names
+                          if n.split(".")[-1].startswith("test_")]
+    assert not offenders, offenders
