@@ -51,8 +51,8 @@ def cmd_simulate(args) -> int:
     from ..pipeline import simulate
     from ..report.results import check_destination
     from ..runtime.signals import SignalLatch
+    threads = _threads(args.threads)    # a flag's error before the spec is read
     spec, law = _spec_and_law(args)
-    threads = _threads(args.threads)
     out_dir = Path(args.out) if args.out else Path("results") / spec.name / law
     check_destination(out_dir)          # refused before the run, not after it
     art = build_artifact(spec, args.backend, fast_math=args.fast_math)

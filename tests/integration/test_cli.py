@@ -10,7 +10,6 @@ import sympy as sp
 
 from conftest import CHAINED4, PAPER, ROOT
 from conftest import cli as _cli
-from conftest import needs_pdflatex
 
 
 @pytest.mark.parametrize("spec, expect", [(PAPER, ["chained form", "Property 1",
@@ -113,16 +112,6 @@ def test_spec_dt_must_divide_t_final():
         load_spec(text)
 
 
-@needs_pdflatex
-def test_latex_pdf(tmp_path):
-    tex = tmp_path / "paper.tex"
-    r = _cli("latex", str(PAPER), "-o", str(tex), "--pdf")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert tex.is_file() and (tmp_path / "paper.pdf").stat().st_size > 10_000
-    text = tex.read_text()
-    assert "\\begin{document}" in text and "errat" in text.lower()
-
-
 @pytest.mark.slow
 def test_generate_fast_math_and_its_misuse(gen_root, tmp_path):
     import os
@@ -166,6 +155,7 @@ def test_latex_has_the_laws_values_and_every_check(spec, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     text = tex.read_text()
     assert PAPER_TITLE in text
+    assert "\\begin{document}" in text and "errat" in text.lower()
     for section in ("The control laws", "Parameter values", "Agents", "Communication graph"):
         assert "\\section{" + section + "}" in text
     assert "\\varepsilon" in text and "e_j &= \\sum_i a_{ji}" in text

@@ -48,7 +48,7 @@ def _check(r):
 @needs_cc
 @pytest.mark.parametrize("which, law", [
     ("paper", "adaptive"), pytest.param("paper", "robust", marks=pytest.mark.slow),
-    ("chained4", "kinematic")])
+    pytest.param("chained4", "kinematic", marks=pytest.mark.slow)])
 def test_export_builds_warning_free_and_its_vectors_check(which, law, paper_spec,
                                                           chained4_spec, tmp_path):
     spec = paper_spec if which == "paper" else chained4_spec
@@ -164,9 +164,8 @@ def test_c_name():
 
 def test_export_of_a_spec_without_dynamics_refuses_the_dynamic_laws(tmp_path, gen_root):
     """A kinematic-only form-A spec: --law adaptive is a one-line spec error (exit 2) naming
-    --law and the missing model.dynamics; the kinematic law exports."""
-    from conftest import cli, cli_env, one_line
-    from conftest import kinematic_only
+    --law and the missing model.dynamics, with nothing written."""
+    from conftest import cli, cli_env, kinematic_only, one_line
     spec = tmp_path / "kin.yaml"
     spec.write_text(kinematic_only(PAPER.read_text()))
     env = cli_env(gen_root)
@@ -178,6 +177,15 @@ def test_export_of_a_spec_without_dynamics_refuses_the_dynamic_laws(tmp_path, ge
                                "robot's dynamics"), line
         assert "model.dynamics" in line and "(fix: use the kinematic law" in line
         assert not (tmp_path / law).exists()
+
+
+@pytest.mark.slow
+def test_export_of_a_spec_without_dynamics_exports_the_kinematic_law(tmp_path, gen_root):
+    """The same kinematic-only spec exports its kinematic law (a build of its own)."""
+    from conftest import cli, cli_env, kinematic_only
+    spec = tmp_path / "kin.yaml"
+    spec.write_text(kinematic_only(PAPER.read_text()))
+    env = cli_env(gen_root)
     r = cli("export", spec, "--law", "kinematic", "--out", tmp_path / "kin", env=env)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "kin" / "paper_unicycle_controller.h").is_file()

@@ -104,20 +104,20 @@ def _chained4_with(tmp_path, **simulation):
     return path
 
 
-def test_a_command_line_t_final_rescues_a_spec_whose_own_run_is_too_large(tmp_path):
+def test_a_command_line_t_final_rescues_a_spec_whose_own_run_is_too_large(tmp_path, gen_root):
     spec = _chained4_with(tmp_path, t_final=100000.0, record_every=1)
     r = cli("check", spec)
     assert r.returncode == 2 and "GiB" in one_line(r.stderr)     # the file alone: refused
     out = tmp_path / "res"
     r = cli("simulate", spec, "--t-final", "0.2", "--no-plots", "--quiet", "--out", out,
-            env=cli_env(tmp_path / "gen"))
+            env=cli_env(gen_root))
     assert r.returncode == 0, r.stderr
     r = cli("simulate", spec, "--t-final", "0.2", "--dt", "0.0003", "--out", tmp_path / "b",
-            env=cli_env(tmp_path / "gen"))
+            env=cli_env(gen_root))
     assert r.returncode == 2 and one_line(r.stderr).startswith("chainsym: spec error: --dt")
 
 
-def test_a_run_drowned_in_network_noise_names_the_noise_not_the_step(tmp_path):
+def test_a_run_drowned_in_network_noise_names_the_noise_not_the_step(tmp_path, gen_root):
     import yaml
     doc = yaml.safe_load(CHAINED4.read_text())
     doc["simulation"].update(t_final=2.0)
@@ -125,7 +125,7 @@ def test_a_run_drowned_in_network_noise_names_the_noise_not_the_step(tmp_path):
     path = tmp_path / "noisy.yaml"
     path.write_text(yaml.safe_dump(doc))
     r = cli("simulate", path, "--no-plots", "--quiet", "--out", tmp_path / "r",
-            env=cli_env(tmp_path / "gen"))
+            env=cli_env(gen_root))
     assert r.returncode == 3, r.stderr
     line = [ln for ln in r.stderr.splitlines() if ln.startswith("chainsym:")][0]
     assert "network.noise = 1e+10" in line and "lower it" in line
