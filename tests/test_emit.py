@@ -361,3 +361,36 @@ def test_generated_c_compiles_cleanly(artifact, name, tmp_path):
         assert res.returncode == 0, res.stderr[-4000:]
         assert "warning" not in res.stderr, res.stderr[-4000:]
     assert (tmp_path / "libcheck.so").stat().st_size > 0
+
+
+def test_tangents_and_inverse_trig_powers_share_sin_and_cos():
+    """tan x is translated as sin x / cos x and a product with cos(x)^-k or tan factors
+    as one quotient (the car-like robot's chained map tan(phi) / (l cos(theta)^3)): no tan
+    call, one division per product, the value of the expression; a product without such
+    factors is translated as before (x / a / b: a division per factor)."""
+    import casadi as ca
+    from chainsym.codegen.translate import to_casadi
+    th, ph, l, a, b = sp.symbols("theta phi l a b")
+    xs = ca.SX.sym("x", 5)
+    env = dict(zip((th, ph, l, a, b), [xs[i] for i in range(5)]))
+
+    def ops(expr):
+        f = ca.Function("f", [xs], [to_casadi(expr, env)])
+        return [f.instruction_id(k) for k in range(f.n_instructions())], f
+
+    point = [0.3, -0.4, 0.3, 1.7, -2.2]
+    for expr in (sp.tan(ph) / (l * sp.cos(th) ** 3), sp.tan(th), sp.tan(ph) ** 2 * a,
+                 a / (sp.cos(th) ** 4 * sp.cos(ph) ** 2), 3 * sp.sin(th) * sp.tan(ph) ** 2 * a
+                 / (l ** 2 * sp.cos(th) ** 4)):
+        got, f = ops(expr)
+        assert ca.OP_TAN not in got, expr
+        n_div = got.count(ca.OP_DIV) + got.count(ca.OP_INV)
+        assert n_div <= 1 + sum(1 for x in sp.Mul.make_args(expr)
+                                if x.is_Pow and not x.base.is_Function), expr
+        want = float(expr.subs(dict(zip((th, ph, l, a, b), point))))
+        assert abs(float(f(point)) - want) <= 1e-14 * abs(want), expr
+    # untouched: no trigonometric ratio in the product
+    got, _ = ops(a / l / b)
+    assert got.count(ca.OP_DIV) == 2
+    got, _ = ops(a * sp.sin(th) / l)
+    assert ca.OP_SIN in got and got.count(ca.OP_DIV) == 1

@@ -48,6 +48,8 @@ def _node(e: sp.Basic, walk, env):
         for t in terms[1:]:
             out = out + t
         return out
+    if (e.is_Mul or e.is_Pow or isinstance(e, sp.tan)) and _has_trig_ratio(e):
+        return _trig_product(e, walk)
     if e.is_Mul:
         return _product(e, walk)
     if e.is_Pow:
@@ -71,6 +73,70 @@ def _node(e: sp.Basic, walk, env):
         if isinstance(e, cls):
             return fn(walk(e.args[0]))
     raise TranslationError(f"no CasADi translation for {type(e).__name__}")
+
+
+def _factors(e: sp.Basic) -> tuple:
+    return e.args if e.is_Mul else (e,)
+
+
+def _trig_ratio(a: sp.Basic) -> bool:
+    """tan(x)^k (k an integer), or sin(x)^k / cos(x)^k with k < 0."""
+    b, k = (a.base, a.exp) if a.is_Pow else (a, sp.Integer(1))
+    if not k.is_Integer:
+        return False
+    return isinstance(b, sp.tan) or (isinstance(b, (sp.sin, sp.cos)) and k < 0)
+
+
+def _has_trig_ratio(e: sp.Basic) -> bool:
+    return any(_trig_ratio(a) for a in _factors(e))
+
+
+def _ipow(x, k: int):
+    out = x
+    for _ in range(k - 1):
+        out = out * x
+    return out
+
+
+def _trig_product(e: sp.Basic, walk):
+    """A product with tangents or negative powers of sin/cos (the chained maps of car-like
+    robots: tan(phi) / (l cos(theta)^3)) as one quotient: tan x is sin x / cos x, so that it
+    shares the sin and cos computed elsewhere instead of calling tan, and every factor of
+    the trigonometric denominator (cos x^k by multiplications) is multiplied out before
+    one division, where x / a / b divides twice; the other negative integer powers are
+    divisions of their own, as in ``_product``. Only products with such factors take this road: the
+    others are translated exactly as before."""
+    trig: dict[tuple, int] = {}           # (sin|cos, x) -> net exponent
+    num, den, tden = [], [], []
+    for a in _factors(e):
+        b, k = (a.base, a.exp) if a.is_Pow else (a, sp.Integer(1))
+        if _trig_ratio(a) or (isinstance(b, (sp.sin, sp.cos)) and k.is_Integer):
+            x = b.args[0]
+            if isinstance(b, sp.tan):
+                trig[(sp.sin, x)] = trig.get((sp.sin, x), 0) + int(k)
+                trig[(sp.cos, x)] = trig.get((sp.cos, x), 0) - int(k)
+            else:
+                trig[(type(b), x)] = trig.get((type(b), x), 0) + int(k)
+        elif a.is_Pow and k.is_Integer and k < 0:
+            den.append(walk(b) if k == -1 else walk(b) ** int(-k))
+        else:
+            num.append(walk(a))
+    for (cls, x), k in trig.items():
+        if k > 0:
+            num.append(_ipow(walk(cls(x)), k))
+        elif k < 0:
+            tden.append(_ipow(walk(cls(x)), -k))
+    out = num[0] if num else ca.SX(1.0)
+    for t in num[1:]:
+        out = out * t
+    for t in den:                     # as _product: a division by a constant (l) becomes
+        out = out / t                 # a product with its reciprocal in the kernels
+    if not tden:
+        return out
+    d = tden[0]
+    for t in tden[1:]:
+        d = d * t
+    return out / d
 
 
 def _product(e: sp.Mul, walk):
