@@ -88,7 +88,7 @@ class _Builder:
         if tr.G_inv is not None:
             sol = ca.mtimes(matrix_to_casadi(_trig_expanded(tr.G_inv), env), r)
         else:
-            sol = ca.solve(matrix_to_casadi(_trig_expanded(tr.G), env), r)
+            sol = _solve_G(matrix_to_casadi(_trig_expanded(tr.G), env), r)
         eta, betadot = sol[0:2], -sol[2:]
         Lam = ca.mtimes(chi[:, 0:2].T, e)
         return ca.Function("law_core", [x, beta, e, t, gam, eps, delta, decay, floor],
@@ -122,6 +122,37 @@ class _Builder:
         return ca.Function("eta_dot", [x, beta, e, t, dx, dbeta, de, gam, eps, delta, decay, floor],
                            [etad], ["x", "beta", "e", "t", "dx", "dbeta", "de", "gamma", "eps",
                                     "delta", "decay", "floor"], ["eta_dot"])
+
+
+def _solve_G(G: ca.SX, r: ca.SX) -> ca.SX:
+    """G^{-1} r for G = [g1(f), g2, df/dbeta] (n >= 4): g1(f) = (1, 0, f2, ..)
+    and g2 = e2 give y1 = r1 - D_1 y_b, y2 = r2 - D_2 y_b; the rows 3..n leave the
+    (n - 2) x (n - 2) system (D_i - f_i D_1) y_b = r_i - f_i r1, solved by Cramer's rule
+    for n = 4 (docs/math.md, section 3)."""
+    n = G.shape[0]
+    # the structure the elimination rests on: g1(f) = (1, 0, ...), g2 = e2; any other G is
+    # solved as a whole
+    e2 = [1.0 if i == 1 else 0.0 for i in range(n)]
+    if not (_is_const(G[0, 0], 1.0) and _is_const(G[1, 0], 0.0)
+            and all(_is_const(G[i, 1], e2[i]) for i in range(n))):
+        return ca.solve(G, r)
+    D = G[:, 2:]
+    g = G[2:, 0]
+    A = D[2:, :] - ca.mtimes(g, D[0, :])
+    b = r[2:] - g * r[0]
+    if n == 4:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        yb = ca.vertcat(b[0] * A[1, 1] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / det
+    else:
+        yb = ca.solve(A, b)
+    y1 = r[0] - ca.mtimes(D[0, :], yb)
+    y2 = r[1] - ca.mtimes(D[1, :], yb)
+    return ca.vertcat(y1, y2, yb)
+
+
+def _is_const(e: ca.SX, value: float) -> bool:
+    """Whether the SX scalar ``e`` is the constant ``value``."""
+    return bool(e.is_constant()) and float(ca.evalf(e)) == value
 
 
 def _gamma_expr(b: _Builder, env: dict, f1: ca.SX, memo: dict) -> ca.SX:
