@@ -28,10 +28,10 @@ demo: setup
 	@echo "results and plots under results/paper-unicycle/"
 
 test: setup
-	$(BIN)/python -m pytest -q -n $(JOBS)
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist worksteal
 
 test-slow: setup
-	$(BIN)/python -m pytest -q -n $(JOBS) -m slow
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist worksteal -m slow
 
 fuzz: setup
 	CHAINSYM_FUZZ_EXAMPLES=10000 $(BIN)/python -m pytest -q -m slow tests -k fuzz
