@@ -1,4 +1,4 @@
-"""The dynamic laws against their same-work comparator (issue 16): chainsym's compiled
+"""The dynamic laws against their same-work comparator: chainsym's compiled
 adaptive and robust laws against the hand-written C of the same closed loop
 (handc/dynamic.c), strict against scalar and -ffast-math against simd, per m.
 

@@ -1,4 +1,4 @@
-"""The network exchange's cost (issue 13): chainsym's compiled kinematic law on the ring,
+"""The network exchange's cost: chainsym's compiled kinematic law on the ring,
 per agent-step, with the ideal exchange (no network block) as the baseline of the same
 rounds, against the network exchange with nothing lost (loss: 0: the network code path),
 a delay of DELAY_STEPS steps with loss, and the same with noise (docs/math.md, section 13).

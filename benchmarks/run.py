@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""chainsym performance benchmark (issue 5): one run measures, side by side,
+"""chainsym performance benchmark: one run measures, side by side,
 
   (a)  chainsym compiled: CompiledEngine.run, many RK4 steps per call (strict build; also the
        -ffast-math build as (a-fast), and threads=2 as (a-2thr))

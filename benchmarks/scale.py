@@ -1,4 +1,4 @@
-"""Set-up time and peak memory of whole `chainsym simulate` runs against m (issue 16, part C).
+"""Set-up time and peak memory of whole `chainsym simulate` runs against m.
 
 The case (benchmarks/chained3-count.yaml): form B, n = 3, a counted team on a ring, 20 steps
 of dt = 1 ms recorded at the start and the end, the kinematic law, `--threads 2

@@ -1,4 +1,4 @@
-/* Hand-written C comparator for chainsym's benchmark (issue 16): the ADAPTIVE law of Theorem 2
+/* Hand-written C comparator for chainsym's benchmark: the ADAPTIVE law of Theorem 2
  * (docs/math.md, sections 4-8) for the n = 3 wheeled robot of specs/paper-unicycle.yaml (form A,
  * slip P = p_amp sin t), m agents over a CSR graph, fixed-step RK4 with the leader integrated
  * in the same step; with -DHANDC_ROBUST the ROBUST law of Theorem 3 with the boundary layer

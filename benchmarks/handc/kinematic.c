@@ -1,4 +1,4 @@
-/* Hand-written C baseline for chainsym's benchmark (issue 5): the kinematic law of Theorem 1
+/* Hand-written C baseline for chainsym's benchmark: the kinematic law of Theorem 1
  * (docs/math.md, sections 2-5, 8) for the n = 3 wheeled robot with slip, m agents over a CSR
  * graph, fixed-step RK4 with the leader integrated in the same step.
  *
