@@ -209,3 +209,29 @@ def kinematic_only(text: str) -> str:
             continue
         out.append(line)
     return "\n".join(out) + "\n"
+
+
+# ---- results folders -------------------------------------------------------------------
+def complete_results(out: Path) -> dict:
+    """Assert ``out`` is a complete results folder chainsym wrote (its marker, exactly the
+    files its summary lists, a finite trajectory reaching the summary's t); its summary."""
+    import json
+
+    from chainsym.report import results
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is True
+    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
+    assert (out / results.MARKER).is_file()
+    with np.load(out / "trajectory.npz") as data:
+        assert data["t"].size >= 2 and np.all(np.isfinite(data["x"]))
+        assert data["t"][-1] == pytest.approx(summary["t_reached"])
+    return summary
+
+
+@pytest.fixture
+def work(gen_root, paper_spec, build, monkeypatch, tmp_path):
+    """The paper spec's artifact is built; the CLI runs in-process in tmp_path."""
+    build(paper_spec)
+    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path

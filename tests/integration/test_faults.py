@@ -23,7 +23,7 @@ import pytest
 
 from chainsym import cli, fileio
 from chainsym.report import results
-from conftest import CHAINED4, PAPER
+from conftest import CHAINED4, PAPER, complete_results
 from conftest import cli_env as _env, cli as _cli, one_line as _one_line
 
 SIM = ["--t-final", "0.5", "--no-plots", "--quiet"]
@@ -44,23 +44,6 @@ def _leftovers(out: Path) -> list[str]:
     return sorted(p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}."))
 
 
-def _complete(out: Path) -> dict:
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["complete"] is True
-    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
-    with np.load(out / "trajectory.npz") as data:
-        assert data["t"].size >= 2 and np.all(np.isfinite(data["x"]))
-        assert data["t"][-1] == pytest.approx(summary["t_reached"])
-    return summary
-
-
-@pytest.fixture
-def paper_env(gen_root, paper_spec, build, monkeypatch, tmp_path):
-    """The paper spec's artifact is built; the CLI runs in-process in tmp_path."""
-    build(paper_spec)
-    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 # ---- write failures -----------------------------------------------------------------------------
@@ -113,9 +96,9 @@ STRERROR = {"read-only rename": "Read-only file system",
 
 @pytest.mark.parametrize("previous", [False, True], ids=["fresh", "over-previous"])
 @pytest.mark.parametrize("failure", sorted(FAILURES))
-def test_write_failure_is_exit_5_and_leaves_nothing(paper_env, monkeypatch, capsys, failure,
+def test_write_failure_is_exit_5_and_leaves_nothing(work, monkeypatch, capsys, failure,
                                                     previous):
-    out = paper_env / "res"
+    out = work / "res"
     if previous:
         _previous(out)
     FAILURES[failure](monkeypatch)
@@ -134,10 +117,10 @@ def test_write_failure_is_exit_5_and_leaves_nothing(paper_env, monkeypatch, caps
         assert not out.exists()
 
 
-def test_failure_after_moving_the_previous_folder_puts_it_back(paper_env, monkeypatch, capsys):
+def test_failure_after_moving_the_previous_folder_puts_it_back(work, monkeypatch, capsys):
     """Without renameat2: the new folder cannot be renamed in after the previous one was
     moved aside: the previous one is renamed back, nothing else remains."""
-    out = paper_env / "res"
+    out = work / "res"
     _previous(out)
     monkeypatch.setattr(fileio, "_exchange", None)
     real = os.rename
@@ -155,9 +138,9 @@ def test_failure_after_moving_the_previous_folder_puts_it_back(paper_env, monkey
     assert _leftovers(out) == []
 
 
-def test_out_below_a_file_is_exit_5(paper_env, capsys):
+def test_out_below_a_file_is_exit_5(work, capsys):
     """A real failure, no monkeypatching: --out below a regular file."""
-    blocker = paper_env / "blocker"
+    blocker = work / "blocker"
     blocker.write_text("not a folder\n")
     out = blocker / "res"
     status = cli.main(["simulate", str(PAPER), *SIM, "--out", str(out)])
@@ -173,7 +156,7 @@ def test_out_below_a_file_is_exit_5(paper_env, capsys):
     assert status == 5, err
     assert f"{blocker} is a file, not a folder" in _one_line(err)
     assert blocker.read_text() == "not a folder\n"
-    assert sorted(p.name for p in paper_env.iterdir()) == ["blocker"]
+    assert sorted(p.name for p in work.iterdir()) == ["blocker"]
 
 
 def test_concurrent_writer_between_renames(tmp_path, monkeypatch):
@@ -219,7 +202,7 @@ def test_two_concurrent_simulate_runs_into_one_folder(gen_root, paper_spec, buil
     for p, (stdout, stderr) in zip(procs, outs):
         assert p.returncode == 0, stderr
         assert "Traceback" not in stderr
-    summary = _complete(out)
+    summary = complete_results(out)
     assert any(f.endswith(".png") for f in summary["files"])
     assert _leftovers(out) == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
@@ -291,7 +274,7 @@ def test_stiff_step_warns_and_suggests_a_dt(gen_root, paper_spec, build, tmp_pat
              "--no-plots", "--quiet", "--out", str(tmp_path / "res2"), env=_env(gen_root),
              cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    _complete(tmp_path / "res2")
+    complete_results(tmp_path / "res2")
 
 
 def test_non_finite_state_names_time_agent_and_what_to_try(gen_root, paper_spec, build,
@@ -354,4 +337,4 @@ def test_dynamic_laws_refuse_a_singular_b_tilde(singular_spec, gen_root, tmp_pat
     r = _cli("simulate", str(singular_spec), "--law", "kinematic", "--t-final", "1",
              "--no-plots", "--quiet", "--out", str(out), env=_env(gen_root), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    _complete(out)
+    complete_results(out)

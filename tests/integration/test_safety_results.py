@@ -29,7 +29,7 @@ from chainsym.errors import Interruption, SpecError
 from chainsym.report import results
 from chainsym.runtime import simulate as simmod
 from chainsym.runtime.signals import SignalLatch
-from conftest import PAPER, ROOT
+from conftest import PAPER, ROOT, complete_results
 from conftest import one_line as _one_line
 
 SIM = ["--t-final", "0.5", "--no-plots", "--quiet"]
@@ -54,24 +54,6 @@ def _snapshot(root: Path) -> dict[str, bytes | str]:
     return out
 
 
-def _complete(out: Path) -> dict:
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["complete"] is True
-    assert sorted(summary["files"]) == sorted(p.name for p in out.iterdir())
-    assert (out / results.MARKER).is_file()
-    with np.load(out / "trajectory.npz") as data:
-        assert data["t"].size >= 2 and np.all(np.isfinite(data["x"]))
-        assert data["t"][-1] == pytest.approx(summary["t_reached"])
-    return summary
-
-
-@pytest.fixture
-def work(gen_root, paper_spec, build, monkeypatch, tmp_path):
-    """The paper spec's artifact is built; the CLI runs in-process in tmp_path."""
-    build(paper_spec)
-    monkeypatch.setenv("CHAINSYM_GENERATED", str(gen_root))
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 def _run(*args) -> tuple[int, str]:
@@ -104,7 +86,7 @@ def test_out_refuses_a_folder_that_is_not_a_results_folder(work):
     assert sorted(os.listdir(work)) == ["proj"]
     # a new folder next to it works
     assert _simulate(work / "res")[0] == 0
-    _complete(work / "res")
+    complete_results(work / "res")
     assert _snapshot(proj) == before
 
 
@@ -122,7 +104,7 @@ def test_out_replaces_results_folders(work, kind):
             (out / "trajectory.npz").write_bytes(b"old")
     status, err = _simulate(out)
     assert status == 0, err
-    _complete(out)
+    complete_results(out)
     assert not (out / "extra.txt").exists()
     assert _hidden(work) == []
 
@@ -168,7 +150,7 @@ def test_long_out_name_and_its_temporary_names(work):
     for _ in range(2):                          # created, then replaced
         status, err = _simulate(out)
         assert status == 0, err
-        _complete(out)
+        complete_results(out)
     assert sorted(p.name for p in work.iterdir()) == [out.name]
     for kind in ("tmp", "old"):
         name = fileio.temp_sibling(work / ("x" * 255), kind).name
@@ -196,7 +178,7 @@ def test_previous_folder_is_swapped_in_one_step(work, monkeypatch):
     monkeypatch.setattr(results.os, "rename", rename)
     assert _simulate(out)[0] == 0
     assert len(calls) == 1 and calls[0][1] == "res" and renames == []
-    _complete(out)
+    complete_results(out)
     assert _hidden(work) == []
 
 
@@ -208,7 +190,7 @@ def test_unsupported_exchange_falls_back_to_two_renames(work, monkeypatch):
         raise OSError(errno.EINVAL, os.strerror(errno.EINVAL))
     monkeypatch.setattr(fileio, "_exchange", exchange)
     assert _simulate(out)[0] == 0
-    _complete(out)
+    complete_results(out)
     assert fileio._exchange is None and _hidden(work) == []
 
 
@@ -267,10 +249,10 @@ def test_sigkill_leftovers_are_cleaned_and_no_run_is_lost(work, where):
     assert (out / "summary.json").read_text() == newer
     if where == "in the write":
         assert (out / "trajectory.npz").read_bytes() == first
-    _complete(out)
+    complete_results(out)
     # and the next run replaces it as usual
     assert _simulate(out)[0] == 0
-    _complete(out)
+    complete_results(out)
     assert _hidden(work) == []
 
 
@@ -297,7 +279,7 @@ def test_set_aside_previous_run_is_restored_when_the_next_write_fails(work, monk
     mine.rmdir()
     monkeypatch.undo()
     assert _simulate(out)[0] == 0
-    _complete(out)
+    complete_results(out)
 
 
 def test_set_aside_folder_of_a_missing_sibling_is_kept(work):
@@ -333,7 +315,7 @@ def test_signal_during_the_write_saves_the_run_then_exits(work, monkeypatch, sig
     line = _one_line(err)
     assert line == (f"chainsym: interrupted: {sig.name} arrived at the end of the run; the "
                     f"complete results were saved in {out} first"), line
-    _complete(out)
+    complete_results(out)
     assert _hidden(work) == []
     assert now == old                                             # handlers restored
 
@@ -369,7 +351,7 @@ def test_real_signal_during_the_write_of_a_previous_folder(work, gen_root, sig, 
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == status, err
     assert f"{sig.name} arrived at the end of the run" in _one_line(err)
-    assert _complete(out)["t_final"] == 1.0
+    assert complete_results(out)["t_final"] == 1.0
     assert _hidden(work) == []
 
 
@@ -622,7 +604,7 @@ def test_threads_beyond_the_maximum_are_refused(work):
         assert not (work / "res").exists()
     status, err = _simulate(work / "res", "--threads", str(top))
     assert status == 0, err
-    assert _complete(work / "res")["threads"] == top
+    assert complete_results(work / "res")["threads"] == top
     with pytest.raises(SpecError):
         simmod.simulate(None, "kinematic", threads=top + 1)
 
