@@ -69,28 +69,59 @@ def check_dynamic(ctx: Ctx, m: int = 300, steps: int = 100) -> tuple[dict, list[
     for graph, box in (("ring", None), ("random", RANDOM_BOX)):
         for tag, law, phi in LAWS:
             impls = impls_for(ctx, m, tag, law, phi, graph=graph, box=box)
-            a = impls[f"a-{tag}"]
-            s0 = a.state()
-            row = {"matched_u_rel_err": max(cases.rel_err(impls[k].state(), s0)
-                                            for k in impls if k.startswith("e-"))}
-            if row["matched_u_rel_err"] > TOL_STRICT:
-                failures.append(f"{graph} {tag}: the hand C's matched initial state differs "
-                                f"by {row['matched_u_rel_err']:.3g}")
-            for im in impls.values():
-                im.run(steps)
-            row["moved_rel"] = cases.rel_err(s0, a.state())
-            if row["moved_rel"] < 1e-3:
-                failures.append(f"{graph} {tag}: the state barely moved (vacuous check)")
-            for k, c in compare(impls, tag).items():
-                row[k] = c["rel_err"]
-                if not c["ok"]:
-                    failures.append(f"{graph} {tag}: ({k}) differs from (a-{tag}) by "
-                                    f"{c['rel_err']:.3g} relative after {steps} steps "
-                                    f"(tolerance {c['tol']:g})")
-            out[f"{graph}/{tag}"] = row
-            log(f"correctness {graph} {tag} m={m}, {steps} steps: moved {row['moved_rel']:.3g}; "
-                + ", ".join(f"{k} {v:.1e}" for k, v in row.items() if k != "moved_rel"))
+            out[f"{graph}/{tag}"] = gate_row(impls, tag, graph, steps, failures,
+                                             "matched_u_rel_err", "matched initial state",
+                                             TOL_STRICT, f"{tag} m={m}")
     return out, failures
+
+
+def gate_row(impls: dict, tag: str, graph: str, steps: int, failures: list[str],
+             start_key: str, start_word: str, start_tol: float, what: str) -> dict:
+    """One case of a gate: the comparators start within ``start_tol`` of chainsym strict,
+    move, and agree after ``steps`` steps (``compare``); failures are appended, the row of
+    relative errors returned and logged."""
+    a = impls[f"a-{tag}"]
+    s0 = a.state()
+    row = {start_key: max(cases.rel_err(impls[k].state(), s0)
+                          for k in impls if k.startswith("e-"))}
+    if not row[start_key] <= start_tol:
+        failures.append(f"{graph} {tag}: the hand C's {start_word} differs "
+                        f"by {row[start_key]:.3g}")
+    for im in impls.values():
+        im.run(steps)
+    row["moved_rel"] = cases.rel_err(s0, a.state())
+    if row["moved_rel"] < 1e-3:
+        failures.append(f"{graph} {tag}: the state barely moved (vacuous check)")
+    for k, c in compare(impls, tag).items():
+        row[k] = c["rel_err"]
+        if not c["ok"]:
+            failures.append(f"{graph} {tag}: ({k}) differs from (a-{tag}) by "
+                            f"{c['rel_err']:.3g} relative after {steps} steps "
+                            f"(tolerance {c['tol']:g})")
+    log(f"correctness {graph} {what}, {steps} steps: moved {row['moved_rel']:.3g}; "
+        + ", ".join(f"{k} {v:.1e}" for k, v in row.items() if k != "moved_rel"))
+    return row
+
+
+def timed_block(impls: dict, tag: str, m: int, repeats: int, target: float) -> dict:
+    """Interleaved rounds of ``impls`` at m agents, the check of their end states and the
+    summary of their times (ratios against the hand C scalar and simd); logged."""
+    plan, samples = measure_round_robin(impls, m, repeats, target, ref=f"a-{tag}")
+    # every implementation ends its last sample N steps from the same initial state
+    chk = compare(impls, tag, plan)
+    row = summarise(samples, plan, base=f"e-{tag}-scalar", second=f"e-{tag}-simd")
+    for k, c in chk.items():
+        row[k]["check"] = c
+    blk = {"impls": row, "repeats": repeats, "check_steps": plan[f"a-{tag}"][0],
+           "check_ok": all(c["ok"] for c in chk.values())}
+    log(f"m={m:>6} {tag}: " + ", ".join(
+        f"{k} {row[k]['ns_per_agent_step']['median']:.0f}" for k in row)
+        + " ns/agent-step; check after "
+        f"{plan[f'a-{tag}'][0]} steps: " + ", ".join(
+            f"{k} {c['rel_err']:.1e}{'' if c['ok'] else ' FAILED'}" for k, c in chk.items()))
+    if not blk["check_ok"]:
+        print(f"CHECK FAILURE m={m} {tag}: ratios not reported", file=sys.stderr)
+    return blk
 
 
 def part_dynamic(ctx: Ctx, res: dict) -> None:
@@ -106,23 +137,7 @@ def part_dynamic(ctx: Ctx, res: dict) -> None:
         for tag, law, phi in LAWS:
             if law == "robust" and m > 10000:
                 continue
-            impls = impls_for(ctx, m, tag, law, phi)
-            plan, samples = measure_round_robin(impls, m, repeats, target, ref=f"a-{tag}")
-            # every implementation ends its last sample N steps from the same initial state
-            chk = compare(impls, tag, plan)
-            row = summarise(samples, plan, base=f"e-{tag}-scalar", second=f"e-{tag}-simd")
-            for k, c in chk.items():
-                row[k]["check"] = c
-            blk[tag] = {"impls": row, "repeats": repeats, "check_steps": plan[f"a-{tag}"][0],
-                        "check_ok": all(c["ok"] for c in chk.values())}
-            log(f"m={m:>6} {tag}: " + ", ".join(
-                f"{k} {row[k]['ns_per_agent_step']['median']:.0f}" for k in row)
-                + " ns/agent-step; check after "
-                f"{plan[f'a-{tag}'][0]} steps: " + ", ".join(
-                    f"{k} {c['rel_err']:.1e}{'' if c['ok'] else ' FAILED'}"
-                    for k, c in chk.items()))
-            if not blk[tag]["check_ok"]:
-                print(f"CHECK FAILURE m={m} {tag}: ratios not reported", file=sys.stderr)
+            blk[tag] = timed_block(impls_for(ctx, m, tag, law, phi), tag, m, repeats, target)
         blk["wall_s"] = time.perf_counter() - t_m
         out[str(m)] = blk
     res["dynamic"] = {"target_s_per_sample": target, "dt": 1e-3,
